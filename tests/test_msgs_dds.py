@@ -1,0 +1,105 @@
+"""The workspace as a user meets it: ntv_msgs over real DDS between processes, and `ntv`."""
+import json
+from pathlib import Path
+import subprocess
+
+import pytest
+
+# Not imported from conftest: under --import-mode=importlib it is not on sys.path.
+REPO = Path(__file__).resolve().parents[1]
+WS_INSTALL = REPO / 'ros_ws' / 'install'
+
+PING = str(REPO / 'tools' / 'groundforces_ping.py')
+
+# Every verb the contract names (shared/CONTRACT.md, "Command line"); `gap` carries
+# `diagnose` and `blind` as its own subcommands.
+CONTRACT_VERBS = {
+    'equilibrium', 'sim', 'forces', 'compare', 'gap', 'replay', 'record', 'rollover', 'bench',
+}
+
+
+def test_ntv_msgs_installed():
+    prefix = WS_INSTALL / 'ntv_msgs'
+    assert prefix.is_dir()
+    assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'ntv_msgs').is_file()
+    for name in ('GroundForces', 'VehicleTruth', 'TiltCommand'):
+        assert (prefix / 'share' / 'ntv_msgs' / 'msg' / f'{name}.msg').is_file()
+    # The C typesupport libraries rclpy loads to (de)serialize the messages.
+    assert list((prefix / 'lib').glob('libntv_msgs__rosidl_typesupport_c.so'))
+
+
+@pytest.mark.timeout(120)
+def test_groundforces_between_two_processes(ws_env, venv_python):
+    """A talker process publishes a known GroundForces; a listener process gets it intact."""
+    listener = subprocess.Popen(
+        [venv_python, PING, 'listen', '--timeout', '60'],
+        env=ws_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    talker = subprocess.Popen(
+        [venv_python, PING, 'talk', '--duration', '60'],
+        env=ws_env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = listener.communicate(timeout=90)
+    finally:
+        talker.terminate()
+        talker.wait(timeout=30)
+        if listener.poll() is None:
+            listener.kill()
+    assert listener.returncode == 0, f'listener failed: {err}'
+    lines = out.splitlines()
+    assert len(lines) == 1, out
+    got = json.loads(lines[0])
+
+    # Values written independently of groundforces_ping.known_message(): a wrong field,
+    # a lost stamp or a float cut to 32 bits shows here.
+    assert got['header']['stamp'] == {'sec': 1234, 'nanosec': 567_890_000}
+    assert got['header']['frame_id'] == 'base_link'
+    assert got['front'] == {'x': 1.5, 'y': -2.25, 'z': 812.0}
+    assert got['rear'] == {'x': 0.5, 'y': 0.25, 'z': 640.125}
+    assert got['right'] == {'x': 0.0, 'y': -7.75, 'z': 0.0}
+    assert [got['f1'], got['f2'], got['f3'], got['f4']] == [101.0, 202.0, 303.0, -404.0]
+    assert got['heave'] == -0.0125 and got['l_mo'] == 0.375 and got['theta_d'] == 0.2
+    assert [got['front_contact'], got['right_contact']] == [True, False]
+    assert got['method'] == 'paper'
+    assert got['status'] == 1  # STATUS_TIRE_LIFTED
+
+
+def _run(args, env, **kwargs):
+    return subprocess.run(args, env=env, capture_output=True, text=True, timeout=60, **kwargs)
+
+
+def _registered_verbs(env, python):
+    code = (
+        'import argparse\n'
+        'from ntv_tools.cli import build_parser\n'
+        'p = build_parser()\n'
+        'subs = [a for a in p._actions if isinstance(a, argparse._SubParsersAction)]\n'
+        'print(" ".join(sorted(subs[0].choices)) if subs else "")\n')
+    res = _run([python, '-c', code], env)
+    assert res.returncode == 0, res.stderr
+    return res.stdout.split()
+
+
+def test_ntv_help_lists_the_verbs(ws_env, venv_python):
+    # `ntv` is found on PATH through the sourced workspace, as a user would call it.
+    res = _run(['ntv', '--help'], ws_env)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.startswith('usage: ntv')
+    verbs = _registered_verbs(ws_env, venv_python)
+    for verb in verbs:
+        assert verb in res.stdout
+    # No placeholder or misspelt verbs: each one is a verb the contract names.
+    assert set(verbs) <= CONTRACT_VERBS
+
+
+def test_every_verb_has_help(ws_env, venv_python):
+    for verb in _registered_verbs(ws_env, venv_python):
+        res = _run(['ntv', verb, '--help'], ws_env)
+        assert res.returncode == 0, f'ntv {verb} --help: {res.stderr}'
+
+
+def test_ntv_bad_verb_is_one_line_exit_2(ws_env):
+    res = _run(['ntv', 'nonsense'], ws_env)
+    assert res.returncode == 2
+    assert len(res.stderr.splitlines()) == 1, res.stderr
+    assert 'nonsense' in res.stderr
+    assert res.stdout == ''

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# The whole suite in one pytest run, from the repo root, in the workspace environment
+# (ros_ws/install/setup.bash, which chains the venv), with the venv's interpreter.
+# Extra arguments go to pytest (e.g. tools/run_tests.sh -k dds -x).
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$root"
+
+if [[ ! -f ros_ws/install/setup.bash ]]; then
+    echo "run_tests: ros_ws/install/setup.bash missing; run make setup first" >&2
+    exit 2
+fi
+# colcon's scripts read unset variables.
+set +u
+# shellcheck disable=SC1091
+source ros_ws/install/setup.bash
+set -u
+
+test_dirs=(tests)
+for d in ros_ws/src/*/test; do
+    [[ -d "$d" ]] && test_dirs+=("$d")
+done
+
+# importlib mode: several packages have test files of the same name
+# (test_package_layout.py) and ROS test dirs have no __init__.py.
+exec "$root/.venv/bin/python" -m pytest --rootdir "$root" --import-mode=importlib \
+    --timeout=900 -ra "${test_dirs[@]}" "$@"
