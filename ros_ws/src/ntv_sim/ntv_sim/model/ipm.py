@@ -1,0 +1,425 @@
+r"""The IPM diamond vehicle of seed 000 as a planar multibody system (Fig. 7).
+
+::
+
+              m_b2 (driver, frame)            paper frame: x to the LEFT, y up
+                 |  J4 (slider on m_b2)
+       J5 o---- m_b3 ----o J6
+          |              |
+     m_b4 |    J1 o      | m_b6     six-link tilting mechanism
+          |   m_b1       |          (m_b1, m_b4, m_b3, m_b6, m_b2)
+       J2 o--------------o J3
+     J7,J8 =  S2   S1   S3  = J9,J10  parallel links + springs
+     m_b5 (W2)   m_b8 (W1)   m_b7 (W3)
+       right   front+rear     left
+
+The data (Tables I, III-VIII) live in ``data/ipm.yaml``; this module turns them into the
+arrays of :mod:`ntv_sim.model.multibody` and offers the checks the paper's model needs:
+the initial configuration, the rank-based degrees of freedom, static equilibrium
+(Table II), energy, and the six-link kinematics (6)-(13) that the ground-force estimator
+shares with the simulator (one source of geometry).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import yaml
+from scipy import optimize
+
+from ntv_sim.model import multibody as mb
+
+Array = npt.NDArray[np.float64]
+DATA_DIR = Path(__file__).resolve().parents[1] / 'data'
+DEFAULT_DATA = DATA_DIR / 'ipm.yaml'
+
+
+class ModelDataError(ValueError):
+    """A vehicle data file is missing a key or holds an impossible value."""
+
+
+def _get(d: dict[str, Any], key: str, where: str) -> Any:
+    if not isinstance(d, dict) or key not in d:
+        raise ModelDataError(f'{where}: missing key {key!r}')
+    return d[key]
+
+
+def _vec2(d: dict[str, Any], key: str, where: str) -> Array:
+    v = _get(d, key, where)
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelDataError(f'{where}.{key}: expected [x, y], got {v!r}') from None
+    if a.shape != (2,) or not np.all(np.isfinite(a)):
+        raise ModelDataError(f'{where}.{key}: expected two finite numbers, got {v!r}')
+    return a
+
+
+def _positive(d: dict[str, Any], key: str, where: str, allow_zero: bool = False) -> float:
+    v = _get(d, key, where)
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise ModelDataError(f'{where}.{key}: expected a number, got {v!r}') from None
+    if not np.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
+        raise ModelDataError(f'{where}.{key}: must be {">=" if allow_zero else ">"} 0, got {x}')
+    return x
+
+
+@dataclass(frozen=True)
+class IpmModel:
+    """The IPM roll-plane model: bodies, constraint rows, force elements, as arrays."""
+
+    data: dict[str, Any]
+    body_names: tuple[str, ...]
+    mass: Array
+    inertia: Array
+    q0: Array                         # Table III positions, zero angles
+    joint_names: tuple[str, ...]
+    joint_rows: tuple[tuple[int, ...], ...]  # rows of each joint (tilt drive last)
+    row_type: npt.NDArray[np.int64]
+    row_bi: npt.NDArray[np.int64]
+    row_bj: npt.NDArray[np.int64]
+    row_si: Array
+    row_sj: Array
+    row_v: Array
+    row_driven: npt.NDArray[np.bool_]
+    tilt_row: int
+    tilt_bodies: npt.NDArray[np.int64]
+    spring_names: tuple[str, ...]
+    sp_b: npt.NDArray[np.int64]
+    sp_si: Array
+    sp_sj: Array
+    sp_len: Array
+    sp_k: Array
+    sp_c: Array
+    tire_names: tuple[str, ...]
+    tr_b: npt.NDArray[np.int64]
+    tr_s: Array
+    tr_len: Array
+    tr_k: Array
+    tr_c: Array
+    gravity: float
+
+    @property
+    def n_bodies(self) -> int:
+        return len(self.body_names)
+
+    @property
+    def total_mass(self) -> float:
+        return float(self.mass.sum())
+
+    @property
+    def minv(self) -> Array:
+        return 1.0 / np.repeat(np.stack([self.mass, self.mass, self.inertia], 1), 1).ravel()
+
+    def body(self, name: str) -> int:
+        return self.body_names.index(name)
+
+    def rows(self, free_tilt: bool = False) -> tuple[Any, ...]:
+        """The constraint-row tuple for the kernels; ``free_tilt`` drops J_r,d."""
+        keep = np.ones(len(self.row_type), bool)
+        if free_tilt:
+            keep[self.tilt_row] = False
+        return (self.row_type[keep], self.row_bi[keep], self.row_bj[keep],
+                self.row_si[keep], self.row_sj[keep], self.row_v[keep],
+                self.row_driven[keep], self.minv)
+
+    def force_elements(self, undamped: bool = False) -> tuple[Any, ...]:
+        z = 0.0 if undamped else 1.0
+        return (self.mass, self.gravity, self.sp_b, self.sp_si, self.sp_sj, self.sp_len,
+                self.sp_k, self.sp_c * z, self.tr_b, self.tr_s, self.tr_len, self.tr_k,
+                self.tr_c * z, self.tilt_bodies)
+
+    def with_body(self, name: str, mass_kg: float | None = None,
+                  inertia_kgm2: float | None = None) -> 'IpmModel':
+        """A copy with one body's mass or inertia changed (effects, sensitivity)."""
+        data = yaml.safe_load(yaml.safe_dump(self.data))
+        for b in data['bodies']:
+            if b['name'] == name:
+                if mass_kg is not None:
+                    b['mass_kg'] = mass_kg
+                if inertia_kgm2 is not None:
+                    b['inertia_kgm2'] = inertia_kgm2
+                break
+        else:
+            raise ModelDataError(f'no body named {name!r}')
+        return build(data)
+
+
+def load(path: str | Path | None = None) -> IpmModel:
+    """Read and validate a vehicle data file (default: the paper's tables)."""
+    p = Path(path) if path is not None else DEFAULT_DATA
+    try:
+        data = yaml.safe_load(p.read_text())
+    except OSError as e:
+        raise ModelDataError(f'cannot read {p}: {e.strerror}') from None
+    except yaml.YAMLError as e:
+        raise ModelDataError(f'{p}: not valid YAML ({e.__class__.__name__})') from None
+    return build(data)
+
+
+def build(data: dict[str, Any]) -> IpmModel:
+    """Turn the validated data dictionary into model arrays."""
+    if not isinstance(data, dict):
+        raise ModelDataError('vehicle data: expected a mapping at the top level')
+    gravity = _positive(data, 'gravity_mps2', 'vehicle data')
+    bodies = _get(data, 'bodies', 'vehicle data')
+    names: list[str] = []
+    mass, inertia, pos = [], [], []
+    for k, b in enumerate(bodies):
+        where = f'bodies[{k}]'
+        names.append(str(_get(b, 'name', where)))
+        mass.append(_positive(b, 'mass_kg', where))
+        inertia.append(_positive(b, 'inertia_kgm2', where))
+        pos.append(_vec2(b, 'position', where))
+    if len(set(names)) != len(names):
+        raise ModelDataError('bodies: names must be unique')
+    n = len(names)
+    q0 = np.zeros(3 * n)
+    for k, p in enumerate(pos):
+        q0[3 * k:3 * k + 2] = p
+
+    def body_index(name: Any, where: str) -> int:
+        if name not in names:
+            raise ModelDataError(f'{where}: unknown body {name!r}')
+        return names.index(name)
+
+    def pair(d: dict[str, Any], where: str) -> tuple[int, int]:
+        bs = _get(d, 'bodies', where)
+        if not isinstance(bs, list) or len(bs) != 2:
+            raise ModelDataError(f'{where}.bodies: expected [body_i, body_j]')
+        i, j = body_index(bs[0], where), body_index(bs[1], where)
+        if i == j:
+            raise ModelDataError(f'{where}.bodies: a joint needs two different bodies')
+        return i, j
+
+    rows: list[tuple[int, int, int, Array, Array, Array, bool]] = []
+    joint_names: list[str] = []
+    joint_rows: list[tuple[int, ...]] = []
+    joints = _get(data, 'joints', 'vehicle data')
+    for k, jd in enumerate(joints):
+        where = f'joints[{k}]'
+        name = str(_get(jd, 'name', where))
+        typ = _get(jd, 'type', where)
+        i, j = pair(jd, where)
+        si, sj = _vec2(jd, 'point_i', where), _vec2(jd, 'point_j', where)
+        start = len(rows)
+        zero = np.zeros(2)
+        if typ == 'revolute':
+            rows += [(mb.POINT_X, i, j, si, sj, zero, False), (mb.POINT_Y, i, j, si, sj, zero, False)]
+        elif typ in ('translational', 'revolute_translational'):
+            axis = _vec2(jd, 'axis_i', where)
+            norm = np.hypot(*axis)
+            if norm == 0:
+                raise ModelDataError(f'{where}.axis_i: must not be zero')
+            normal = np.array([-axis[1], axis[0]]) / norm
+            rows.append((mb.LINE, i, j, si, sj, normal, False))
+            if typ == 'translational':
+                rows.append((mb.ANGLE, i, j, si, sj, zero, False))
+        elif typ == 'revolute_revolute':
+            pi_ = q0[3 * i:3 * i + 2] + si
+            pj = q0[3 * j:3 * j + 2] + sj
+            rows.append((mb.DIST, i, j, si, sj, np.array([np.hypot(*(pj - pi_)), 0.0]), False))
+        else:
+            raise ModelDataError(f'{where}.type: unknown joint type {typ!r}')
+        joint_names.append(name)
+        joint_rows.append(tuple(range(start, len(rows))))
+    tilt = _get(data, 'tilt_joint', 'vehicle data')
+    ti, tj = pair(tilt, 'tilt_joint')
+    tilt_row = len(rows)
+    rows.append((mb.ANGLE, ti, tj, np.zeros(2), np.zeros(2), np.zeros(2), True))
+    joint_names.append(str(_get(tilt, 'name', 'tilt_joint')))
+    joint_rows.append((tilt_row,))
+
+    springs = _get(data, 'suspensions', 'vehicle data')
+    sp = []
+    for k, s in enumerate(springs):
+        where = f'suspensions[{k}]'
+        sp.append((str(_get(s, 'name', where)), pair(s, where), _vec2(s, 'point_i', where),
+                   _vec2(s, 'point_j', where), _positive(s, 'length_m', where),
+                   _positive(s, 'stiffness_npm', where),
+                   _positive(s, 'damping_nspm', where, allow_zero=True)))
+    tires = _get(data, 'tires', 'vehicle data')
+    tr = []
+    for k, t in enumerate(tires):
+        where = f'tires[{k}]'
+        tr.append((str(_get(t, 'name', where)), body_index(_get(t, 'body', where), where),
+                   _vec2(t, 'point', where), _positive(t, 'section_height_m', where),
+                   _positive(t, 'stiffness_npm', where),
+                   _positive(t, 'damping_nspm', where, allow_zero=True)))
+
+    return IpmModel(
+        data=data, body_names=tuple(names), mass=np.array(mass), inertia=np.array(inertia),
+        q0=q0, joint_names=tuple(joint_names), joint_rows=tuple(joint_rows),
+        row_type=np.array([r[0] for r in rows], np.int64),
+        row_bi=np.array([r[1] for r in rows], np.int64),
+        row_bj=np.array([r[2] for r in rows], np.int64),
+        row_si=np.array([r[3] for r in rows]), row_sj=np.array([r[4] for r in rows]),
+        row_v=np.array([r[5] for r in rows]),
+        row_driven=np.array([r[6] for r in rows], np.bool_),
+        tilt_row=tilt_row, tilt_bodies=np.array([ti, tj], np.int64),
+        spring_names=tuple(s[0] for s in sp), sp_b=np.array([s[1] for s in sp], np.int64),
+        sp_si=np.array([s[2] for s in sp]), sp_sj=np.array([s[3] for s in sp]),
+        sp_len=np.array([s[4] for s in sp]), sp_k=np.array([s[5] for s in sp]),
+        sp_c=np.array([s[6] for s in sp]),
+        tire_names=tuple(t[0] for t in tr), tr_b=np.array([t[1] for t in tr], np.int64),
+        tr_s=np.array([t[2] for t in tr]), tr_len=np.array([t[3] for t in tr]),
+        tr_k=np.array([t[4] for t in tr]), tr_c=np.array([t[5] for t in tr]),
+        gravity=gravity)
+
+
+# ----------------------------------------------------------------------------- checks
+
+def joint_gaps(model: IpmModel, q: Array | None = None) -> dict[str, float]:
+    """Residual of each joint's equations at q (default: Table III/IV at t = 0), in m/rad."""
+    q = model.q0 if q is None else q
+    phi, _, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), *model.rows()[:7], False)
+    return {name: float(np.abs(phi[list(r)]).max()) for name, r in
+            zip(model.joint_names, model.joint_rows)}
+
+
+def jacobian(model: IpmModel, q: Array, free_tilt: bool = False) -> Array:
+    """Dense Phi_q (rows x 3n), for rank checks and tests."""
+    rows = model.rows(free_tilt)
+    _, jc, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), *rows[:7], False)
+    dense = np.zeros((jc.shape[0], q.size))
+    for k in range(jc.shape[0]):
+        dense[k, 3 * rows[1][k]:3 * rows[1][k] + 3] += jc[k, 0]
+        dense[k, 3 * rows[2][k]:3 * rows[2][k] + 3] += jc[k, 1]
+    return dense
+
+
+def degrees_of_freedom(model: IpmModel, q: Array | None = None,
+                       free_tilt: bool = False) -> int:
+    """3n minus the numerical rank of Phi_q (Gruebler count checked by the rank)."""
+    q = model.q0 if q is None else q
+    return q.size - int(np.linalg.matrix_rank(jacobian(model, q, free_tilt), tol=1e-9))
+
+
+def mass_centre(model: IpmModel, q: Array) -> Array:
+    """System mass centre [x, y] (paper frame, m); q may be (3n,) or (N, 3n)."""
+    q = np.asarray(q)
+    xy = q.reshape(q.shape[:-1] + (model.n_bodies, 3))[..., :2]
+    return np.einsum('...bk,b->...k', xy, model.mass) / model.total_mass
+
+
+def energy(model: IpmModel, q: Array, qd: Array, road_y: Array | None = None) -> float:
+    """Kinetic + gravitational + elastic (suspensions, tires) energy, J."""
+    qb = q.reshape(-1, 3)
+    vb = qd.reshape(-1, 3)
+    ke = 0.5 * float(np.sum(model.mass * (vb[:, 0] ** 2 + vb[:, 1] ** 2))
+                     + np.sum(model.inertia * vb[:, 2] ** 2))
+    pe = model.gravity * float(np.sum(model.mass * qb[:, 1]))
+    for e in range(len(model.sp_len)):
+        i, j = model.sp_b[e]
+        pi_ = qb[i, :2] + _rotate(qb[i, 2], model.sp_si[e])
+        pj = qb[j, :2] + _rotate(qb[j, 2], model.sp_sj[e])
+        pe += 0.5 * model.sp_k[e] * (np.hypot(*(pj - pi_)) - model.sp_len[e]) ** 2
+    ry = np.zeros(len(model.tr_b)) if road_y is None else road_y
+    for w in range(len(model.tr_b)):
+        b = model.tr_b[w]
+        yp = qb[b, 1] + _rotate(qb[b, 2], model.tr_s[w])[1]
+        comp = model.tr_len[w] - (yp - ry[w])
+        if comp > 0:
+            pe += 0.5 * model.tr_k[w] * comp ** 2
+    return ke + pe
+
+
+def _rotate(psi: float, v: Array) -> Array:
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """Static equilibrium of the roll-plane model at a fixed theta_d."""
+
+    q: Array
+    lam: Array
+    com: Array
+    tire_normal_n: dict[str, float]
+    suspension_force_n: dict[str, float]   # compression positive
+    driving_torque_nm: float               # torque of J_r,d on m_b1
+    max_constraint_violation: float
+    max_force_residual: float
+
+
+def equilibrium(model: IpmModel, theta_d: float = 0.0,
+                road_height_m: float = 0.0) -> Equilibrium:
+    """Solve Q(q) - Phi_q^T lam = 0, Phi(q) = 0 with the chassis x pinned at 0.
+
+    ``road_height_m`` is the level of a flat road in the paper frame (the tables do not
+    print where the road is; 0 puts it at the frame's origin).
+
+    Nothing in the roll plane resists a lateral shift of the whole vehicle (the tire model
+    has no lateral stiffness), so the x-balance is identically zero and x is free; pinning
+    x of m_b1 removes that one null direction.
+    """
+    rows = model.rows()
+    forces = model.force_elements()
+    n3 = model.q0.size
+    nt = len(model.tr_b)
+    drive = np.array([theta_d, 0.0, 0.0])
+    inputs = (np.full(nt, float(road_height_m)), np.zeros(nt), 0.0, 0.0, np.zeros(n3))
+    x0 = model.q0.copy()
+    x0[1::3] += road_height_m
+    if theta_d:
+        x0, _, _ = mb.project(x0, np.zeros(n3), drive, rows, 20)
+    zero_v = np.zeros(n3)
+
+    def residual(z: Array) -> Array:
+        q, lam = z[:n3], z[n3:]
+        qf, _, _ = mb.forces(q, zero_v, *forces[:13], inputs[0], inputs[1], 0.0,
+                             forces[13], 0.0, inputs[4])
+        phi, jc, _, _ = mb.constraints(q, zero_v, drive, *rows[:7], False)
+        jtl = mb._jt_times(jc, rows[1], rows[2], lam, n3)
+        scale = model.total_mass * model.gravity
+        return np.concatenate([(qf - jtl) / scale, phi, [q[0] - 0.0]])
+
+    z0 = np.concatenate([x0, np.zeros(len(rows[0]))])
+    sol = optimize.least_squares(residual, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                                 method='lm', max_nfev=20000)
+    q, lam = sol.x[:n3], sol.x[n3:]
+    q, _, viol = mb.project(q, zero_v, drive, rows, 3)
+    res = residual(np.concatenate([q, lam]))
+    _, fn, _ = mb.forces(q, zero_v, *forces[:13], inputs[0], inputs[1], 0.0,
+                         forces[13], 0.0, inputs[4])
+    spring = {}
+    qb = q.reshape(-1, 3)
+    for e, name in enumerate(model.spring_names):
+        i, j = model.sp_b[e]
+        pi_ = qb[i, :2] + _rotate(qb[i, 2], model.sp_si[e])
+        pj = qb[j, :2] + _rotate(qb[j, 2], model.sp_sj[e])
+        spring[name] = float(model.sp_k[e] * (model.sp_len[e] - np.hypot(*(pj - pi_))))
+    torque = constraint_torque_on_chassis(model, q, lam)
+    return Equilibrium(
+        q=q, lam=lam, com=mass_centre(model, q),
+        tire_normal_n={n: float(f) for n, f in zip(model.tire_names, fn)},
+        suspension_force_n=spring, driving_torque_nm=torque,
+        max_constraint_violation=float(viol),
+        max_force_residual=float(np.abs(res[:n3]).max() * model.total_mass * model.gravity))
+
+
+def reaction(model: IpmModel, q: Array, lam: Array, joint: str, body: str) -> Array:
+    """Generalised force [F_x, F_y, N] that joint k exerts on a body: -Phi_q^T lam_km (4)-(5)."""
+    k = model.joint_names.index(joint)
+    b = model.body(body)
+    rows = model.rows()
+    _, jc, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), *rows[:7], False)
+    out = np.zeros(3)
+    for r in model.joint_rows[k]:
+        if rows[1][r] == b:
+            out -= jc[r, 0] * lam[r]
+        if rows[2][r] == b:
+            out -= jc[r, 1] * lam[r]
+    return out
+
+
+def constraint_torque_on_chassis(model: IpmModel, q: Array, lam: Array) -> float:
+    """Torque of the driving constraint J_r,d on m_b1 (seed 000 Figs. 23-24), N m."""
+    return float(reaction(model, q, lam, model.joint_names[-1],
+                          model.body_names[model.tilt_bodies[0]])[2])

@@ -1,0 +1,154 @@
+"""Sensor models: two 3DM-GX1 IMUs, the theta_d potentiometer, steering and odometry.
+
+The IMU quantities follow REP 145: ``linear_acceleration`` is specific force (reads about
++9.81 m/s^2 on z when level at rest), ``angular_velocity`` is in the sensor frame, and
+``orientation`` is the sensor frame relative to the gravity-aligned world frame. The
+vehicle models hand over world-frame kinematics (:class:`~ntv_sim.model.motion.BodyMotion`);
+this module rotates them into each sensor and adds the sensor's errors (data/sensors.yaml).
+With ``noise=False`` the outputs are the exact kinematics: no noise, bias or quantisation.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import yaml
+
+from ntv_sim.model.motion import BodyMotion, VehicleMotion
+
+Array = npt.NDArray[np.float64]
+DEFAULT_SPEC = Path(__file__).resolve().parents[1] / 'data' / 'sensors.yaml'
+GRAVITY = 9.81
+
+
+def load_spec(path: str | Path | None = None) -> dict[str, Any]:
+    spec = yaml.safe_load(Path(path or DEFAULT_SPEC).read_text())
+    for key in ('imu', 'potentiometer', 'steering', 'odom_rate_hz'):
+        if key not in spec:
+            raise ValueError(f'sensor spec: missing key {key!r}')
+    return spec
+
+
+def rotation_rpy(rpy: Array) -> Array:
+    """R = Rz(yaw) Ry(pitch) Rx(roll), (N, 3, 3): sensor frame -> world frame."""
+    r, p, y = rpy[:, 0], rpy[:, 1], rpy[:, 2]
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+        np.stack([-sp, cp * sr, cp * cr], -1)], -2)
+
+
+def quaternion_rpy(rpy: Array) -> Array:
+    """Quaternion [x, y, z, w] of the ZYX roll-pitch-yaw angles, (N, 4)."""
+    hr, hp, hy = rpy[:, 0] / 2, rpy[:, 1] / 2, rpy[:, 2] / 2
+    cr, sr, cp, sp, cy, sy = np.cos(hr), np.sin(hr), np.cos(hp), np.sin(hp), np.cos(hy), np.sin(hy)
+    return np.column_stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy])
+
+
+def rpy_quaternion(quat: Array) -> Array:
+    """Inverse of :func:`quaternion_rpy` (ZYX), (N, 3)."""
+    x, y, z, w = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.column_stack([roll, pitch, yaw])
+
+
+@dataclass(frozen=True)
+class ImuStream:
+    name: str
+    orientation: Array            # (N, 4) quaternion x, y, z, w
+    angular_velocity: Array       # (N, 3) rad/s, sensor frame
+    linear_acceleration: Array    # (N, 3) m/s^2, specific force, sensor frame
+
+
+@dataclass(frozen=True)
+class SensorStreams:
+    """Everything a real vehicle measures, at the sensor rate (odometry at its own rate)."""
+
+    t: Array
+    imus: tuple[ImuStream, ...]
+    tilt: Array                   # rad, potentiometer
+    steering: Array               # rad
+    odom_t: Array
+    odom_position: Array          # (M, 2) m
+    odom_yaw: Array               # (M,) rad
+    odom_speed: Array             # (M,) m/s
+    odom_yaw_rate: Array          # (M,) rad/s
+
+
+def ideal_imu(body: BodyMotion) -> ImuStream:
+    """Exact sensor-frame readings of a mounting point."""
+    rot = rotation_rpy(body.orientation_rpy)
+    f_world = body.acceleration + np.array([0.0, 0.0, GRAVITY])
+    f = np.einsum('nji,nj->ni', rot, f_world)              # R^T f
+    w = np.einsum('nji,nj->ni', rot, body.angular_velocity)
+    return ImuStream(body.name, quaternion_rpy(body.orientation_rpy), w, f)
+
+
+def _quantise(x: Array, lsb: float, limit: float | None = None) -> Array:
+    y = np.round(x / lsb) * lsb
+    return np.clip(y, -limit, limit) if limit is not None else y
+
+
+def _gauss_markov(rng: np.random.Generator, n: int, dims: int, sigma: float, tau: float,
+                  dt: float) -> Array:
+    a = np.exp(-dt / tau)
+    e = np.zeros((n, dims))
+    e[0] = rng.normal(0, sigma, dims)
+    drive = rng.normal(0, sigma * np.sqrt(1 - a * a), (n, dims))
+    for k in range(1, n):
+        e[k] = a * e[k - 1] + drive[k]
+    return e
+
+
+def measure(motion: VehicleMotion, spec: dict[str, Any] | None = None,
+            rng: np.random.Generator | None = None, noise: bool = True) -> SensorStreams:
+    """Sensor readings of a motion; ``rng`` seeds every error (pass a seeded Generator)."""
+    spec = spec or load_spec()
+    rng = rng if rng is not None else np.random.default_rng(0)
+    t = motion.t
+    n = t.size
+    dt = float(t[1] - t[0]) if n > 1 else 0.01
+    rate = 1.0 / dt
+    imus = []
+    si = spec['imu']
+    for body in motion.imus:
+        ideal = ideal_imu(body)
+        if not noise:
+            imus.append(ideal)
+            continue
+        a_rng, g_rng = float(si['accel_range_mps2']), float(si['gyro_range_radps'])
+        acc = (ideal.linear_acceleration + rng.normal(0, float(si['accel_bias_mps2']), 3)
+               + rng.normal(0, float(si['accel_noise_density_mps2_rthz']) * np.sqrt(rate / 2),
+                            (n, 3)))
+        gyr = (ideal.angular_velocity + rng.normal(0, float(si['gyro_bias_radps']), 3)
+               + rng.normal(0, float(si['gyro_noise_density_radps_rthz']) * np.sqrt(rate / 2),
+                            (n, 3)))
+        acc = _quantise(acc, 2 * a_rng / 2 ** int(si['accel_bits']), a_rng)
+        gyr = _quantise(gyr, 2 * g_rng / 2 ** int(si['gyro_bits']), g_rng)
+        err = _gauss_markov(rng, n, 3, float(si['orientation_accuracy_rad']),
+                            float(si['orientation_error_tau_s']), dt)
+        rpy = _quantise(body.orientation_rpy + err, float(si['orientation_resolution_rad']))
+        imus.append(ImuStream(body.name, quaternion_rpy(rpy), gyr, acc))
+
+    def joint(x: Array, key: str) -> Array:
+        if not noise:
+            return x.copy()
+        s = spec[key]
+        return _quantise(x + rng.normal(0, float(s['noise_rad']), n), float(s['resolution_rad']))
+
+    tilt = joint(motion.tilt_angle, 'potentiometer')
+    steer = joint(motion.steering, 'steering')
+    every = max(1, int(round(rate / float(spec['odom_rate_hz']))))
+    sel = slice(None, None, every)
+    yaw_rate = motion.imus[0].angular_velocity[:, 2]      # world z: the path's yaw rate
+    return SensorStreams(t=t, imus=tuple(imus), tilt=tilt, steering=steer,
+                         odom_t=t[sel], odom_position=motion.position[sel],
+                         odom_yaw=motion.yaw[sel], odom_speed=motion.speed[sel],
+                         odom_yaw_rate=yaw_rate[sel])
