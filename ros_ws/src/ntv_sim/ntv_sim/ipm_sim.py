@@ -300,16 +300,17 @@ class IpmSimulator:
         return self.motion()
 
     # -- outputs --------------------------------------------------------------------------
-    def motion(self) -> VehicleMotion:
-        """The motion sampled so far, in the shared :class:`VehicleMotion` shape."""
+    def motion(self, start: int = 0) -> VehicleMotion:
+        """The motion sampled so far (from sample ``start``), as a :class:`VehicleMotion`."""
         m = self.model
         o = self._out
-        q, qd, qdd = np.array(o.q), np.array(o.qd), np.array(o.qdd)
-        lam = np.array(o.lam)
+        q, qd, qdd = np.array(o.q[start:]), np.array(o.qd[start:]), np.array(o.qdd[start:])
+        lam = np.array(o.lam[start:])
         n = q.shape[0]
         cfg = self.config
-        t = np.arange(n) / cfg.sample_rate_hz
-        g = np.arange(n) * 2 * cfg.steps_per_sample
+        index = start + np.arange(n)
+        t = index / cfg.sample_rate_hz
+        g = index * 2 * cfg.steps_per_sample
         v = cfg.speed_mps
         s = v * t
         x, y, heading = self.course.pose(s)
@@ -333,15 +334,15 @@ class IpmSimulator:
             omega = np.column_stack([ch * w, sh * w, yaw_rate])
             rpy = np.column_stack([psi, np.zeros(n), heading])
             imus.append(BodyMotion(str(imu['name']), rpy, omega, acc))
-        fn = np.array(o.fn)
+        fn = np.array(o.fn[start:])
         tilt = roll[:, 1] - roll[:, 0]
         j2 = np.array([ipm_model.reaction(m, q[i], lam[i], 'J2', 'm_b1')[:2] for i in range(n)])
         tilt_torque = (np.array([ipm_model.constraint_torque_on_chassis(m, q[i], lam[i])
                                  for i in range(n)]) if cfg.tilt != 'controller'
-                       else -np.array(o.torque))
+                       else -np.array(o.torque[start:]))
         extra = {'q': q, 'qd': qd, 'qdd': qdd, 'lam': lam,
                  'j2_reaction_on_m_b1': j2,              # paper frame [F_x, F_y], N
-                 'motor_torque': np.array(o.torque),
+                 'motor_torque': np.array(o.torque[start:]),
                  'phase': self.course.phase(s),
                  'tilt_mode': cfg.tilt, 'speed_mps': v}
         return VehicleMotion(
@@ -349,7 +350,7 @@ class IpmSimulator:
             tilt_rate=roll_rate[:, 1] - roll_rate[:, 0], steering=self._steering(s),
             speed=np.full(n, v), position=np.column_stack([x, y]), yaw=heading,
             body_names=('m_b1', 'm_b2'), body_roll=roll, body_roll_rate=roll_rate,
-            tire_names=m.tire_names, tire_normal_force=fn, tire_lateral_force=np.array(o.fl),
+            tire_names=m.tire_names, tire_normal_force=fn, tire_lateral_force=np.array(o.fl[start:]),
             tilt_torque=tilt_torque, lateral_acceleration=self.lateral[g] / m.total_mass,
             max_constraint_violation=float(self.max_violation), extra=extra)
 

@@ -107,48 +107,82 @@ def _gauss_markov(rng: np.random.Generator, n: int, dims: int, sigma: float, tau
     return e
 
 
+@dataclass(frozen=True)
+class SensorErrors:
+    """Every random sensor error of a run, drawn up front so that a run measured sample by
+    sample (``sim_node``) and measured at once (``ntv sim``) read the same numbers."""
+
+    accel_bias: Array             # (n_imu, 3)
+    accel_white: Array            # (n_imu, N, 3)
+    gyro_bias: Array
+    gyro_white: Array
+    orientation: Array            # (n_imu, N, 3) slow orientation error
+    tilt_white: Array             # (N,)
+    steering_white: Array         # (N,)
+
+    @classmethod
+    def draw(cls, n: int, n_imu: int, rate_hz: float, spec: dict[str, Any],
+             rng: np.random.Generator) -> 'SensorErrors':
+        si = spec['imu']
+        acc_sd = float(si['accel_noise_density_mps2_rthz']) * np.sqrt(rate_hz / 2)
+        gyr_sd = float(si['gyro_noise_density_radps_rthz']) * np.sqrt(rate_hz / 2)
+        ab, aw, gb, gw, orient = [], [], [], [], []
+        for _ in range(n_imu):
+            ab.append(rng.normal(0, float(si['accel_bias_mps2']), 3))
+            aw.append(rng.normal(0, acc_sd, (n, 3)))
+            gb.append(rng.normal(0, float(si['gyro_bias_radps']), 3))
+            gw.append(rng.normal(0, gyr_sd, (n, 3)))
+            orient.append(_gauss_markov(rng, n, 3, float(si['orientation_accuracy_rad']),
+                                        float(si['orientation_error_tau_s']), 1.0 / rate_hz))
+        return cls(np.array(ab), np.array(aw), np.array(gb), np.array(gw), np.array(orient),
+                   rng.normal(0, float(spec['potentiometer']['noise_rad']), n),
+                   rng.normal(0, float(spec['steering']['noise_rad']), n))
+
+
+def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[str, Any],
+                 start: int = 0) -> tuple[tuple[ImuStream, ...], Array, Array]:
+    """IMU streams, tilt and steering readings of ``motion`` whose first sample is sample
+    ``start`` of the run; ``errors=None`` gives the exact readings."""
+    n = motion.t.size
+    sel = slice(start, start + n)
+    si = spec['imu']
+    imus = []
+    for i, body in enumerate(motion.imus):
+        ideal = ideal_imu(body)
+        if errors is None:
+            imus.append(ideal)
+            continue
+        a_rng, g_rng = float(si['accel_range_mps2']), float(si['gyro_range_radps'])
+        acc = ideal.linear_acceleration + errors.accel_bias[i] + errors.accel_white[i, sel]
+        gyr = ideal.angular_velocity + errors.gyro_bias[i] + errors.gyro_white[i, sel]
+        acc = _quantise(acc, 2 * a_rng / 2 ** int(si['accel_bits']), a_rng)
+        gyr = _quantise(gyr, 2 * g_rng / 2 ** int(si['gyro_bits']), g_rng)
+        rpy = _quantise(body.orientation_rpy + errors.orientation[i, sel],
+                        float(si['orientation_resolution_rad']))
+        imus.append(ImuStream(body.name, quaternion_rpy(rpy), gyr, acc))
+    if errors is None:
+        return tuple(imus), motion.tilt_angle.copy(), motion.steering.copy()
+    tilt = _quantise(motion.tilt_angle + errors.tilt_white[sel],
+                     float(spec['potentiometer']['resolution_rad']))
+    steer = _quantise(motion.steering + errors.steering_white[sel],
+                      float(spec['steering']['resolution_rad']))
+    return tuple(imus), tilt, steer
+
+
 def measure(motion: VehicleMotion, spec: dict[str, Any] | None = None,
             rng: np.random.Generator | None = None, noise: bool = True) -> SensorStreams:
-    """Sensor readings of a motion; ``rng`` seeds every error (pass a seeded Generator)."""
+    """Sensor readings of a whole motion; ``rng`` seeds every error."""
     spec = spec or load_spec()
     rng = rng if rng is not None else np.random.default_rng(0)
     t = motion.t
     n = t.size
-    dt = float(t[1] - t[0]) if n > 1 else 0.01
-    rate = 1.0 / dt
-    imus = []
-    si = spec['imu']
-    for body in motion.imus:
-        ideal = ideal_imu(body)
-        if not noise:
-            imus.append(ideal)
-            continue
-        a_rng, g_rng = float(si['accel_range_mps2']), float(si['gyro_range_radps'])
-        acc = (ideal.linear_acceleration + rng.normal(0, float(si['accel_bias_mps2']), 3)
-               + rng.normal(0, float(si['accel_noise_density_mps2_rthz']) * np.sqrt(rate / 2),
-                            (n, 3)))
-        gyr = (ideal.angular_velocity + rng.normal(0, float(si['gyro_bias_radps']), 3)
-               + rng.normal(0, float(si['gyro_noise_density_radps_rthz']) * np.sqrt(rate / 2),
-                            (n, 3)))
-        acc = _quantise(acc, 2 * a_rng / 2 ** int(si['accel_bits']), a_rng)
-        gyr = _quantise(gyr, 2 * g_rng / 2 ** int(si['gyro_bits']), g_rng)
-        err = _gauss_markov(rng, n, 3, float(si['orientation_accuracy_rad']),
-                            float(si['orientation_error_tau_s']), dt)
-        rpy = _quantise(body.orientation_rpy + err, float(si['orientation_resolution_rad']))
-        imus.append(ImuStream(body.name, quaternion_rpy(rpy), gyr, acc))
-
-    def joint(x: Array, key: str) -> Array:
-        if not noise:
-            return x.copy()
-        s = spec[key]
-        return _quantise(x + rng.normal(0, float(s['noise_rad']), n), float(s['resolution_rad']))
-
-    tilt = joint(motion.tilt_angle, 'potentiometer')
-    steer = joint(motion.steering, 'steering')
+    rate = 1.0 / float(t[1] - t[0]) if n > 1 else 100.0
+    errors = SensorErrors.draw(n, len(motion.imus), rate, spec, rng) if noise else None
+    imus, tilt, steer = apply_errors(motion, errors, spec)
     every = max(1, int(round(rate / float(spec['odom_rate_hz']))))
     sel = slice(None, None, every)
     yaw_rate = motion.imus[0].angular_velocity[:, 2]      # world z: the path's yaw rate
-    return SensorStreams(t=t, imus=tuple(imus), tilt=tilt, steering=steer,
+    return SensorStreams(t=t, imus=imus, tilt=tilt, steering=steer,
                          odom_t=t[sel], odom_position=motion.position[sel],
                          odom_yaw=motion.yaw[sel], odom_speed=motion.speed[sel],
                          odom_yaw_rate=yaw_rate[sel])

@@ -1,0 +1,211 @@
+"""``sim_node``: the simulator on the ROS graph (thin over :mod:`ntv_sim.live`).
+
+Publishes the contract's IMU, potentiometer, steering, odometry and truth topics at the
+sensor rate, stamped with sim time; real time by default, faster with
+``real_time_factor``; with ``publish_clock`` it also drives ``/clock`` so nodes with
+``use_sim_time`` follow the simulation. In ``tilt: controller`` mode the torque comes from
+``/ntv/tilt/command``; a command that is non-finite, absurd or stale is rejected, counted
+and reported on ``/diagnostics``, and the motor is then commanded zero torque.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import sys
+import time
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
+from ntv_msgs.msg import TiltCommand, VehicleTruth
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import qos_profile_sensor_data
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Imu, JointState
+
+from ntv_sim.live import LiveRun
+from ntv_sim.run import DEFAULT_SPEED, MODELS, RunRequest
+from ntv_sim.topics import stamp
+
+TYPES = {'sensor_msgs/msg/Imu': Imu, 'sensor_msgs/msg/JointState': JointState,
+         'nav_msgs/msg/Odometry': Odometry, 'ntv_msgs/msg/VehicleTruth': VehicleTruth}
+TOPIC_TYPES = {'/ntv/imu/chassis': Imu, '/ntv/imu/body': Imu,
+               '/ntv/tilt/potentiometer': JointState, '/ntv/steering': JointState,
+               '/ntv/odom': Odometry, '/ntv/sim/truth': VehicleTruth}
+SENSOR_TOPICS = ('/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer')
+MAX_TORQUE_NM = 3000.0        # a command beyond 10x the motor's limit is not a command
+
+
+def fill(msg: Any, fields: dict[str, Any]) -> Any:
+    """Set an rclpy message's fields from a nested dict (the :mod:`ntv_sim.topics` trees)."""
+    for name, value in fields.items():
+        if isinstance(value, dict):
+            fill(getattr(msg, name), value)
+        elif isinstance(value, list):
+            setattr(msg, name, [float(v) if isinstance(v, float) else v for v in value])
+        else:
+            setattr(msg, name, value)
+    return msg
+
+
+@dataclass(frozen=True)
+class SimNodeConfig:
+    model: str
+    scenario: str
+    speed_mps: float
+    tilt: str
+    duration_s: float
+    seed: int
+    noise: bool
+    effects_file: str
+    sample_rate_hz: float
+    real_time_factor: float
+    publish_clock: bool
+    publish_truth: bool
+    command_timeout_s: float
+    exit_at_end: bool
+
+    def __post_init__(self) -> None:
+        if not (self.real_time_factor > 0 and math.isfinite(self.real_time_factor)):
+            raise ValueError(f'real_time_factor must be > 0, got {self.real_time_factor}')
+        if not self.command_timeout_s > 0:
+            raise ValueError(f'command_timeout_s must be > 0, got {self.command_timeout_s}')
+
+    def request(self) -> RunRequest:
+        return RunRequest(model=self.model, scenario=self.scenario or MODELS[self.model][0],
+                          speed_mps=(self.speed_mps if self.speed_mps >= 0
+                                     else DEFAULT_SPEED.get(self.model, 8.0)),
+                          tilt=self.tilt, duration_s=self.duration_s or None, seed=self.seed,
+                          noise=self.noise, effects_path=self.effects_file or None,
+                          sample_rate_hz=self.sample_rate_hz)
+
+
+class SimNode(Node):
+    def __init__(self) -> None:
+        super().__init__('sim_node')
+
+        def param(name: str, default: Any, text: str, lo: float | None = None,
+                  hi: float | None = None) -> Any:
+            d = ParameterDescriptor(description=text)
+            if lo is not None:
+                d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+            return self.declare_parameter(name, default, d).value
+        self.cfg = SimNodeConfig(
+            model=param('model', 'ipm', 'vehicle model: ipm, trike, flue'),
+            scenario=param('scenario', '', 'scenario (default: the model\'s first)'),
+            speed_mps=param('speed_mps', -1.0, 'forward speed, m/s (-1: the model default)'),
+            tilt=param('tilt', 'driver', 'ipm tilt at J_r,d: none, driver, controller'),
+            duration_s=param('duration_s', 0.0, 'run length, s (0: the scenario default)'),
+            seed=param('seed', 0, 'seed of the sensor errors'),
+            noise=param('noise', True, 'sensor noise, bias and quantisation on'),
+            effects_file=param('effects_file', '', 'effects YAML (CONTRACT.md), or empty'),
+            sample_rate_hz=param('sample_rate_hz', 100.0, 'sensor rate, Hz', 1.0, 1000.0),
+            real_time_factor=param('real_time_factor', 1.0, 'sim seconds per wall second',
+                                   0.01, 1000.0),
+            publish_clock=param('publish_clock', False, 'publish /clock from sim time'),
+            publish_truth=param('publish_truth', True, 'publish /ntv/sim/truth'),
+            command_timeout_s=param('command_timeout_s', 0.1,
+                                    'tilt command older than this is stale, s', 0.001, 10.0),
+            exit_at_end=param('exit_at_end', False, 'shut down when the run ends'))
+        self.run = LiveRun(self.cfg.request(), truth=self.cfg.publish_truth)
+        self.pubs = {}
+        for topic, typ in TOPIC_TYPES.items():
+            if topic == '/ntv/sim/truth' and not self.cfg.publish_truth:
+                continue
+            qos = qos_profile_sensor_data if topic in SENSOR_TOPICS else 10
+            self.pubs[topic] = self.create_publisher(typ, topic, qos)
+        self.clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
+                          if self.cfg.publish_clock else None)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(TiltCommand, '/ntv/tilt/command', self.on_command, 10)
+        self.torque = 0.0
+        self.command_wall = -math.inf
+        self.rejected = {'non_finite': 0, 'absurd': 0, 'stale': 0}
+        self.published = 0
+        self.wall_start = time.monotonic()
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        period = 1.0 / (self.cfg.sample_rate_hz * self.cfg.real_time_factor)
+        self.next_deadline = time.monotonic()
+        self.period = period
+        self.timer = self.create_timer(period / 4, self.on_tick, clock=steady)
+        self.create_timer(1.0, self.on_diagnostics, clock=steady)
+        self.get_logger().info(
+            f'{self.run.req.model} {self.run.req.scenario} at {self.run.req.speed_mps:g} m/s, '
+            f'tilt {self.run.req.tilt}, {self.run.n_samples} samples at '
+            f'{self.cfg.sample_rate_hz:g} Hz, x{self.cfg.real_time_factor:g} real time')
+
+    def on_command(self, msg: TiltCommand) -> None:
+        if not math.isfinite(msg.torque):
+            self.rejected['non_finite'] += 1
+            return
+        if abs(msg.torque) > MAX_TORQUE_NM:
+            self.rejected['absurd'] += 1
+            return
+        self.torque = float(msg.torque)
+        self.command_wall = time.monotonic()
+
+    def on_tick(self) -> None:
+        # Absolute deadlines: the rate holds on average however the timer jitters.
+        now = time.monotonic()
+        while now >= self.next_deadline and not self.run.done:
+            self.next_deadline += self.period
+            torque = 0.0
+            if self.run.req.tilt == 'controller':
+                fresh = (now - self.command_wall) <= self.cfg.command_timeout_s * max(
+                    1.0, 1.0 / self.cfg.real_time_factor)
+                if fresh:
+                    torque = self.torque
+                elif self.run.k > 0:
+                    self.rejected['stale'] += 1
+            messages = self.run.step(torque)
+            for topic, t, fields in messages:
+                pub = self.pubs.get(topic)
+                if pub is not None:
+                    pub.publish(fill(TOPIC_TYPES[topic](), fields))
+                    self.published += 1
+            if self.clock_pub is not None and messages:
+                self.clock_pub.publish(fill(ClockMsg(), {'clock': stamp(messages[0][1])}))
+        if self.run.done and self.cfg.exit_at_end:
+            self.on_diagnostics()
+            raise SystemExit(0)
+
+    def on_diagnostics(self) -> None:
+        st = DiagnosticStatus(name='ntv_sim: sim_node', hardware_id=self.run.req.model)
+        problems = sum(self.rejected.values())
+        st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
+        st.message = ('run complete' if self.run.done else 'running') + (
+            f', {problems} tilt commands rejected' if problems else '')
+        values = {'samples': self.run.k, 'messages_published': self.published,
+                  'max_constraint_violation': self.run.max_constraint_violation,
+                  **{f'rejected_{k}': v for k, v in self.rejected.items()}}
+        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+
+def main(args: list[str] | None = None) -> int:
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SimNode()
+        rclpy.spin(node)
+    except ValueError as e:       # bad parameters: one line, non-zero exit
+        print(f'sim_node: error: {e}', file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,77 @@
+"""``ntv sim``: offline forward simulation into a bag (CONTRACT.md)."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ntv_sim.run import DEFAULT_SPEED, MODELS, RunRequest, simulate_run
+from ntv_tools import sim_bag
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        'sim', help='simulate a seed vehicle through a scenario and write a bag',
+        description='Offline forward simulation, as fast as it runs; writes a rosbag2 bag '
+                    'with the measured topics and /ntv/sim/truth.')
+    p.add_argument('--model', default='ipm', choices=sorted(MODELS))
+    p.add_argument('--scenario', default=None,
+                   help='ipm: slalom; trike: elk, turn; flue: accelerate, steer, '
+                        'accelerate_steer (default: the first)')
+    p.add_argument('--speed', type=float, default=None, help='m/s (default per model)')
+    p.add_argument('--tilt', default='driver', choices=('none', 'driver', 'controller'),
+                   help='ipm tilt at J_r,d (default: driver)')
+    p.add_argument('--duration', type=float, default=None, help='s (default per scenario)')
+    p.add_argument('--seed', type=int, default=0, help='seed of the sensor errors')
+    p.add_argument('--noise', default='on', choices=('on', 'off'))
+    p.add_argument('--effects', default=None, help='effects YAML (CONTRACT.md)')
+    p.add_argument('--mirror', action='store_true', help='mirror the course (right first)')
+    p.add_argument('--data', default=None,
+                   help='ipm vehicle data YAML (default: the paper tables, data/ipm.yaml)')
+    p.add_argument('--no-truth', action='store_true', help='leave /ntv/sim/truth out')
+    p.add_argument('--storage', default='mcap', choices=('mcap', 'sqlite3'))
+    p.add_argument('--out', required=True, help='bag directory to create')
+    p.add_argument('--json', default=None, help='write the summary JSON here')
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if Path(args.out).exists():
+        raise ValueError(f'--out {args.out} exists: give a new bag directory')
+    req = RunRequest(model=args.model, scenario=args.scenario or MODELS[args.model][0],
+                     speed_mps=DEFAULT_SPEED[args.model] if args.speed is None else args.speed,
+                     tilt=args.tilt, duration_s=args.duration, seed=args.seed,
+                     noise=args.noise == 'on', effects_path=args.effects, mirror=args.mirror)
+    controller = None
+    if req.model == 'ipm' and req.tilt == 'controller':
+        try:
+            from ntv_control.offline import make_offline_controller
+        except ImportError:
+            raise ValueError('--tilt controller needs the ntv_control package') from None
+        controller = make_offline_controller(req)
+    result = simulate_run(req, controller=controller, ipm_data=args.data)
+    counts = sim_bag.write_run(args.out, result, truth=not args.no_truth, storage=args.storage)
+    m = result.motion
+    summary = {
+        'model': req.model, 'scenario': req.scenario, 'speed_mps': req.speed_mps,
+        'tilt': req.tilt if req.model == 'ipm' else 'model', 'noise': req.noise,
+        'seed': req.seed, 'bag': str(args.out),
+        'duration_s': float(m.t[-1] - m.t[0]) if m.t.size > 1 else 0.0,
+        'wall_s': result.wall_s,
+        'real_time_factor': float((m.t[-1] - m.t[0]) / result.wall_s) if result.wall_s else None,
+        'max_constraint_violation': m.max_constraint_violation,
+        'max_abs_roll_rad': {n: float(np.abs(m.body_roll[:, i]).max())
+                             for i, n in enumerate(m.body_names)},
+        'messages': counts,
+    }
+    if 'transitions' in m.extra:
+        summary['transitions'] = m.extra['transitions']
+    text = json.dumps(summary, indent=2)
+    if args.json:
+        Path(args.json).write_text(text + '\n')
+    rolls = ', '.join(f'{k} {v:.4f}' for k, v in summary['max_abs_roll_rad'].items())
+    print(f'{req.model} {req.scenario} at {req.speed_mps:g} m/s: {summary["duration_s"]:.2f} s '
+          f'simulated in {result.wall_s:.2f} s; max |roll| rad: {rolls}; bag {args.out}')
+    return 0

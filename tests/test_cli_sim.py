@@ -1,0 +1,113 @@
+"""`ntv equilibrium` and `ntv sim` as a user runs them: JSON keys, bags, bad input."""
+import json
+import subprocess
+
+import pytest
+import yaml
+
+
+def ntv(ws_env, *args, check=True):
+    p = subprocess.run(['ntv', *map(str, args)], env=ws_env, capture_output=True, text=True,
+                       timeout=300)
+    if check and p.returncode != 0:
+        raise AssertionError(f'ntv {args} failed ({p.returncode}): {p.stderr}')
+    return p
+
+
+def test_equilibrium_json(ws_env, tmp_path):
+    out = tmp_path / 'eq.json'
+    ntv(ws_env, 'equilibrium', '--model', 'ipm', '--json', out)
+    d = json.loads(out.read_text())
+    for key in ('com', 'tire_normal_N', 'suspension_force_N', 'driving_torque_Nm',
+                'max_constraint_violation'):
+        assert key in d
+    assert set(d['tire_normal_N']) == {'W1', 'W2', 'W3'}
+    assert set(d['suspension_force_N']) == {'S1', 'S2', 'S3'}
+    weight = d['total_mass_kg'] * 9.81
+    assert sum(d['tire_normal_N'].values()) == pytest.approx(weight, rel=1e-9)
+
+
+@pytest.fixture(scope='module')
+def sim_bag(ws_env, tmp_path_factory):
+    d = tmp_path_factory.mktemp('sim')
+    ntv(ws_env, 'sim', '--model', 'ipm', '--scenario', 'slalom', '--speed', '8.0',
+        '--tilt', 'driver', '--out', d / 'bag', '--json', d / 'sim.json')
+    return d / 'bag', json.loads((d / 'sim.json').read_text())
+
+
+def test_sim_json_keys(sim_bag):
+    _, d = sim_bag
+    for key in ('duration_s', 'wall_s', 'real_time_factor', 'max_constraint_violation',
+                'max_abs_roll_rad', 'messages'):
+        assert key in d
+    assert set(d['max_abs_roll_rad']) == {'m_b1', 'm_b2'}
+    assert d['duration_s'] == pytest.approx(20.0)
+    assert d['max_constraint_violation'] < 1e-8
+    n = d['messages']
+    assert n['/ntv/imu/chassis'] == n['/ntv/imu/body'] == n['/ntv/tilt/potentiometer'] == 2001
+    assert n['/ntv/odom'] == 1001
+    assert n['/ntv/sim/truth'] == 2001
+
+
+def test_sim_bag_opens_with_rosbags(sim_bag):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+    bag, d = sim_bag
+    counts = {}
+    # A fresh reader that knows nothing of ntv_msgs: the definitions travel in the bag.
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, t, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            if conn.topic == '/ntv/sim/truth':
+                assert list(msg.body_names) == ['m_b1', 'm_b2']
+            if conn.topic == '/ntv/imu/chassis' and counts[conn.topic] == 1:
+                assert msg.linear_acceleration.z == pytest.approx(9.81, abs=0.2)
+                assert msg.header.frame_id == 'imu_chassis'
+    assert counts == d['messages']
+
+
+def test_sim_bag_opens_with_foxglove_reader(sim_bag):
+    from mcap_ros2.reader import read_ros2_messages
+    bag, d = sim_bag
+    mcap = next(bag.glob('*.mcap'))
+    seen = {}
+    for m in read_ros2_messages(str(mcap)):
+        seen[m.channel.topic] = seen.get(m.channel.topic, 0) + 1
+        if m.channel.topic == '/ntv/sim/truth' and seen[m.channel.topic] == 1:
+            assert m.schema.name == 'ntv_msgs/msg/VehicleTruth'
+            assert len(m.ros_msg.tire_normal_force) == 3
+    assert seen == d['messages']
+
+
+@pytest.mark.parametrize('args, word', [
+    (['--scenario', 'moose'], 'scenario'),
+    (['--speed', '-1'], 'speed'),
+])
+def test_sim_bad_arguments(ws_env, tmp_path, args, word):
+    p = ntv(ws_env, 'sim', '--model', 'ipm', *args, '--out', tmp_path / 'b', check=False)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], p.stderr
+    assert not (tmp_path / 'b').exists()
+
+
+def _tables():
+    from ntv_sim.model import ipm
+    return yaml.safe_load(ipm.DEFAULT_DATA.read_text())
+
+
+@pytest.mark.parametrize('edit, word', [
+    (lambda d: d['bodies'][0].__setitem__('mass_kg', -73.7), 'mass_kg'),
+    (lambda d: d['tires'][1].pop('stiffness_npm'), 'stiffness_npm'),
+])
+def test_sim_bad_vehicle_data(ws_env, tmp_path, edit, word):
+    data = _tables()
+    edit(data)
+    f = tmp_path / 'bad.yaml'
+    f.write_text(yaml.safe_dump(data))
+    p = ntv(ws_env, 'sim', '--model', 'ipm', '--data', f, '--duration', '1',
+            '--out', tmp_path / 'b', check=False)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], p.stderr

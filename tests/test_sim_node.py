@@ -1,0 +1,56 @@
+"""`sim_node` as its own process over real DDS: the sensor topics arrive at 100 Hz."""
+import os
+from pathlib import Path
+import subprocess
+import threading
+import time
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SIM_NODE = REPO / 'ros_ws' / 'install' / 'ntv_sim' / 'lib' / 'ntv_sim' / 'sim_node'
+
+
+def test_sim_node_is_installed_for_ros2_run():
+    assert SIM_NODE.is_file() and os.access(SIM_NODE, os.X_OK)
+
+
+def test_sim_node_publishes_sensors_at_100_hz(ws_env):
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import Imu, JointState
+
+    proc = subprocess.Popen([str(SIM_NODE), '--ros-args', '-p', 'duration_s:=12.0',
+                             '-p', 'tilt:=driver', '-p', 'speed_mps:=8.0'],
+                            env=ws_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    rclpy.init()
+    node = rclpy.create_node('rate_probe')
+    arrivals = {'/ntv/imu/chassis': [], '/ntv/imu/body': [], '/ntv/tilt/potentiometer': []}
+    stamps = {k: [] for k in arrivals}
+
+    def cb(topic):
+        def f(msg):
+            arrivals[topic].append(time.monotonic())
+            stamps[topic].append(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec)
+        return f
+    for topic in arrivals:
+        typ = JointState if 'tilt' in topic else Imu
+        node.create_subscription(typ, topic, cb(topic), qos_profile_sensor_data)
+    try:
+        deadline = time.monotonic() + 40
+        while time.monotonic() < deadline and min(len(v) for v in arrivals.values()) < 700:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+        proc.terminate()
+        out = proc.communicate(timeout=10)[0].decode(errors='replace')
+    for topic, arr in arrivals.items():
+        assert len(arr) >= 700, f'{topic}: {len(arr)} messages; node said: {out[-2000:]}'
+        # rate over a 5 s window after the start-up transient (discovery, first samples)
+        a = [x for x in arr if arr[0] + 1.0 <= x <= arr[0] + 6.0]
+        rate = (len(a) - 1) / (a[-1] - a[0])
+        assert rate == pytest.approx(100.0, rel=0.02), f'{topic}: {rate:.2f} Hz'
+        # stamps are sim time of the measurement: 10 ms apart exactly
+        d = [b - a_ for a_, b in zip(stamps[topic], stamps[topic][1:])]
+        assert max(abs(x - 0.01) for x in d) < 1e-6 or len(set(round(x, 6) for x in d)) <= 2
