@@ -15,7 +15,9 @@ import numpy as np
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors.models import SensorStreams, quaternion_rpy
 
-IMU_TOPICS = ('/ntv/imu/chassis', '/ntv/imu/body')
+# IMU name (BodyMotion.name) -> topic and frame: the IPM has both, the trike and the Flue
+# (one rigid tilting body) only 'body'.
+IMU_TOPICS = {'chassis': ('/ntv/imu/chassis', 'imu_chassis'), 'body': ('/ntv/imu/body', 'imu_body')}
 MEASURED_TOPICS = {
     '/ntv/imu/chassis': 'sensor_msgs/msg/Imu',
     '/ntv/imu/body': 'sensor_msgs/msg/Imu',
@@ -24,7 +26,6 @@ MEASURED_TOPICS = {
     '/ntv/odom': 'nav_msgs/msg/Odometry',
 }
 TRUTH_TOPIC = ('/ntv/sim/truth', 'ntv_msgs/msg/VehicleTruth')
-IMU_FRAMES = ('imu_chassis', 'imu_body')
 # Covariances: diagonal of the sensor model's white noise at the sample rate (REP 145:
 # -1 in element 0 would mean "not provided"; we provide them).
 _UNKNOWN = [0.0] * 9
@@ -44,7 +45,8 @@ def imu_messages(streams: SensorStreams, k: int, cov: dict[str, float] | None = 
     """(topic, t, fields) of both IMUs at sample k."""
     t = float(streams.t[k])
     c = cov or {}
-    for topic, frame, imu in zip(IMU_TOPICS, IMU_FRAMES, streams.imus):
+    for imu in streams.imus:
+        topic, frame = IMU_TOPICS[imu.name]
         q = imu.orientation[k]
         w = imu.angular_velocity[k]
         a = imu.linear_acceleration[k]
@@ -109,6 +111,12 @@ def truth_message(motion: VehicleMotion, k: int) -> tuple[str, float, dict[str, 
         'lateral_acceleration': float(motion.lateral_acceleration[k]),
         'max_constraint_violation': float(motion.max_constraint_violation),
     }
+
+
+def measured_topics(streams: SensorStreams) -> dict[str, str]:
+    """The measured topics a run has (an IMU topic only where the vehicle has that IMU)."""
+    present = {IMU_TOPICS[imu.name][0] for imu in streams.imus}
+    return {t: m for t, m in MEASURED_TOPICS.items() if not t.startswith('/ntv/imu/') or t in present}
 
 
 def all_messages(motion: VehicleMotion, streams: SensorStreams, truth: bool = True

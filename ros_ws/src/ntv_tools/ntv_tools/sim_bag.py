@@ -11,7 +11,7 @@ from ntv_tools import bagio
 def write_run(path: str | Path, result: RunResult, truth: bool = True,
               storage: str = 'mcap') -> dict[str, int]:
     """Write every message of ``result``; returns the count per topic (checked on close)."""
-    wanted = dict(topics.MEASURED_TOPICS)
+    wanted = topics.measured_topics(result.streams)
     if truth:
         wanted[topics.TRUTH_TOPIC[0]] = topics.TRUTH_TOPIC[1]
     store = bagio.typestore()
