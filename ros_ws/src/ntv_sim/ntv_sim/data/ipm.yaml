@@ -132,9 +132,9 @@ tilt_limit_rad: 0.35          # assumed: 20 deg, beyond the balance lean on the 
 # does not need these; the ground-force solver (Appendix F) and the steering output do.
 layout:
   wheelbase_m: 0.90           # assumed: front wheel to the side-wheel axle, the axle the vehicle turns about (kinematic steer angle atan(L kappa)); 2 x 0.45 m, a scooter front end ahead of a 0.95 m track
-  l_a_m: 0.75                 # assumed: P_A (front wheel) to O (mass centre projection); puts ~ 1/4 of the W1 load on the front wheel with l_ob, l_c below
-  l_ob_m: 0.15                # assumed: O to P_B (cross intersection, side-wheel axle); the driver sits just ahead of the side wheels
-  l_c_m: 0.80                 # assumed: P_B to P_C (castor rear wheel)
+  l_a_m: 0.70                 # assumed (ntv_estimation): P_A (front wheel) to O (mass centre projection); l_a + l_ob = wheelbase_m (the front wheel to the side-wheel axle)
+  l_ob_m: 0.20                # assumed (ntv_estimation): O to P_B (cross intersection, side-wheel axle); the driver's seat 0.2 m ahead of the side axle
+  l_c_m: 0.571                # derived (ntv_estimation): P_B to P_C (castor rear wheel), chosen so that the Appendix F spring cross with l_a, l_ob above and the Table V/VI springs carries, at rest and theta_d = 0, the same front+rear share of m g as the roll model's W1 (1054.9 N of 2645.9 N, ntv equilibrium); the two models then agree on the one load split they share (notes/estimation.md)
   track_w_m: 0.95             # derived: P_D to P_E = 2 x 0.475 m, the side tire contact points of Table VIII at t = 0 (0.4385 + 0.0365)
   h_o_m: 0.1647               # derived: the cross lies at the height of J1 (Appendix F); J1 at t = 0 from Tables III/IV (0.3799 - 0.2152)
   psi_f_rad: 0.44             # assumed: front suspension (fork) rake, 25 deg, typical of scooter forks

@@ -1,0 +1,446 @@
+"""From what the vehicle measures to ground forces: online (one sample) and offline (arrays).
+
+Inputs are plain arrays, so the bag reader (``ntv forces``) and the node share this code:
+
+* an IMU as (N, 10) ``[qx, qy, qz, qw, wx, wy, wz, fx, fy, fz]`` (sensor_msgs/Imu order:
+  orientation, angular_velocity, linear_acceleration = specific force, sensor frame), or
+  any object with ``orientation``, ``angular_velocity``, ``linear_acceleration`` arrays;
+* theta_d (N,) from the potentiometer.
+
+Steps: each IMU's specific force is rotated into the road frame (the IMU orientation with
+its yaw removed: x forward, y left, z up); the mass-centre specific force is the
+mass-weighted mean (m_b1 at the chassis IMU, the rest of the vehicle at the body IMU);
+paper (a_x, a_y, a_z) = road (y, z, x). Then ``method='paper'``: the 3 Hz Butterworth on
+[a_x, a_y, a_z, theta_d]; ``method='kalman'``: :class:`~.kalman.SignalKalman` (also fed
+the roll-gyro difference). Then (6)-(13) and (F1)-(F19) (:mod:`.ground_forces`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import time
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ntv_estimation import ground_forces as gf
+from ntv_estimation import kinematics as kn
+from ntv_estimation.errors import ConfigError, InputError
+from ntv_estimation.kalman import KalmanConfig, SignalKalman
+from ntv_estimation.lowpass import LowPass, filter_offline
+
+Array = npt.NDArray[np.float64]
+METHODS = ('paper', 'kalman')
+TIRE_TRUTH = {'W1': ('front', 'rear'), 'W2': ('right',), 'W3': ('left',)}
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Everything the estimator core needs besides the vehicle data."""
+
+    method: str = 'kalman'
+    geometry: str = 'exact'          # 'paper': lever arms as printed; 'exact': sim geometry
+    mass_centre: str = 'exact'       # (10)-(11) 'paper' two-mass approximation or 'exact'
+    side_lever: str = 'l_ob'
+    cutoff_hz: float = 3.0
+    filter_order: int = 2
+    rate_hz: float = 100.0
+    a_y_min_mps2: float = 0.5
+    kalman: KalmanConfig = field(default_factory=KalmanConfig)
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ConfigError(f'method must be one of {METHODS}, got {self.method!r}')
+        if self.geometry not in ('paper', 'exact'):
+            raise ConfigError(f"geometry must be 'paper' or 'exact', got {self.geometry!r}")
+        if self.mass_centre not in ('paper', 'exact'):
+            raise ConfigError(f"mass_centre must be 'paper' or 'exact', got {self.mass_centre!r}")
+        if not (np.isfinite(self.rate_hz) and self.rate_hz > 0):
+            raise ConfigError(f'rate_hz must be > 0, got {self.rate_hz}')
+        if not (0 < self.cutoff_hz < self.rate_hz / 2):
+            raise ConfigError(f'cutoff_hz must be in (0, {self.rate_hz / 2}), got {self.cutoff_hz}')
+        if not (np.isfinite(self.a_y_min_mps2) and self.a_y_min_mps2 > 0):
+            raise ConfigError(f'a_y_min_mps2 must be > 0, got {self.a_y_min_mps2}')
+
+
+def paper_config(**kw: Any) -> EstimatorConfig:
+    """The paper's pipeline as printed: 3 Hz low-pass, (10)-(11), lever arms of (F10)."""
+    base = dict(method='paper', geometry='paper', mass_centre='paper')
+    base.update(kw)
+    return EstimatorConfig(**base)
+
+
+# ----------------------------------------------------------------------------- inputs
+
+def imu_array(imu: Any) -> Array:
+    """An IMU as (N, 10), from such an array or an object with the three fields."""
+    if hasattr(imu, 'linear_acceleration'):
+        arr = np.column_stack([np.asarray(imu.orientation, float),
+                               np.asarray(imu.angular_velocity, float),
+                               np.asarray(imu.linear_acceleration, float)])
+    else:
+        arr = np.asarray(imu, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 10:
+        raise InputError(f'IMU: expected (N, 10) [quaternion xyzw, rate, specific force], '
+                         f'got shape {arr.shape}')
+    return arr
+
+
+def road_rotation(quat: Array) -> Array:
+    """Sensor -> road frame (N, 3, 3): the orientation with its yaw taken out."""
+    x, y, z, w = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
+    n = np.sqrt(x * x + y * y + z * z + w * w)
+    n = np.where(n > 0, n, 1.0)
+    x, y, z, w = x / n, y / n, z / n, w / n
+    r = np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+    yaw = np.arctan2(r[:, 1, 0], r[:, 0, 0])
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    rz_t = np.zeros_like(r)
+    rz_t[:, 0, 0] = cy
+    rz_t[:, 0, 1] = sy
+    rz_t[:, 1, 0] = -sy
+    rz_t[:, 1, 1] = cy
+    rz_t[:, 2, 2] = 1.0
+    return np.einsum('nij,njk->nik', rz_t, r)
+
+
+def mass_centre_signals(chassis: Array, body: Array, chassis_mass_kg: float,
+                        total_mass_kg: float) -> tuple[Array, Array]:
+    """Paper-frame mass-centre specific force (N, 3) and theta_d' from the gyros (N,)."""
+    fc = np.einsum('nij,nj->ni', road_rotation(chassis[:, :4]), chassis[:, 7:10])
+    fb = np.einsum('nij,nj->ni', road_rotation(body[:, :4]), body[:, 7:10])
+    wc = chassis_mass_kg / total_mass_kg
+    f = wc * fc + (1 - wc) * fb                               # road frame x fwd, y left, z up
+    paper = f[:, [1, 2, 0]]                                   # (a_x, a_y, a_z) of App. F
+    rate = body[:, 4] - chassis[:, 4]                         # roll-gyro difference
+    return paper, rate
+
+
+def _hold_on_time(t_src: Array, v: Array, t: Array) -> Array:
+    """Latest source sample at or before each t (causal pairing, as the node does)."""
+    k = np.searchsorted(t_src, t, side='right') - 1
+    return v[np.clip(k, 0, len(t_src) - 1)]
+
+
+# ----------------------------------------------------------------------------- result
+
+@dataclass(frozen=True)
+class ForceEstimate:
+    """Ground forces at the sample times; vectors in REP 103 (x fwd, y left, z up)."""
+
+    t: Array
+    method: str
+    force: Array           # (N, 4, 3) N, tires front, rear, left, right
+    spring: Array          # (N, 4) N, F1..F4
+    heave: Array           # (N,) m, + up (= -Delta z)
+    pitch: Array           # (N,) rad, psi
+    roll_deflection: Array  # (N,) rad, Delta phi
+    contact: Array         # (N, 4) bool
+    status: Array          # (N,) uint8 (GroundForces.STATUS_*)
+    acceleration: Array    # (N, 3) m/s^2, filtered mass-centre specific force, REP 103
+    theta_d: Array         # (N,) rad, filtered
+    theta_m: Array
+    l_mo: Array
+    residual_f9: Array     # (N,) N
+
+    @property
+    def normal(self) -> Array:
+        return self.force[:, :, 2]
+
+    def tire_normal(self) -> dict[str, Array]:
+        """Normal force summed as the roll-plane model's tires W1, W2, W3."""
+        idx = {'front': 0, 'rear': 1, 'left': 2, 'right': 3}
+        return {w: sum(self.force[:, idx[n], 2] for n in names)
+                for w, names in TIRE_TRUTH.items()}
+
+    def tire_lateral(self) -> dict[str, Array]:
+        idx = {'front': 0, 'rear': 1, 'left': 2, 'right': 3}
+        return {w: sum(self.force[:, idx[n], 1] for n in names)
+                for w, names in TIRE_TRUTH.items()}
+
+
+def _to_estimate(t: Array, method: str, sol: gf.Solution, acc: Array, theta: Array,
+                 kin: kn.Kinematics) -> ForceEstimate:
+    force = sol.force[:, :, [2, 0, 1]]                        # paper (x, y, z) -> REP
+    return ForceEstimate(t=t, method=method, force=force, spring=sol.spring,
+                         heave=-sol.heave, pitch=sol.pitch, roll_deflection=sol.roll,
+                         contact=sol.contact, status=sol.status,
+                         acceleration=acc[:, [2, 0, 1]], theta_d=theta,
+                         theta_m=kin.theta_m, l_mo=kin.l_mo, residual_f9=sol.residual_f9)
+
+
+def hold_last_valid(est: ForceEstimate) -> ForceEstimate:
+    """Samples marked SINGULAR (NaN) take the last valid values (zeros before the first)."""
+    bad = ~np.isfinite(est.force).all(axis=(1, 2))
+    if not bad.any():
+        return est
+    idx = np.where(~bad, np.arange(bad.size), -1)
+    idx = np.maximum.accumulate(idx)
+
+    def fill(x: Array) -> Array:
+        out = x[np.clip(idx, 0, None)].copy()
+        out[idx < 0] = 0
+        return out
+    return ForceEstimate(
+        t=est.t, method=est.method, force=fill(est.force), spring=fill(est.spring),
+        heave=fill(est.heave), pitch=fill(est.pitch), roll_deflection=fill(est.roll_deflection),
+        contact=np.where(bad[:, None], fill(est.contact), est.contact), status=est.status,
+        acceleration=est.acceleration, theta_d=est.theta_d, theta_m=est.theta_m,
+        l_mo=est.l_mo, residual_f9=np.where(bad, 0.0, est.residual_f9))
+
+
+# ----------------------------------------------------------------------------- offline
+
+class Estimator:
+    """Vehicle data, kinematics table and configuration, built once."""
+
+    def __init__(self, config: EstimatorConfig | None = None,
+                 data_path: str | None = None) -> None:
+        self.config = config or EstimatorConfig()
+        self.table = kn.default_table(data_path)
+        self.params = gf.load_params(data_path, self.config.side_lever)
+
+    def solve(self, acc: Array, theta: Array) -> tuple[gf.Solution, kn.Kinematics]:
+        kin = self.table.evaluate(theta, self.config.mass_centre)
+        sol = gf.solve(acc, kin, self.params, self.config.geometry, self.config.a_y_min_mps2)
+        return sol, kin
+
+    def filter_arrays(self, acc: Array, theta: Array, rate: Array, dt: float,
+                      zero_phase: bool = False) -> tuple[Array, Array]:
+        c = self.config
+        x = np.column_stack([acc, theta])
+        if c.method == 'paper':
+            y = filter_offline(x, c.cutoff_hz, 1.0 / dt, c.filter_order, zero_phase)
+        else:
+            kf = SignalKalman(c.kalman, 1.0 / dt)
+            y = kf.run(np.column_stack([x, rate]), dt, smooth=zero_phase)
+        return y[:, :3], y[:, 3]
+
+    def estimate(self, t: Array, imu_chassis: Any, imu_body: Any, tilt: Array,
+                 t_body: Array | None = None, t_tilt: Array | None = None,
+                 zero_phase: bool = False) -> ForceEstimate:
+        t = np.asarray(t, dtype=float)
+        ch = imu_array(imu_chassis)
+        bd = imu_array(imu_body)
+        th = np.asarray(tilt, dtype=float).ravel()
+        if t.ndim != 1 or t.size < 2 or ch.shape[0] != t.size:
+            raise InputError(f'expected t (N,) with N >= 2 and chassis IMU (N, 10); got '
+                             f't {t.shape}, chassis {ch.shape}')
+        if not np.all(np.diff(t) > 0):
+            raise InputError('t must increase strictly')
+        bd = _hold_on_time(np.asarray(t_body, float), bd, t) if t_body is not None else bd
+        th = _hold_on_time(np.asarray(t_tilt, float), th, t) if t_tilt is not None else th
+        if bd.shape[0] != t.size or th.size != t.size:
+            raise InputError(f'body IMU and tilt must have N = {t.size} samples or their own '
+                             f'times; got {bd.shape[0]} and {th.size}')
+        acc, rate = mass_centre_signals(ch, bd, self.table.chassis_mass_kg,
+                                        self.table.total_mass_kg)
+        dt = float(np.median(np.diff(t)))
+        acc_f, th_f = self.filter_arrays(acc, th, rate, dt, zero_phase)
+        sol, kin = self.solve(acc_f, th_f)
+        return hold_last_valid(_to_estimate(t, self.config.method, sol, acc_f, th_f, kin))
+
+
+_ESTIMATORS: dict[tuple[Any, ...], Estimator] = {}
+
+
+def _estimator(config: EstimatorConfig, data_path: str | None) -> Estimator:
+    key = (config, data_path)
+    if key not in _ESTIMATORS:
+        _ESTIMATORS[key] = Estimator(config, data_path)
+    return _ESTIMATORS[key]
+
+
+def estimate_bag_arrays(t: Array, imu_chassis: Any, imu_body: Any, tilt: Array,
+                        method: str = 'kalman', *, t_body: Array | None = None,
+                        t_tilt: Array | None = None, zero_phase: bool = False,
+                        config: EstimatorConfig | None = None,
+                        data_path: str | None = None) -> ForceEstimate:
+    """The offline estimator over whole arrays (``ntv forces``).
+
+    ``t`` (N,) s: the chassis IMU stamps (one estimate per chassis IMU sample);
+    ``imu_chassis``, ``imu_body``: (N, 10) or (M, 10) with ``t_body``; ``tilt`` (N,) or
+    with ``t_tilt``. Other streams are paired to ``t`` by the latest sample at or before.
+    ``method`` 'paper' (the paper as printed: 3 Hz low-pass, (10)-(11), (F10) arms) or
+    'kalman' (default: Kalman signals, exact geometry); ``config`` overrides all.
+    """
+    if config is None:
+        if method not in METHODS:
+            raise ConfigError(f'method must be one of {METHODS}, got {method!r}')
+        config = paper_config() if method == 'paper' else EstimatorConfig()
+    return _estimator(config, data_path).estimate(t, imu_chassis, imu_body, tilt, t_body,
+                                                  t_tilt, zero_phase)
+
+
+# ----------------------------------------------------------------------------- metrics
+
+def lag_s(est: Array, truth: Array, dt: float, max_lag_s: float = 0.5) -> float:
+    """Delay of ``est`` behind ``truth`` by cross-correlation, sub-sample, s (+ = late)."""
+    a = np.asarray(est, float) - np.mean(est)
+    b = np.asarray(truth, float) - np.mean(truth)
+    m = int(round(max_lag_s / dt))
+    if not np.any(b) or a.size <= 2 * m + 2:
+        return 0.0
+    lags = np.arange(-m, m + 1)
+    n = a.size
+    cc = np.array([np.dot(a[max(0, k):n + min(0, k)], b[max(0, -k):n - max(0, k)])
+                   for k in lags])
+    i = int(np.argmax(cc))
+    frac = 0.0
+    if 0 < i < len(cc) - 1:
+        den = cc[i - 1] - 2 * cc[i] + cc[i + 1]
+        frac = 0.5 * (cc[i - 1] - cc[i + 1]) / den if den != 0 else 0.0
+    return float((lags[i] + frac) * dt)
+
+
+def compare_truth(est: ForceEstimate, truth_t: Array, tire_names: tuple[str, ...] | list[str],
+                  normal: Array, lateral: Array, settle_s: float = 1.0) -> dict[str, Any]:
+    """RMS error (N) and lag (s) per tire and axis against /ntv/sim/truth-like arrays."""
+    tt = np.asarray(truth_t, float)
+    k = np.searchsorted(tt, est.t)
+    k = np.clip(k, 0, tt.size - 1)
+    close = np.abs(tt[k] - est.t) < 1e-6
+    use = close & (est.t >= est.t[0] + settle_s)
+    dt = float(np.median(np.diff(est.t)))
+    rms: dict[str, dict[str, float]] = {}
+    lag: dict[str, dict[str, float]] = {}
+    en, el = est.tire_normal(), est.tire_lateral()
+    for j, name in enumerate(tire_names):
+        if name not in en:
+            continue
+        tn, tl = np.asarray(normal)[k, j], np.asarray(lateral)[k, j]
+        rms[name] = {'normal': float(np.sqrt(np.mean((en[name] - tn)[use] ** 2))),
+                     'lateral': float(np.sqrt(np.mean((el[name] - tl)[use] ** 2)))}
+        lag[name] = {'normal': lag_s(en[name][use], tn[use], dt),
+                     'lateral': lag_s(el[name][use], tl[use], dt)}
+    return {'samples': int(use.sum()), 'rms_error_N': rms, 'lag_s': lag}
+
+
+# ----------------------------------------------------------------------------- online
+
+@dataclass(frozen=True)
+class OnlineSample:
+    """One estimate of :class:`OnlineEstimator` (fields as ForceEstimate, one sample)."""
+
+    force: Array           # (4, 3) REP 103
+    spring: Array
+    heave: float
+    pitch: float
+    roll_deflection: float
+    contact: Array
+    status: int
+    acceleration: Array    # (3,) REP 103
+    theta_d: float
+    theta_m: float
+    l_mo: float
+
+
+class OnlineEstimator:
+    """The node's core: one paired sample in, one estimate out; state carried inside."""
+
+    def __init__(self, config: EstimatorConfig | None = None,
+                 data_path: str | None = None) -> None:
+        self.core = Estimator(config, data_path)
+        c = self.core.config
+        self.lowpass = LowPass(4, c.cutoff_hz, c.rate_hz, c.filter_order)
+        self.kalman = SignalKalman(c.kalman, c.rate_hz)
+        self._t_last: float | None = None
+        self._last_valid: OnlineSample | None = None
+
+    @property
+    def config(self) -> EstimatorConfig:
+        return self.core.config
+
+    def reset(self) -> None:
+        self.lowpass.reset()
+        self.kalman.reset()
+        self._t_last = None
+        self._last_valid = None
+
+    def step(self, t: float, chassis: Array, body: Array, theta_d: float) -> OnlineSample:
+        """``chassis``, ``body``: (10,) IMU rows; ``theta_d`` rad; t s (increasing)."""
+        ch = np.asarray(chassis, float).reshape(1, 10)
+        bd = np.asarray(body, float).reshape(1, 10)
+        acc, rate = mass_centre_signals(ch, bd, self.core.table.chassis_mass_kg,
+                                        self.core.table.total_mass_kg)
+        z = np.array([acc[0, 0], acc[0, 1], acc[0, 2], float(theta_d), rate[0]])
+        dt = 1.0 / self.config.rate_hz if self._t_last is None else max(t - self._t_last, 1e-6)
+        self._t_last = t
+        if self.config.method == 'paper':
+            y = self.lowpass.step_fast(z[:4])
+        else:
+            y = self.kalman.step(z, dt)
+        sol, kin = self.core.solve(y[None, :3], y[3:4])
+        est = _to_estimate(np.array([t]), self.config.method, sol, y[None, :3], y[3:4], kin)
+        out = OnlineSample(force=est.force[0], spring=est.spring[0], heave=float(est.heave[0]),
+                           pitch=float(est.pitch[0]),
+                           roll_deflection=float(est.roll_deflection[0]),
+                           contact=est.contact[0], status=int(est.status[0]),
+                           acceleration=est.acceleration[0], theta_d=float(y[3]),
+                           theta_m=float(kin.theta_m[0]), l_mo=float(kin.l_mo[0]))
+        if np.all(np.isfinite(out.force)) and np.all(np.isfinite(out.spring)):
+            self._last_valid = out
+            return out
+        held = self._last_valid
+        zeros = np.zeros(4)
+        return OnlineSample(
+            force=held.force if held else np.zeros((4, 3)),
+            spring=held.spring if held else zeros, heave=held.heave if held else 0.0,
+            pitch=held.pitch if held else 0.0,
+            roll_deflection=held.roll_deflection if held else 0.0,
+            contact=held.contact if held else np.zeros(4, bool), status=gf.STATUS_SINGULAR,
+            acceleration=np.nan_to_num(out.acceleration), theta_d=float(np.nan_to_num(y[3])),
+            theta_m=float(np.nan_to_num(out.theta_m)), l_mo=float(np.nan_to_num(out.l_mo)))
+
+
+# ----------------------------------------------------------------------------- bench
+
+def _bench_inputs(n: int) -> tuple[Array, Array, Array, Array]:
+    rng = np.random.default_rng(0)
+    t = np.arange(n) * 0.01
+    imu = np.zeros((n, 10))
+    imu[:, 3] = 1.0
+    imu[:, 8] = 2.0 * np.sin(2 * np.pi * 0.3 * t) + 0.05 * rng.standard_normal(n)
+    imu[:, 9] = 9.81 + 0.05 * rng.standard_normal(n)
+    tilt = -0.2 * np.sin(2 * np.pi * 0.3 * t)
+    return t, imu, imu.copy(), tilt
+
+
+def bench_online(n: int = 2000, method: str = 'kalman') -> dict[str, float]:
+    """Per-sample cost of the node's core step, and of a bare 7 x 7 solve as baseline."""
+    t, ch, bd, th = _bench_inputs(n)
+    cfg = paper_config() if method == 'paper' else EstimatorConfig()
+    est = OnlineEstimator(cfg)
+    est.step(t[0], ch[0], bd[0], th[0])
+    t0 = time.perf_counter()
+    for k in range(1, n):
+        est.step(t[k], ch[k], bd[k], th[k])
+    step_us = (time.perf_counter() - t0) / (n - 1) * 1e6
+    a = np.random.default_rng(1).standard_normal((7, 7)) + 7 * np.eye(7)
+    b = np.ones(7)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        np.linalg.solve(a, b)
+    base_us = (time.perf_counter() - t0) / n * 1e6
+    return {f'online_{method}_step_us': step_us, 'online_baseline_bare_solve_us': base_us}
+
+
+def bench_offline(n: int = 20000, method: str = 'kalman') -> dict[str, float]:
+    """Offline samples/s of estimate_bag_arrays, against the per-sample online loop."""
+    t, ch, bd, th = _bench_inputs(n)
+    estimate_bag_arrays(t[:100], ch[:100], bd[:100], th[:100], method)   # build caches
+    t0 = time.perf_counter()
+    estimate_bag_arrays(t, ch, bd, th, method)
+    vec = n / (time.perf_counter() - t0)
+    m = min(n, 2000)
+    cfg = paper_config() if method == 'paper' else EstimatorConfig()
+    est = OnlineEstimator(cfg)
+    t0 = time.perf_counter()
+    for k in range(m):
+        est.step(t[k], ch[k], bd[k], th[k])
+    loop = m / (time.perf_counter() - t0)
+    return {f'offline_{method}_samples_per_s': vec,
+            'offline_baseline_loop_samples_per_s': loop}
