@@ -111,3 +111,17 @@ def test_sim_bad_vehicle_data(ws_env, tmp_path, edit, word):
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0], p.stderr
+
+
+def test_forces_json_against_truth(ws_env, sim_bag, tmp_path):
+    bag, d = sim_bag
+    out = tmp_path / 'forces.json'
+    ntv(ws_env, 'forces', bag, '--json', out)
+    f = json.loads(out.read_text())
+    assert f['samples'] == d['messages']['/ntv/imu/chassis']
+    assert set(f['rms_error_N']) == {'W1', 'W2', 'W3'}
+    # 5 % of the weight per tire: the noise-free estimation error at 8 m/s is 0.5-2.4 %
+    # of m g (notes/estimation.md); the sensor noise adds less than that again.
+    weight = 269.71 * 9.81
+    for tire, err in f['rms_error_N'].items():
+        assert err['normal'] < 0.05 * weight, (tire, err)

@@ -22,13 +22,13 @@ period there and far from its stability limit (2.8).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
 from scipy import signal
 
-from ntv_sim.course import Slalom
+from ntv_sim.course import Slalom, SteadyTurn
 from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
@@ -83,12 +83,22 @@ class TiltMotor:
     tau'' + 2 zeta omega tau' + omega^2 tau = omega^2 sat(tau_cmd). Seed 001 identifies
     its tilt motor offline as a second-order system without printing numbers; these are
     assumed for a geared DC motor tilting a 141 kg body: 8 Hz bandwidth, zeta = 0.7,
-    +/-300 N m (above the ~ 250 N m that holds the body at the tilt limiter statically).
+    +/-1000 N m. The limit was 300 N m, below even the static torque that holds the free
+    body at the tilt limiter (gravity stiffness ~ 945 N m/rad about J1, linearised,
+    x 0.35 rad ~ 330 N m). The slalom at 8 m/s needs more: the untilted body alone takes
+    ~ 230 N m against the lateral acceleration, and where the arcs meet the curvature
+    (and the steering) reverses in one step, so a body leaning -0.26 rad into the first
+    arc must be held against gravity and the reversed lateral acceleration at once and
+    then driven across: the ``none`` run's constraint torque peaks at 530 N m there, and
+    the steering-law loop (ntv_control, notes/control.md) falls over with 600 N m,
+    completes offline with 800 N m but not over DDS (one period of command latency at the
+    arc change), and completes with margin (no saturation offline) with 1000 N m.
+    1000 N m is plausible for a geared tilt drive of this size (about 2 kW through 80:1).
     """
 
     natural_frequency_radps: float = 2 * np.pi * 8.0
     damping_ratio: float = 0.7
-    max_torque_nm: float = 300.0
+    max_torque_nm: float = 1000.0
 
     def discretise(self, h: float) -> tuple[Array, Array]:
         w, z = self.natural_frequency_radps, self.damping_ratio
@@ -114,8 +124,9 @@ def driver_tilt(model: ipm_model.IpmModel, course: Slalom, speed: float, t: Arra
     b = np.array([[0.0], [w * w]])
     h = float(t[1] - t[0])
     ad, bd, *_ = signal.cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), h, method='zoh')
-    _, _, x = signal.dlsim((ad, bd, np.eye(2), np.zeros((2, 1)), h), target[:, None],
-                           x0=np.zeros(2))
+    # the recurrence of signal.dlsim (C = I, x0 = 0), compiled: dlsim loops in Python
+    x = mb.zoh_response(np.ascontiguousarray(ad), np.ascontiguousarray(bd).ravel(),
+                        np.ascontiguousarray(target, dtype=float))
     acc = w * w * (target - x[:, 0]) - 2 * z * w * x[:, 1]
     return np.column_stack([x[:, 0], x[:, 1], acc])
 
@@ -140,8 +151,13 @@ class IpmSimulator:
     """
 
     def __init__(self, model: ipm_model.IpmModel, config: RunConfig,
-                 course: Slalom | None = None, plugins: Sequence[PluginFn] = (),
-                 road: RoadFn | None = None, motor: TiltMotor | None = None) -> None:
+                 course: Slalom | SteadyTurn | None = None, plugins: Sequence[PluginFn] = (),
+                 road: RoadFn | None = None, motor: TiltMotor | None = None,
+                 dynamics: Sequence[tuple[Any, dict]] = (),
+                 inputs: dict[str, Array] | None = None) -> None:
+        """``dynamics``: (Effect, params) of :mod:`ntv_sim.effects` applied before the run.
+        ``inputs``: replace the scenario's input tables on the half-step grid, ``theta``
+        (2n+1, 3) and/or ``lateral`` (2n+1,) (the replay of a measured run)."""
         self.model = model
         self.config = config
         course_data = model.data['course']
@@ -149,45 +165,115 @@ class IpmSimulator:
                                        float(course_data['offset_m']),
                                        float(course_data['lead_in_m']), config.mirror)
         self.plugins = tuple(plugins)
-        self.road = road
         self.motor = motor or TiltMotor()
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)
-        free = config.tilt == 'controller'
-        self.rows = model.rows(free_tilt=free)
-        self.forces = model.force_elements(undamped=config.undamped)
         h = config.dt_s
         n_half = 2 * config.n_samples * config.steps_per_sample + 1
         self.t_half = np.arange(n_half) * (h / 2)
+        self.s_half = config.speed_mps * self.t_half
         self.theta = (driver_tilt(model, self.course, config.speed_mps, self.t_half)
                       if config.tilt == 'driver' else np.zeros((n_half, 3)))
-        s = config.speed_mps * self.t_half
         self.lateral = (model.total_mass * config.speed_mps ** 2
-                        * self.course.curvature(s))
+                        * self.course.curvature(self.s_half))
+        for key, value in (inputs or {}).items():
+            if key not in ('theta', 'lateral'):
+                raise ValueError(f'unknown input table {key!r}')
+            expect = self.theta.shape if key == 'theta' else self.lateral.shape
+            value = np.asarray(value, float)
+            if value.shape != expect or not np.all(np.isfinite(value)):
+                raise ValueError(f'input {key}: expected finite values of shape {expect}, '
+                                 f'got {value.shape}')
+            setattr(self, key, value.copy())
         nt = len(model.tire_names)
         self.road_y = np.zeros((n_half, nt))
         self.road_yd = np.zeros((n_half, nt))
+        self.bank_rad = 0.0
+        self.strut_friction: Array | None = None
         if road is not None:
-            eps = 1e-4
-            for w, name in enumerate(model.tire_names):
-                y = np.asarray(road(s, name), float)
-                dy = (np.asarray(road(s + eps, name), float)
-                      - np.asarray(road(s - eps, name), float)) / (2 * eps)
-                if y.shape != s.shape or not np.all(np.isfinite(y)) or not np.all(np.isfinite(dy)):
-                    raise ValueError(f'road profile for {name}: expected finite heights '
-                                     f'of shape {s.shape}, got {y.shape}')
-                self.road_y[:, w] = y
-                self.road_yd[:, w] = dy * config.speed_mps
-        self.q_extra = np.zeros(model.q0.size)
+            self.set_road(road)
+        for effect, params in dynamics:
+            effect.apply(self, params)
+        free = config.tilt == 'controller'
+        self.rows = self.model.rows(free_tilt=free)
+        self.forces = self.model.force_elements(undamped=config.undamped,
+                                                strut_friction_n=self.strut_friction,
+                                                tilt_stop=free)
+        self.q_extra = self._bank_forces()
         self.motor_state = np.zeros(2)                   # tau, tau'
         self.torque_half = np.zeros(n_half)
-        eq = ipm_model.equilibrium(model, 0.0)
-        self.q, _, _ = mb.project(eq.q + self._road_offset(), np.zeros(model.q0.size),
+        eq = ipm_model.equilibrium(self.model, float(self.theta[0, 0]), 0.0, self.q_extra,
+                                   float(self.lateral[0]))
+        self.q, _, _ = mb.project(eq.q + self._road_offset(), np.zeros(self.model.q0.size),
                                   self.theta[0], self.rows, 3)
-        self.qd = np.zeros(model.q0.size)
+        self.qd = np.zeros(self.model.q0.size)
         self.k = 0                                        # samples taken so far
         self.max_violation = 0.0
         self._out = _Outputs()
         self._record(2 * 0)
+
+    # -- hooks of the dynamics effects (ntv_sim.effects) ----------------------------------
+    def set_road(self, road: RoadFn) -> None:
+        """Road heights under each tire from ``road(s, tire)`` (m), rates by central
+        differences along s."""
+        eps = 1e-4
+        s = self.s_half
+        v = self.config.speed_mps
+        for w, name in enumerate(self.model.tire_names):
+            y = np.asarray(road(s, name), float)
+            dy = (np.asarray(road(s + eps, name), float)
+                  - np.asarray(road(s - eps, name), float)) / (2 * eps)
+            if y.shape != s.shape or not np.all(np.isfinite(y)) or not np.all(np.isfinite(dy)):
+                raise ValueError(f'road profile for {name}: expected finite heights '
+                                 f'of shape {s.shape}, got {y.shape}')
+            self.road_y[:, w] = y
+            self.road_yd[:, w] = dy * v
+
+    def set_strut_friction(self, coulomb_n: Array) -> None:
+        self.strut_friction = np.asarray(coulomb_n, float)
+
+    def set_bank(self, bank_rad: float) -> None:
+        """A road cross-slope: gravity tilts in the road frame by ``bank_rad`` (+ the road
+        falls to the right) and the tires hold the vehicle on it by friction."""
+        self.bank_rad = float(bank_rad)
+        self.lateral = self.lateral + self.model.total_mass * self.model.gravity * np.sin(
+            self.bank_rad)
+
+    def rebuild_model(self, model: ipm_model.IpmModel) -> None:
+        """Swap in a model with other data; the path's lateral force follows its mass."""
+        self.lateral = self.lateral * (model.total_mass / self.model.total_mass)
+        self.model = model
+
+    def shift_mass_centre(self, body: str, dx_m: float) -> None:
+        """Move a body's mass centre by dx (its own frame, paper x) keeping every point of
+        the body where it is: the body-fixed offsets of its joints, springs, tires and IMUs
+        all change by -dx."""
+        import copy
+        data = copy.deepcopy(self.model.data)
+        for b in data['bodies']:
+            if b['name'] == body:
+                b['position'] = [b['position'][0] + dx_m, b['position'][1]]
+        for group, keys in (('joints', ('point_i', 'point_j')),
+                            ('suspensions', ('point_i', 'point_j'))):
+            for e in data[group]:
+                for side, key in zip(e['bodies'], keys):
+                    if side == body:
+                        e[key] = [e[key][0] - dx_m, e[key][1]]
+        for group in ('tires', 'imus'):
+            for e in data[group]:
+                key = 'point'
+                if e['body'] == body:
+                    e[key] = [e[key][0] - dx_m, e[key][1]]
+        self.model = ipm_model.build(data)
+
+    def _bank_forces(self) -> Array:
+        """Gravity on a banked road, less the kernel's vertical gravity: paper x gets
+        -m g sin(bank), y gets back m g (1 - cos(bank))."""
+        extra = np.zeros(self.model.q0.size)
+        if self.bank_rad:
+            g = self.model.gravity
+            extra[0::3] = -self.model.mass * g * np.sin(self.bank_rad)
+            extra[1::3] = self.model.mass * g * (1 - np.cos(self.bank_rad))
+        return extra
 
     # -- stepping -------------------------------------------------------------------------
     def _road_offset(self) -> Array:
@@ -329,16 +415,21 @@ class IpmSimulator:
             ax = qdd[:, 3 * b] - al * sy - w * w * sx
             ay = qdd[:, 3 * b + 1] + al * sx - w * w * sy
             ch, sh = np.cos(heading), np.sin(heading)
-            # paper (x lateral-left, y up) -> road frame (y, z) -> world by the heading
-            acc = np.column_stack([-sh * ax, ch * ax, ay])
+            # paper (x lateral-left, y up) = road frame (y, z); the road frame is rolled by
+            # the bank about the forward axis, then turned by the heading
+            cb, sb = np.cos(self.bank_rad), np.sin(self.bank_rad)
+            lat, up = cb * ax - sb * ay, sb * ax + cb * ay
+            acc = np.column_stack([-sh * lat, ch * lat, up])
             omega = np.column_stack([ch * w, sh * w, yaw_rate])
-            rpy = np.column_stack([psi, np.zeros(n), heading])
+            rpy = np.column_stack([psi + self.bank_rad, np.zeros(n), heading])
             imus.append(BodyMotion(str(imu['name']), rpy, omega, acc))
         fn = np.array(o.fn[start:])
         tilt = roll[:, 1] - roll[:, 0]
-        j2 = np.array([ipm_model.reaction(m, q[i], lam[i], 'J2', 'm_b1')[:2] for i in range(n)])
-        tilt_torque = (np.array([ipm_model.constraint_torque_on_chassis(m, q[i], lam[i])
-                                 for i in range(n)]) if cfg.tilt != 'controller'
+        # (4)-(5) at every sample in one compiled call each (reaction() per sample)
+        j2 = ipm_model.reaction_history(m, q, lam, 'J2', 'm_b1')[:, :2].reshape(n, 2)
+        tilt_torque = (ipm_model.reaction_history(
+            m, q, lam, m.joint_names[-1], m.body_names[m.tilt_bodies[0]])[:, 2]
+                       if cfg.tilt != 'controller'
                        else -np.array(o.torque[start:]))
         extra = {'q': q, 'qd': qd, 'qdd': qdd, 'lam': lam,
                  'j2_reaction_on_m_b1': j2,              # paper frame [F_x, F_y], N

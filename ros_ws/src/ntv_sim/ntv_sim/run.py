@@ -84,8 +84,17 @@ def simulate_run(req: RunRequest, controller: TiltController | None = None,
                                duration_s=req.duration_s, sample_rate_hz=req.sample_rate_hz,
                                mirror=req.mirror)
     streams = sensors.measure(motion, rng=np.random.default_rng(req.seed), noise=req.noise)
+    if req.effects_path is not None:
+        from ntv_sim import effects
+        _, sensor_effects = effects.split(list(_load_effects(req.effects_path).effects))
+        streams = effects.apply_sensor_effects(streams, sensor_effects)
     return RunResult(req, motion, streams, time.perf_counter() - t0,
                      _noise_covariance(req.sample_rate_hz, req.noise))
+
+
+def _load_effects(path: str) -> effects_file.EffectsSpec:
+    from ntv_sim.effects import EFFECT_NAMES
+    return effects_file.load(path, library=EFFECT_NAMES)
 
 
 def _simulate_ipm(req: RunRequest, controller: TiltController | None,
@@ -98,10 +107,13 @@ def _simulate_ipm(req: RunRequest, controller: TiltController | None,
                             sample_rate_hz=req.sample_rate_hz, mirror=req.mirror)
     plugins: tuple = ()
     road = None
+    dynamics: list = []
     if req.effects_path is not None:
-        spec = effects_file.load(req.effects_path)
+        from ntv_sim import effects
+        spec = _load_effects(req.effects_path)
         plugins, road = spec.plugins, spec.road
-    sim = ipm_sim.IpmSimulator(model, cfg, plugins=plugins, road=road)
+        dynamics, _ = effects.split(list(spec.effects))
+    sim = ipm_sim.IpmSimulator(model, cfg, plugins=plugins, road=road, dynamics=dynamics)
     if req.tilt != 'controller':
         return sim.run()
     if controller is None:

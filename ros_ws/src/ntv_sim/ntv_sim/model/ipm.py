@@ -21,7 +21,8 @@ shares with the simulator (one source of geometry).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,10 @@ from ntv_sim.model import multibody as mb
 Array = npt.NDArray[np.float64]
 DATA_DIR = Path(__file__).resolve().parents[1] / 'data'
 DEFAULT_DATA = DATA_DIR / 'ipm.yaml'
+# Tilt limiters as end stops (assumed: a rubber stop that gives 1 deg under ~350 N m, and
+# damping near critical for the ~65 kg m^2 tilting body).
+TILT_STOP_STIFFNESS_NMPRAD = 2.0e4
+TILT_STOP_DAMPING_NMSPRAD = 1.5e3
 
 
 class ModelDataError(ValueError):
@@ -128,11 +133,25 @@ class IpmModel:
                 self.row_si[keep], self.row_sj[keep], self.row_v[keep],
                 self.row_driven[keep], self.minv)
 
-    def force_elements(self, undamped: bool = False) -> tuple[Any, ...]:
+    def force_elements(self, undamped: bool = False, strut_friction_n: Array | None = None,
+                       tilt_stop: bool = False) -> tuple[Any, ...]:
+        """The force-element tuple of the kernels.
+
+        ``strut_friction_n``: Coulomb friction of each suspension (the joint_friction
+        effect). ``tilt_stop``: the tilt limiters as end stops (free J_r,d only).
+        """
         z = 0.0 if undamped else 1.0
+        friction = (np.zeros(len(self.sp_len)) if strut_friction_n is None
+                    else np.asarray(strut_friction_n, float))
+        stop = (np.array([self.tilt_limit_rad, TILT_STOP_STIFFNESS_NMPRAD,
+                          TILT_STOP_DAMPING_NMSPRAD]) if tilt_stop else np.zeros(3))
         return (self.mass, self.gravity, self.sp_b, self.sp_si, self.sp_sj, self.sp_len,
                 self.sp_k, self.sp_c * z, self.tr_b, self.tr_s, self.tr_len, self.tr_k,
-                self.tr_c * z, self.tilt_bodies)
+                self.tr_c * z, self.tilt_bodies, friction, stop)
+
+    @property
+    def tilt_limit_rad(self) -> float:
+        return float(self.data['tilt_limit_rad'])
 
     def with_body(self, name: str, mass_kg: float | None = None,
                   inertia_kgm2: float | None = None) -> 'IpmModel':
@@ -348,8 +367,81 @@ class Equilibrium:
     max_force_residual: float
 
 
-def equilibrium(model: IpmModel, theta_d: float = 0.0,
-                road_height_m: float = 0.0) -> Equilibrium:
+_EQUILIBRIUM_CACHE: dict[tuple, Equilibrium] = {}
+_EQUILIBRIUM_CACHE_SIZE = 256
+
+
+def _model_key(model: IpmModel) -> bytes:
+    """A digest of every array and number the equilibrium depends on."""
+    h = hashlib.blake2b(digest_size=20)
+    for a in (model.mass, model.inertia, model.q0, model.row_type, model.row_bi,
+              model.row_bj, model.row_si, model.row_sj, model.row_v, model.row_driven,
+              model.sp_b, model.sp_si, model.sp_sj, model.sp_len, model.sp_k, model.sp_c,
+              model.tr_b, model.tr_s, model.tr_len, model.tr_k, model.tr_c,
+              model.tilt_bodies, np.array([model.gravity])):
+        arr = np.ascontiguousarray(a)
+        h.update(str(arr.dtype).encode() + str(arr.shape).encode())
+        h.update(arr.tobytes())
+    return h.digest()
+
+
+def _copy_equilibrium(e: Equilibrium) -> Equilibrium:
+    return replace(e, q=e.q.copy(), lam=e.lam.copy(), com=e.com.copy(),
+                   tire_normal_n=dict(e.tire_normal_n),
+                   suspension_force_n=dict(e.suspension_force_n))
+
+
+def equilibrium(model: IpmModel, theta_d: float = 0.0, road_height_m: float = 0.0,
+                q_extra: Array | None = None, lateral_n: float = 0.0) -> Equilibrium:
+    """Solve Q(q) - Phi_q^T lam = 0, Phi(q) = 0 with the chassis x pinned at 0.
+
+    ``q_extra`` adds constant generalised forces (e.g. the lateral gravity component on
+    a banked road) and ``lateral_n`` a total lateral ground force shared by the tires.
+    Results are cached per (model arrays, inputs): the simulator and the gap diagnosis
+    ask for the same equilibrium hundreds of times. Each call returns its own copies.
+    """
+    extra = np.zeros(model.q0.size) if q_extra is None else np.asarray(q_extra, float)
+    key = (_model_key(model), float(theta_d), float(road_height_m), extra.tobytes(),
+           float(lateral_n))
+    hit = _EQUILIBRIUM_CACHE.get(key)
+    if hit is None:
+        hit = _solve_equilibrium(model, float(theta_d), float(road_height_m), extra,
+                                 float(lateral_n))
+        if len(_EQUILIBRIUM_CACHE) >= _EQUILIBRIUM_CACHE_SIZE:
+            _EQUILIBRIUM_CACHE.pop(next(iter(_EQUILIBRIUM_CACHE)))
+        _EQUILIBRIUM_CACHE[key] = hit
+    return _copy_equilibrium(hit)
+
+
+def _relax(model: IpmModel, theta_d: float, road_height_m: float, q_extra: Array,
+           lateral_n: float) -> Array:
+    """Dynamic relaxation to the neighbourhood of a loaded equilibrium.
+
+    From the untilted, unloaded equilibrium, theta_d and the loads are ramped in over
+    1 s (smoothstep) and the damped model is integrated for 4 s more. Following the
+    motion keeps the linkage on its physical assembly branch, where a Newton solve from
+    the untilted configuration can jump to the mirrored branch of the parallel links;
+    the least-squares solve then only polishes.
+    """
+    base = equilibrium(model, 0.0, road_height_m)
+    h, ramp_s, hold_s = 1e-3, 1.0, 4.0
+    n = int(round((ramp_s + hold_s) / h))
+    t = np.arange(2 * n + 1) * (h / 2)
+    u = np.clip(t / ramp_s, 0.0, 1.0)
+    w = u * u * (3 - 2 * u)
+    wd = 6 * u * (1 - u) / ramp_s
+    wdd = (6 - 12 * u) / ramp_s ** 2 * (t < ramp_s)
+    theta = np.column_stack([theta_d * w, theta_d * wd, theta_d * wdd])
+    nt = len(model.tr_b)
+    road = np.full((t.size, nt), float(road_height_m))
+    q, _, *_ = mb.integrate(base.q, np.zeros(model.q0.size), h, n, n, theta, road,
+                            np.zeros((t.size, nt)), lateral_n * w, np.zeros(t.size),
+                            np.ascontiguousarray(q_extra), model.rows(), model.force_elements())
+    return q
+
+
+def _solve_equilibrium(model: IpmModel, theta_d: float, road_height_m: float,
+                       q_extra: Array, lateral_n: float) -> Equilibrium:
     """Solve Q(q) - Phi_q^T lam = 0, Phi(q) = 0 with the chassis x pinned at 0.
 
     ``road_height_m`` is the level of a flat road in the paper frame (the tables do not
@@ -364,16 +456,17 @@ def equilibrium(model: IpmModel, theta_d: float = 0.0,
     n3 = model.q0.size
     nt = len(model.tr_b)
     drive = np.array([theta_d, 0.0, 0.0])
-    inputs = (np.full(nt, float(road_height_m)), np.zeros(nt), 0.0, 0.0, np.zeros(n3))
-    x0 = model.q0.copy()
-    x0[1::3] += road_height_m
-    if theta_d:
-        x0, _, _ = mb.project(x0, np.zeros(n3), drive, rows, 20)
+    inputs = (np.full(nt, float(road_height_m)), np.zeros(nt), lateral_n, 0.0, q_extra)
+    if theta_d == 0.0 and lateral_n == 0.0 and not np.any(q_extra):
+        x0 = model.q0.copy()
+        x0[1::3] += road_height_m
+    else:
+        x0 = _relax(model, theta_d, road_height_m, q_extra, lateral_n)
     zero_v = np.zeros(n3)
 
     def residual(z: Array) -> Array:
         q, lam = z[:n3], z[n3:]
-        qf, _, _ = mb.forces(q, zero_v, *forces[:13], inputs[0], inputs[1], 0.0,
+        qf, _, _ = mb.forces(q, zero_v, *forces[:13], inputs[0], inputs[1], inputs[2],
                              forces[13], 0.0, inputs[4])
         phi, jc, _, _ = mb.constraints(q, zero_v, drive, *rows[:7], False)
         jtl = mb._jt_times(jc, rows[1], rows[2], lam, n3)
@@ -386,7 +479,7 @@ def equilibrium(model: IpmModel, theta_d: float = 0.0,
     q, lam = sol.x[:n3], sol.x[n3:]
     q, _, viol = mb.project(q, zero_v, drive, rows, 3)
     res = residual(np.concatenate([q, lam]))
-    _, fn, _ = mb.forces(q, zero_v, *forces[:13], inputs[0], inputs[1], 0.0,
+    _, fn, _ = mb.forces(q, zero_v, *forces[:13], inputs[0], inputs[1], inputs[2],
                          forces[13], 0.0, inputs[4])
     spring = {}
     qb = q.reshape(-1, 3)
@@ -423,3 +516,17 @@ def constraint_torque_on_chassis(model: IpmModel, q: Array, lam: Array) -> float
     """Torque of the driving constraint J_r,d on m_b1 (seed 000 Figs. 23-24), N m."""
     return float(reaction(model, q, lam, model.joint_names[-1],
                           model.body_names[model.tilt_bodies[0]])[2])
+
+
+def reaction_history(model: IpmModel, q: Array, lam: Array, joint: str, body: str) -> Array:
+    """:func:`reaction` at every sample: q (N, 3n), lam (N, rows) -> (N, 3), one compiled call."""
+    k = model.joint_names.index(joint)
+    b = model.body(body)
+    rows = model.rows()
+    q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+    lam = np.ascontiguousarray(np.atleast_2d(lam), dtype=float)
+    sel = np.array(model.joint_rows[k], np.int64)
+    if lam.shape[0] != q.shape[0] or (sel.size and lam.shape[1] <= sel.max()):
+        raise ValueError(f'reaction_history: expected lam of shape ({q.shape[0]}, '
+                         f'>{sel.max()}), got {lam.shape}')
+    return mb.joint_reactions(q, lam, *rows[:7], sel, b)

@@ -13,16 +13,28 @@ then q'' = M^-1 (Q - Phi_q^T lam). The force a constraint row k exerts on the bo
 the body, which is what the paper plots in Figs. 23-26).
 
 Drift: every step of the classical RK4 integrator is followed by a mass-weighted
-projection of q onto Phi = 0 (Newton, reusing the step's factor) and of q' onto
-Phi_q q' + Phi_t = 0. Projection keeps the position residual at round-off (< 1e-12 m)
-over any run length, where Baumgarte stabilisation would leave an O(h^2) residual that
-depends on tuning constants; it perturbs the energy only at the integrator's own order.
+projection of q onto Phi = 0 and of q' onto Phi_q q' + Phi_t = 0. In :func:`integrate`
+the position projection is one Newton iteration (the residual after an RK4 step is
+~1e-10, so one iteration leaves ~1e-20, below round-off) and the velocity projection
+reuses its Schur factor with the Jacobian at the projected q (the factor is off by
+O(1e-10) relative, which scales the velocity residual by that much). Projection keeps
+the position residual at round-off (< 1e-12 m) over any run length, where Baumgarte
+stabilisation would leave an O(h^2) residual that depends on tuning constants; it
+perturbs the energy only at the integrator's own order. :func:`project` is the general
+form (any number of full Newton iterations, exact velocity projection) for set-up.
 
 Row types (each a scalar equation between body i and body j, points P = r + A s'):
   POINT_X, POINT_Y  revolute joint, two rows: (P_j - P_i) . e_x, e_y = 0
   LINE              P_j lies on the line through P_i along a body-i axis: n_i . (P_j - P_i) = 0
   ANGLE             psi_j - psi_i - offset - [theta(t) if driven] = 0
   DIST              revolute-revolute link: (|P_j - P_i|^2 - L^2) / 2 = 0
+
+Speed: the kernels write into preallocated work arrays (no allocation in the step loop),
+take cos/sin of each body once per evaluation, and factor the Schur complement with a
+sparse Cholesky whose pattern and fill-reducing (minimum-degree) order are computed
+once per call of :func:`integrate` (:func:`_symbolic`): A_km is non-zero only when rows
+k and m share a body, and with the order that eliminates the parallel links and the
+fork slider first the factor needs ~230 multiply-adds instead of ~970 dense.
 """
 from __future__ import annotations
 
@@ -30,61 +42,82 @@ import numpy as np
 from numba import njit
 
 POINT_X, POINT_Y, LINE, ANGLE, DIST = 0, 1, 2, 3, 4
+FRICTION_V_EPS = 0.01        # m/s: Coulomb friction reaches 76 % of F_c at 1 cm/s
+# position residual (m, or m^2 for DIST rows) below which integrate's Newton stops: far
+# above round-off (~1e-16), far below anything physical
+PROJECTION_TOL_M = 1e-13
 
 
-@njit(cache=True, inline='always')
+@njit(cache=True, inline='always', error_model='numpy')
 def _rot(psi, v0, v1):
     c = np.cos(psi)
     s = np.sin(psi)
     return c * v0 - s * v1, s * v0 + c * v1
 
 
-@njit(cache=True)
-def constraints(q, qd, drive, row_type, row_bi, row_bj, row_si, row_sj,
-                row_v, row_driven, want_gamma):
-    """Phi (nr), compact Jacobian (nr, 2, 3) over bodies (i, j), gamma (nr), Phi_t (nr).
+@njit(cache=True, error_model='numpy')
+def _trig(q, cs):
+    """cos and sin of every body's angle, once per evaluation (cs is (n, 2))."""
+    for b in range(cs.shape[0]):
+        cs[b, 0] = np.cos(q[3 * b + 2])
+        cs[b, 1] = np.sin(q[3 * b + 2])
 
-    ``drive`` = [theta_d, theta_d', theta_d''] for the driven ANGLE row (J_r,d).
+
+@njit(cache=True, error_model='numpy')
+def _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj,
+                      row_v, row_driven, want_gamma, phi, jac, gam, phit):
+    """Phi, compact Jacobian (nr, 2, 3), gamma and Phi_t into the given arrays.
+
+    ``drive`` is the (N, 3) drive table and ``gd`` the row to use: indexing the table
+    here, not slicing a row view in the caller, keeps reference counting out of the loop.
     """
     nr = row_type.shape[0]
-    phi = np.zeros(nr)
-    jac = np.zeros((nr, 2, 3))
-    gam = np.zeros(nr)
-    phit = np.zeros(nr)
     for k in range(nr):
         i = row_bi[k]
         j = row_bj[k]
+        ci = cs[i, 0]
+        si = cs[i, 1]
+        cj = cs[j, 0]
+        sj = cs[j, 1]
         pi_ = q[3 * i + 2]
         pj = q[3 * j + 2]
         wi = qd[3 * i + 2]
         wj = qd[3 * j + 2]
-        six, siy = _rot(pi_, row_si[k, 0], row_si[k, 1])
-        sjx, sjy = _rot(pj, row_sj[k, 0], row_sj[k, 1])
+        six = ci * row_si[k, 0] - si * row_si[k, 1]
+        siy = si * row_si[k, 0] + ci * row_si[k, 1]
+        sjx = cj * row_sj[k, 0] - sj * row_sj[k, 1]
+        sjy = sj * row_sj[k, 0] + cj * row_sj[k, 1]
         # P_j - P_i and its rate
         dx = q[3 * j] + sjx - q[3 * i] - six
         dy = q[3 * j + 1] + sjy - q[3 * i + 1] - siy
         ddx = qd[3 * j] - wj * sjy - qd[3 * i] + wi * siy
         ddy = qd[3 * j + 1] + wj * sjx - qd[3 * i + 1] - wi * six
         t = row_type[k]
-        if t == POINT_X or t == POINT_Y:
-            if t == POINT_X:
-                phi[k] = dx
-                jac[k, 0, 0] = -1.0
-                jac[k, 0, 2] = siy            # d/dpsi_i of -(A s')_x = +s_y
-                jac[k, 1, 0] = 1.0
-                jac[k, 1, 2] = -sjy
-                if want_gamma:
-                    gam[k] = wj * wj * sjx - wi * wi * six
-            else:
-                phi[k] = dy
-                jac[k, 0, 1] = -1.0
-                jac[k, 0, 2] = -six
-                jac[k, 1, 1] = 1.0
-                jac[k, 1, 2] = sjx
-                if want_gamma:
-                    gam[k] = wj * wj * sjy - wi * wi * siy
+        g = 0.0
+        pt = 0.0
+        if t == POINT_X:
+            phi[k] = dx
+            jac[k, 0, 0] = -1.0
+            jac[k, 0, 1] = 0.0
+            jac[k, 0, 2] = siy            # d/dpsi_i of -(A s')_x = +s_y
+            jac[k, 1, 0] = 1.0
+            jac[k, 1, 1] = 0.0
+            jac[k, 1, 2] = -sjy
+            if want_gamma:
+                g = wj * wj * sjx - wi * wi * six
+        elif t == POINT_Y:
+            phi[k] = dy
+            jac[k, 0, 0] = 0.0
+            jac[k, 0, 1] = -1.0
+            jac[k, 0, 2] = -six
+            jac[k, 1, 0] = 0.0
+            jac[k, 1, 1] = 1.0
+            jac[k, 1, 2] = sjx
+            if want_gamma:
+                g = wj * wj * sjy - wi * wi * siy
         elif t == LINE:
-            nx, ny = _rot(pi_, row_v[k, 0], row_v[k, 1])
+            nx = ci * row_v[k, 0] - si * row_v[k, 1]
+            ny = si * row_v[k, 0] + ci * row_v[k, 1]
             phi[k] = nx * dx + ny * dy
             # d n / dpsi_i = R90 n = (-ny, nx)
             jac[k, 0, 0] = -nx
@@ -99,16 +132,21 @@ def constraints(q, qd, drive, row_type, row_bi, row_bj, row_si, row_sj,
                         + 2.0 * wi * (-ny * ddx + nx * ddy)
                         + nx * (-wj * wj * sjx + wi * wi * six)
                         + ny * (-wj * wj * sjy + wi * wi * siy))
-                gam[k] = -rest
+                g = -rest
         elif t == ANGLE:
-            phi[k] = pj - pi_ - row_v[k, 0]
+            ph = pj - pi_ - row_v[k, 0]
+            jac[k, 0, 0] = 0.0
+            jac[k, 0, 1] = 0.0
             jac[k, 0, 2] = -1.0
+            jac[k, 1, 0] = 0.0
+            jac[k, 1, 1] = 0.0
             jac[k, 1, 2] = 1.0
             if row_driven[k]:
-                phi[k] -= drive[0]
-                phit[k] = -drive[1]
+                ph -= drive[gd, 0]
+                pt = -drive[gd, 1]
                 if want_gamma:
-                    gam[k] = drive[2]
+                    g = drive[gd, 2]
+            phi[k] = ph
         else:  # DIST
             phi[k] = 0.5 * (dx * dx + dy * dy - row_v[k, 0] * row_v[k, 0])
             jac[k, 0, 0] = -dx
@@ -121,13 +159,247 @@ def constraints(q, qd, drive, row_type, row_bi, row_bj, row_si, row_sj,
                 rest = (ddx * ddx + ddy * ddy
                         + dx * (-wj * wj * sjx + wi * wi * six)
                         + dy * (-wj * wj * sjy + wi * wi * siy))
-                gam[k] = -rest
+                g = -rest
+        gam[k] = g
+        phit[k] = pt
+
+
+@njit(cache=True, error_model='numpy')
+def constraints(q, qd, drive, row_type, row_bi, row_bj, row_si, row_sj,
+                row_v, row_driven, want_gamma):
+    """Phi (nr), compact Jacobian (nr, 2, 3) over bodies (i, j), gamma (nr), Phi_t (nr).
+
+    ``drive`` = [theta_d, theta_d', theta_d''] for the driven ANGLE row (J_r,d).
+    """
+    nr = row_type.shape[0]
+    cs = np.empty((q.shape[0] // 3, 2))
+    _trig(q, cs)
+    phi = np.zeros(nr)
+    jac = np.zeros((nr, 2, 3))
+    gam = np.zeros(nr)
+    phit = np.zeros(nr)
+    _constraints_into(q, qd, cs, np.ascontiguousarray(drive).reshape(1, 3), 0, row_type,
+                      row_bi, row_bj, row_si, row_sj, row_v, row_driven, want_gamma,
+                      phi, jac, gam, phit)
     return phi, jac, gam, phit
 
 
-@njit(cache=True)
+# ------------------------------------------------------------------ sparse Schur complement
+
+@njit(cache=True, error_model='numpy')
+def _symbolic(row_bi, row_bj, n):
+    """Pattern, minimum-degree order and elimination lists of A = Phi_q M^-1 Phi_q^T.
+
+    Returns int arrays: ``inv`` (row -> position in the order), ``con`` (contributions
+    [r1, s1, r2, s2, body, p1, p2] with p1 >= p2: A[p1, p2] += J[r1, s1] M_b^-1 J[r2, s2]),
+    the row lists of L (``lptr``/``lcol``: columns p < k with L[k, p] != 0, ascending) and
+    the update lists (``uptr``/``urow``/``ucol``/``ustart``: for the sub-diagonal L[m, k],
+    the columns p < k where both L[m, p] and L[k, p] are non-zero).
+    """
+    nr = row_bi.shape[0]
+    touch = np.zeros((nr, nr), np.bool_)
+    for k in range(nr):
+        for m in range(nr):
+            touch[k, m] = (row_bi[k] == row_bi[m] or row_bi[k] == row_bj[m]
+                           or row_bj[k] == row_bi[m] or row_bj[k] == row_bj[m])
+    # greedy minimum degree on the elimination graph (ties: lowest row number)
+    adj = touch.copy()
+    alive = np.ones(nr, np.bool_)
+    order = np.empty(nr, np.int64)
+    for step in range(nr):
+        best = -1
+        best_deg = nr + 1
+        for i in range(nr):
+            if alive[i]:
+                deg = 0
+                for j in range(nr):
+                    if alive[j] and j != i and adj[i, j]:
+                        deg += 1
+                if deg < best_deg:
+                    best_deg = deg
+                    best = i
+        order[step] = best
+        alive[best] = False
+        for a in range(nr):
+            if alive[a] and adj[best, a]:
+                for b in range(nr):
+                    if alive[b] and adj[best, b]:
+                        adj[a, b] = True
+    inv = np.empty(nr, np.int64)
+    for p in range(nr):
+        inv[order[p]] = p
+    # contributions in permuted lower-triangle coordinates
+    ncon = 0
+    for k in range(nr):
+        for m in range(k + 1):
+            for ak in range(2):
+                bk = row_bi[k] if ak == 0 else row_bj[k]
+                for am in range(2):
+                    bm = row_bi[m] if am == 0 else row_bj[m]
+                    if bk == bm:
+                        ncon += 1
+    con = np.empty((ncon, 7), np.int64)
+    c = 0
+    for k in range(nr):
+        for m in range(k + 1):
+            for ak in range(2):
+                bk = row_bi[k] if ak == 0 else row_bj[k]
+                for am in range(2):
+                    bm = row_bi[m] if am == 0 else row_bj[m]
+                    if bk == bm:
+                        pk = inv[k]
+                        pm = inv[m]
+                        if pk >= pm:
+                            con[c] = (k, ak, m, am, bk, pk, pm)
+                        else:
+                            con[c] = (m, am, k, ak, bk, pm, pk)
+                        c += 1
+    # symbolic factorisation in the permuted order (lower triangle, with fill)
+    lpat = np.zeros((nr, nr), np.bool_)
+    for k in range(nr):
+        for m in range(nr):
+            if touch[order[k], order[m]] and k >= m:
+                lpat[k, m] = True
+    for k in range(nr):
+        for m in range(k + 1, nr):
+            if lpat[m, k]:
+                for r in range(m, nr):
+                    if lpat[r, k]:
+                        lpat[r, m] = True
+    lptr = np.zeros(nr + 1, np.int64)
+    for k in range(nr):
+        cnt = 0
+        for p in range(k):
+            if lpat[k, p]:
+                cnt += 1
+        lptr[k + 1] = lptr[k] + cnt
+    lcol = np.empty(lptr[nr], np.int64)
+    for k in range(nr):
+        c = lptr[k]
+        for p in range(k):
+            if lpat[k, p]:
+                lcol[c] = p
+                c += 1
+    nsub = 0
+    nup = 0
+    for k in range(nr):
+        for m in range(k + 1, nr):
+            if lpat[m, k]:
+                nsub += 1
+                for p in range(k):
+                    if lpat[m, p] and lpat[k, p]:
+                        nup += 1
+    # per column k: entries (m, k) with m > k, in ascending m; uptr indexes them by k
+    uptr = np.zeros(nr + 1, np.int64)
+    urow = np.empty(nsub, np.int64)
+    ustart = np.zeros(nsub + 1, np.int64)
+    ucol = np.empty(nup, np.int64)
+    e = 0
+    u = 0
+    for k in range(nr):
+        for m in range(k + 1, nr):
+            if lpat[m, k]:
+                urow[e] = m
+                for p in range(k):
+                    if lpat[m, p] and lpat[k, p]:
+                        ucol[u] = p
+                        u += 1
+                e += 1
+                ustart[e] = u
+        uptr[k + 1] = e
+    return inv, con, lptr, lcol, uptr, urow, ucol, ustart
+
+
+@njit(cache=True, error_model='numpy')
+def _factor_into(jac, minv, sym, a, dinv):
+    """A = Phi_q M^-1 Phi_q^T (permuted, lower), then sparse Cholesky in place.
+
+    ``dinv`` receives 1 / L_kk, so that the solves multiply instead of divide.
+    """
+    inv, con, lptr, lcol, uptr, urow, ucol, ustart = sym
+    nr = a.shape[0]
+    for k in range(nr):
+        for m in range(k + 1):
+            a[k, m] = 0.0
+    for c in range(con.shape[0]):
+        r1 = con[c, 0]
+        s1 = con[c, 1]
+        r2 = con[c, 2]
+        s2 = con[c, 3]
+        b3 = 3 * con[c, 4]
+        a[con[c, 5], con[c, 6]] += (jac[r1, s1, 0] * jac[r2, s2, 0] * minv[b3]
+                                    + jac[r1, s1, 1] * jac[r2, s2, 1] * minv[b3 + 1]
+                                    + jac[r1, s1, 2] * jac[r2, s2, 2] * minv[b3 + 2])
+    for k in range(nr):
+        s = a[k, k]
+        for t in range(lptr[k], lptr[k + 1]):
+            p = lcol[t]
+            s -= a[k, p] * a[k, p]
+        if s <= 0.0:
+            raise ValueError('constraint Jacobian lost rank (singular configuration)')
+        d = np.sqrt(s)
+        di = 1.0 / d
+        a[k, k] = d
+        dinv[k] = di
+        for e in range(uptr[k], uptr[k + 1]):
+            m = urow[e]
+            s = a[m, k]
+            for t in range(ustart[e], ustart[e + 1]):
+                p = ucol[t]
+                s -= a[m, p] * a[k, p]
+            a[m, k] = s * di
+
+
+@njit(cache=True, error_model='numpy')
+def _solve_factored(a, dinv, sym, b, y, out):
+    """out = A^-1 b with the factor of :func:`_factor_into` (y: work, permuted)."""
+    inv, con, lptr, lcol, uptr, urow, ucol, ustart = sym
+    nr = b.shape[0]
+    for k in range(nr):
+        y[inv[k]] = b[k]
+    for k in range(nr):
+        s = y[k]
+        for t in range(lptr[k], lptr[k + 1]):
+            p = lcol[t]
+            s -= a[k, p] * y[p]
+        y[k] = s * dinv[k]
+    for k in range(nr - 1, -1, -1):
+        s = y[k]
+        for e in range(uptr[k], uptr[k + 1]):
+            m = urow[e]
+            s -= a[m, k] * y[m]
+        y[k] = s * dinv[k]
+    for k in range(nr):
+        out[k] = y[inv[k]]
+
+
+@njit(cache=True, error_model='numpy')
+def _jt_times_into(jac, row_bi, row_bj, lam, out):
+    out[:] = 0.0
+    for k in range(jac.shape[0]):
+        i3 = 3 * row_bi[k]
+        j3 = 3 * row_bj[k]
+        for c in range(3):
+            out[i3 + c] += jac[k, 0, c] * lam[k]
+            out[j3 + c] += jac[k, 1, c] * lam[k]
+
+
+@njit(cache=True, error_model='numpy')
+def _j_times_into(jac, row_bi, row_bj, v, out):
+    for k in range(jac.shape[0]):
+        i3 = 3 * row_bi[k]
+        j3 = 3 * row_bj[k]
+        s = 0.0
+        for c in range(3):
+            s += jac[k, 0, c] * v[i3 + c] + jac[k, 1, c] * v[j3 + c]
+        out[k] = s
+
+
+# ------------------------------------------------------------ dense helpers (kept for callers)
+
+@njit(cache=True, error_model='numpy')
 def _schur(jac, row_bi, row_bj, minv):
-    """A = Phi_q M^-1 Phi_q^T from the compact Jacobian, Cholesky-factored (lower)."""
+    """A = Phi_q M^-1 Phi_q^T from the compact Jacobian, dense Cholesky-factored (lower)."""
     nr = jac.shape[0]
     a = np.zeros((nr, nr))
     for k in range(nr):
@@ -146,7 +418,6 @@ def _schur(jac, row_bi, row_bj, minv):
                             s += jac[k, ak, c] * jac[m, am, c] * minv[3 * bk + c]
             a[k, m] = s
             a[m, k] = s
-    # in-place Cholesky
     for k in range(nr):
         s = a[k, k]
         for p in range(k):
@@ -163,7 +434,7 @@ def _schur(jac, row_bi, row_bj, minv):
     return a
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _chol_solve(lo, b):
     n = b.shape[0]
     y = b.copy()
@@ -180,48 +451,46 @@ def _chol_solve(lo, b):
     return y
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _jt_times(jac, row_bi, row_bj, lam, n3):
     out = np.zeros(n3)
-    for k in range(jac.shape[0]):
-        for c in range(3):
-            out[3 * row_bi[k] + c] += jac[k, 0, c] * lam[k]
-            out[3 * row_bj[k] + c] += jac[k, 1, c] * lam[k]
+    _jt_times_into(jac, row_bi, row_bj, lam, out)
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def _j_times(jac, row_bi, row_bj, v):
-    nr = jac.shape[0]
-    out = np.zeros(nr)
-    for k in range(nr):
-        s = 0.0
-        for c in range(3):
-            s += jac[k, 0, c] * v[3 * row_bi[k] + c] + jac[k, 1, c] * v[3 * row_bj[k] + c]
-        out[k] = s
+    out = np.zeros(jac.shape[0])
+    _j_times_into(jac, row_bi, row_bj, v, out)
     return out
 
 
-@njit(cache=True)
-def forces(q, qd, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
-           tr_b, tr_s, tr_len, tr_k, tr_c, road_y, road_yd, lateral_total,
-           tilt_b, tilt_torque, q_extra):
-    """Generalised forces Q (gravity, suspensions, tires (D1)-(D7), tilt torque, extra).
+# --------------------------------------------------------------------------------- forces
 
-    Returns Q, tire normal forces (N) and tire lateral forces (N). The lateral ground
-    force ``lateral_total`` (the path's m v^2 kappa) is shared among the tires in
-    proportion to their normal forces, the friction assumption of (F12)-(F19).
+@njit(cache=True, error_model='numpy')
+def _forces_into(q, qd, cs, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
+                 tr_b, tr_s, tr_len, tr_k, tr_c, road_y, road_yd, gr, lateral_total,
+                 tilt_b, tilt_torque, q_extra, qf, fn, fl, sp_f, stop):
+    """Generalised forces into qf, tire forces into fn/fl (see forces); road row ``gr``.
+
+    ``sp_f``: Coulomb friction force of each suspension, N, smoothed as
+    F_c tanh(l' / FRICTION_V_EPS) (an effect; zero in the paper's model). ``stop``:
+    [limit, stiffness, damping] of the tilt limiters, a one-sided rotational spring-damper
+    beyond +/- limit at J1 (acts only when J_r,d is free; stiffness 0 disables it).
     """
     n = mass.shape[0]
-    qf = q_extra.copy()
+    for c in range(qf.shape[0]):
+        qf[c] = q_extra[c]
     for b in range(n):
         qf[3 * b + 1] -= mass[b] * gravity
     # point-to-point spring-dampers (Table V/VII), tension positive
     for e in range(sp_b.shape[0]):
         i = sp_b[e, 0]
         j = sp_b[e, 1]
-        six, siy = _rot(q[3 * i + 2], sp_si[e, 0], sp_si[e, 1])
-        sjx, sjy = _rot(q[3 * j + 2], sp_sj[e, 0], sp_sj[e, 1])
+        six = cs[i, 0] * sp_si[e, 0] - cs[i, 1] * sp_si[e, 1]
+        siy = cs[i, 1] * sp_si[e, 0] + cs[i, 0] * sp_si[e, 1]
+        sjx = cs[j, 0] * sp_sj[e, 0] - cs[j, 1] * sp_sj[e, 1]
+        sjy = cs[j, 1] * sp_sj[e, 0] + cs[j, 0] * sp_sj[e, 1]
         dx = q[3 * j] + sjx - q[3 * i] - six
         dy = q[3 * j + 1] + sjy - q[3 * i + 1] - siy
         ddx = qd[3 * j] - qd[3 * j + 2] * sjy - qd[3 * i] + qd[3 * i + 2] * siy
@@ -229,7 +498,10 @@ def forces(q, qd, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
         length = np.sqrt(dx * dx + dy * dy)
         ux = dx / length
         uy = dy / length
-        f = sp_k[e] * (length - sp_len[e]) + sp_c[e] * (ux * ddx + uy * ddy)
+        rate = ux * ddx + uy * ddy
+        f = sp_k[e] * (length - sp_len[e]) + sp_c[e] * rate
+        if sp_f[e] != 0.0:
+            f += sp_f[e] * np.tanh(rate / FRICTION_V_EPS)
         fx = f * ux
         fy = f * uy
         qf[3 * i] += fx
@@ -240,73 +512,220 @@ def forces(q, qd, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
         qf[3 * j + 2] -= sjx * fy - sjy * fx
     # tires: vertical spring-damper between rim point P and its ground projection C
     nt = tr_b.shape[0]
-    fn = np.zeros(nt)
-    cx = np.zeros(nt)
-    cy = np.zeros(nt)
+    total = 0.0
     for w in range(nt):
         b = tr_b[w]
-        sx, sy = _rot(q[3 * b + 2], tr_s[w, 0], tr_s[w, 1])
+        sx = cs[b, 0] * tr_s[w, 0] - cs[b, 1] * tr_s[w, 1]
+        sy = cs[b, 1] * tr_s[w, 0] + cs[b, 0] * tr_s[w, 1]
         yp = q[3 * b + 1] + sy
         ypd = qd[3 * b + 1] + qd[3 * b + 2] * sx
-        fs = -tr_k[w] * (yp - road_y[w] - tr_len[w])          # (D1)
-        fd = -tr_c[w] * (ypd - road_yd[w])                    # (D2)
+        fs = -tr_k[w] * (yp - road_y[gr, w] - tr_len[w])          # (D1)
+        fd = -tr_c[w] * (ypd - road_yd[gr, w])                    # (D2)
+        f = 0.0
         if fs > 0.0:                                          # (D3): else no force at all
-            fn[w] = fs + (fd if fd > 0.0 else 0.0)            # damper never pulls
-        cx[w] = sx                                            # (D5): s_jc = [s_px, y_c - y_j]
-        cy[w] = road_y[w] - q[3 * b + 1]
-    total = fn.sum()
-    fl = np.zeros(nt)
-    if total > 0.0:
-        for w in range(nt):
-            fl[w] = lateral_total * fn[w] / total
+            f = fs + (fd if fd > 0.0 else 0.0)                # damper never pulls
+        fn[w] = f
+        total += f
+    for w in range(nt):
+        fl[w] = lateral_total * fn[w] / total if total > 0.0 else 0.0
     for w in range(nt):
         b = tr_b[w]
+        cx = cs[b, 0] * tr_s[w, 0] - cs[b, 1] * tr_s[w, 1]   # (D5): s_jc = [s_px, y_c - y_j]
+        cy = road_y[gr, w] - q[3 * b + 1]
         qf[3 * b] += fl[w]
         qf[3 * b + 1] += fn[w]
-        qf[3 * b + 2] += cx[w] * fn[w] - cy[w] * fl[w]       # (D6)-(D7)
-    # tilt motor torque at J1: on m_b2 (+), reaction on m_b1 (-)
-    qf[3 * tilt_b[1] + 2] += tilt_torque
-    qf[3 * tilt_b[0] + 2] -= tilt_torque
+        qf[3 * b + 2] += cx * fn[w] - cy * fl[w]              # (D6)-(D7)
+    # tilt motor torque at J1 and the tilt limiters: on m_b2 (+), reaction on m_b1 (-)
+    tau = tilt_torque
+    if stop[1] > 0.0:
+        rel = q[3 * tilt_b[1] + 2] - q[3 * tilt_b[0] + 2]
+        rel_d = qd[3 * tilt_b[1] + 2] - qd[3 * tilt_b[0] + 2]
+        if rel > stop[0]:
+            tau -= stop[1] * (rel - stop[0]) + stop[2] * rel_d
+        elif rel < -stop[0]:
+            tau -= stop[1] * (rel + stop[0]) + stop[2] * rel_d
+    qf[3 * tilt_b[1] + 2] += tau
+    qf[3 * tilt_b[0] + 2] -= tau
+
+
+@njit(cache=True, error_model='numpy')
+def forces(q, qd, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
+           tr_b, tr_s, tr_len, tr_k, tr_c, road_y, road_yd, lateral_total,
+           tilt_b, tilt_torque, q_extra, sp_f=None, stop=None):
+    """Generalised forces Q (gravity, suspensions, tires (D1)-(D7), tilt torque, extra).
+
+    Returns Q, tire normal forces (N) and tire lateral forces (N). The lateral ground
+    force ``lateral_total`` (the path's m v^2 kappa) is shared among the tires in
+    proportion to their normal forces, the friction assumption of (F12)-(F19).
+    """
+    cs = np.empty((mass.shape[0], 2))
+    _trig(q, cs)
+    qf = np.empty(q.shape[0])
+    nt = tr_b.shape[0]
+    fn = np.zeros(nt)
+    fl = np.zeros(nt)
+    friction = np.zeros(sp_b.shape[0]) if sp_f is None else sp_f
+    limiter = np.zeros(3) if stop is None else stop
+    _forces_into(q, qd, cs, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
+                 tr_b, tr_s, tr_len, tr_k, tr_c, np.ascontiguousarray(road_y).reshape(1, nt),
+                 np.ascontiguousarray(road_yd).reshape(1, nt), 0, lateral_total,
+                 tilt_b, tilt_torque, q_extra, qf, fn, fl, friction, limiter)
     return qf, fn, fl
 
 
-@njit(cache=True)
-def accelerations(q, qd, drive, model_rows, model_forces, inputs):
-    """Solve (3) for q'' and lambda at one state."""
+# ------------------------------------------------------------------- solves and stepping
+
+@njit(cache=True, error_model='numpy')
+def _workspace(n3, nr, nt):
+    """Work arrays: cs, phi, jac, gam, phit, a (factor), y, z, qf, fn, fl, v, dinv."""
+    return (np.zeros((n3 // 3, 2)), np.zeros(nr), np.zeros((nr, 2, 3)), np.zeros(nr),
+            np.zeros(nr), np.zeros((nr, nr)), np.zeros(nr), np.zeros(nr), np.zeros(n3),
+            np.zeros(nt), np.zeros(nt), np.zeros(n3), np.ones(nr))
+
+
+@njit(cache=True, error_model='numpy')
+def _accel_into(q, qd, g, theta, road_y, road_yd, lateral, torque, q_extra,
+                model_rows, model_forces, sym, ws, qdd, lam):
+    """Solve (3) at one state, inputs from row g of the tables, into qdd and lam.
+
+    Tire forces are left in ws.
+    """
     (row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv) = model_rows
     (mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
-     tr_b, tr_s, tr_len, tr_k, tr_c, tilt_b) = model_forces
+     tr_b, tr_s, tr_len, tr_k, tr_c, tilt_b, sp_f, stop) = model_forces
+    cs, phi, jac, gam, phit, a, y, z, qf, fn, fl, v, dinv = ws
+    n3 = q.shape[0]
+    _trig(q, cs)
+    _forces_into(q, qd, cs, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
+                 tr_b, tr_s, tr_len, tr_k, tr_c, road_y, road_yd, g, lateral[g],
+                 tilt_b, torque[g], q_extra, qf, fn, fl, sp_f, stop)
+    _constraints_into(q, qd, cs, theta, g, row_type, row_bi, row_bj, row_si, row_sj,
+                      row_v, row_driven, True, phi, jac, gam, phit)
+    _factor_into(jac, minv, sym, a, dinv)
+    # (Phi_q M^-1 Phi_q^T) lam = Phi_q M^-1 Q - gamma
+    for c in range(n3):
+        v[c] = minv[c] * qf[c]
+    _j_times_into(jac, row_bi, row_bj, v, z)
+    for k in range(z.shape[0]):
+        z[k] -= gam[k]
+    _solve_factored(a, dinv, sym, z, y, lam)
+    # q'' = M^-1 (Q - Phi_q^T lam)
+    _jt_times_into(jac, row_bi, row_bj, lam, v)
+    for c in range(n3):
+        qdd[c] = minv[c] * (qf[c] - v[c])
+
+
+@njit(cache=True, error_model='numpy')
+def accelerations(q, qd, drive, model_rows, model_forces, inputs):
+    """Solve (3) for q'' and lambda at one state."""
     (road_y, road_yd, lateral_total, tilt_torque, q_extra) = inputs
-    qf, fn, fl = forces(q, qd, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
-                        tr_b, tr_s, tr_len, tr_k, tr_c, road_y, road_yd, lateral_total,
-                        tilt_b, tilt_torque, q_extra)
-    phi, jac, gam, phit = constraints(q, qd, drive, row_type, row_bi, row_bj,
-                                      row_si, row_sj, row_v, row_driven, True)
-    lo = _schur(jac, row_bi, row_bj, minv)
-    rhs = _j_times(jac, row_bi, row_bj, minv * qf) - gam
-    lam = _chol_solve(lo, rhs)
-    qdd = minv * (qf - _jt_times(jac, row_bi, row_bj, lam, q.shape[0]))
-    return qdd, lam, fn, fl
+    n3 = q.shape[0]
+    nr = model_rows[0].shape[0]
+    sym = _symbolic(model_rows[1], model_rows[2], n3 // 3)
+    ws = _workspace(n3, nr, model_forces[8].shape[0])
+    qdd = np.zeros(n3)
+    lam = np.zeros(nr)
+    nt = model_forces[8].shape[0]
+    _accel_into(q, qd, 0, np.ascontiguousarray(drive).reshape(1, 3),
+                np.ascontiguousarray(road_y).reshape(1, nt),
+                np.ascontiguousarray(road_yd).reshape(1, nt),
+                np.full(1, lateral_total), np.full(1, tilt_torque), q_extra,
+                model_rows, model_forces, sym, ws, qdd, lam)
+    return qdd, lam, ws[9].copy(), ws[10].copy()
 
 
-@njit(cache=True)
-def project(q, qd, drive, model_rows, iterations):
-    """Mass-weighted projection onto Phi(q, t) = 0 and Phi_q q' + Phi_t = 0."""
+@njit(cache=True, error_model='numpy')
+def _project_step(q, qd, drive, gd, model_rows, sym, ws):
+    """Newton onto Phi = 0, then q' onto Phi_q q' + Phi_t = 0 (in place).
+
+    One Newton iteration is enough after a smooth RK4 step (residual ~1e-14 -> round-off);
+    where an input jumps inside the step (the path curvature at an arc end) the RK4
+    residual reaches ~1e-6 and one iteration leaves ~1e-12, so iterate while max|Phi| >
+    PROJECTION_TOL_M (at most 4 times). The velocity projection reuses the last factor
+    with the Jacobian at the projected q; the factor is then slightly off, so the
+    velocity residual is checked (one product) and the step repeated while it exceeds
+    PROJECTION_TOL_M (m/s), at most 3 times. Returns max|Phi| at the projected q.
+    """
     (row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv) = model_rows
+    cs, phi, jac, gam, phit, a, y, z, qf, fn, fl, v, dinv = ws
+    n3 = q.shape[0]
+    nr = row_type.shape[0]
+    _trig(q, cs)
+    _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj,
+                      row_v, row_driven, False, phi, jac, gam, phit)
+    viol = 0.0
+    for it in range(4):
+        _factor_into(jac, minv, sym, a, dinv)
+        _solve_factored(a, dinv, sym, phi, y, z)
+        _jt_times_into(jac, row_bi, row_bj, z, v)
+        for c in range(n3):
+            q[c] -= minv[c] * v[c]
+        _trig(q, cs)
+        _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj,
+                          row_v, row_driven, False, phi, jac, gam, phit)
+        viol = 0.0
+        for k in range(nr):
+            if abs(phi[k]) > viol:
+                viol = abs(phi[k])
+        if viol <= PROJECTION_TOL_M:
+            break
+    for it in range(3):
+        _j_times_into(jac, row_bi, row_bj, qd, z)
+        res = 0.0
+        for k in range(nr):
+            z[k] += phit[k]
+            if abs(z[k]) > res:
+                res = abs(z[k])
+        if it > 0 and res <= PROJECTION_TOL_M:
+            break
+        _solve_factored(a, dinv, sym, z, y, z)
+        _jt_times_into(jac, row_bi, row_bj, z, v)
+        for c in range(n3):
+            qd[c] -= minv[c] * v[c]
+    return viol
+
+
+@njit(cache=True, error_model='numpy')
+def project(q, qd, drive, model_rows, iterations):
+    """Mass-weighted projection onto Phi(q, t) = 0 and Phi_q q' + Phi_t = 0.
+
+    ``iterations`` full Newton steps on the positions, then the exact velocity
+    projection at the final q (for set-up; :func:`integrate` uses :func:`_project_step`).
+    Returns new arrays and max|Phi| at the final q.
+    """
+    (row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv) = model_rows
+    n3 = q.shape[0]
+    nr = row_type.shape[0]
+    sym = _symbolic(row_bi, row_bj, n3 // 3)
+    cs, phi, jac, gam, phit, a, y, z, qf, fn, fl, v, dinv = _workspace(n3, nr, 0)
+    drive = np.ascontiguousarray(drive).reshape(1, 3)
+    gd = 0
+    q = q.copy()
+    qd = qd.copy()
     for _ in range(iterations):
-        phi, jac, gam, phit = constraints(q, qd, drive, row_type, row_bi, row_bj,
-                                          row_si, row_sj, row_v, row_driven, False)
-        lo = _schur(jac, row_bi, row_bj, minv)
-        q = q - minv * _jt_times(jac, row_bi, row_bj, _chol_solve(lo, phi), q.shape[0])
-    phi, jac, gam, phit = constraints(q, qd, drive, row_type, row_bi, row_bj,
-                                      row_si, row_sj, row_v, row_driven, False)
-    lo = _schur(jac, row_bi, row_bj, minv)
-    res = _j_times(jac, row_bi, row_bj, qd) + phit
-    qd = qd - minv * _jt_times(jac, row_bi, row_bj, _chol_solve(lo, res), q.shape[0])
+        _trig(q, cs)
+        _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj,
+                          row_v, row_driven, False, phi, jac, gam, phit)
+        _factor_into(jac, minv, sym, a, dinv)
+        _solve_factored(a, dinv, sym, phi, y, z)
+        _jt_times_into(jac, row_bi, row_bj, z, v)
+        for c in range(n3):
+            q[c] -= minv[c] * v[c]
+    _trig(q, cs)
+    _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj,
+                      row_v, row_driven, False, phi, jac, gam, phit)
+    _factor_into(jac, minv, sym, a, dinv)
+    _j_times_into(jac, row_bi, row_bj, qd, z)
+    for k in range(nr):
+        z[k] += phit[k]
+    _solve_factored(a, dinv, sym, z, y, z)
+    _jt_times_into(jac, row_bi, row_bj, z, v)
+    for c in range(n3):
+        qd[c] -= minv[c] * v[c]
     return q, qd, np.abs(phi).max()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model='numpy')
 def integrate(q, qd, h, n_steps, sample_every, theta, road_y, road_yd, lateral, torque,
               q_extra, model_rows, model_forces):
     """Classical RK4 with projection, n_steps of size h.
@@ -321,49 +740,112 @@ def integrate(q, qd, h, n_steps, sample_every, theta, road_y, road_yd, lateral, 
     n3 = q.shape[0]
     ns = n_steps // sample_every + 1
     nr = model_rows[0].shape[0]
+    sym = _symbolic(model_rows[1], model_rows[2], n3 // 3)
+    ws = _workspace(n3, nr, model_forces[8].shape[0])
+    fn = ws[9]
+    fl = ws[10]
     out_q = np.zeros((ns, n3))
     out_qd = np.zeros((ns, n3))
     out_qdd = np.zeros((ns, n3))
     out_lam = np.zeros((ns, nr))
     out_fn = np.zeros((ns, nt))
     out_fl = np.zeros((ns, nt))
+    q = q.copy()
+    qd = qd.copy()
+    q2 = np.empty(n3)
+    v2 = np.empty(n3)
+    q3 = np.empty(n3)
+    v3 = np.empty(n3)
+    q4 = np.empty(n3)
+    v4 = np.empty(n3)
+    a1 = np.empty(n3)
+    a2 = np.empty(n3)
+    a3 = np.empty(n3)
+    a4 = np.empty(n3)
+    lam = np.empty(nr)
+    hh = 0.5 * h
+    h6 = h / 6.0
     worst = 0.0
     for k in range(n_steps + 1):
         g = 2 * k
+        # stage 1 is also the sample at the step's start (same state, same inputs)
+        _accel_into(q, qd, g, theta, road_y, road_yd, lateral, torque, q_extra,
+                    model_rows, model_forces, sym, ws, a1, lam)
         if k % sample_every == 0:
             s = k // sample_every
-            qdd, lam, fn, fl = accelerations(
-                q, qd, theta[g], model_rows, model_forces,
-                (road_y[g], road_yd[g], lateral[g], torque[g], q_extra))
             out_q[s] = q
             out_qd[s] = qd
-            out_qdd[s] = qdd
+            out_qdd[s] = a1
             out_lam[s] = lam
             out_fn[s] = fn
             out_fl[s] = fl
         if k == n_steps:
             break
-        a1, _, _, _ = accelerations(q, qd, theta[g], model_rows,
-                                    model_forces, (road_y[g], road_yd[g], lateral[g],
-                                                   torque[g], q_extra))
-        q2 = q + 0.5 * h * qd
-        v2 = qd + 0.5 * h * a1
-        a2, _, _, _ = accelerations(q2, v2, theta[g + 1], model_rows, model_forces,
-                                    (road_y[g + 1], road_yd[g + 1], lateral[g + 1],
-                                     torque[g + 1], q_extra))
-        q3 = q + 0.5 * h * v2
-        v3 = qd + 0.5 * h * a2
-        a3, _, _, _ = accelerations(q3, v3, theta[g + 1], model_rows, model_forces,
-                                    (road_y[g + 1], road_yd[g + 1], lateral[g + 1],
-                                     torque[g + 1], q_extra))
-        q4 = q + h * v3
-        v4 = qd + h * a3
-        a4, _, _, _ = accelerations(q4, v4, theta[g + 2], model_rows, model_forces,
-                                    (road_y[g + 2], road_yd[g + 2], lateral[g + 2],
-                                     torque[g + 2], q_extra))
-        q = q + h / 6.0 * (qd + 2.0 * v2 + 2.0 * v3 + v4)
-        qd = qd + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        q, qd, viol = project(q, qd, theta[g + 2], model_rows, 2)
+        for c in range(n3):
+            q2[c] = q[c] + hh * qd[c]
+            v2[c] = qd[c] + hh * a1[c]
+        _accel_into(q2, v2, g + 1, theta, road_y, road_yd, lateral, torque, q_extra,
+                    model_rows, model_forces, sym, ws, a2, lam)
+        for c in range(n3):
+            q3[c] = q[c] + hh * v2[c]
+            v3[c] = qd[c] + hh * a2[c]
+        _accel_into(q3, v3, g + 1, theta, road_y, road_yd, lateral, torque, q_extra,
+                    model_rows, model_forces, sym, ws, a3, lam)
+        for c in range(n3):
+            q4[c] = q[c] + h * v3[c]
+            v4[c] = qd[c] + h * a3[c]
+        _accel_into(q4, v4, g + 2, theta, road_y, road_yd, lateral, torque, q_extra,
+                    model_rows, model_forces, sym, ws, a4, lam)
+        for c in range(n3):
+            q[c] = q[c] + h6 * (qd[c] + 2.0 * v2[c] + 2.0 * v3[c] + v4[c])
+            qd[c] = qd[c] + h6 * (a1[c] + 2.0 * a2[c] + 2.0 * a3[c] + a4[c])
+        viol = _project_step(q, qd, theta, g + 2, model_rows, sym, ws)
         if viol > worst:
             worst = viol
     return q, qd, out_q, out_qd, out_qdd, out_lam, out_fn, out_fl, worst
+
+
+@njit(cache=True, error_model='numpy')
+def joint_reactions(q, lam, row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven,
+                    joint_rows, body):
+    """-Phi_q^T lam of the rows ``joint_rows`` on ``body`` (4)-(5), at every sample.
+
+    ``q`` (N, 3n), ``lam`` (N, >= max(joint_rows) + 1); returns (N, 3) [F_x, F_y, N].
+    """
+    ns = q.shape[0]
+    nr = row_type.shape[0]
+    out = np.zeros((ns, 3))
+    cs = np.empty((q.shape[1] // 3, 2))
+    phi = np.empty(nr)
+    jac = np.empty((nr, 2, 3))
+    gam = np.empty(nr)
+    phit = np.empty(nr)
+    zero = np.zeros(q.shape[1])
+    drive = np.zeros((1, 3))
+    for s in range(ns):
+        _trig(q[s], cs)
+        _constraints_into(q[s], zero, cs, drive, 0, row_type, row_bi, row_bj, row_si,
+                          row_sj, row_v, row_driven, False, phi, jac, gam, phit)
+        for t in range(joint_rows.shape[0]):
+            r = joint_rows[t]
+            for c in range(3):
+                if row_bi[r] == body:
+                    out[s, c] -= jac[r, 0, c] * lam[s, r]
+                if row_bj[r] == body:
+                    out[s, c] -= jac[r, 1, c] * lam[s, r]
+    return out
+
+
+@njit(cache=True, error_model='numpy')
+def zoh_response(ad, bd, u):
+    """States of x[k+1] = Ad x[k] + Bd u[k], x[0] = 0 (scipy.signal.dlsim with C = I)."""
+    n = u.shape[0]
+    m = ad.shape[0]
+    x = np.zeros((n, m))
+    for k in range(n - 1):
+        for i in range(m):
+            s = 0.0
+            for j in range(m):
+                s += ad[i, j] * x[k, j]
+            x[k + 1, i] = s + bd[i] * u[k]
+    return x

@@ -1,0 +1,302 @@
+r"""The effect library: what the nominal IPM model of seed 000 leaves out (CONTRACT.md).
+
+Each effect is a physical model with parameters (units, plausible ranges, a typical
+magnitude) and a reference for its form, written once and used both by
+``ntv sim --effects`` (to make a "reference vehicle") and by the gap diagnosis (as a
+candidate). Two kinds:
+
+* ``dynamics`` effects change what the roll-plane model computes; they act on an
+  :class:`~ntv_sim.ipm_sim.IpmSimulator` before it runs (model data, input arrays,
+  force elements);
+* ``sensor`` effects change only what the sensors report; they act on the
+  :class:`~ntv_sim.sensors.models.SensorStreams` and never re-run the dynamics.
+
+Frames as everywhere: paper roll plane x lateral-left, y up; roll + leaning right.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any, Callable, Mapping
+
+import numpy as np
+import numpy.typing as npt
+
+from ntv_sim.sensors.models import (ImuStream, SensorStreams, quaternion_rpy, rotation_rpy,
+                                    rpy_quaternion)
+
+Array = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    unit: str
+    low: float
+    high: float
+    typical: float          # a magnitude a real vehicle plausibly has
+    doc: str
+
+
+@dataclass(frozen=True)
+class Effect:
+    name: str
+    kind: str               # 'dynamics' | 'sensor'
+    params: tuple[Param, ...]
+    reference: str
+    doc: str
+    apply: Callable[..., Any]
+
+    def defaults(self) -> dict[str, float]:
+        return {p.name: 0.0 for p in self.params}
+
+    def check(self, params: Mapping[str, Any]) -> dict[str, float]:
+        """Validate a parameter mapping (unknown keys, non-numbers, out of range)."""
+        known = {p.name: p for p in self.params}
+        extra = set(params) - set(known) - {'seed'}
+        if extra:
+            raise ValueError(f'effect {self.name}: unknown parameter {sorted(extra)[0]!r} '
+                             f'(expected {", ".join(known)})')
+        out = self.defaults()
+        for k, v in params.items():
+            if k == 'seed':
+                out[k] = int(v)
+                continue
+            try:
+                x = float(v)
+            except (TypeError, ValueError):
+                raise ValueError(f'effect {self.name}.{k}: expected a number, got {v!r}') from None
+            p = known[k]
+            if not (np.isfinite(x) and p.low <= x <= p.high):
+                raise ValueError(f'effect {self.name}.{k}: {x} {p.unit} outside the plausible '
+                                 f'range [{p.low}, {p.high}]')
+            out[k] = x
+        return out
+
+
+# ------------------------------------------------------------------ dynamics effects
+
+def _joint_friction(sim: Any, p: Mapping[str, float]) -> None:
+    # Coulomb friction in the suspension struts and links (S1-S3 and the parallel links
+    # J7-J10 they move): F = -F_c tanh(v / v_eps), v the strut's extension rate.
+    sim.set_strut_friction(np.full(len(sim.model.spring_names), p['strut_coulomb_n']))
+
+
+def _road_roughness(sim: Any, p: Mapping[str, float]) -> None:
+    profile = iso8608_profile(p['gd_n0_m3'], int(p.get('seed', 0)),
+                              float(sim.model.data['layout']['wheelbase_m']) +
+                              float(sim.model.data['layout']['l_c_m']))
+    sim.set_road(profile)
+
+
+def _tire_lateral_compliance(sim: Any, p: Mapping[str, float]) -> None:
+    # Relaxation length sigma: the lateral force builds up over sigma of travel, a first-order
+    # lag with time constant sigma / v (Pacejka, Tire and Vehicle Dynamics, 3rd ed., 8.2).
+    v = sim.config.speed_mps
+    sigma = p['relaxation_length_m']
+    if sigma <= 0 or v <= 0:
+        return
+    tau = sigma / v
+    h = float(sim.t_half[1] - sim.t_half[0])
+    a = np.exp(-h / tau)
+    out = np.empty_like(sim.lateral)
+    acc = 0.0
+    for k, f in enumerate(sim.lateral):       # exact ZOH discretisation of the lag
+        acc = a * acc + (1 - a) * f
+        out[k] = acc
+    sim.lateral = out
+
+
+def _driver_lean(sim: Any, p: Mapping[str, float]) -> None:
+    # The driver sits off the centre line: m_b2's mass centre moves sideways by dx in its
+    # own frame. Rebuilding the body about its new mass centre is exact: every point of
+    # m_b2 (joints, spring, IMU) moves by -dx in m_b2's frame.
+    sim.shift_mass_centre('m_b2', p['offset_m'])
+
+
+def _mass_error(sim: Any, p: Mapping[str, float]) -> None:
+    # The driver's mass differs from Table III's m_b2; inertia scales with it (same shape).
+    f = 1.0 + p['m_b2_relative']
+    b = sim.model.body('m_b2')
+    sim.rebuild_model(sim.model.with_body('m_b2', mass_kg=float(sim.model.mass[b] * f),
+                                          inertia_kgm2=float(sim.model.inertia[b] * f)))
+
+
+def _road_bank(sim: Any, p: Mapping[str, float]) -> None:
+    sim.set_bank(p['bank_rad'])
+
+
+# -------------------------------------------------------------------- sensor effects
+
+def _rotate_imu(imu: ImuStream, droll: float) -> ImuStream:
+    """An IMU mounted rolled by droll about its x axis relative to its body."""
+    c, s = np.cos(droll), np.sin(droll)
+    rx = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    # readings in the misaligned frame: v' = Rx^T v
+    acc = imu.linear_acceleration @ rx
+    gyr = imu.angular_velocity @ rx
+    rot = rotation_rpy(rpy_quaternion(imu.orientation)) @ rx
+    rpy = np.column_stack([np.arctan2(rot[:, 2, 1], rot[:, 2, 2]),
+                           -np.arcsin(np.clip(rot[:, 2, 0], -1, 1)),
+                           np.arctan2(rot[:, 1, 0], rot[:, 0, 0])])
+    return replace(imu, orientation=quaternion_rpy(rpy), angular_velocity=gyr,
+                   linear_acceleration=acc)
+
+
+def _imu_misalignment(streams: SensorStreams, p: Mapping[str, float]) -> SensorStreams:
+    angles = {'chassis': p['chassis_roll_rad'], 'body': p['body_roll_rad']}
+    return replace(streams, imus=tuple(_rotate_imu(i, angles.get(i.name, 0.0))
+                                       for i in streams.imus))
+
+
+def _accel_bias(streams: SensorStreams, p: Mapping[str, float]) -> SensorStreams:
+    # A constant offset on the lateral (y) and vertical (z) accelerometers. The 3DM-GX1
+    # references its orientation to the gravity its accelerometers see, so a lateral bias
+    # b also tilts the reported roll by atan(b / g): the sensor's own fusion (data sheet).
+    out = []
+    for imu in streams.imus:
+        by, bz = p[f'{imu.name}_y_mps2'], p[f'{imu.name}_z_mps2']
+        acc = imu.linear_acceleration + np.array([0.0, by, bz])
+        rpy = rpy_quaternion(imu.orientation)
+        rpy[:, 0] += np.arctan2(by, 9.81)
+        out.append(replace(imu, linear_acceleration=acc, orientation=quaternion_rpy(rpy)))
+    return replace(streams, imus=tuple(out))
+
+
+def _pot_offset(streams: SensorStreams, p: Mapping[str, float]) -> SensorStreams:
+    return replace(streams, tilt=(1.0 + p['gain_error']) * streams.tilt + p['offset_rad'])
+
+
+def _shift(t: Array, x: Array, delay: float) -> Array:
+    """x delayed by ``delay`` s on the grid t (linear interpolation, held at the ends)."""
+    flat = x.reshape(x.shape[0], -1)
+    out = np.column_stack([np.interp(t - delay, t, flat[:, j]) for j in range(flat.shape[1])])
+    return out.reshape(x.shape)
+
+
+def _sensor_delay(streams: SensorStreams, p: Mapping[str, float]) -> SensorStreams:
+    # The IMU channels lag the potentiometer by d (acquisition on two clocks).
+    d = p['imu_delay_s']
+    t = streams.t
+    out = []
+    for imu in streams.imus:
+        rpy = np.unwrap(rpy_quaternion(imu.orientation), axis=0)
+        out.append(replace(imu, orientation=quaternion_rpy(_shift(t, rpy, d)),
+                           angular_velocity=_shift(t, imu.angular_velocity, d),
+                           linear_acceleration=_shift(t, imu.linear_acceleration, d)))
+    return replace(streams, imus=tuple(out))
+
+
+# ------------------------------------------------------------------------- the table
+
+LIBRARY: dict[str, Effect] = {e.name: e for e in (
+    Effect('joint_friction', 'dynamics',
+           (Param('strut_coulomb_n', 'N', 0.0, 400.0, 60.0,
+                  'Coulomb friction force in each suspension (S1, S2, S3 and their links)'),),
+           'Coulomb friction, smoothed as F_c tanh(v / 0.01 m/s) (Armstrong-Helouvry, '
+           'Dupont, Canudas de Wit, Automatica 30(7), 1994)',
+           'Friction in the suspension pivots and struts. Pivot friction of the six-link '
+           'mechanism is not modelled: with theta_d prescribed the mechanism moves as one '
+           'rigid assembly and its pivot torques cancel in the roll dynamics.',
+           _joint_friction),
+    Effect('road_roughness', 'dynamics',
+           (Param('gd_n0_m3', 'm^3', 0.0, 1e-3, 64e-6,
+                  'ISO 8608 displacement PSD Gd(n0) at n0 = 0.1 cycle/m (class B: 64e-6)'),),
+           'ISO 8608:2016 road profile, Gd(n) = Gd(n0) (n / n0)^-2, random phases',
+           'A road height profile under the tires instead of a flat road; the left and '
+           'right tracks are independent, W1 averages the front and rear wheel on the '
+           'centre track.',
+           _road_roughness),
+    Effect('imu_misalignment', 'sensor',
+           (Param('chassis_roll_rad', 'rad', -0.1, 0.1, 0.02, 'roll of the chassis IMU mount'),
+            Param('body_roll_rad', 'rad', -0.1, 0.1, 0.02, 'roll of the body IMU mount')),
+           'small mounting rotation of the sensor frame (Titterton & Weston, Strapdown '
+           'Inertial Navigation Technology, 2nd ed., 2004, ch. 8)',
+           'An IMU mounted rolled relative to the body it sits on.', _imu_misalignment),
+    Effect('accel_bias', 'sensor',
+           (Param('chassis_y_mps2', 'm/s^2', -1.0, 1.0, 0.1, 'chassis IMU lateral bias'),
+            Param('chassis_z_mps2', 'm/s^2', -1.0, 1.0, 0.1, 'chassis IMU vertical bias'),
+            Param('body_y_mps2', 'm/s^2', -1.0, 1.0, 0.1, 'body IMU lateral bias'),
+            Param('body_z_mps2', 'm/s^2', -1.0, 1.0, 0.1, 'body IMU vertical bias')),
+           'constant accelerometer offset (3DM-GX1 data sheet: bias stability 0.01 g)',
+           'Constant accelerometer offsets; the sensor\'s gravity-referenced roll tilts '
+           'with the lateral one.', _accel_bias),
+    Effect('pot_offset', 'sensor',
+           (Param('offset_rad', 'rad', -0.1, 0.1, 0.02, 'potentiometer zero offset'),
+            Param('gain_error', '1', -0.3, 0.3, 0.05, 'relative gain error')),
+           'linear calibration error of a potentiometer, theta_m = (1 + k) theta + c',
+           'Potentiometer zero offset and gain error.', _pot_offset),
+    Effect('sensor_delay', 'sensor',
+           (Param('imu_delay_s', 's', -0.1, 0.1, 0.02,
+                  'delay of the IMU channels relative to the potentiometer'),),
+           'time offset between two acquisition clocks',
+           'A time offset between the IMU channels and the potentiometer.', _sensor_delay),
+    Effect('tire_lateral_compliance', 'dynamics',
+           (Param('relaxation_length_m', 'm', 0.0, 2.0, 0.4,
+                  'tire relaxation length: the lateral force lags by sigma / v'),),
+           'first-order relaxation-length tire model (Pacejka, Tire and Vehicle Dynamics, '
+           '3rd ed., 2012, sec. 8.2)',
+           'Lateral tire force that builds up over the relaxation length instead of '
+           'following the path at once (rigid lateral contact).', _tire_lateral_compliance),
+    Effect('driver_lean', 'dynamics',
+           (Param('offset_m', 'm', -0.1, 0.1, 0.02,
+                  'sideways shift of m_b2\'s mass centre in its own frame, + to the left'),),
+           'rigid-body mass-centre shift', 'The driver sitting off the centre line.',
+           _driver_lean),
+    Effect('mass_error', 'dynamics',
+           (Param('m_b2_relative', '1', -0.4, 0.4, 0.1,
+                  'relative error of m_b2\'s mass (and inertia), e.g. a heavier driver'),),
+           'parameter error of Table III', 'A body\'s mass or inertia differs from the tables.',
+           _mass_error),
+    Effect('road_bank', 'dynamics',
+           (Param('bank_rad', 'rad', -0.1, 0.1, 0.02,
+                  'road cross-slope, + when the road falls to the vehicle\'s right'),),
+           'constant cross-slope: gravity tilted in the road frame',
+           'A road cross-slope (bank) instead of a level road.', _road_bank),
+)}
+EFFECT_NAMES = tuple(LIBRARY)
+
+
+def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
+                    n_band: tuple[float, float] = (0.05, 10.0), n_waves: int = 200
+                    ) -> Callable[[Array, str], Array]:
+    """A road profile h(s, tire) of ISO 8608 displacement PSD Gd(n) = Gd(n0) (n/n0)^-2.
+
+    Sum of cosines at log-spaced spatial frequencies with random phases, amplitude
+    sqrt(2 Gd(n) dn) each (the standard spectral representation). Left and right tracks
+    are independent; W1 is the mean of the front wheel and of the rear wheel, which runs
+    ``wheel_gap_m`` later on the same centre track.
+    """
+    rng = np.random.default_rng(seed)
+    edges = np.geomspace(*n_band, n_waves + 1)
+    n = np.sqrt(edges[1:] * edges[:-1])
+    amp = np.sqrt(2 * gd_n0_m3 * (n / 0.1) ** -2 * np.diff(edges))
+    phases = {k: rng.uniform(0, 2 * np.pi, n_waves) for k in ('centre', 'left', 'right')}
+
+    def track(s: Array, name: str) -> Array:
+        s = np.asarray(s, float)
+        return (amp * np.cos(2 * np.pi * n * s[..., None] + phases[name])).sum(-1)
+
+    def profile(s: Array, tire: str) -> Array:
+        if tire == 'W1':
+            return 0.5 * (track(s, 'centre') + track(np.asarray(s) - wheel_gap_m, 'centre'))
+        return track(s, 'right' if tire == 'W2' else 'left')
+    return profile
+
+
+def split(effects: list[tuple[str, Mapping[str, Any]]]
+          ) -> tuple[list[tuple[Effect, dict]], list[tuple[Effect, dict]]]:
+    """Validate (name, params) pairs; return (dynamics, sensor) lists."""
+    dyn, sen = [], []
+    for name, params in effects:
+        if name not in LIBRARY:
+            raise ValueError(f'unknown effect {name!r} (known: {", ".join(EFFECT_NAMES)})')
+        e = LIBRARY[name]
+        (dyn if e.kind == 'dynamics' else sen).append((e, e.check(params)))
+    return dyn, sen
+
+
+def apply_sensor_effects(streams: SensorStreams, sensor_effects: list[tuple[Effect, dict]]
+                         ) -> SensorStreams:
+    for e, p in sensor_effects:
+        streams = e.apply(streams, p)
+    return streams

@@ -1,0 +1,92 @@
+r"""The nominal model replayed against a measured run (the observation model of the gap).
+
+A measured run (a "real" bag: two IMUs, potentiometer, steering, odometry) is replayed
+through the roll-plane model the way seed 000 section VI drives its model with what the
+vehicle measured: theta_d from the potentiometer (smoothed by a zero-phase low-pass well
+above the driver's tilt bandwidth, so that its derivatives exist without adding lag; the
+paper's causal 3 Hz filter belongs to ``ntv compare``, not to this model), the lateral ground force from the odometry (m v r, speed times
+yaw rate), the speed from the odometry. The model's sensor readings (noise-free, same
+mounting points) are then the prediction the measurement is compared with.
+
+Candidate effects act on this replay as on a simulation: dynamics effects change the
+model, IMU-side sensor effects change the predicted readings, and the potentiometer
+effect changes the input (the model is driven by the true theta_d the reading implies).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import numpy.typing as npt
+from scipy import interpolate, signal
+
+from ntv_sim import effects as fx
+from ntv_sim import ipm_sim
+from ntv_sim.model import ipm
+from ntv_sim.model.motion import VehicleMotion
+from ntv_sim.sensors import models as sensors
+
+Array = npt.NDArray[np.float64]
+INPUT_CUTOFF_HZ = 8.0        # zero phase; the driver tilts below ~1.5 Hz
+
+
+@dataclass(frozen=True)
+class MeasuredRun:
+    """What a real vehicle measured on one run, on the IMU sample grid."""
+
+    name: str
+    streams: sensors.SensorStreams       # t starts at 0
+    speed_mps: float                     # mean odometry speed
+    yaw_rate: Array                      # (N,) rad/s, odometry, on streams.t
+
+    @property
+    def tilted(self) -> bool:
+        return bool(np.abs(self.streams.tilt).max() > 0.03)
+
+
+def from_streams(name: str, streams: sensors.SensorStreams) -> MeasuredRun:
+    yaw_rate = np.interp(streams.t, streams.odom_t, streams.odom_yaw_rate)
+    return MeasuredRun(name, streams, float(np.mean(streams.odom_speed)), yaw_rate)
+
+
+def zero_phase_lowpass(x: Array, rate_hz: float, cutoff_hz: float = INPUT_CUTOFF_HZ) -> Array:
+    sos = signal.butter(2, cutoff_hz, fs=rate_hz, output='sos')
+    return signal.sosfiltfilt(sos, x, axis=0)
+
+
+def _half_grid(t: Array, x: Array, n_half: int, h: float) -> Array:
+    return np.interp(np.arange(n_half) * h / 2, t, x)
+
+
+def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]] = (),
+            model: ipm.IpmModel | None = None, dt_s: float = 1e-3
+            ) -> tuple[sensors.SensorStreams, VehicleMotion]:
+    """The model's noise-free readings for ``run`` with the candidate effects added."""
+    model = model or ipm.load()
+    dyn, sen = fx.split(list(candidate))
+    s = run.streams
+    rate = 1.0 / float(s.t[1] - s.t[0])
+    duration = float(s.t[-1] - s.t[0])
+    tilt = s.tilt
+    for e, p in sen:
+        if e.name == 'pot_offset':      # the model is driven by the theta_d the reading implies
+            tilt = (tilt - p['offset_rad']) / (1.0 + p['gain_error'])
+    theta = zero_phase_lowpass(tilt, rate)
+    cfg = ipm_sim.RunConfig(run.speed_mps, 'driver', duration_s=duration, dt_s=dt_s,
+                            sample_rate_hz=rate)
+    n_half = 2 * cfg.n_samples * cfg.steps_per_sample + 1
+    h = cfg.dt_s
+    # a cubic spline through the filtered samples: theta'' continuous (the derivatives of
+    # a linear interpolation between samples are steps and spikes at every sample)
+    spline = interpolate.CubicSpline(s.t, theta)
+    th_t = np.clip(np.arange(n_half) * h / 2, s.t[0], s.t[-1])
+    th, thd, thdd = spline(th_t), spline(th_t, 1), spline(th_t, 2)
+    lateral = model.total_mass * run.speed_mps * _half_grid(s.t, run.yaw_rate, n_half, h)
+    sim = ipm_sim.IpmSimulator(model, cfg, dynamics=dyn,
+                               inputs={'theta': np.column_stack([th, thd, thdd]),
+                                       'lateral': lateral})
+    motion = sim.run()
+    pred = sensors.measure(motion, noise=False)
+    pred = fx.apply_sensor_effects(pred, sen)
+    return pred, motion

@@ -1,0 +1,90 @@
+"""The fast kernel (sparse Schur + Cholesky, work arrays) against plain dense references."""
+import numpy as np
+import pytest
+
+from ntv_sim import ipm_sim
+from ntv_sim.model import ipm
+from ntv_sim.model import multibody as mb
+
+
+@pytest.fixture(scope='module')
+def model():
+    return ipm.load()
+
+
+@pytest.mark.parametrize('free_tilt', [False, True])
+def test_accelerations_equal_dense_solve_of_eq_3(model, free_tilt):
+    # Dense (3n + nc) system of (3) by numpy.linalg.solve; 1e-9 relative (conditioning).
+    rng = np.random.default_rng(11)
+    rows, forces = model.rows(free_tilt), model.force_elements()
+    eq = ipm.equilibrium(model)
+    n3 = eq.q.size
+    nt = len(model.tire_names)
+    for _ in range(5):
+        drive = np.array([0.05, 0.2, -0.3])
+        q, qd, _ = mb.project(eq.q + rng.normal(0, 1e-3, n3), rng.normal(0, 0.1, n3),
+                              drive, rows, 5)
+        inputs = (np.zeros(nt), np.zeros(nt), 300.0, 40.0, np.zeros(n3))
+        qdd, lam, _, _ = mb.accelerations(q, qd, drive, rows, forces, inputs)
+        qf, _, _ = mb.forces(q, qd, *forces[:13], inputs[0], inputs[1], inputs[2],
+                             forces[13], inputs[3], inputs[4])
+        _, _, gam, _ = mb.constraints(q, qd, drive, *rows[:7], True)
+        jac = ipm.jacobian(model, q, free_tilt)
+        nr = jac.shape[0]
+        big = np.block([[np.diag(1 / model.minv), jac.T], [jac, np.zeros((nr, nr))]])
+        ref = np.linalg.solve(big, np.concatenate([qf, gam]))
+        assert np.allclose(qdd, ref[:n3], rtol=1e-9, atol=1e-9 * np.abs(ref[:n3]).max())
+        assert np.allclose(lam, ref[n3:], rtol=1e-9, atol=1e-9 * np.abs(ref[n3:]).max())
+
+
+def test_sparse_factor_equals_dense_cholesky(model):
+    rows = model.rows()
+    eq = ipm.equilibrium(model)
+    _, jac, _, _ = mb.constraints(eq.q, np.zeros_like(eq.q), np.zeros(3), *rows[:7], False)
+    sym = mb._symbolic(rows[1], rows[2], model.n_bodies)
+    nr = jac.shape[0]
+    a = np.zeros((nr, nr))
+    dinv = np.zeros(nr)
+    mb._factor_into(jac, rows[7], sym, a, dinv)
+    b = np.random.default_rng(2).normal(size=nr)
+    x = np.zeros(nr)
+    mb._solve_factored(a, dinv, sym, b, np.zeros(nr), x)
+    dense = ipm.jacobian(model, eq.q)
+    schur = dense @ (rows[7][:, None] * dense.T)
+    assert np.allclose(x, np.linalg.solve(schur, b), rtol=1e-10, atol=0)
+
+
+def test_one_step_matches_full_newton_projection(model):
+    # integrate's projection (Newton until |Phi| <= tol, factor reused for q') against
+    # project() with full iterations, over a slalom stretch with an arc end in it.
+    cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=4.0)
+    sim = ipm_sim.IpmSimulator(model, cfg)
+    q, qd = sim.q, sim.qd
+    for k in range(0, 4000, 7):
+        sl = slice(2 * k, 2 * k + 3)
+        q1, qd1, *_, viol = mb.integrate(q, qd, cfg.dt_s, 1, 1, sim.theta[sl], sim.road_y[sl],
+                                         sim.road_yd[sl], sim.lateral[sl], sim.torque_half[sl],
+                                         sim.q_extra, sim.rows, sim.forces)
+        assert viol < 1e-13
+        q2, qd2, _ = mb.project(q1, qd1, sim.theta[2 * k + 2], sim.rows, 3)
+        assert np.abs(q2 - q1).max() < 1e-11          # |Phi| 1e-13 through the Schur inverse
+        assert np.abs(qd2 - qd1).max() < 1e-9           # follows project()'s own q shift
+        q, qd = q1, qd1
+
+
+def test_reaction_history_equals_reaction(model):
+    mo = ipm_sim.simulate(model, ipm_sim.RunConfig(8.0, 'driver', duration_s=3.0))
+    q, lam = mo.extra['q'], mo.extra['lam']
+    j2 = ipm.reaction_history(model, q, lam, 'J2', 'm_b1')
+    for i in range(0, len(q), 29):
+        assert np.allclose(j2[i], ipm.reaction(model, q[i], lam[i], 'J2', 'm_b1'),
+                           rtol=0, atol=1e-12 * model.total_mass * model.gravity)
+        assert mo.tilt_torque[i] == pytest.approx(
+            ipm.constraint_torque_on_chassis(model, q[i], lam[i]), abs=1e-9)
+
+
+def test_equilibrium_cache_returns_copies(model):
+    a = ipm.equilibrium(model, road_height_m=-0.003)
+    a.q[:] = 0.0
+    b = ipm.equilibrium(model, road_height_m=-0.003)
+    assert np.abs(b.q).max() > 0.1
