@@ -48,7 +48,7 @@ import warnings
 import numpy as np
 from rosbags.interfaces import (
     Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 from rosbags.rosbag2 import storage_mcap as _smcap
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -384,6 +384,8 @@ class BagWriter:
         Storage plugin; MCAP is the Jazzy default.
     chunk_bytes : int
         MCAP: close a chunk once it holds this many bytes.
+    compress : bool
+        MCAP: zstd-compress each chunk (readers decompress transparently).
     flush_every_s : float or None
         Close the pending chunk / commit, and refresh ``metadata.yaml``, at least this
         often (checked on each write). None (default) flushes only on close, which suits
@@ -397,7 +399,7 @@ class BagWriter:
     """
 
     def __init__(self, path, storage: str = 'mcap', *, chunk_bytes: int = _DEFAULT_CHUNK_BYTES,
-                 flush_every_s: float | None = None):
+                 flush_every_s: float | None = None, compress: bool = False):
         if storage not in STORAGES:
             raise BagWriteError(f'unknown storage {storage!r}: expected one of {STORAGES}')
         self.path = Path(path)
@@ -409,6 +411,10 @@ class BagWriter:
             self._writer = _Writer(self.path, version=9, storage_plugin=plugin)
         except Exception as exc:  # rosbags' WriterError: the path exists
             raise BagWriteError(str(exc)) from None
+        if compress and storage == 'mcap':
+            # zstd chunk compression inside the MCAP file (rosbag2's "storage" mode): the
+            # bag stays a plain rosbag2 directory that every MCAP reader opens.
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._conns: dict[str, Any] = {}
         self._types: dict[str, str] = {}
         self.counts: dict[str, int] = {}

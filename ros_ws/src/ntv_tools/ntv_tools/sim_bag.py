@@ -15,7 +15,7 @@ def write_run(path: str | Path, result: RunResult, truth: bool = True,
     if truth:
         wanted[topics.TRUTH_TOPIC[0]] = topics.TRUTH_TOPIC[1]
     store = bagio.typestore()
-    with bagio.BagWriter(path, storage) as bag:
+    with bagio.BagWriter(path, storage, compress=True) as bag:
         for topic, msgtype in wanted.items():
             bag.add_topic(topic, msgtype, qos=bagio.default_qos_kind(topic))
         for topic, t, fields in topics.all_messages(result.motion, result.streams, truth):

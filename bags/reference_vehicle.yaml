@@ -1,0 +1,9 @@
+# The "reference vehicle" of the slalom test set: the nominal IPM model of seed 000 plus
+# two effects that the model leaves out (the suspects the paper names first, section VI),
+# measured through the full sensor chain of data/sensors.yaml (noise, bias, quantisation,
+# orientation error). Effect names, units and ranges: ntv_sim/effects.py.
+effects:
+  - name: road_roughness          # an ISO 8608 class B road (Gd(n0) = 64e-6 m^3), the same
+    params: {gd_n0_m3: 64.0e-6, seed: 2008}   # stretch of road under every run
+  - name: joint_friction          # Coulomb friction in the suspension struts and links
+    params: {strut_coulomb_n: 120.0}
