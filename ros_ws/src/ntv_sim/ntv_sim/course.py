@@ -9,10 +9,16 @@ heading by alpha = atan2(b/2, R - d/2) over a length R alpha; the course is
 
 so the path ends parallel to where it started, d to the left (mirrored: to the right).
 World frame REP 103: x along the lead-in, y to its left; kappa > 0 turns left.
+
+The paper's tangent arcs make the curvature jump, which no driven vehicle can follow (the
+steering angle would have to jump too). The arcs are therefore joined by clothoids of
+length ``transition_m`` centred on the junctions: the curvature ramps linearly there, the
+heading change of every arc is kept, and the course stays within millimetres of (14)-(16).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -26,8 +32,12 @@ class Slalom:
     offset_m: float = 4.0
     lead_in_m: float = 15.0
     mirror: bool = False
+    transition_m: float = 2.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.transition_m < self.arc_length_m:
+            raise ValueError(f'course transition_m must be in [0, arc length), got '
+                             f'{self.transition_m}')
         if not self.radius_m > 0:
             raise ValueError(f'course radius_m must be > 0, got {self.radius_m}')
         if not 0 < self.offset_m < 2 * self.radius_m:
@@ -57,28 +67,53 @@ class Slalom:
         s1 = self.lead_in_m
         return s1, s1 + self.arc_length_m, s1 + 2 * self.arc_length_m
 
-    def curvature(self, s: Array) -> Array:
-        """kappa(s), 1/m, + turning left."""
-        s = np.asarray(s, float)
+    def _knots(self) -> tuple[Array, Array]:
         s1, s2, s3 = self.phase_edges_m
-        k = np.where((s >= s1) & (s < s2), 1.0, 0.0) - np.where((s >= s2) & (s < s3), 1.0, 0.0)
-        return (-k if self.mirror else k) / self.radius_m
+        h = self.transition_m / 2
+        k = 1.0 / self.radius_m
+        return (np.array([s1 - h, s1 + h, s2 - h, s2 + h, s3 - h, s3 + h]),
+                np.array([0.0, k, k, -k, -k, 0.0]))
+
+    def curvature(self, s: Array) -> Array:
+        """kappa(s), 1/m, + turning left (piecewise linear through the clothoids)."""
+        xs, ks = self._knots()
+        if self.transition_m == 0:
+            s1, s2, s3 = self.phase_edges_m
+            ss = np.asarray(s, float)
+            k = (np.where((ss >= s1) & (ss < s2), 1.0, 0.0)
+                 - np.where((ss >= s2) & (ss < s3), 1.0, 0.0)) / self.radius_m
+        else:
+            k = np.interp(np.asarray(s, float), xs, ks)
+        return -k if self.mirror else k
+
+    @cached_property
+    def _track(self) -> tuple[Array, Array, Array, Array]:
+        """Heading and position on a 1 cm grid over the curved part (trapezoid in s)."""
+        s1, _, s3 = self.phase_edges_m
+        start = s1 - self.transition_m
+        grid = np.arange(start, s3 + self.transition_m + 0.01, 0.01)
+        k = self.curvature(grid) * (-1.0 if self.mirror else 1.0)
+        heading = np.concatenate([[0.0], np.cumsum(0.5 * (k[1:] + k[:-1]) * np.diff(grid))])
+        c, sn = np.cos(heading), np.sin(heading)
+        x = start + np.concatenate([[0.0], np.cumsum(0.5 * (c[1:] + c[:-1]) * np.diff(grid))])
+        y = np.concatenate([[0.0], np.cumsum(0.5 * (sn[1:] + sn[:-1]) * np.diff(grid))])
+        return grid, heading, x, y
 
     def pose(self, s: Array) -> tuple[Array, Array, Array]:
-        """World x, y (m) and heading (rad) at distance s, in closed form."""
+        """World x, y (m) and heading (rad) at distance s."""
         s = np.asarray(s, float)
-        r, alpha = self.radius_m, self.arc_angle_rad
-        s1, s2, s3 = self.phase_edges_m
+        grid, heading, gx, gy = self._track
         sign = -1.0 if self.mirror else 1.0
-        u1 = np.clip(s - s1, 0, s2 - s1) / r              # angle turned on arc 1
-        u2 = np.clip(s - s2, 0, s3 - s2) / r              # angle turned back on arc 2
-        heading = u1 - u2
-        # arc 1 from the origin of its start, arc 2 from C1, straight parts along heading
-        x = np.minimum(s, s1) + r * np.sin(u1) + r * (np.sin(alpha) - np.sin(alpha - u2))
-        y = r * (1 - np.cos(u1)) + r * (np.cos(alpha - u2) - np.cos(alpha))
-        tail = np.maximum(s - s3, 0)
-        x = x + tail
-        return x, sign * y, sign * heading
+        inside = np.clip(s, grid[0], grid[-1])
+        h = np.interp(inside, grid, heading)
+        x = np.interp(inside, grid, gx)
+        y = np.interp(inside, grid, gy)
+        # straight beyond the grid, along the end headings
+        before = np.minimum(s - grid[0], 0.0)
+        after = np.maximum(s - grid[-1], 0.0)
+        x = x + before + after * np.cos(heading[-1])
+        y = y + after * np.sin(heading[-1])
+        return x, sign * y, sign * h
 
     def phase(self, s: Array) -> Array:
         """Manoeuvre phase index: 0 lead-in, 1 first arc, 2 second arc, 3 lead-out."""

@@ -108,27 +108,38 @@ class TiltMotor:
         return np.asarray(sys[0]), np.asarray(sys[1]).ravel()
 
 
+DRIVER_GRID_S = 1e-4          # the driver model is solved on its own fine grid
+
+
 def driver_tilt(model: ipm_model.IpmModel, course: Slalom, speed: float, t: Array) -> Array:
-    """theta_d, theta_d', theta_d'' of the assumed driver on the time grid ``t`` (uniform).
+    """theta_d, theta_d', theta_d'' of the assumed driver at the (uniform) times ``t``.
 
     theta* = -atan(v^2 kappa(s + v t_p) / g), clipped at the tilt limiters, through a
-    critically damped second-order lag with the input held between grid points (exact
-    ZOH discretisation, so theta'' is consistent with theta and theta').
+    critically damped second-order lag. The lag is solved on its own fixed 0.1 ms grid
+    (exact ZOH discretisation) and read off at ``t``, so the driver is the same whatever
+    the integration step; theta'' follows from the lag's equation at ``t``.
     """
     d = model.data['driver']
     limit = float(model.data['tilt_limit_rad'])
     w, z = float(d['lag_natural_frequency_radps']), float(d['lag_damping_ratio'])
-    s = speed * t + speed * float(d['preview_s'])
-    target = np.clip(-np.arctan(speed ** 2 * course.curvature(s) / model.gravity), -limit, limit)
+    preview = float(d['preview_s'])
+
+    def target(tt: Array) -> Array:
+        s = speed * (tt + preview)
+        return np.clip(-np.arctan(speed ** 2 * course.curvature(s) / model.gravity),
+                       -limit, limit)
+    fine = np.arange(0.0, float(t[-1]) + 2 * DRIVER_GRID_S, DRIVER_GRID_S)
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     b = np.array([[0.0], [w * w]])
-    h = float(t[1] - t[0])
-    ad, bd, *_ = signal.cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), h, method='zoh')
+    ad, bd, *_ = signal.cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), DRIVER_GRID_S,
+                                      method='zoh')
     # the recurrence of signal.dlsim (C = I, x0 = 0), compiled: dlsim loops in Python
     x = mb.zoh_response(np.ascontiguousarray(ad), np.ascontiguousarray(bd).ravel(),
-                        np.ascontiguousarray(target, dtype=float))
-    acc = w * w * (target - x[:, 0]) - 2 * z * w * x[:, 1]
-    return np.column_stack([x[:, 0], x[:, 1], acc])
+                        np.ascontiguousarray(target(fine), dtype=float))
+    th = np.interp(t, fine, x[:, 0])
+    thd = np.interp(t, fine, x[:, 1])
+    acc = w * w * (target(t) - th) - 2 * z * w * thd
+    return np.column_stack([th, thd, acc])
 
 
 @dataclass
@@ -163,7 +174,8 @@ class IpmSimulator:
         course_data = model.data['course']
         self.course = course or Slalom(float(course_data['radius_m']),
                                        float(course_data['offset_m']),
-                                       float(course_data['lead_in_m']), config.mirror)
+                                       float(course_data['lead_in_m']), config.mirror,
+                                       float(course_data['transition_m']))
         self.plugins = tuple(plugins)
         self.motor = motor or TiltMotor()
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)

@@ -235,18 +235,24 @@ def test_energy_drift_shrinks_at_the_integrator_order(model, eq):
 
 
 def test_slalom_converges_with_the_step(model):
-    # The path curvature jumps at the arc ends, inside an integration step, so RK4's
-    # order drops to 2 there (local error O(h^2) x jump, a fixed number of jumps): the
-    # error must shrink by >= 2^2 x 0.8 per halving.
-    runs = {dt: ipm_sim.simulate(model, ipm_sim.RunConfig(8.0, 'driver', duration_s=8.0,
-                                                          dt_s=dt))
-            for dt in (2e-3, 1e-3, 5e-4, 2.5e-4)}
-    ref = runs[2.5e-4].body_roll
-    err = [np.abs(runs[dt].body_roll - ref).max() for dt in (2e-3, 1e-3, 5e-4)]
-    assert err[0] / err[1] > 0.8 * 4, err
-    assert err[1] / err[2] > 0.8 * 4, err
-    # the default step: roll error below a third of the 3DM-GX1's 0.1 deg resolution
-    assert err[1] < 1.745e-3 / 3, err
+    # The slalom's right-hand side is only piecewise smooth: the tire dampers are clipped
+    # ("never pull", (D3)) at every reversal of a wheel's vertical velocity, and the
+    # clothoid ends kink the curvature. At such kinks RK4 guarantees first order only, so
+    # the error must shrink by >= 2 x 0.8 per halving; the integrator's own order shows on
+    # the smooth undamped run (test_energy_drift_shrinks_at_the_integrator_order).
+    def roll(tilt, dt):
+        return ipm_sim.simulate(model, ipm_sim.RunConfig(8.0, tilt, duration_s=8.0,
+                                                         dt_s=dt)).body_roll
+    ref = roll('none', 3.125e-4)
+    err = [np.abs(roll('none', dt) - ref).max() for dt in (5e-3, 2.5e-3, 1.25e-3)]
+    assert err[0] / err[1] > 0.8 * 2, err
+    assert err[1] / err[2] > 0.8 * 2, err
+    assert err[0] < 1.745e-6, err          # even 5 ms: 1e-3 of the IMU's 0.1 deg resolution
+    # With the driver, the input itself is solved on its own 0.1 ms grid: every step gives
+    # the same run to within 1e-3 of the 3DM-GX1's 0.1 deg resolution.
+    ref = roll('driver', 3.125e-4)
+    for dt in (5e-3, 1e-3):
+        assert np.abs(roll('driver', dt) - ref).max() < 1.745e-6
 
 
 def test_mirrored_slalom_gives_mirrored_roll(model):

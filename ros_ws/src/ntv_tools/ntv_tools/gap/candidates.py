@@ -1,0 +1,555 @@
+r"""Which effect: every library candidate fitted on the fit runs, scored on the held-out.
+
+Per candidate (parameters scaled by ``Param.typical``):
+
+1. *sensitivity screen*: one simulation per parameter at its typical magnitude gives the
+   whitened sensitivity d_i = dz/dp_i on every run (one-sided finite difference);
+   the linear least-squares estimate it implies and the chi^2 decrease it promises;
+2. *least squares over simulations*: sensor effects (no dynamics) by
+   ``scipy.optimize.least_squares`` on the stacked whitened residuals of all fit runs;
+   dynamics effects and ``pot_offset`` (which changes the replay's input) by secant
+   Gauss-Newton: simulate at the estimate, Broyden-update the sensitivity, re-solve
+   (at most ``MAX_ITER`` simulations per run); a candidate whose screen promises less
+   than ``SCREEN_MIN_CHI2`` is not iterated;
+3. *interval*: Gauss-Newton sandwich covariance A^-1 B A^-1 in the frequency domain,
+   B from the smoothed periodogram of the post-fit residual itself (so residual
+   colour and whatever the candidate leaves unexplained widen it: the frequency-domain
+   form of a HAC interval); ``road_roughness`` (a random road: no waveform to fit) is
+   fitted as a spectrum by the Whittle likelihood, its interval by profile likelihood;
+4. *scores*: held-out chi^2 decrease Delta and its z-score Delta / (2 |d|) (|d| the norm
+   of the candidate's whitened prediction change: the noise sd of Delta), the excess
+   shrink, a quasi-AIC with the dispersion of the best fit (coloured residuals), a
+   per-run homogeneity test of the parameter (an effect that is real has one value).
+"""
+from __future__ import annotations
+
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import numpy.typing as npt
+from scipy import optimize, stats
+
+from ntv_sim import effects as fx
+from ntv_sim import replay
+from ntv_sim.model import ipm
+from ntv_sim.sensors import models as sensors
+
+from . import residuals as rs
+
+Array = npt.NDArray[np.float64]
+CHEAP = ('imu_misalignment', 'accel_bias', 'sensor_delay')
+STOCHASTIC = ('road_roughness',)
+MAX_ITER = 2
+SCREEN_MIN_CHI2 = 8.0
+CI_LEVEL = 0.90
+PRIOR_CAL_SD = 0.03          # calibration parameters: 3 % prior sd (tables' accuracy)
+CALIBRATION = ('m_b1_scale', 'suspension_k_scale', 'tire_k_scale')
+
+
+# ----------------------------------------------------------------- simulation tasks
+
+def calibrated_model(cal: dict[str, float] | None) -> ipm.IpmModel | None:
+    """The nominal model with calibration factors (relative changes) applied."""
+    if not cal:
+        return None
+    base = ipm.load()
+    data = dict(base.data)
+    import copy
+    data = copy.deepcopy(base.data)
+    for b in data['bodies']:
+        if b['name'] == 'm_b1':
+            f = 1.0 + cal.get('m_b1_scale', 0.0)
+            b['mass_kg'] = float(b['mass_kg']) * f
+            b['inertia_kgm2'] = float(b['inertia_kgm2']) * f
+    for s in data['suspensions']:
+        s['stiffness_npm'] = float(s['stiffness_npm']) * (1.0 + cal.get('suspension_k_scale', 0.0))
+    for t in data['tires']:
+        t['stiffness_npm'] = float(t['stiffness_npm']) * (1.0 + cal.get('tire_k_scale', 0.0))
+    return ipm.build(data)
+
+
+def simulate_signals(task: tuple) -> Array:
+    """(run, candidate list, calibration) -> predicted signals, full length (picklable)."""
+    run, candidate, cal = task
+    pred, _ = replay.predict(run, candidate, model=calibrated_model(cal))
+    return rs.signals(pred)
+
+
+def run_tasks(tasks: list[tuple], pool: Executor | None, progress: Callable | None = None
+              ) -> list[Array]:
+    if pool is None:
+        out = []
+        for t in tasks:
+            out.append(simulate_signals(t))
+            if progress:
+                progress(1)
+        return out
+    out = []
+    for r in pool.map(simulate_signals, tasks):
+        out.append(r)
+        if progress:
+            progress(1)
+    return out
+
+
+# --------------------------------------------------------------------- the data set
+
+@dataclass
+class DataSet:
+    """Fit and held-out runs with their nominal predictions and whitened blocks."""
+
+    fit_runs: list[replay.MeasuredRun]
+    hold_runs: list[replay.MeasuredRun]
+    fit: list[rs.Block]
+    hold: list[rs.Block]
+    nominal_streams: dict[str, sensors.SensorStreams]
+
+    @property
+    def all_runs(self) -> list[replay.MeasuredRun]:
+        return self.fit_runs + self.hold_runs
+
+    @property
+    def all_blocks(self) -> list[rs.Block]:
+        return self.fit + self.hold
+
+
+def _trim(run: replay.MeasuredRun, sig: Array) -> Array:
+    return sig[rs.trim_slice(run.streams.t)]
+
+
+@dataclass
+class Fit:
+    effect: str
+    params: dict[str, float]
+    ci90: dict[str, list[float]]
+    stochastic: bool
+    k: int
+    fit_chi2_before: float
+    fit_chi2_after: float
+    hold_chi2_before: float
+    hold_chi2_after: float
+    fit_bins: int
+    hold_bins: int
+    delta_hold: float
+    z_hold: float
+    hold_d_norm: float
+    homogeneity_p: float
+    screened_out: bool
+    sims: int
+    rms_by_signal: dict[str, dict[str, float]] = field(default_factory=dict)
+    hold_pred: list[Array] = field(default_factory=list)      # trimmed signals, per hold run
+    fit_pred: list[Array] = field(default_factory=list)
+    whittle_g: list[Array] = field(default_factory=list)      # stochastic: per-bin excess
+    qaic: float = float('nan')
+    converged: bool = True
+
+    # RMS of the whitened residual (1 = the floor) and the shrink of its excess
+    @property
+    def fit_rms_before(self) -> float:
+        return float(np.sqrt(self.fit_chi2_before / self.fit_bins))
+
+    @property
+    def fit_rms_after(self) -> float:
+        return float(np.sqrt(self.fit_chi2_after / self.fit_bins))
+
+    @property
+    def holdout_rms_before(self) -> float:
+        return float(np.sqrt(self.hold_chi2_before / self.hold_bins))
+
+    @property
+    def holdout_rms_after(self) -> float:
+        return float(np.sqrt(self.hold_chi2_after / self.hold_bins))
+
+    @property
+    def holdout_shrink(self) -> float:
+        return excess_shrink(self.hold_chi2_before, self.hold_chi2_after, self.hold_bins)
+
+    @property
+    def fit_shrink(self) -> float:
+        return excess_shrink(self.fit_chi2_before, self.fit_chi2_after, self.fit_bins)
+
+
+def excess_shrink(before: float, after: float, bins: int) -> float:
+    """1 - (RMS beyond the floor after) / (RMS beyond the floor before)."""
+    eb = max(before / bins - 1.0, 1e-12)
+    ea = max(after / bins - 1.0, 0.0)
+    return float(1.0 - np.sqrt(ea / eb))
+
+
+def _inner(a: Sequence[Array], b: Sequence[Array]) -> float:
+    return float(sum(np.sum(np.real(np.conj(x) * y)) for x, y in zip(a, b)))
+
+
+def _sandwich(jac: list[list[Array]], resid: list[Array]) -> Array:
+    """Cov = A^-1 B A^-1 over blocks; jac[i][b] the whitened sensitivity to param i."""
+    k = len(jac)
+    a = np.array([[_inner(jac[i], jac[j]) for j in range(k)] for i in range(k)])
+    bmat = np.zeros((k, k))
+    for b, e in enumerate(resid):
+        n = e.shape[0]
+        f = np.arange(n, dtype=float)
+        edges = np.concatenate([[0.0], np.geomspace(1, n, rs.N_SMOOTH)])
+        v = rs.expand(rs.band_mean(np.abs(e) ** 2, f, edges), f, edges)
+        v[0] = np.maximum(np.abs(e[0]) ** 2, 1.0)
+        v = np.maximum(v, 0.25)
+        for i in range(k):
+            for j in range(i, k):
+                bmat[i, j] += 0.5 * float(np.sum(v * np.real(np.conj(jac[i][b]) * jac[j][b])))
+                bmat[j, i] = bmat[i, j]
+    ainv = np.linalg.pinv(a)
+    return ainv @ bmat @ ainv
+
+
+def _rms_by_signal(blocks: Sequence[rs.Block], preds: Sequence[Array] | None) -> dict:
+    out = {}
+    for j, s in enumerate(rs.SIGNALS):
+        ss, n = 0.0, 0
+        for k, b in enumerate(blocks):
+            p = b.predicted if preds is None else preds[k]
+            r = b.measured[:, j] - p[:, j]
+            ss += float(np.sum(r ** 2))
+            n += r.size
+        out[s] = float(np.sqrt(ss / max(n, 1)))
+    return out
+
+
+def _solve(jac: list[list[Array]], z: list[Array], lo: Array, hi: Array) -> Array:
+    """Bounded linear least squares min |z - sum x_i J_i| (real stacking)."""
+    k = len(jac)
+    a = np.array([[_inner(jac[i], jac[j]) for j in range(k)] for i in range(k)])
+    g = np.array([_inner(jac[i], z) for i in range(k)])
+    scale = np.sqrt(np.maximum(np.diag(a), 1e-300))
+    an = a / np.outer(scale, scale) + 1e-9 * np.eye(k)
+    gn = g / scale
+    # bounded: small problem, solve with lsq_linear on the Cholesky factor
+    try:
+        l_ = np.linalg.cholesky(an)
+        res = optimize.lsq_linear(l_.T, np.linalg.solve(l_, gn), bounds=(lo * scale, hi * scale))
+        return res.x / scale
+    except np.linalg.LinAlgError:
+        return np.clip(np.linalg.lstsq(a, g, rcond=None)[0], lo, hi)
+
+
+# --------------------------------------------------------------------------- fitting
+
+class Fitter:
+    """Fits every candidate on a :class:`DataSet` (simulations through ``pool``)."""
+
+    def __init__(self, data: DataSet, pool: Executor | None = None,
+                 progress: Callable | None = None) -> None:
+        self.d = data
+        self.pool = pool
+        self.progress = progress
+        self.sims = 0
+        self.z_fit = [b.z_residual() for b in data.fit]
+        self.z_hold = [b.z_residual() for b in data.hold]
+        self.fit_bins = int(sum(z.size for z in self.z_fit))
+        self.hold_bins = int(sum(z.size for z in self.z_hold))
+        self.chi_fit0 = sum(rs.chi2(z) for z in self.z_fit)
+        self.chi_hold0 = sum(rs.chi2(z) for z in self.z_hold)
+
+    # -- predictions ----------------------------------------------------------------
+    def _sim(self, runs: Sequence[replay.MeasuredRun], candidate: list,
+             cal: dict | None = None) -> list[Array]:
+        tasks = [(r, candidate, cal) for r in runs]
+        self.sims += len(tasks)
+        out = run_tasks(tasks, self.pool, self.progress)
+        return [_trim(r, s) for r, s in zip(runs, out)]
+
+    def _sim_many(self, jobs: list[tuple[Sequence[replay.MeasuredRun], list, dict | None]]
+                  ) -> list[list[Array]]:
+        tasks, sizes = [], []
+        for runs, cand, cal in jobs:
+            tasks += [(r, cand, cal) for r in runs]
+            sizes.append(len(runs))
+        self.sims += len(tasks)
+        flat = run_tasks(tasks, self.pool, self.progress)
+        out, i = [], 0
+        for (runs, _, _), n in zip(jobs, sizes):
+            out.append([_trim(r, s) for r, s in zip(runs, flat[i:i + n])])
+            i += n
+        return out
+
+    def _sensor_pred(self, runs, blocks, effect: str, params: dict) -> list[Array]:
+        e = fx.LIBRARY[effect]
+        out = []
+        for r in runs:
+            st = fx.apply_sensor_effects(self.d.nominal_streams[r.name], [(e, e.check(params))])
+            out.append(_trim(r, rs.signals(st)))
+        return out
+
+    # -- one candidate ----------------------------------------------------------------
+    def fit(self, effect: str) -> Fit:
+        if effect in STOCHASTIC:
+            return self._fit_stochastic(effect)
+        if effect in CHEAP:
+            return self._fit_cheap(effect)
+        return self._fit_sim(effect)
+
+    def _params(self, effect: str, x: Array) -> dict[str, float]:
+        return {p.name: float(v) for p, v in zip(fx.LIBRARY[effect].params, x)}
+
+    def _bounds(self, effect: str) -> tuple[Array, Array, Array]:
+        ps = fx.LIBRARY[effect].params
+        return (np.array([p.low for p in ps]), np.array([p.high for p in ps]),
+                np.array([p.typical for p in ps]))
+
+    def _finish(self, effect: str, x: Array, jac_fit: list[list[Array]],
+                jac_hold: list[list[Array]], fit_pred: list[Array], hold_pred: list[Array],
+                screened: bool, sims: int, converged: bool = True) -> Fit:
+        d = self.d
+        e_fit = [b.z_residual(p) for b, p in zip(d.fit, fit_pred)]
+        e_hold = [b.z_residual(p) for b, p in zip(d.hold, hold_pred)]
+        chi_fit = sum(rs.chi2(z) for z in e_fit)
+        chi_hold = sum(rs.chi2(z) for z in e_hold)
+        cov = _sandwich(jac_fit, e_fit)
+        sd = np.sqrt(np.maximum(np.diag(cov), 0))
+        zq = stats.norm.ppf(0.5 + CI_LEVEL / 2)
+        lo, hi, _ = self._bounds(effect)
+        ci = {p.name: [float(max(v - zq * s, p.low)), float(min(v + zq * s, p.high))]
+              for p, v, s in zip(fx.LIBRARY[effect].params, x, sd)}
+        dz = [b.whiten(p - b.predicted) for b, p in zip(d.hold, hold_pred)]
+        dnorm = float(np.sqrt(_inner(dz, dz)))
+        delta = self.chi_hold0 - chi_hold
+        homo = self._homogeneity(x, jac_fit + [], jac_hold, e_fit, e_hold)
+        rms = {}
+        before_f, after_f = _rms_by_signal(d.fit, None), _rms_by_signal(d.fit, fit_pred)
+        before_h, after_h = _rms_by_signal(d.hold, None), _rms_by_signal(d.hold, hold_pred)
+        for s in rs.SIGNALS:
+            rms[s] = {'fit_before': before_f[s], 'fit_after': after_f[s],
+                      'holdout_before': before_h[s], 'holdout_after': after_h[s]}
+        return Fit(effect, self._params(effect, x), ci, False, len(x), self.chi_fit0, chi_fit,
+                   self.chi_hold0, chi_hold, self.fit_bins, self.hold_bins, delta,
+                   delta / max(2 * dnorm, 1e-9), dnorm, homo, screened, sims, rms,
+                   hold_pred, fit_pred, converged=converged)
+
+    def _homogeneity(self, x: Array, jac_fit, jac_hold, e_fit, e_hold) -> float:
+        """p-value that every run has the same parameter (linearised, sandwich per run)."""
+        k = len(x)
+        ests, covs = [], []
+        for b in range(len(e_fit) + len(e_hold)):
+            if b < len(e_fit):
+                jb, eb = [j[b] for j in jac_fit], e_fit[b]
+            else:
+                jb, eb = [j[b - len(e_fit)] for j in jac_hold], e_hold[b - len(e_fit)]
+            a = np.array([[_inner([jb[i]], [jb[j]]) for j in range(k)] for i in range(k)])
+            if np.linalg.cond(a) > 1e10:
+                continue
+            g = np.array([_inner([jb[i]], [eb]) for i in range(k)])
+            ests.append(x + np.linalg.solve(a, g))
+            covs.append(_sandwich([[jb[i]] for i in range(k)], [eb]))
+        if len(ests) < 2:
+            return 1.0
+        w = [np.linalg.pinv(c) for c in covs]
+        wsum = np.linalg.pinv(sum(w))
+        mean = wsum @ sum(wi @ e for wi, e in zip(w, ests))
+        q = float(sum((e - mean) @ wi @ (e - mean) for wi, e in zip(w, ests)))
+        return float(stats.chi2.sf(q, k * (len(ests) - 1)))
+
+    def _fit_cheap(self, effect: str) -> Fit:
+        d = self.d
+        lo, hi, typ = self._bounds(effect)
+
+        def z_of(x_scaled: Array, runs, blocks) -> list[Array]:
+            preds = self._sensor_pred(runs, blocks, effect, self._params(effect, x_scaled * typ))
+            return [b.z_residual(p) for b, p in zip(blocks, preds)]
+
+        def fun(xs: Array) -> Array:
+            zs = z_of(xs, d.fit_runs, d.fit)
+            return np.concatenate([np.concatenate([z.real.ravel(), z.imag.ravel()]) for z in zs])
+        res = optimize.least_squares(fun, np.zeros(len(typ)), bounds=(lo / typ, hi / typ),
+                                     x_scale=1.0, diff_step=1e-3, method='trf', max_nfev=60)
+        x = res.x * typ
+        jac_fit, jac_hold = self._fd_jac(effect, x, typ, cheap=True)
+        fit_pred = self._sensor_pred(d.fit_runs, d.fit, effect, self._params(effect, x))
+        hold_pred = self._sensor_pred(d.hold_runs, d.hold, effect, self._params(effect, x))
+        return self._finish(effect, x, jac_fit, jac_hold, fit_pred, hold_pred, False, 0,
+                            bool(res.success))
+
+    def _fd_jac(self, effect: str, x: Array, typ: Array, cheap: bool):
+        d = self.d
+        jf, jh = [], []
+        lo, hi, _ = self._bounds(effect)
+        for i in range(len(x)):
+            h = 0.05 * typ[i]
+            xp = x.copy()
+            xp[i] = min(x[i] + h, hi[i]) if x[i] + h <= hi[i] else x[i] - h
+            step = xp[i] - x[i]
+            base_f = self._sensor_pred(d.fit_runs, d.fit, effect, self._params(effect, x))
+            base_h = self._sensor_pred(d.hold_runs, d.hold, effect, self._params(effect, x))
+            pf = self._sensor_pred(d.fit_runs, d.fit, effect, self._params(effect, xp))
+            ph = self._sensor_pred(d.hold_runs, d.hold, effect, self._params(effect, xp))
+            jf.append([b.whiten((p - q) / step) for b, p, q in zip(d.fit, pf, base_f)])
+            jh.append([b.whiten((p - q) / step) for b, p, q in zip(d.hold, ph, base_h)])
+        return jf, jh
+
+    def _fit_sim(self, effect: str) -> Fit:
+        """Secant Gauss-Newton over simulations (dynamics effects, pot_offset)."""
+        d = self.d
+        lo, hi, typ = self._bounds(effect)
+        k = len(typ)
+        sims0 = self.sims
+        probes = []
+        for i in range(k):
+            xp = np.zeros(k)
+            xp[i] = typ[i]
+            probes.append((d.all_runs, [(effect, self._params(effect, xp))], None))
+        outs = self._sim_many(probes)
+        nf = len(d.fit)
+        jac_fit = [[b.whiten((p - b.predicted) / typ[i]) for b, p in zip(d.fit, outs[i][:nf])]
+                   for i in range(k)]
+        jac_hold = [[b.whiten((p - b.predicted) / typ[i]) for b, p in zip(d.hold, outs[i][nf:])]
+                    for i in range(k)]
+        x = _solve(jac_fit, self.z_fit, lo, hi)
+        promise = self.chi_fit0 - sum(rs.chi2(z - sum(x[i] * jac_fit[i][b] for i in range(k)))
+                                      for b, z in enumerate(self.z_fit))
+        if promise < SCREEN_MIN_CHI2:
+            # screened out: the linear prediction stands in for a simulation
+            fit_pred = [b.predicted + np.real(np.fft.irfft(
+                sum(x[i] * jac_fit[i][j] for i in range(k)) * np.sqrt(b.floor_var)
+                * np.sqrt(b.n), n=b.n, axis=0)) for j, b in enumerate(d.fit)]
+            hold_pred = [b.predicted + np.real(np.fft.irfft(
+                sum(x[i] * jac_hold[i][j] for i in range(k)) * np.sqrt(b.floor_var)
+                * np.sqrt(b.n), n=b.n, axis=0)) for j, b in enumerate(d.hold)]
+            return self._finish(effect, x, jac_fit, jac_hold, fit_pred, hold_pred, True,
+                                self.sims - sims0)
+        best = None
+        for it in range(MAX_ITER):
+            out = self._sim(d.all_runs, [(effect, self._params(effect, x))])
+            fp, hp = out[:nf], out[nf:]
+            zf = [b.z_residual(p) for b, p in zip(d.fit, fp)]
+            chi = sum(rs.chi2(z) for z in zf)
+            if best is None or chi < best[0]:
+                best = (chi, x.copy(), fp, hp)
+            if it == MAX_ITER - 1:
+                break
+            # Broyden update of the sensitivity from the simulated change
+            nx = float(np.sum((x / typ) ** 2))
+            if nx < 1e-12:
+                break
+            for b, blk in enumerate(d.fit):
+                s_w = blk.whiten(fp[b] - blk.predicted)
+                lin = sum(x[i] * jac_fit[i][b] for i in range(k))
+                for i in range(k):
+                    jac_fit[i][b] = jac_fit[i][b] + (s_w - lin) * (x[i] / typ[i] ** 2) / nx
+            for b, blk in enumerate(d.hold):
+                s_w = blk.whiten(hp[b] - blk.predicted)
+                lin = sum(x[i] * jac_hold[i][b] for i in range(k))
+                for i in range(k):
+                    jac_hold[i][b] = jac_hold[i][b] + (s_w - lin) * (x[i] / typ[i] ** 2) / nx
+            x_new = _solve(jac_fit, self.z_fit, lo, hi)
+            if np.all(np.abs(x_new - x) < 0.03 * typ):
+                break
+            x = x_new
+        chi, x, fp, hp = best
+        return self._finish(effect, x, jac_fit, jac_hold, fp, hp, False, self.sims - sims0)
+
+    def _fit_stochastic(self, effect: str) -> Fit:
+        """A random road: its waveform is unknown, its spectrum is not. Whittle fit of the
+        excess PSD g(f) = Gd s1(f), s1 from one simulated road of Gd = typical."""
+        d = self.d
+        lo, hi, typ = self._bounds(effect)
+        sims0 = self.sims
+        name = fx.LIBRARY[effect].params[0].name
+        out = self._sim(d.all_runs, [(effect, {name: typ[0], 'seed': 7})])
+        s1 = []
+        for b, p in zip(d.all_blocks, out):
+            dz = b.whiten(p - b.predicted)
+            f = rs.freqs(b.n, b.rate_hz)
+            edges = rs.smooth_edges(b.rate_hz)
+            s = rs.expand(rs.band_mean(np.abs(dz) ** 2, f, edges), f, edges) / typ[0]
+            s[0] = 0.0
+            s1.append(s)
+        nf = len(d.fit)
+        zz_fit = [np.abs(z) ** 2 for z in self.z_fit]
+        zz_hold = [np.abs(z) ** 2 for z in self.z_hold]
+
+        def dev(g: float, zz, ss) -> float:
+            return float(sum(np.sum(a / (1 + g * s) + np.log1p(g * s)) for a, s in zip(zz, ss)))
+        r = optimize.minimize_scalar(lambda g: dev(g, zz_fit, s1[:nf]), bounds=(0.0, hi[0]),
+                                     method='bounded', options={'xatol': 1e-3 * typ[0]})
+        g = float(r.x) if dev(r.x, zz_fit, s1[:nf]) < dev(0.0, zz_fit, s1[:nf]) else 0.0
+        d0 = dev(g, zz_fit, s1[:nf])
+        # profile likelihood interval: deviance within chi2_1(0.90) of its minimum, scaled
+        # by the dispersion of the whitened residual (>= 1)
+        disp = max(1.0, d0 / self.fit_bins - 0.0)
+        crit = stats.chi2.ppf(CI_LEVEL, 1) * disp
+        grid = np.concatenate([[0.0], np.geomspace(1e-3 * typ[0], hi[0], 80)])
+        devs = np.array([dev(v, zz_fit, s1[:nf]) for v in grid])
+        inside = grid[devs - d0 <= crit]
+        ci = {name: [float(inside.min()), float(inside.max())] if inside.size else [g, g]}
+        chi_fit = float(sum(np.sum(a / (1 + g * s)) for a, s in zip(zz_fit, s1[:nf])))
+        chi_hold = float(sum(np.sum(a / (1 + g * s)) for a, s in zip(zz_hold, s1[nf:])))
+        delta = float(sum(np.sum(a - a / (1 + g * s) - np.log1p(g * s))
+                          for a, s in zip(zz_hold, s1[nf:])))
+        sd0 = float(np.sqrt(sum(np.sum((g * s / (1 + g * s)) ** 2) for s in s1[nf:])))
+        rms = {s: {'fit_before': v, 'fit_after': v, 'holdout_before': w, 'holdout_after': w}
+               for (s, v), w in zip(_rms_by_signal(d.fit, None).items(),
+                                    _rms_by_signal(d.hold, None).values())}
+        fit = Fit(effect, {name: g}, ci, True, 1, self.chi_fit0, chi_fit, self.chi_hold0,
+                  chi_hold, self.fit_bins, self.hold_bins, delta,
+                  delta / max(sd0, 1e-9), sd0, 1.0, g <= 0, self.sims - sims0, rms,
+                  [b.predicted for b in d.hold], [b.predicted for b in d.fit],
+                  whittle_g=[g * s for s in s1])
+        return fit
+
+    # -- calibration (the nominal parameters) -------------------------------------------
+    def calibration_jacobian(self, step: float = 0.05) -> tuple[list, list]:
+        d = self.d
+        jobs = [(d.all_runs, [], {c: step}) for c in CALIBRATION]
+        outs = self._sim_many(jobs)
+        nf = len(d.fit)
+        jf = [[b.whiten((p - b.predicted) / step) for b, p in zip(d.fit, o[:nf])] for o in outs]
+        jh = [[b.whiten((p - b.predicted) / step) for b, p in zip(d.hold, o[nf:])] for o in outs]
+        return jf, jh
+
+
+def calibration_fit(fitter: Fitter, jf: list, jh: list, prior_sd: float | None = None
+                    ) -> dict[str, Any]:
+    """Calibration only: re-fit the nominal parameters (no new effect), linearised."""
+    k = len(jf)
+    a = np.array([[_inner(jf[i], jf[j]) for j in range(k)] for i in range(k)])
+    g = np.array([_inner(jf[i], fitter.z_fit) for i in range(k)])
+    if prior_sd:
+        a = a + np.eye(k) / (2 * prior_sd ** 2)
+    x = np.linalg.solve(a + 1e-9 * np.eye(k), g)
+    x = np.clip(x, -0.3, 0.3)
+    chi_f = sum(rs.chi2(z - sum(x[i] * jf[i][b] for i in range(k)))
+                for b, z in enumerate(fitter.z_fit))
+    chi_h = sum(rs.chi2(z - sum(x[i] * jh[i][b] for i in range(k)))
+                for b, z in enumerate(fitter.z_hold))
+    return {'params': {c: float(v) for c, v in zip(CALIBRATION, x)},
+            'fit_chi2_after': float(chi_f), 'hold_chi2_after': float(chi_h),
+            'holdout_shrink': excess_shrink(fitter.chi_hold0, chi_h, fitter.hold_bins),
+            'fit_shrink': excess_shrink(fitter.chi_fit0, chi_f, fitter.fit_bins)}
+
+
+def nominal_check(fitter: Fitter, fit: Fit, jf_cal: list) -> dict[str, Any]:
+    """Did the nominal parameters have to move to absorb the effect?
+
+    Joint linearised fit of the effect with the calibration parameters (3 % prior): the
+    effect's estimate should stay within its interval and the calibration near zero."""
+    if fit.stochastic or not fit.fit_pred:
+        return {'checked': False}
+    d = fitter.d
+    x0 = np.array(list(fit.params.values()))
+    typ = np.array([p.typical for p in fx.LIBRARY[fit.effect].params])
+    # effect sensitivity at the estimate: secant from nominal to the fitted prediction
+    ke = len(x0)
+    e_res = [b.z_residual(p) for b, p in zip(d.fit, fit.fit_pred)]
+    kc = len(jf_cal)
+    a = np.array([[_inner(jf_cal[i], jf_cal[j]) for j in range(kc)] for i in range(kc)])
+    a = a + np.eye(kc) / (2 * PRIOR_CAL_SD ** 2)
+    g = np.array([_inner(jf_cal[i], e_res) for i in range(kc)])
+    xc = np.linalg.solve(a, g)
+    chi_after = sum(rs.chi2(z - sum(xc[i] * jf_cal[i][b] for i in range(kc)))
+                    for b, z in enumerate(e_res))
+    chi_before = sum(rs.chi2(z) for z in e_res)
+    moved = float(np.max(np.abs(xc)) / PRIOR_CAL_SD)
+    _ = (ke, typ)
+    return {'checked': True, 'calibration_shift': {c: float(v) for c, v in zip(CALIBRATION, xc)},
+            'max_shift_in_prior_sd': moved,
+            'chi2_gain': float(chi_before - chi_after),
+            'nominal_stable': bool(moved < 2.0)}

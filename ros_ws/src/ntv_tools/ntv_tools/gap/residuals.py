@@ -1,0 +1,342 @@
+r"""Where the gap lies: the residual of the measurement against the nominal replay.
+
+Residual r = measured - predicted (:func:`ntv_sim.replay.predict`, the nominal roll-plane
+model driven by the measured theta_d and odometry). It is judged against a *floor*, the
+power spectral density of what the residual would be with a perfect model:
+
+* the sensor chain, by Monte Carlo: the nominal prediction is measured again with the
+  sensor error model of data/sensors.yaml (white noise, per-run bias, the slow
+  Gauss-Markov orientation error, quantisation), replayed, and differenced; its
+  periodogram, smoothed over log-spaced frequency bands and pooled over runs, is the
+  floor of every bin except DC;
+* DC (a constant over the run): the per-run accelerometer and gyro bias of the data sheet
+  and the orientation error's low-frequency level, analytically;
+* the nominal model's own uncertainty: ``MODEL_UNCERTAINTY`` (2 %) of the predicted
+  signal's smoothed spectrum, i.e. the calibration-level error of Table III-VI numbers
+  (masses known to about 2 %), which no effect should be blamed for.
+
+Dividing the residual's DFT by the floor's square root *whitens* it: |z|^2 has mean 1 per
+bin when nothing is missing, and chi^2 = sum |z|^2 is the statistic of every test here
+(the Whittle approximation of the Gaussian likelihood of a coloured residual).
+
+Conventions: signals (N, S) on the IMU grid; the first and last ``TRIM_S`` seconds are
+left out (replay filter edges); DFTs are ``rfft(x) / sqrt(N)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import numpy.typing as npt
+from scipy import stats
+
+from ntv_sim.course import Slalom
+from ntv_sim.model import ipm
+from ntv_sim.replay import MeasuredRun
+from ntv_sim.sensors import models as sensors
+
+Array = npt.NDArray[np.float64]
+SIGNALS = ('roll_m_b1', 'roll_m_b2', 'gyro_x_m_b1', 'gyro_x_m_b2', 'gyro_y_m_b1',
+           'gyro_y_m_b2', 'accel_y_m_b1', 'accel_y_m_b2', 'accel_z_m_b1', 'accel_z_m_b2')
+SIGNAL_UNITS = {'roll': 'rad', 'gyro': 'rad/s', 'accel': 'm/s^2'}
+PHASES = ('lead_in', 'arc_1', 'transition', 'arc_2', 'lead_out')
+BANDS_HZ = ((0.0, 0.5), (0.5, 2.0), (2.0, 8.0), (8.0, np.inf))
+TRIM_S = 1.0
+TRANSITION_M = 2.0            # +- around the arc 1 / arc 2 switch
+MODEL_UNCERTAINTY = 0.02
+N_SMOOTH = 28                 # log-spaced smoothing bands of the floor
+LJUNG_BOX_LAGS = 20
+XCORR_LAGS = 25
+
+
+def signals(streams: sensors.SensorStreams) -> Array:
+    """The compared signals, (N, len(SIGNALS)): m_b1 = chassis IMU, m_b2 = body IMU."""
+    by = {imu.name: imu for imu in streams.imus}
+    cols = {}
+    for imu_name, body in (('chassis', 'm_b1'), ('body', 'm_b2')):
+        imu = by[imu_name]
+        cols[f'roll_{body}'] = sensors.rpy_quaternion(imu.orientation)[:, 0]
+        cols[f'gyro_x_{body}'] = imu.angular_velocity[:, 0]
+        cols[f'gyro_y_{body}'] = imu.angular_velocity[:, 1]
+        cols[f'accel_y_{body}'] = imu.linear_acceleration[:, 1]
+        cols[f'accel_z_{body}'] = imu.linear_acceleration[:, 2]
+    return np.column_stack([cols[s] for s in SIGNALS])
+
+
+def trim_slice(t: Array) -> slice:
+    rate = 1.0 / float(t[1] - t[0])
+    k = int(round(TRIM_S * rate))
+    return slice(k, t.size - k)
+
+
+def course() -> Slalom:
+    c = ipm.load().data['course']
+    return Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']))
+
+
+def phase_labels(run: MeasuredRun) -> Array:
+    """Phase index (into PHASES) of every sample, from the odometry distance."""
+    s_t = run.streams
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (s_t.odom_speed[1:] + s_t.odom_speed[:-1])
+                                            * np.diff(s_t.odom_t))])
+    s = np.interp(s_t.t, s_t.odom_t, dist)
+    s1, s2, s3 = course().phase_edges_m
+    lab = np.searchsorted(np.array([s1, s2, s3]), s, side='right')   # 0 1 2 3
+    out = np.where(lab >= 2, lab + 1, lab)                           # 0 1 3 4
+    out[np.abs(s - s2) < TRANSITION_M] = 2
+    return out
+
+
+def dft(x: Array) -> Array:
+    return np.fft.rfft(x, axis=0) / np.sqrt(x.shape[0])
+
+
+def idft(z: Array, n: int) -> Array:
+    return np.fft.irfft(z * np.sqrt(n), n=n, axis=0)
+
+
+def freqs(n: int, rate_hz: float) -> Array:
+    return np.fft.rfftfreq(n, 1.0 / rate_hz)
+
+
+def smooth_edges(rate_hz: float) -> Array:
+    return np.concatenate([[0.0], np.geomspace(0.04, rate_hz / 2 * 1.0001, N_SMOOTH)])
+
+
+def band_mean(power: Array, f: Array, edges: Array) -> Array:
+    """Mean of power (F, S) over the bands of ``edges`` (DC excluded); NaN where empty."""
+    idx = np.clip(np.searchsorted(edges, f, side='right') - 1, 0, len(edges) - 2)
+    out = np.full((len(edges) - 1, power.shape[1]), np.nan)
+    for b in range(len(edges) - 1):
+        m = (idx == b) & (f > 0)
+        if m.any():
+            out[b] = power[m].mean(0)
+    return out
+
+
+def expand(bands: Array, f: Array, edges: Array) -> Array:
+    """Per-bin values from band values (empty bands filled from their neighbours)."""
+    centres = np.sqrt(np.maximum(edges[:-1], 1e-3) * edges[1:])
+    out = np.empty((f.size, bands.shape[1]))
+    for j in range(bands.shape[1]):
+        ok = np.isfinite(bands[:, j])
+        out[:, j] = np.exp(np.interp(np.log(np.maximum(f, 1e-3)), np.log(centres[ok]),
+                                     np.log(np.maximum(bands[ok, j], 1e-30))))
+    return out
+
+
+def dc_variance(n: int, rate_hz: float, spec: dict | None = None) -> Array:
+    """Variance of the normalised DC bin from the per-run sensor errors (data sheet)."""
+    si = (spec or sensors.load_spec())['imu']
+    a = np.exp(-1.0 / (rate_hz * float(si['orientation_error_tau_s'])))
+    s_or = float(si['orientation_accuracy_rad']) ** 2 * (1 + a) / (1 - a)
+    s_or = min(s_or, n * float(si['orientation_accuracy_rad']) ** 2)
+    out = []
+    for name in SIGNALS:
+        if name.startswith('roll'):
+            out.append(s_or)
+        elif name.startswith('gyro'):
+            out.append(n * float(si['gyro_bias_radps']) ** 2)
+        else:
+            out.append(n * float(si['accel_bias_mps2']) ** 2)
+    return np.array(out)
+
+
+@dataclass(frozen=True)
+class Floor:
+    """The residual floor: smoothed PSD of the sensor-chain residual (per band, signal)."""
+
+    edges: Array           # smoothing band edges, Hz
+    psd: Array             # (bands, S): mean |z|^2 per bin of the Monte Carlo residual
+    rate_hz: float
+
+    @classmethod
+    def from_residuals(cls, residuals: Sequence[Array], rate_hz: float) -> 'Floor':
+        edges = smooth_edges(rate_hz)
+        acc = []
+        for r in residuals:
+            r = r - r.mean(0)
+            acc.append(band_mean(np.abs(dft(r)) ** 2, freqs(r.shape[0], rate_hz), edges))
+        arr = np.array(acc)
+        ok = np.isfinite(arr).any(0)
+        psd = np.full(arr.shape[1:], np.nan)
+        psd[ok] = np.nanmean(arr[:, ok], 0)
+        return cls(edges, psd, rate_hz)
+
+    def per_bin(self, n: int, predicted: Array | None = None) -> Array:
+        """Variance of every DFT bin of an n-sample residual, (F, S)."""
+        f = freqs(n, self.rate_hz)
+        s = expand(self.psd, f, self.edges)
+        s[0] = dc_variance(n, self.rate_hz)
+        if predicted is not None:
+            p = predicted - predicted.mean(0)
+            model = band_mean(np.abs(dft(p)) ** 2, f, self.edges)
+            mb = expand(np.where(np.isfinite(model), model, np.nan), f, self.edges)
+            s = s + MODEL_UNCERTAINTY ** 2 * mb
+            mean = predicted.mean(0) * np.sqrt(n)
+            dc_model = (MODEL_UNCERTAINTY * mean) ** 2
+            dc_model[[SIGNALS.index('accel_z_m_b1'), SIGNALS.index('accel_z_m_b2')]] = 0.0
+            s[0] = s[0] + dc_model
+        return s
+
+
+@dataclass
+class Block:
+    """One run's residual, its floor and its whitened DFT (the unit of every fit)."""
+
+    name: str
+    measured: Array        # (N, S) trimmed
+    predicted: Array       # (N, S) nominal, trimmed
+    floor_var: Array       # (F, S)
+    phase: Array           # (N,) phase index
+    lateral_mps2: Array    # (N,) odometry speed x yaw rate (the model's input)
+    theta: Array           # (N,) potentiometer
+    rate_hz: float
+
+    @property
+    def n(self) -> int:
+        return self.measured.shape[0]
+
+    def whiten(self, x: Array) -> Array:
+        return dft(x) / np.sqrt(self.floor_var)
+
+    @property
+    def z_measured(self) -> Array:
+        return self.whiten(self.measured)
+
+    def z_residual(self, predicted: Array | None = None) -> Array:
+        return self.whiten(self.measured - (self.predicted if predicted is None else predicted))
+
+
+def make_block(run: MeasuredRun, measured_streams: sensors.SensorStreams,
+               predicted_streams: sensors.SensorStreams, floor: Floor) -> Block:
+    sl = trim_slice(run.streams.t)
+    y = signals(measured_streams)[sl]
+    p = signals(predicted_streams)[sl]
+    lat = (np.interp(run.streams.t, run.streams.odom_t, run.streams.odom_speed)
+           * run.yaw_rate)[sl]
+    rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
+    return Block(run.name, y, p, floor.per_bin(y.shape[0], p), phase_labels(run)[sl],
+                 lat, run.streams.tilt[sl], rate)
+
+
+# ----------------------------------------------------------------------- statistics
+
+def chi2(z: Array) -> float:
+    return float(np.sum(np.abs(z) ** 2))
+
+
+def ljung_box(x: Array, lags: int = LJUNG_BOX_LAGS) -> tuple[float, float]:
+    """Ljung-Box Q of a (whitened) residual and its p-value (H0: white)."""
+    x = x - x.mean()
+    n = x.size
+    d = float(np.dot(x, x))
+    if d <= 0:
+        return 0.0, 1.0
+    r = np.array([np.dot(x[:-k], x[k:]) / d for k in range(1, lags + 1)])
+    q = n * (n + 2) * np.sum(r ** 2 / (n - np.arange(1, lags + 1)))
+    return float(q), float(stats.chi2.sf(q, lags))
+
+
+def xcorr_fraction(e: Array, u: Array, lags: int = XCORR_LAGS, level: float = 2.58
+                   ) -> float:
+    """Fraction of lags 0..lags where the cross-correlation of e with the input u is
+    outside the 99 % bound level / sqrt(N) (MATLAB ``resid``, both prewhitened)."""
+    u = np.diff(u)          # first difference: a cheap prewhitening of a smooth input
+    e = e[1:] - e[1:].mean()
+    u = u - u.mean()
+    n = e.size
+    den = np.sqrt(np.dot(e, e) * np.dot(u, u))
+    if den <= 0:
+        return 0.0
+    c = np.array([np.dot(e[k:], u[:n - k]) for k in range(lags + 1)]) / den
+    return float(np.mean(np.abs(c) > level / np.sqrt(n)))
+
+
+def band_of(f: Array) -> Array:
+    edges = np.array([b[0] for b in BANDS_HZ[1:]])
+    return np.searchsorted(edges, f, side='right')
+
+
+def where(blocks: Sequence[Block], infos: Sequence, predicted: Sequence[Array] | None = None
+          ) -> dict:
+    """The gap located: by signal, phase, band and run, each against the floor.
+
+    ``ratio`` is (residual power) / (floor power): 1 when nothing is missing; ``beyond``
+    says whether chi^2 exceeds its 99.9 % point under the floor (dof = 2 x bins).
+    """
+    out_sig: dict[str, dict] = {}
+    out_band: dict[str, dict] = {}
+    out_phase: dict[str, dict] = {}
+    runs = []
+    tot = {s: [0.0, 0.0, 0.0, 0.0] for s in SIGNALS}       # chi2, dof, sumsq, n
+    band_acc = {b: [0.0, 0.0] for b in range(len(BANDS_HZ))}
+    phase_acc = {p: [0.0, 0.0] for p in range(len(PHASES))}
+    lb_acc = {s: [] for s in SIGNALS}
+    xc_acc = {s: [] for s in SIGNALS}
+    for k, b in enumerate(blocks):
+        pred = b.predicted if predicted is None else predicted[k]
+        r = b.measured - pred
+        z = b.whiten(r)
+        f = freqs(b.n, b.rate_hz)
+        bands = band_of(f)
+        zz = np.abs(z) ** 2
+        w_time = idft(z, b.n)                 # whitened residual in time
+        # noise level in time per signal: the floor's mean variance per bin
+        floor_rms = np.sqrt(b.floor_var[1:].mean(0))
+        run_chi = {}
+        for j, s in enumerate(SIGNALS):
+            tot[s][0] += zz[:, j].sum()
+            tot[s][1] += zz.shape[0]
+            tot[s][2] += float(np.sum((r[:, j] - r[:, j].mean()) ** 2))
+            tot[s][3] += b.n
+            q, p = ljung_box(w_time[:, j])
+            lb_acc[s].append(p)
+            xc_acc[s].append(xcorr_fraction(w_time[:, j], b.lateral_mps2))
+            run_chi[s] = float(zz[:, j].sum() / zz.shape[0])
+        for bi in range(len(BANDS_HZ)):
+            m = bands == bi
+            band_acc[bi][0] += zz[m].sum()
+            band_acc[bi][1] += zz[m].size
+        # phases: residual power relative to the floor's time-domain variance
+        for pi in range(len(PHASES)):
+            m = b.phase == pi
+            if m.sum() < 10:
+                continue
+            rr = r[m] - r.mean(0)
+            phase_acc[pi][0] += float(np.sum(rr ** 2 / floor_rms ** 2))
+            phase_acc[pi][1] += rr.size
+        info = infos[k]
+        runs.append({'run': b.name, 'speed_mps': round(float(info.speed_mps), 3),
+                     'tilt': info.tilt, 'mirrored': info.mirrored,
+                     'ratio': float(zz.sum() / zz.size),
+                     'beyond_noise': bool(_beyond(zz.sum(), zz.size)),
+                     'ratio_by_signal': run_chi})
+    for s in SIGNALS:
+        c, d, ss, n = tot[s]
+        out_sig[s] = {'ratio': float(c / d), 'beyond_noise': bool(_beyond(c, d)),
+                      'rms': float(np.sqrt(ss / n)),
+                      'unit': SIGNAL_UNITS[s.split('_')[0]],
+                      'whiteness_p_min': float(min(lb_acc[s])),
+                      'white': bool(min(lb_acc[s]) > 0.01 / len(blocks)),
+                      'input_xcorr_fraction': float(np.mean(xc_acc[s]))}
+    for bi, (lo, hi) in enumerate(BANDS_HZ):
+        c, d = band_acc[bi]
+        name = f'{lo:g}-{hi:g}_hz' if np.isfinite(hi) else f'>{lo:g}_hz'
+        out_band[name] = {'ratio': float(c / max(d, 1)), 'beyond_noise': bool(_beyond(c, d))}
+    for pi, p in enumerate(PHASES):
+        c, d = phase_acc[pi]
+        out_phase[p] = {'ratio': float(c / max(d, 1)),
+                        'beyond_noise': bool(d > 0 and _beyond(c, d))}
+    total_c = sum(v[0] for v in tot.values())
+    total_d = sum(v[1] for v in tot.values())
+    return {'by_signal': out_sig, 'by_phase': out_phase, 'by_band': out_band, 'by_run': runs,
+            'ratio': float(total_c / total_d), 'beyond_noise': bool(_beyond(total_c, total_d))}
+
+
+def _beyond(c: float, bins: float, p: float = 1e-3) -> bool:
+    """chi^2 of ``bins`` complex bins (2 real dof each, mean 1 per bin) beyond p."""
+    if bins <= 0:
+        return False
+    return bool(stats.chi2.sf(2 * c, 2 * bins) < p)

@@ -1,0 +1,126 @@
+r"""The verdict: ``none``, one effect, a set the data cannot separate, or ``unexplained``.
+
+Explicit thresholds (notes/gap.md says why each has its value):
+
+``Z_EFFECT``      a candidate *explains* something only when its held-out chi^2 decrease
+                  Delta is ``Z_EFFECT`` noise sd above zero: z = Delta / (2 |d|), |d| the
+                  whitened size of its predicted change (the sd of Delta when the
+                  candidate is wrong is 2 |d|; its mean is then -|d|^2 < 0).
+``GAP_EXCESS``    the residual is *beyond the floor* when its mean whitened power exceeds
+                  1 + GAP_EXCESS (fit and held-out runs together); below it and without a
+                  candidate at ``Z_EFFECT``, the verdict is ``none``.
+``SHRINK_MIN``    the best candidate must remove this fraction of the held-out RMS beyond
+                  the floor, else the gap is ``unexplained`` (a candidate that explains a
+                  little of a big gap is not its cause).
+``HOMOGENEITY_P`` the effect's parameter fitted run by run must agree across runs (an
+                  aerodynamic moment fitted as a driver lean wants a different lean at
+                  every speed); p below this -> ``unexplained``.
+``Z_SET``         a runner-up whose chi^2 (all runs) is within Z_SET sd of the best's, the
+                  sd being 2 |d_ab| with d_ab the whitened difference of their
+                  predictions, cannot be told apart: both go in ``set``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy import stats
+
+from . import identifiability
+from .candidates import Fit, _inner
+
+Z_EFFECT = 5.0
+GAP_EXCESS = 0.10
+SHRINK_MIN = 0.45
+HOMOGENEITY_P = 1e-4
+Z_SET = 2.0
+MAX_SET = 3
+
+
+@dataclass
+class Verdict:
+    effect: str                       # effect name | 'none' | 'unexplained'
+    set: list[str]
+    confidence: float
+    reason: str
+    separating_run: list[dict] = field(default_factory=list)
+    partial: str | None = None        # the best candidate when the gap is unexplained
+
+    def to_json(self) -> dict:
+        return {'effect': self.effect, 'set': list(self.set),
+                'confidence': round(float(self.confidence), 4), 'reason': self.reason,
+                'separating_run': self.separating_run, 'partial_candidate': self.partial}
+
+
+def qualifies(f: Fit) -> bool:
+    return f.z_hold >= Z_EFFECT and f.delta_hold > 0
+
+
+def distance_sd(a: Fit, b: Fit, blocks_fit, blocks_hold) -> float:
+    """The noise sd of chi^2_a - chi^2_b over all runs: 2 |z_pred_a - z_pred_b|."""
+    if a.stochastic or b.stochastic:
+        return float(np.hypot(a.hold_d_norm, b.hold_d_norm))
+    da = [blk.whiten(pa - pb) for blk, pa, pb in zip(blocks_fit, a.fit_pred, b.fit_pred)]
+    dh = [blk.whiten(pa - pb) for blk, pa, pb in zip(blocks_hold, a.hold_pred, b.hold_pred)]
+    return 2.0 * float(np.sqrt(_inner(da, da) + _inner(dh, dh)))
+
+
+def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
+           run_kinds: Sequence[dict] | None = None) -> Verdict:
+    """The verdict from the ranked fits (best first) and the nominal excess power."""
+    ranked = sorted(fits, key=lambda f: -f.delta_hold)
+    good = [f for f in ranked if qualifies(f)]
+    if not good:
+        if gap_excess < GAP_EXCESS:
+            best_z = max((f.z_hold for f in ranked), default=0.0)
+            conf = float(stats.norm.cdf(Z_EFFECT - best_z))
+            return Verdict('none', [], conf,
+                           f'residual within the floor (excess power {gap_excess:.3f} < '
+                           f'{GAP_EXCESS}) and no candidate reaches z = {Z_EFFECT} on the '
+                           f'held-out runs (best z = {best_z:.1f})')
+        return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, gap_excess / (4 * GAP_EXCESS)),
+                       f'residual beyond the floor (excess power {gap_excess:.3f}) and no '
+                       f'candidate explains it on the held-out runs',
+                       partial=ranked[0].effect if ranked else None)
+    best = good[0]
+    if best.holdout_shrink < SHRINK_MIN and gap_excess < GAP_EXCESS:
+        return Verdict('none', [], 0.5 + 0.5 * (1 - best.holdout_shrink / SHRINK_MIN),
+                       f'residual within the floor (excess power {gap_excess:.3f} < '
+                       f'{GAP_EXCESS}); the best candidate, {best.effect}, fits a systematic '
+                       f'detail (z = {best.z_hold:.1f}) but removes only '
+                       f'{best.holdout_shrink:.2f} of it', partial=best.effect)
+    if best.holdout_shrink < SHRINK_MIN:
+        return Verdict('unexplained', [], 0.5 + 0.5 * (1 - best.holdout_shrink / SHRINK_MIN),
+                       f'the best candidate, {best.effect}, removes only '
+                       f'{best.holdout_shrink:.2f} of the held-out residual beyond the '
+                       f'floor (< {SHRINK_MIN})', partial=best.effect)
+    if best.homogeneity_p < HOMOGENEITY_P:
+        return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, -np.log10(
+            max(best.homogeneity_p, 1e-300)) / 10),
+            f'the best candidate, {best.effect}, needs a different parameter on every run '
+            f'(homogeneity p = {best.homogeneity_p:.1e} < {HOMOGENEITY_P})',
+            partial=best.effect)
+    chi_best = best.fit_chi2_after + best.hold_chi2_after
+    members = [best]
+    zs = []
+    for f in good[1:]:
+        sd = distance_sd(best, f, blocks_fit, blocks_hold)
+        gap = (f.fit_chi2_after + f.hold_chi2_after) - chi_best
+        z = gap / max(sd, 1e-9)
+        zs.append(z)
+        if z < Z_SET and f.holdout_shrink >= SHRINK_MIN and len(members) < MAX_SET:
+            members.append(f)
+    z_runner = min(zs) if zs else np.inf
+    if len(members) == 1:
+        conf = float(stats.norm.cdf(min(z_runner, 8.0) - 0.0)) * min(1.0, best.holdout_shrink
+                                                                    / SHRINK_MIN)
+        return Verdict(best.effect, [], min(conf, 1.0),
+                       f'{best.effect} removes {best.holdout_shrink:.2f} of the held-out '
+                       f'residual beyond the floor (z = {best.z_hold:.1f}); the runner-up is '
+                       f'{z_runner:.1f} sd worse')
+    names = [m.effect for m in members]
+    sep = identifiability.separating_runs(names, run_kinds or [])
+    return Verdict(best.effect, names, float(stats.norm.cdf(z_runner)) if zs else 0.5,
+                   f'{", ".join(names)} explain the runs equally well (within {Z_SET} sd): '
+                   f'these data cannot tell them apart', separating_run=sep)

@@ -1,0 +1,83 @@
+"""``ntv gap``: sim-to-real gap diagnosis (``diagnose``) and its blind validation (``blind``).
+
+Thin CLI over :mod:`ntv_tools.gap` (CONTRACT.md verbs and JSON keys).
+"""
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+import json
+import multiprocessing as mp
+from pathlib import Path
+import sys
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser('gap', help='sim-to-real gap diagnosis',
+                              description='Where the measurement departs from the nominal '
+                                          'model, which unmodelled effect causes it, and how '
+                                          'far it shrinks on held-out runs.')
+    sub = p.add_subparsers(dest='gap_verb', required=True, parser_class=type(p))
+    d = sub.add_parser('diagnose', help='diagnose recorded bags against the nominal model')
+    d.add_argument('--fit', nargs='+', required=True, metavar='BAG', help='runs to fit on')
+    d.add_argument('--holdout', nargs='+', required=True, metavar='BAG',
+                   help='runs to score on (never fitted)')
+    d.add_argument('--json', default=None, help='write the contract JSON here')
+    d.add_argument('--report', default=None, metavar='DIR', help='write an HTML report here')
+    d.add_argument('--workers', type=int, default=2, help='simulation processes (default 2)')
+    d.set_defaults(func=run_diagnose)
+    b = sub.add_parser('blind', help='blind validation suite (hidden truths)')
+    b.add_argument('--cases', type=int, default=60)
+    b.add_argument('--seed', type=int, default=0)
+    b.add_argument('--json', default=None)
+    b.add_argument('--workers', type=int, default=2)
+    b.add_argument('--out', default=None, metavar='DIR',
+                   help='keep the bags and per-case results here (default: a temp dir)')
+    b.set_defaults(func=run_blind)
+
+
+def _pool(workers: int):
+    if workers <= 1:
+        return None
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context('fork'))
+
+
+def run_diagnose(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+    from ntv_tools.gap import diagnose as dg, report
+    from ntv_tools.gap.runs import load_run
+    for path in list(args.fit) + list(args.holdout):
+        if not Path(path).exists():
+            raise ValueError(f'bag {path} does not exist')
+    if set(args.fit) & set(args.holdout):
+        raise ValueError('a bag cannot be both a fit and a held-out run')
+    fit = [load_run(p) for p in args.fit]
+    hold = [load_run(p) for p in args.holdout]
+    total = dg.expected_sims(len(fit) + len(hold), len(fit))
+    pool = _pool(args.workers)
+    try:
+        with tqdm(total=total, desc='ntv gap', unit='sim', disable=None, file=sys.stderr) as bar:
+            d = dg.diagnose([r for r, _ in fit], [r for r, _ in hold], [i for _, i in fit],
+                            [i for _, i in hold], pool=pool, progress=bar.update)
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    out = report.to_json(d)
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2) + '\n')
+    if args.report:
+        page = report.write_html(d, args.report)
+        print(f'report: {page}', file=sys.stderr)
+    print(report.summary(d))
+    return 0
+
+
+def run_blind(args: argparse.Namespace) -> int:
+    from ntv_tools.gap import blind
+    if args.cases < 1:
+        raise ValueError(f'--cases must be >= 1, got {args.cases}')
+    res = blind.run_suite(args.cases, args.seed, workers=args.workers, out_dir=args.out)
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=2) + '\n')
+    print(blind.summary(res))
+    return 0

@@ -1,0 +1,42 @@
+"""``ntv rollover``: quasi-static rollover thresholds of seed 000 (A8)-(A10) (CONTRACT.md)."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        'rollover', help='quasi-static rollover thresholds a_l/g, seed 000 Appendix A',
+        description='Lateral acceleration (in g) at which the inner side wheel lifts: '
+                    'whole-car tilt (A8), half-car tilt (A9), nontilting (A10), at a lean '
+                    'theta_d (default: the tilt limiter angle of the vehicle data).')
+    p.add_argument('--model', default='ipm', choices=('ipm',))
+    p.add_argument('--theta-d', type=float, default=None,
+                   help='lean angle, rad (default: tilt_limit_rad of ipm.yaml)')
+    p.add_argument('--data', default=None, help='ipm vehicle data YAML (default: the tables)')
+    p.add_argument('--json', default=None, help='write the JSON here')
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ntv_control import rollover
+    from ntv_sim.model import ipm
+    theta = args.theta_d
+    if theta is None:
+        theta = float(ipm.load(args.data).data['tilt_limit_rad'])
+    geo = rollover.geometry_from_model(args.data)
+    out = rollover.thresholds(theta, geo)
+    summary = {**out, 'theta_d_rad': theta, 'model': args.model,
+               'ordering_a11_holds': bool(out['whole_car_tilt'] > out['half_car_tilt']
+                                          > out['nontilting']),
+               'geometry_m': {k: getattr(geo, k) for k in ('h_b', 'h_c', 'h_w', 'h_cw', 't')},
+               'masses_kg': {'m_b': geo.m_b, 'm_c': geo.m_c}}
+    text = json.dumps(summary, indent=2)
+    if args.json:
+        Path(args.json).write_text(text + '\n')
+    print(f'rollover at theta_d {theta:g} rad (a_l/g): whole-car tilt '
+          f'{out["whole_car_tilt"]:.3f}, half-car tilt {out["half_car_tilt"]:.3f}, '
+          f'nontilting {out["nontilting"]:.3f}')
+    return 0
