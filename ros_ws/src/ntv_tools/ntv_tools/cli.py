@@ -11,7 +11,7 @@ import sys
 # Modules that register verbs (see the module docstring). Empty until verbs land.
 VERB_MODULES: tuple[str, ...] = (
     'ntv_tools.verb_equilibrium', 'ntv_tools.verb_sim', 'ntv_tools.verb_forces',
-    'ntv_tools.verb_compare',
+    'ntv_tools.verb_compare', 'ntv_tools.verb_bench',
     'ntv_tools.verb_record', 'ntv_tools.verb_replay', 'ntv_tools.verb_rollover',
     'ntv_tools.verb_gap')
 
