@@ -125,3 +125,23 @@ def test_forces_json_against_truth(ws_env, sim_bag, tmp_path):
     weight = 269.71 * 9.81
     for tire, err in f['rms_error_N'].items():
         assert err['normal'] < 0.05 * weight, (tire, err)
+
+
+def test_trike_elk_through_the_cli(ws_env, tmp_path):
+    out = tmp_path / 'trike.json'
+    ntv(ws_env, 'sim', '--model', 'trike', '--scenario', 'elk', '--speed', 60 / 3.6,
+        '--out', tmp_path / 'bag', '--json', out)
+    d = json.loads(out.read_text())
+    assert [(x['from'], x['to']) for x in d['transitions']][:3] == [
+        ('T2', 'T3'), ('T3', 'T2'), ('T2', 'T1')]
+    assert set(d['max_abs_roll_rad']) == {'body'}
+    assert '/ntv/imu/body' in d['messages'] and '/ntv/imu/chassis' not in d['messages']
+
+
+def test_flue_steer_through_the_cli(ws_env, tmp_path):
+    out = tmp_path / 'flue.json'
+    ntv(ws_env, 'sim', '--model', 'flue', '--scenario', 'steer', '--speed', 5.0,
+        '--out', tmp_path / 'bag', '--json', out)
+    d = json.loads(out.read_text())
+    # seed 002: 0.0819 rad at 5 m/s (the model's own check is in test_flue.py)
+    assert d['max_abs_roll_rad']['body'] == pytest.approx(0.0819, rel=0.02)

@@ -91,7 +91,30 @@ class BagRecorder(Node):
         self.create_timer(discovery_period_s, self.discover)
         # Refresh the on-disk state also while no message comes (metadata.yaml, chunk).
         self.create_timer(bag.flush_every_s or 0.5, bag.flush)
+        self._subscribe_contract_topics()
         self.discover()
+
+    def _subscribe_contract_topics(self) -> None:
+        """Subscribe at once to the wanted topics whose type the contract fixes.
+
+        Why: waiting for a publisher to show up in discovery loses the first messages of a
+        run that starts right away (the first second of a sim_node run); with the
+        contract's QoS (sensor data best effort, the rest reliable) the subscription
+        matches the contract's publishers as soon as they appear.
+        """
+        for topic in self.wanted:
+            msgtype = bagio.CONTRACT_TOPICS.get(topic)
+            if msgtype is None or topic in self._subs:
+                continue
+            sensor = topic in bagio.SENSOR_TOPICS
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_SUB_DEPTH,
+                             reliability=(ReliabilityPolicy.BEST_EFFORT if sensor
+                                          else ReliabilityPolicy.RELIABLE),
+                             durability=DurabilityPolicy.VOLATILE)
+            self.bag.add_topic(topic, msgtype, qos=bagio.default_qos_kind(topic))
+            self._subs[topic] = self.create_subscription(
+                message_class(msgtype), topic,
+                lambda data, t=topic: self._on_message(t, data), qos, raw=True)
 
     def _subscription_qos(self, topic: str) -> tuple[QoSProfile, list[Qos]]:
         infos = self.get_publishers_info_by_topic(topic)

@@ -1,0 +1,18 @@
+# Parameters of sim_node (ros2 run ntv_sim sim_node --ros-args --params-file <this file>).
+# Units in the names; defaults as declared by the node.
+sim_node:
+  ros__parameters:
+    model: ipm                 # ipm | trike | flue
+    scenario: ""               # "" = the model's first: slalom | elk | accelerate
+    speed_mps: 8.0             # -1 = the model's default speed
+    tilt: driver               # ipm: none | driver | controller
+    duration_s: 20.0           # 0 = the scenario's default
+    seed: 0                    # seed of the sensor errors
+    noise: true                # sensor noise, bias, quantisation
+    effects_file: ""           # effects YAML (CONTRACT.md), "" = the nominal vehicle
+    sample_rate_hz: 100.0      # sensor rate
+    real_time_factor: 1.0      # sim seconds per wall second
+    publish_clock: false       # drive /clock from sim time
+    publish_truth: true        # /ntv/sim/truth
+    command_timeout_s: 0.1     # older tilt commands are stale (controller mode)
+    exit_at_end: false         # shut down when the run ends

@@ -1,0 +1,111 @@
+"""Bags on the live graph: sim_node -> ntv record -> ntv replay -> ntv record, and a bag
+played into estimator_node (use_sim_time, /clock) against `ntv forces` on the same bag."""
+from pathlib import Path
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+LIB = REPO / 'ros_ws' / 'install'
+
+
+def exe(pkg, name):
+    return str(LIB / pkg / 'lib' / pkg / name)
+
+
+def stop(p, timeout=20):
+    p.send_signal(signal.SIGINT)
+    try:
+        return p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        return p.communicate()
+
+
+def record(ws_env, bag, topics):
+    return subprocess.Popen(['ntv', 'record', '--out', str(bag), '--topics', *topics],
+                            env=ws_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def messages(bag):
+    from ntv_tools import bagio
+    out = {}
+    for topic, _, _, msg in bagio.read_bag(bag):
+        out.setdefault(topic, []).append(bagio.msg_to_dict(msg))
+    return out
+
+
+TOPICS = ['/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer', '/ntv/steering',
+          '/ntv/odom']
+
+
+def test_live_record_then_replay_gives_the_same_messages(ws_env, tmp_path):
+    first = tmp_path / 'live'
+    rec = record(ws_env, first, TOPICS)
+    time.sleep(2.0)
+    sim = subprocess.run([exe('ntv_sim', 'sim_node'), '--ros-args', '-p', 'duration_s:=4.0',
+                          '-p', 'exit_at_end:=true', '-p', 'publish_truth:=false'],
+                         env=ws_env, capture_output=True, text=True, timeout=120)
+    assert sim.returncode == 0, sim.stderr[-1000:]
+    time.sleep(1.0)
+    stop(rec)
+    live = messages(first)
+    assert len(live['/ntv/imu/chassis']) == 401, {t: len(v) for t, v in live.items()}
+
+    second = tmp_path / 'replayed'
+    rec = record(ws_env, second, TOPICS)
+    time.sleep(2.0)
+    play = subprocess.run(['ntv', 'replay', str(first), '--wait-subscribers', '1',
+                           '--delay', '0.5'], env=ws_env, capture_output=True, text=True,
+                          timeout=120)
+    assert play.returncode == 0, play.stderr
+    time.sleep(1.0)
+    stop(rec)
+    again = messages(second)
+    assert {t: len(v) for t, v in again.items()} == {t: len(v) for t, v in live.items()}
+    for topic in live:
+        assert again[topic] == live[topic], topic
+
+
+def test_bag_into_estimator_node_matches_ntv_forces(ws_env, tmp_path):
+    import json
+    bag = tmp_path / 'sim'
+    subprocess.run(['ntv', 'sim', '--speed', '8.0', '--duration', '6', '--out', str(bag)],
+                   env=ws_env, check=True, capture_output=True, timeout=300)
+    est = subprocess.Popen([exe('ntv_estimation', 'estimator_node'), '--ros-args',
+                            '-p', 'use_sim_time:=true'], env=ws_env, stdout=subprocess.PIPE,
+                           stderr=subprocess.PIPE, text=True)
+    out = tmp_path / 'forces_live'
+    rec = record(ws_env, out, ['/ntv/ground_forces'])
+    time.sleep(3.0)
+    play = subprocess.run(['ntv', 'replay', str(bag), '--clock', '--topics', *TOPICS,
+                           '--wait-subscribers', '1', '--delay', '1.0'],
+                          env=ws_env, capture_output=True, text=True, timeout=120)
+    assert play.returncode == 0, play.stderr
+    time.sleep(1.5)
+    stop(rec)
+    stop(est)
+    live = messages(out)['/ntv/ground_forces']
+    assert len(live) >= 0.98 * 601, len(live)     # sensor QoS: allow 2 % loss on loopback
+
+    from ntv_estimation import pipeline
+    from ntv_tools import bag_arrays
+    run = bag_arrays.load(bag)
+    imus = {i.name: bag_arrays.imu_rows(i) for i in run.streams.imus}
+    ref = pipeline.estimate_bag_arrays(run.streams.t, imus['chassis'], imus['body'],
+                                       run.streams.tilt)
+    t_ref = np.round(run.t0_ns * 1e-9 + ref.t, 6)
+    index = {t: k for k, t in enumerate(t_ref)}
+    worst = 0.0
+    for m in live:
+        t = round(m['header']['stamp']['sec'] + 1e-9 * m['header']['stamp']['nanosec'], 6)
+        k = index[t]
+        got = np.array([m['front']['z'], m['rear']['z'], m['left']['z'], m['right']['z']])
+        worst = max(worst, np.abs(got - ref.force[k, :, 2]).max())
+    # the node and `ntv forces` run the same filter over the same samples; a sample lost
+    # on the way changes the node's filter state slightly afterwards, hence not exact
+    assert worst < 1.0, worst
