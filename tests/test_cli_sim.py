@@ -145,3 +145,14 @@ def test_flue_steer_through_the_cli(ws_env, tmp_path):
     d = json.loads(out.read_text())
     # seed 002: 0.0819 rad at 5 m/s (the model's own check is in test_flue.py)
     assert d['max_abs_roll_rad']['body'] == pytest.approx(0.0819, rel=0.02)
+
+
+def test_sim_with_the_tilt_controller_in_the_loop(ws_env, tmp_path):
+    out = tmp_path / 'ctrl.json'
+    ntv(ws_env, 'sim', '--model', 'ipm', '--tilt', 'controller', '--speed', 8.0,
+        '--duration', 10, '--out', tmp_path / 'bag', '--json', out)
+    d = json.loads(out.read_text())
+    assert d['tilt'] == 'controller'
+    assert d['messages']['/ntv/imu/chassis'] == 1001
+    # the controller leans the body into the turns (seed 001 eq. 7), within the limiters
+    assert 0.1 < d['max_abs_roll_rad']['m_b2'] < 0.4

@@ -1,26 +1,34 @@
-"""The closed tilt loop as processes over DDS (loopback): sim_node + tilt_controller_node
-(+ estimator_node), against the same loop offline in one process (ntv_control.offline).
+"""The closed tilt loop as processes over DDS (loopback): sim_node (lockstep) +
+tilt_controller_node (+ estimator_node), against the same loop offline in one process
+(ntv_control.offline).
 
-Slalom at 8.0 m/s, seed 0, sensor noise on, real time. The test process relays /ntv/odom
-to the controller (remapped to /test/odom) and withholds it for 1.0 s on the straight
-after the arcs (t = 6.0 .. 7.0 s): the command must go to safe hold (visible on
-/diagnostics) 0.5 s into the gap and recover when odom returns. The offline loop drops
-the same odom messages, so both loops see the same inputs.
+Slalom at 8.0 m/s, seed 0, sensor noise on. sim_node runs with ``lockstep:=true``: after
+publishing sample k it steps to k+1 only with the command stamped k, so the loop's timing
+is fixed (the offline loop's: the command of sample k acts over [k, k+1)), at up to
+``REAL_TIME_FACTOR`` x real time. The controller runs with ``input_sync_s`` > 0: it
+answers the potentiometer sample k once steering, due odometry (and, for zero_torque, the
+ground forces) of k are in, so its inputs are those of sample k whatever the delivery
+order. The test process relays /ntv/odom to the controller (remapped to /test/odom) and
+withholds it for 1.0 s on the straight after the arcs (t = 6.0 .. 7.0 s): the command
+must go to safe hold (visible on /diagnostics) 0.5 s into the gap and recover when odom
+returns. The offline loop drops the same odom messages.
 
-Bounds (notes/control.md): theta_d RMS error against the loop's target below 0.15 rad.
-Offline the loop gives 0.056 rad (0.058 rad with one period of extra command latency);
-the error is made where the arcs meet, where the target steps by 0.53 rad at the rate
-limit and the error peaks at ~ 0.35 rad for ~ 0.4 s; over DDS the measured RMS was
-0.108 rad (commands late by more than a period at times, inside the 0.08 s delay
-margin); 0.15 rad is that plus ~ 40 %. This is a measured bound, not a derived one.
-DDS vs offline tolerance: max |theta_d difference| < 0.25 rad, RMS < 0.08 rad (the
-trajectories agree on the straights and differ at the arc changes by the latency).
+Tolerances, derived (notes/control.md "DDS vs offline"):
+- Trajectory agreement: same inputs (the sensor errors are drawn up front from the
+  seed), same code (the same TiltController core, the same estimator pairing core), the
+  same floats (every field is float64 on the wire and the stamps are read back the same
+  way), so the two loops compute the same numbers: the difference should be exactly 0.
+  Bound: 1e-9 rad on theta_d and 1e-6 N m on the torque command, per sample (room only
+  for a last-bit difference amplified by an unstable pole over 20 s; measured: 0).
+- Tracking: theta_d RMS error against the loop's target on the DDS run below
+  ``RMS_BOUND_RAD`` = 0.030 rad: the offline run gives 0.0268 rad (steering law) /
+  0.0318 (zero_torque law, bound 0.035) on the current course; the margin (~ 10 %) is
+  for changes of the simulator, not for DDS (that part is the 1e-9 above). The DDS RMS
+  must also equal the offline RMS over the same stamps within 1e-9.
 """
-import math
 import os
 from pathlib import Path
 import subprocess
-import sys
 import time
 
 import numpy as np
@@ -34,15 +42,17 @@ ESTIMATOR = INSTALL / 'ntv_estimation' / 'lib' / 'ntv_estimation' / 'estimator_n
 SIM = INSTALL / 'ntv_sim' / 'lib' / 'ntv_sim' / 'sim_node'
 CTRL = INSTALL / 'ntv_control' / 'lib' / 'ntv_control' / 'tilt_controller_node'
 GAP = (6.0, 7.0)
-RMS_BOUND_RAD = 0.15
-DDS_OFFLINE_MAX_RAD = 0.25
-DDS_OFFLINE_RMS_RAD = 0.08
+REAL_TIME_FACTOR = 10.0
+INPUT_SYNC_S = 0.1
+RMS_BOUND_RAD = {'steering': 0.030, 'zero_torque': 0.035}
+AGREE_THETA_RAD = 1e-9
+AGREE_TORQUE_NM = 1e-6
 
 
-def _env(domain: int) -> dict:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_LOCALHOST_ONLY='1',
-               RMW_IMPLEMENTATION=os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp'))
-    return env
+def _env() -> dict:
+    # conftest.py puts this session's ROS_DOMAIN_ID and the loopback range in os.environ
+    return dict(os.environ,
+                RMW_IMPLEMENTATION=os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp'))
 
 
 def _start(exe: Path, args: list[str], env: dict) -> subprocess.Popen:
@@ -61,53 +71,65 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.kill()
 
 
-def _closed_loop(law: str, domain: int, with_estimator: bool) -> dict:
+def _ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _closed_loop(law: str, with_estimator: bool) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
     from ntv_msgs.msg import TiltCommand, VehicleTruth
-    from rclpy.qos import qos_profile_sensor_data
-    env = _env(domain)
-    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_LOCALHOST_ONLY='1')
-    procs = [_start(CTRL, ['-p', f'law:={law}', '-r', '/ntv/odom:=/test/odom'], env)]
+    from rclpy.executors import SingleThreadedExecutor
+    env = _env()
+    procs = [_start(CTRL, ['-p', f'law:={law}', '-p', f'input_sync_s:={INPUT_SYNC_S}',
+                           '-r', '/ntv/odom:=/test/odom'], env)]
     if with_estimator:
         procs.append(_start(ESTIMATOR, [], env))
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node('closed_loop_test', context=ctx)
-    from rclpy.executors import SingleThreadedExecutor
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    got = {'truth': [], 'cmd': [], 'diag': []}
+    got = {'truth': [], 'cmd': [], 'diag': [], 'sim_values': {}}
     relay = node.create_publisher(Odometry, '/test/odom', 10)
 
     def on_odom(msg):
         t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         if not (GAP[0] <= t < GAP[1]):
             relay.publish(msg)
+
+    def on_diag(m):
+        for st in m.status:
+            got['diag'].append((st.name, st.level, st.message))
+            if 'sim_node' in st.name:
+                got['sim_values'] = {kv.key: kv.value for kv in st.values}
     node.create_subscription(Odometry, '/ntv/odom', on_odom, 10)
     node.create_subscription(VehicleTruth, '/ntv/sim/truth', lambda m: got['truth'].append(
-        (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.theta_d, m.tilt_torque)), 500)
+        (_ns(m), m.theta_d, m.tilt_torque)), 500)
     node.create_subscription(TiltCommand, '/ntv/tilt/command', lambda m: got['cmd'].append(
-        (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.theta_d_target, m.mode)), 500)
-    node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: got['diag'].extend(
-        (s.name, s.level, s.message) for s in m.status), 10)
+        (_ns(m), m.theta_d_target, m.mode, m.torque)), 500)
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     try:
         # the controller linearises its loop at start (~ 3 s): wait for its diagnostics
+        want = ['tilt_controller'] + (['estimat'] if with_estimator else [])
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not any('tilt_controller' in d[0]
-                                                      for d in got['diag']):
+        while time.monotonic() < deadline and not all(
+                any(w in d[0] for d in got['diag']) for w in want):
             ex.spin_once(timeout_sec=0.1)
-            if procs[0].poll() is not None:
-                pytest.fail(f'tilt_controller_node exited: {procs[0].stdout.read()}')
-        time.sleep(1.0 if with_estimator else 0.0)
+            for p in procs:
+                if p.poll() is not None:
+                    pytest.fail(f'{p.args[0]} exited: {p.stdout.read()}')
         sim = _start(SIM, ['-p', 'tilt:=controller', '-p', 'speed_mps:=8.0', '-p', 'seed:=0',
-                           '-p', 'exit_at_end:=true'], env)
+                           '-p', 'exit_at_end:=true', '-p', 'lockstep:=true',
+                           '-p', f'real_time_factor:={REAL_TIME_FACTOR}'], env)
         procs.append(sim)
-        deadline = time.monotonic() + 45
+        t0 = time.monotonic()
+        deadline = t0 + 50
         while time.monotonic() < deadline and sim.poll() is None:
             ex.spin_once(timeout_sec=0.05)
         for _ in range(20):
             ex.spin_once(timeout_sec=0.05)
+        got['sim_wall_s'] = time.monotonic() - t0
         assert sim.poll() == 0, 'sim_node did not finish the slalom in time'
     finally:
         ex.shutdown()
@@ -125,59 +147,65 @@ def _offline(law: str):
 
 
 def _check(got: dict, law: str) -> None:
-    truth = np.array(sorted(got['truth']))
-    cmd = np.array(sorted(got['cmd']))
+    truth = np.array(sorted(got['truth']), dtype=object)
+    cmd = np.array(sorted(got['cmd']), dtype=object)
     # the run is 2001 samples; the test process may miss a few under load
-    assert truth.shape[0] >= 1900 and truth[-1, 0] > 19.9, f'only {truth.shape[0]} truth samples'
-    assert np.abs(truth[:, 1]).max() < 0.5, 'the body fell onto a limiter'
-    # theta_d error against the command's target of the same stamp
-    target = np.interp(truth[:, 0], cmd[:, 0], cmd[:, 1])
-    rms = float(np.sqrt(np.mean((truth[:, 1] - target) ** 2)))
-    assert rms < RMS_BOUND_RAD, f'theta_d RMS error {rms:.3f} rad'
-    # safe hold visible on /diagnostics, and on the commands, then recovery
-    assert any('tilt_controller' in n and 'safe hold' in msg and lvl in (1, b'\x01')
-               for n, lvl, msg in got['diag'])             # WARN
-    mode = cmd[:, 2]
-    t = cmd[:, 0]
-    hold_t = t[(mode == 2) & (t > 1.0)]
-    assert hold_t.size and GAP[0] + 0.45 < hold_t.min() < GAP[0] + 0.6
-    assert hold_t.max() < GAP[1] + 0.1
-    assert np.all(mode[t > GAP[1] + 0.2] == 1)
-    # DDS vs offline: same trajectory within the stated tolerance
+    assert truth.shape[0] >= 1900 and truth[-1, 0] > 19.9e9, f'only {truth.shape[0]} truth samples'
+    theta = truth[:, 1].astype(float)
+    assert np.abs(theta).max() < 0.5, 'the body fell onto a limiter'
+    sv = got['sim_values']
+    assert sv.get('lockstep_timeouts') == '0', f'sim_node lockstep: {sv}'
+    assert sv.get('samples') == '2001', sv
+    t_cmd = cmd[:, 0].astype(float) * 1e-9
+    mode = cmd[:, 2].astype(int)
+    # DDS vs offline, sample by sample (same stamps)
     off = _offline(law)
-    theta_off = np.interp(truth[:, 0], off.t, off.theta_d)
-    diff = truth[:, 1] - theta_off
-    print(f'{law}: RMS error {rms:.4f} rad, DDS-offline max {np.abs(diff).max():.4f} rad, '
-          f'rms {np.sqrt(np.mean(diff ** 2)):.4f} rad')
-    assert np.abs(diff).max() < DDS_OFFLINE_MAX_RAD, f'max |DDS - offline| {np.abs(diff).max():.4f}'
-    assert np.sqrt(np.mean(diff ** 2)) < DDS_OFFLINE_RMS_RAD
+    idx = {int(round(t * 1e9)): i for i, t in enumerate(off.t)}
+    i_truth = np.array([idx[int(ns)] for ns in truth[:, 0]])
+    i_cmd = np.array([idx[int(ns)] for ns in cmd[:, 0]])
+    d_theta = np.abs(theta - off.theta_d[i_truth]).max()
+    d_torque = np.abs(cmd[:, 3].astype(float) - off.torque_cmd[i_cmd]).max()
+    d_mode = int(np.sum(mode != off.mode[i_cmd]))
+    target = dict(zip(cmd[:, 0].astype(int), cmd[:, 1].astype(float)))
+    have = np.array([int(ns) in target for ns in truth[:, 0]])
+    err = theta[have] - np.array([target[int(ns)] for ns in truth[have, 0]])
+    rms = float(np.sqrt(np.mean(err ** 2)))
+    err_off = off.theta_d[i_truth[have]] - off.target[i_truth[have]]
+    rms_off = float(np.sqrt(np.mean(err_off ** 2)))
+    print(f'\n{law}: {truth.shape[0]} truth / {cmd.shape[0]} commands received, sim wall '
+          f'{got["sim_wall_s"]:.1f} s; RMS error vs target DDS {rms:.6f} rad, offline '
+          f'{rms_off:.6f} rad; max |DDS - offline| theta_d {d_theta:.3e} rad, torque '
+          f'{d_torque:.3e} N m, modes differing {d_mode}; sim lockstep {sv}')
+    assert d_theta <= AGREE_THETA_RAD, f'max |DDS - offline theta_d| {d_theta:.3e} rad'
+    assert d_torque <= AGREE_TORQUE_NM, f'max |DDS - offline torque| {d_torque:.3e} N m'
+    assert d_mode == 0
+    assert abs(rms - rms_off) <= AGREE_THETA_RAD
+    assert rms < RMS_BOUND_RAD[law], f'theta_d RMS error {rms:.4f} rad'
+    if law == 'steering':
+        # the odom gap: safe hold on /diagnostics and on the commands, then recovery
+        # (zero_torque does not use odom; its hold is exercised offline)
+        assert any('tilt_controller' in n and 'safe hold' in msg and lvl in (1, b'\x01')
+                   for n, lvl, msg in got['diag'])         # WARN
+        hold_t = t_cmd[(mode == 2) & (t_cmd > 1.0)]
+        assert hold_t.size and GAP[0] + 0.45 < hold_t.min() < GAP[0] + 0.6
+        assert hold_t.max() < GAP[1] + 0.1
+        assert np.all(mode[t_cmd > GAP[1] + 0.2] == 1)
 
 
 @pytest.mark.skipif(not (SIM.exists() and CTRL.exists()), reason='workspace not built')
 def test_slalom_8mps_steering_law_over_dds():
-    _check(_closed_loop('steering', 71, with_estimator=False), 'steering')
+    _check(_closed_loop('steering', with_estimator=False), 'steering')
 
 
-@pytest.mark.xfail(reason='KNOWN FAILURE: over DDS with estimator_node the zero_torque loop '
-                   'falls at the first arc change (t ~ 3.2 s) although the same law '
-                   'completes offline with the estimator core (RMS 0.059 rad); the DDS '
-                   'timing of /ntv/ground_forces is not yet understood (notes/control.md)',
-                   strict=False)
-@pytest.mark.skipif(not ESTIMATOR.exists(),
-                    reason='estimator_node not installed yet (ntv_estimation): the '
-                           'zero_torque variant needs /ntv/ground_forces')
+@pytest.mark.skipif(not (SIM.exists() and CTRL.exists() and ESTIMATOR.exists()),
+                    reason='workspace not built (zero_torque needs estimator_node)')
 def test_slalom_8mps_zero_torque_law_three_processes():
-    got = _closed_loop('zero_torque', 72, with_estimator=True)
-    truth = np.array(sorted(got['truth']))
-    assert truth.shape[0] >= 1990 and np.abs(truth[:, 1]).max() < 0.5
-    cmd = np.array(sorted(got['cmd']))
-    target = np.interp(truth[:, 0], cmd[:, 0], cmd[:, 1])
-    assert float(np.sqrt(np.mean((truth[:, 1] - target) ** 2))) < RMS_BOUND_RAD
+    _check(_closed_loop('zero_torque', with_estimator=True), 'zero_torque')
 
 
 @pytest.mark.skipif(not CTRL.exists(), reason='workspace not built')
 def test_unstable_gains_refused_at_start():
     p = subprocess.run([str(CTRL), '--ros-args', '-p', 'kd_nm_s_per_rad:=0.0'],
-                       env=_env(73), capture_output=True, text=True, timeout=60)
+                       env=_env(), capture_output=True, text=True, timeout=60)
     assert p.returncode == 2
     assert 'unstable' in p.stderr and 'Routh' in p.stderr

@@ -3,10 +3,18 @@
 The simulator side is :class:`ntv_sim.live.LiveRun`, which yields exactly the messages
 ``sim_node`` publishes (same seed, same sensor errors); the controller side is the same
 :class:`~.laws.TiltController` core the node runs, fed the same fields in the same
-order; the ``zero_torque`` law gets its ground forces from
-:class:`ntv_estimation.pipeline.OnlineEstimator` (the core of ``estimator_node``). So
-this loop and the three-process DDS loop differ only in message timing (the DDS loop
-may miss a sample's command by one period) -- see notes/control.md for the tolerance.
+order; the ``zero_torque`` law gets its ground forces from the pairing core of
+``estimator_node`` (:class:`ntv_estimation.estimator_node.EstimatorCore`).
+
+Timing model, the one the lockstep DDS loop realises (``sim_node`` ``lockstep:=true``,
+``tilt_controller_node`` ``input_sync_s`` > 0): the command of sample k is computed from
+the potentiometer, steering, odometry (the latest at or before k) and ground forces of
+sample k -- every other input of a sample is delivered before its potentiometer sample
+-- and stamped with sample k's stamp; the simulator applies it over [k, k+1). Times are
+taken from the header stamps (sec + nanosec 1e-9, as the nodes read them), so a stale
+input is judged on the same float. The estimator pairs both IMUs of sample k with theta_d
+of sample k (it waits for the potentiometer of their stamp), as estimator_node does. With
+that, this loop and the lockstep DDS loop compute the same numbers.
 """
 from __future__ import annotations
 
@@ -36,6 +44,17 @@ def default_config(law: str = 'steering', data_path: str | None = None,
                             tilt_limit_rad=float(m.data['tilt_limit_rad']), **kw)
 
 
+def stamp_s(fields: dict[str, Any]) -> float:
+    """A message's header stamp in s, computed as the nodes compute it."""
+    st = fields['header']['stamp']
+    return st['sec'] + st['nanosec'] * 1e-9
+
+
+def stamp_ns(fields: dict[str, Any]) -> int:
+    st = fields['header']['stamp']
+    return int(st['sec']) * 1_000_000_000 + int(st['nanosec'])
+
+
 def imu_row(fields: dict[str, Any]) -> Array:
     o, w, a = fields['orientation'], fields['angular_velocity'], fields['linear_acceleration']
     return np.array([o['x'], o['y'], o['z'], o['w'], w['x'], w['y'], w['z'],
@@ -54,30 +73,44 @@ class MessageFeeder:
         self.ctrl = ctrl
         self.estimator = estimator
         self.drop = drop
-        self._imu: dict[str, Array] = {}
-        self._theta = 0.0
 
     def feed(self, topic: str, t: float, fields: dict[str, Any]) -> Command | None:
         if self.drop is not None and self.drop(topic, t):
             return None
         c = self.ctrl
+        ts = stamp_s(fields) if 'header' in fields else t
         if topic == '/ntv/odom':
-            c.on_odom(t, float(fields['twist']['twist']['linear']['x']))
+            c.on_odom(ts, float(fields['twist']['twist']['linear']['x']))
         elif topic == '/ntv/steering':
-            c.on_steering(t, float(fields['position'][0]))
+            c.on_steering(ts, float(fields['position'][0]))
         elif topic in ('/ntv/imu/chassis', '/ntv/imu/body'):
-            self._imu[topic] = imu_row(fields)
-            if self.estimator is not None and len(self._imu) == 2 and topic == '/ntv/imu/body':
-                s = self.estimator.step(t, self._imu['/ntv/imu/chassis'],
-                                        self._imu['/ntv/imu/body'], self._theta)
-                c.on_ground_forces(t, float(s.acceleration[1]), float(s.acceleration[2]))
+            if self.estimator is not None:
+                stream = 'chassis' if topic == '/ntv/imu/chassis' else 'body'
+                for stamp, s in self.estimator.add_imu(stream, stamp_ns(fields),
+                                                       imu_row(fields)):
+                    c.on_ground_forces(stamp * 1e-9, float(s.acceleration[1]),
+                                       float(s.acceleration[2]))
         elif topic == '/ntv/ground_forces':
             a = fields['acceleration']
-            c.on_ground_forces(t, float(a['y']), float(a['z']))
+            c.on_ground_forces(ts, float(a['y']), float(a['z']))
         elif topic == '/ntv/tilt/potentiometer':
-            self._theta = float(fields['position'][0])
-            return c.on_potentiometer(t, self._theta)
+            if self.estimator is not None:
+                # the estimator answers the IMU samples of this stamp once theta_d is in
+                for stamp, s in self.estimator.add_tilt(stamp_ns(fields), list(fields['name']),
+                                                        list(fields['position'])):
+                    c.on_ground_forces(stamp * 1e-9, float(s.acceleration[1]),
+                                       float(s.acceleration[2]))
+            return c.on_potentiometer(ts, float(fields['position'][0]))
         return None
+
+    def feed_sample(self, msgs: list[tuple[str, float, dict[str, Any]]]) -> Command | None:
+        """One sample's messages, the potentiometer last (the lockstep input rule)."""
+        cmd = None
+        pot = [m for m in msgs if m[0] == '/ntv/tilt/potentiometer']
+        for topic, t, fields in [m for m in msgs if m[0] != '/ntv/tilt/potentiometer'] + pot:
+            out = self.feed(topic, t, fields)
+            cmd = out if out is not None else cmd
+        return cmd
 
 
 @dataclass
@@ -99,8 +132,9 @@ class LoopRun:
 
 
 def make_estimator() -> Any:
-    from ntv_estimation.pipeline import EstimatorConfig, OnlineEstimator
-    return OnlineEstimator(EstimatorConfig(method='kalman'))
+    """The pairing core of estimator_node with its default parameters."""
+    from ntv_estimation.estimator_node import EstimatorCore, NodeParams
+    return EstimatorCore(NodeParams())
 
 
 def run_closed_loop(speed_mps: float, law: str = 'steering', gains: TiltGains | None = None,
@@ -110,8 +144,8 @@ def run_closed_loop(speed_mps: float, law: str = 'steering', gains: TiltGains | 
                     delay_samples: int = 0) -> LoopRun:
     """The slalom at ``speed_mps`` with the tilt controller in the loop, in one process.
 
-    ``delay_samples`` > 0 applies each command that many periods late (the DDS loop's
-    worst case is one).
+    ``delay_samples`` > 0 applies each command that many periods late (a latency study;
+    the lockstep DDS loop has none beyond the one period by design).
     """
     import time
     from ntv_sim.live import LiveRun
@@ -132,17 +166,13 @@ def run_closed_loop(speed_mps: float, law: str = 'steering', gains: TiltGains | 
             pending.append(torque)
             torque = pending.pop(0)
         msgs = live.step(torque)
-        truth = None
-        for topic, t, fields in msgs:
-            cmd = feeder.feed(topic, t, fields)
-            if cmd is not None:
-                last = cmd
-            if topic == '/ntv/sim/truth':
-                truth = (t, fields)
-        # a sample without a fresh command (potentiometer dropped): the sim_node
-        # rule -- the last command until it goes stale -- is one period here
-        torque = last.torque if (last is not None and truth is not None
-                                 and abs(last.t_s - truth[0]) < 1e-9) else 0.0
+        truth = next(((t, f) for topic, t, f in msgs if topic == '/ntv/sim/truth'), None)
+        cmd = feeder.feed_sample(msgs)
+        if cmd is not None:
+            last = cmd
+        # a sample without its command (potentiometer dropped): zero torque, as sim_node
+        # in lockstep after its wait times out
+        torque = cmd.torque if cmd is not None else 0.0
         if truth is not None:
             t, f = truth
             cols['t'].append(t)
@@ -187,26 +217,25 @@ def open_loop_metrics(speed_mps: float, tilt: str) -> dict[str, float]:
             'peak_abs_theta_d_rad': float(np.abs(mo.tilt_angle).max())}
 
 
-def make_offline_controller(req: Any) -> Callable[[Any], float]:
-    """For ``ntv sim --tilt controller``: a controller(sim) -> torque over the simulator.
+def closed_loop_messages(req: Any, law: str = 'steering') -> tuple[list, Any]:
+    """For ``ntv sim --tilt controller``: every message of the closed-loop run of ``req``.
 
-    Each call measures the simulator's current sample with the run's own sensor errors
-    (the same draw ``simulate_run`` then writes into the bag) and feeds the messages to
-    the node's core, law ``steering``.
+    The same loop as :func:`run_closed_loop` (the node's core fed sample by sample, the
+    run's own sensor errors); returns the messages in publishing order, exactly what
+    sim_node would put on the graph, and the :class:`~ntv_sim.live.LiveRun`.
     """
     from ntv_sim.live import LiveRun
-    ctrl = TiltController(default_config('steering'), TiltGains())
-    feeder = MessageFeeder(ctrl)
-    meter = LiveRun(req)           # its sensor-error draw and message builders only
-
-    def controller(sim: Any) -> float:
-        meter.k = sim.k
-        cmd = None
-        for topic, t, fields in meter._messages(sim.motion(start=sim.k), 0):
-            out = feeder.feed(topic, t, fields)
-            cmd = out if out is not None else cmd
-        return cmd.torque if cmd is not None else 0.0
-    return controller
+    ctrl = TiltController(default_config(law), TiltGains())
+    feeder = MessageFeeder(ctrl, make_estimator() if law == 'zero_torque' else None)
+    live = LiveRun(req)
+    out: list = []
+    torque = 0.0
+    while not live.done:
+        msgs = live.step(torque)
+        out.extend(msgs)
+        cmd = feeder.feed_sample(msgs)
+        torque = cmd.torque if cmd is not None else 0.0
+    return out, live
 
 
 def finite_or_nan(x: float) -> float:

@@ -6,12 +6,23 @@ potentiometer sample and /diagnostics at 1 Hz (and at once on a mode change). At
 the gains are checked against the linearised loop with the motor model
 (:mod:`.loop_analysis`); an unstable or fragile loop is refused with the reason, at start
 (exit 2) and at run time (the parameter change is rejected).
+
+Every command carries the stamp of the potentiometer sample it answers, and every
+accepted potentiometer sample is answered (in safe hold while the law's inputs are
+missing, as at start before the first odometry), so a lockstep simulator
+(``sim_node lockstep:=true``) cannot deadlock on it. With ``input_sync_s`` > 0 the node
+answers the potentiometer sample of stamp t only once the other inputs of stamp t are in
+(steering; ground forces for ``zero_torque``; odometry when one is due at t: the first
+ever, and then on the grid of the odometry stamps seen), or after ``input_sync_s`` of wall
+time, or when a newer potentiometer sample arrives. Then the command of sample k uses the
+inputs of sample k whatever the DDS delivery order -- the rule ntv_control.offline models.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 import math
 import sys
+import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -19,6 +30,7 @@ from nav_msgs.msg import Odometry
 from ntv_msgs.msg import GroundForces, TiltCommand
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor,
@@ -53,6 +65,7 @@ class NodeParams:
     gains: TiltGains
     input_timeout_s: float
     min_phase_margin_deg: float
+    input_sync_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.law not in LAWS:
@@ -60,10 +73,58 @@ class NodeParams:
         if not (math.isfinite(self.input_timeout_s) and 0.01 <= self.input_timeout_s <= 10):
             raise ControlError(f'input_timeout_s must be in [0.01, 10], got '
                                f'{self.input_timeout_s}')
+        if not (math.isfinite(self.input_sync_s) and 0.0 <= self.input_sync_s <= 10):
+            raise ControlError(f'input_sync_s must be in [0, 10], got {self.input_sync_s}')
 
 
 def _stamp_s(msg: Any) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def _stamp_ns(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+class InputSync:
+    """Which inputs of stamp t are still due (plain Python; stamps in ns)."""
+
+    GRID_TOL_NS = 1000
+
+    def __init__(self, law: str) -> None:
+        self.need_forces = law == 'zero_torque'
+        self.steering_ns = -1
+        self.forces_ns = -1
+        self.odom_ns: list[int] = []           # the last two odometry stamps
+        self.odom_period_ns: int | None = None
+
+    def on_odom(self, ns: int) -> None:
+        if self.odom_ns and ns > self.odom_ns[-1]:
+            d = ns - self.odom_ns[-1]
+            # the smallest spacing seen is the period (a gap only widens one)
+            self.odom_period_ns = d if self.odom_period_ns is None else min(
+                self.odom_period_ns, d)
+        self.odom_ns = (self.odom_ns + [ns])[-2:]
+
+    def odom_due(self, ns: int) -> bool:
+        if not self.odom_ns:
+            return True                        # the first ever: wait for it
+        last = self.odom_ns[-1]
+        if last >= ns:
+            return False
+        if self.odom_period_ns is None:
+            return True                        # period not known yet: wait for the next
+        r = (ns - last) % self.odom_period_ns
+        return min(r, self.odom_period_ns - r) <= self.GRID_TOL_NS
+
+    def missing(self, ns: int) -> list[str]:
+        out = []
+        if self.steering_ns < ns:
+            out.append('steering')
+        if self.need_forces and self.forces_ns < ns:
+            out.append('ground_forces')
+        if self.odom_due(ns):
+            out.append('odom')
+        return out
 
 
 class TiltControllerNode(Node):
@@ -86,7 +147,9 @@ class TiltControllerNode(Node):
             input_timeout_s=param('input_timeout_s', 0.5,
                                   'law input older than this -> safe hold, s', 0.01, 10.0),
             min_phase_margin_deg=param('min_phase_margin_deg', 20.0,
-                                       'refuse gains below this phase margin, deg', 0.0, 90.0))
+                                       'refuse gains below this phase margin, deg', 0.0, 90.0),
+            input_sync_s=param('input_sync_s', 0.0, 'wall wait for the other inputs of a '
+                               'potentiometer stamp, s (0: answer at once)', 0.0, 10.0))
         self.report = loop_analysis.check(gains, min_phase_margin_deg=self.params
                                           .min_phase_margin_deg)
         from ntv_control.offline import default_config
@@ -103,6 +166,12 @@ class TiltControllerNode(Node):
                                  qos_profile_sensor_data)
         self.bad_messages = 0
         self.last_mode = -1
+        self.sync = InputSync(law)
+        self.pending: tuple[JointState, float, float] | None = None   # msg, theta, wall
+        self.sync_counts = {'sync_waits_expired': 0, 'sync_superseded': 0}
+        if self.params.input_sync_s > 0:
+            self.create_timer(min(0.005, self.params.input_sync_s / 4), self.on_sync_timer,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.add_on_set_parameters_callback(self.on_set)
         self.create_timer(1.0, self.on_diagnostics)
         r = self.report
@@ -116,7 +185,7 @@ class TiltControllerNode(Node):
         changes = {p.name: p.value for p in params if p.name in GAIN_PARAMS}
         if not changes:
             names = {p.name for p in params}
-            if names & {'law', 'input_timeout_s', 'min_phase_margin_deg'}:
+            if names & {'law', 'input_timeout_s', 'min_phase_margin_deg', 'input_sync_s'}:
                 return SetParametersResult(successful=False,
                                            reason='law and timeouts are read at start only')
             return SetParametersResult(successful=True)
@@ -142,20 +211,50 @@ class TiltControllerNode(Node):
 
     def on_odom(self, msg: Odometry) -> None:
         self.core.on_odom(_stamp_s(msg), float(msg.twist.twist.linear.x))
+        self.sync.on_odom(_stamp_ns(msg))
+        self._try_release()
 
     def on_steering(self, msg: JointState) -> None:
         d = self._joint(msg, 'steering_joint')
         if d is not None:
             self.core.on_steering(_stamp_s(msg), d)
+            self.sync.steering_ns = max(self.sync.steering_ns, _stamp_ns(msg))
+        self._try_release()
 
     def on_forces(self, msg: GroundForces) -> None:
         self.core.on_ground_forces(_stamp_s(msg), float(msg.acceleration.y),
                                    float(msg.acceleration.z))
+        self.sync.forces_ns = max(self.sync.forces_ns, _stamp_ns(msg))
+        self._try_release()
 
     def on_pot(self, msg: JointState) -> None:
         theta = self._joint(msg, 'tilt_joint')
         if theta is None:
             return
+        if self.params.input_sync_s <= 0:
+            self._answer(msg, theta)
+            return
+        if self.pending is not None:            # its inputs never came: answer it now
+            self.sync_counts['sync_superseded'] += 1
+            self._answer(self.pending[0], self.pending[1])
+        self.pending = (msg, theta, time.monotonic())
+        self._try_release()
+
+    def _try_release(self) -> None:
+        if self.pending is None:
+            return
+        msg, theta, wall = self.pending
+        if self.sync.missing(_stamp_ns(msg)):
+            if time.monotonic() - wall < self.params.input_sync_s:
+                return
+            self.sync_counts['sync_waits_expired'] += 1
+        self.pending = None
+        self._answer(msg, theta)
+
+    def on_sync_timer(self) -> None:
+        self._try_release()
+
+    def _answer(self, msg: JointState, theta: float) -> None:
         cmd = self.core.on_potentiometer(_stamp_s(msg), theta)
         if cmd is None:
             return
@@ -189,7 +288,8 @@ class TiltControllerNode(Node):
         mode_name = {0: 'off', 1: 'tracking', 2: 'hold'}.get(core.mode, '?')
         values: dict[str, Any] = {'mode': mode_name, 'law': core.config.law,
                                   'stale_inputs': ','.join(stale),
-                                  'bad_messages': self.bad_messages, **core.counts}
+                                  'bad_messages': self.bad_messages, **core.counts,
+                                  'input_sync_s': self.params.input_sync_s, **self.sync_counts}
         if last is not None:
             values.update(theta_d_target_rad=f'{last.theta_d_target:.4f}',
                           theta_d_measured_rad=f'{last.theta_d_measured:.4f}',

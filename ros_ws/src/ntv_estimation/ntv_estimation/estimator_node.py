@@ -131,25 +131,29 @@ class EstimatorCore:
             return False
         return True
 
-    def add_tilt(self, stamp: int, names: list[str], positions: list[float]) -> None:
+    def add_tilt(self, stamp: int, names: list[str], positions: list[float]
+                 ) -> list[tuple[int, gf.Any]]:
+        """Store one potentiometer sample; returns the estimates now ready (IMU samples
+        that were waiting for the theta_d of their own stamp)."""
         if len(positions) < 1:
             self.rejected['tilt_empty'] += 1
-            return
+            return []
         k = names.index('tilt_joint') if 'tilt_joint' in names else 0
         if k >= len(positions):
             self.rejected['tilt_empty'] += 1
-            return
+            return []
         v = float(positions[k])
         if not math.isfinite(v):
             self.rejected['tilt_non_finite'] += 1
-            return
+            return []
         if abs(v) > self.params.max_tilt_rad:
             self.rejected['tilt_absurd'] += 1
-            return
+            return []
         if not self._stamp_ok('tilt', stamp):
-            return
+            return []
         self._last_stamp['tilt'] = stamp
         self._tilt.append((stamp, v))
+        return self._flush()
 
     def add_imu(self, stream: str, stamp: int, row: np.ndarray) -> list[tuple[int, gf.Any]]:
         """Store one IMU sample; returns the (stamp, OnlineSample) estimates now ready."""
@@ -195,6 +199,12 @@ class EstimatorCore:
                     continue
                 have = dict(have)
                 have[other] = held[1]
+            if self._last_stamp['tilt'] < stamp:
+                # pair by stamp: theta_d of this very sample may still be on its way; wait
+                # for it until the IMUs are stale_timeout_s ahead (then use the latest)
+                newest = max(self._last_stamp['chassis'], self._last_stamp['body'])
+                if newest - stamp <= stale_ns:
+                    break
             del self._pending[stamp]
             self._done = max(self._done, stamp)
             tilt = None
@@ -268,10 +278,13 @@ class EstimatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _tilt(self, msg: JointState) -> None:
-        self.core.add_tilt(_stamp_ns(msg), list(msg.name), list(msg.position))
+        self._publish(self.core.add_tilt(_stamp_ns(msg), list(msg.name), list(msg.position)))
 
     def _imu(self, stream: str, msg: Imu) -> None:
-        for stamp, sample in self.core.add_imu(stream, _stamp_ns(msg), imu_row(msg)):
+        self._publish(self.core.add_imu(stream, _stamp_ns(msg), imu_row(msg)))
+
+    def _publish(self, ready: list) -> None:
+        for stamp, sample in ready:
             out = to_message(stamp, sample, self.params.frame_id, self.params.method)
             if out is None:
                 self.core.rejected['non_finite_output'] += 1

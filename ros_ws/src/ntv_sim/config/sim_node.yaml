@@ -16,3 +16,5 @@ sim_node:
     publish_truth: true        # /ntv/sim/truth
     command_timeout_s: 0.1     # older tilt commands are stale (controller mode)
     exit_at_end: false         # shut down when the run ends
+    wait_for_subscribers: 0    # start once /ntv/imu/chassis has this many subscribers
+    lockstep: false            # tilt controller: step only when the command of the sample came

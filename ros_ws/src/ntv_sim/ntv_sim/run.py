@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import time
-from typing import Any, Callable
 
 import numpy as np
 
@@ -18,7 +17,6 @@ from ntv_sim.sensors import models as sensors
 MODELS = {'ipm': ('slalom',), 'trike': ('elk', 'turn'),
           'flue': ('accelerate', 'steer', 'accelerate_steer')}
 DEFAULT_SPEED = {'ipm': 8.0, 'trike': 60 / 3.6, 'flue': 15.0}
-TiltController = Callable[[Any], float]
 
 
 @dataclass(frozen=True)
@@ -67,12 +65,11 @@ def _noise_covariance(rate_hz: float, noise: bool) -> dict[str, float]:
             'orientation': float(s['orientation_accuracy_rad']) ** 2}
 
 
-def simulate_run(req: RunRequest, controller: TiltController | None = None,
-                 ipm_data: str | None = None) -> RunResult:
+def simulate_run(req: RunRequest, ipm_data: str | None = None) -> RunResult:
     """Simulate, then measure with the sensor models (seeded by ``req.seed``)."""
     t0 = time.perf_counter()
     if req.model == 'ipm':
-        motion = _simulate_ipm(req, controller, ipm_data)
+        motion = _simulate_ipm(req, ipm_data)
     elif req.model == 'trike':
         from ntv_sim.model import trike
         motion = trike.simulate(trike.load_params(), req.scenario, req.speed_mps,
@@ -97,8 +94,7 @@ def _load_effects(path: str) -> effects_file.EffectsSpec:
     return effects_file.load(path, library=EFFECT_NAMES)
 
 
-def _simulate_ipm(req: RunRequest, controller: TiltController | None,
-                  ipm_data: str | None) -> VehicleMotion:
+def _simulate_ipm(req: RunRequest, ipm_data: str | None) -> VehicleMotion:
     from ntv_sim import ipm_sim
     from ntv_sim.model import ipm
     model = ipm.load(ipm_data)
@@ -113,11 +109,8 @@ def _simulate_ipm(req: RunRequest, controller: TiltController | None,
         spec = _load_effects(req.effects_path)
         plugins, road = spec.plugins, spec.road
         dynamics, _ = effects.split(list(spec.effects))
-    sim = ipm_sim.IpmSimulator(model, cfg, plugins=plugins, road=road, dynamics=dynamics)
-    if req.tilt != 'controller':
-        return sim.run()
-    if controller is None:
-        raise ValueError('tilt controller: no controller given (use ntv_control)')
-    while sim.k < cfg.n_samples:
-        sim.advance(controller(sim))
-    return sim.motion()
+    if req.tilt == 'controller':
+        raise ValueError('tilt controller: the controller closes the loop sample by sample '
+                         '(ntv_control.offline.closed_loop_messages, or sim_node)')
+    return ipm_sim.IpmSimulator(model, cfg, plugins=plugins, road=road,
+                                dynamics=dynamics).run()

@@ -6,6 +6,16 @@ sensor rate, stamped with sim time; real time by default, faster with
 ``use_sim_time`` follow the simulation. In ``tilt: controller`` mode the torque comes from
 ``/ntv/tilt/command``; a command that is non-finite, absurd or stale is rejected, counted
 and reported on ``/diagnostics``, and the motor is then commanded zero torque.
+
+``lockstep`` (tilt: controller only): after publishing sample k the node waits for the
+/ntv/tilt/command stamped with sample k's stamp (the controller stamps each command with
+the stamp of the inputs it used) and steps to k+1 with that torque, so the controller's
+latency no longer enters the loop. It still never runs faster than ``real_time_factor``
+allows. A wait longer than ``lockstep_timeout_s`` (wall) applies zero torque for that
+step, counted and reported on /diagnostics. Before sample 0 it waits (at most
+``lockstep_start_timeout_s``) until the potentiometer, steering and odometry topics have
+a subscriber and /ntv/tilt/command a publisher, then ``lockstep_settle_s`` for the other
+endpoints to match. Without ``lockstep`` nothing changes.
 """
 from __future__ import annotations
 
@@ -68,8 +78,19 @@ class SimNodeConfig:
     publish_truth: bool
     command_timeout_s: float
     exit_at_end: bool
+    wait_for_subscribers: int = 0
+    lockstep: bool = False
+    lockstep_timeout_s: float = 2.0
+    lockstep_start_timeout_s: float = 30.0
+    lockstep_settle_s: float = 0.5
 
     def __post_init__(self) -> None:
+        for name in ('lockstep_timeout_s', 'lockstep_start_timeout_s'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be > 0, got {v}')
+        if not (math.isfinite(self.lockstep_settle_s) and self.lockstep_settle_s >= 0):
+            raise ValueError(f'lockstep_settle_s must be >= 0, got {self.lockstep_settle_s}')
         if not (self.real_time_factor > 0 and math.isfinite(self.real_time_factor)):
             raise ValueError(f'real_time_factor must be > 0, got {self.real_time_factor}')
         if not self.command_timeout_s > 0:
@@ -110,7 +131,19 @@ class SimNode(Node):
             publish_truth=param('publish_truth', True, 'publish /ntv/sim/truth'),
             command_timeout_s=param('command_timeout_s', 0.1,
                                     'tilt command older than this is stale, s', 0.001, 10.0),
-            exit_at_end=param('exit_at_end', False, 'shut down when the run ends'))
+            exit_at_end=param('exit_at_end', False, 'shut down when the run ends'),
+            wait_for_subscribers=param('wait_for_subscribers', 0,
+                                       'start the run once /ntv/imu/chassis (or the first '
+                                       'sensor topic) has this many subscribers'),
+            lockstep=param('lockstep', False, 'tilt controller: wait for the command of '
+                           'sample k (same stamp) before stepping to k+1'),
+            lockstep_timeout_s=param('lockstep_timeout_s', 2.0, 'lockstep: wall wait for a '
+                                     'command before zero torque, s', 0.001, 60.0),
+            lockstep_start_timeout_s=param('lockstep_start_timeout_s', 30.0,
+                                           'lockstep: wall wait for the controller at '
+                                           'start, s', 0.001, 600.0),
+            lockstep_settle_s=param('lockstep_settle_s', 0.5, 'lockstep: wall wait after '
+                                    'the controller is matched, s', 0.0, 60.0))
         self.run = LiveRun(self.cfg.request(), truth=self.cfg.publish_truth)
         self.pubs = {}
         for topic, typ in TOPIC_TYPES.items():
@@ -121,17 +154,28 @@ class SimNode(Node):
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
                           if self.cfg.publish_clock else None)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(TiltCommand, '/ntv/tilt/command', self.on_command, 10)
+        self.cmd_sub = self.create_subscription(TiltCommand, '/ntv/tilt/command',
+                                                self.on_command, 10)
         self.torque = 0.0
         self.command_wall = -math.inf
         self.rejected = {'non_finite': 0, 'absurd': 0, 'stale': 0}
+        self.lockstep = self.cfg.lockstep and self.run.req.tilt == 'controller'
+        self.lock = {'timeouts': 0, 'wait_wall_s': 0.0, 'max_wait_wall_s': 0.0,
+                     'foreign_stamp': 0}
+        self.lock_started = not self.lockstep    # endpoints matched (lockstep only)
+        self.lock_matched_wall: float | None = None
+        self.wait_stamp_ns: int | None = None    # stamp of the sample whose command is due
+        self.wait_wall = 0.0
+        self.lock_torque: float | None = None
         self.published = 0
         self.wall_start = time.monotonic()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = 1.0 / (self.cfg.sample_rate_hz * self.cfg.real_time_factor)
         self.next_deadline = time.monotonic()
         self.period = period
-        self.timer = self.create_timer(period / 4, self.on_tick, clock=steady)
+        # lockstep steps from on_command; the timer only keeps deadlines and timeouts
+        tick = max(period / 4, 0.001) if self.lockstep else period / 4
+        self.timer = self.create_timer(tick, self.on_tick, clock=steady)
         self.create_timer(1.0, self.on_diagnostics, clock=steady)
         self.get_logger().info(
             f'{self.run.req.model} {self.run.req.scenario} at {self.run.req.speed_mps:g} m/s, '
@@ -147,10 +191,97 @@ class SimNode(Node):
             return
         self.torque = float(msg.torque)
         self.command_wall = time.monotonic()
+        if self.lockstep:
+            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            if self.wait_stamp_ns is not None and ns == self.wait_stamp_ns:
+                self.lock_torque = float(msg.torque)
+                self.lockstep_tick()
+            else:
+                self.lock['foreign_stamp'] += 1      # late (after a timeout) or not ours
+
+    def _lockstep_ready(self, now: float) -> bool:
+        """Endpoints matched (or the start timeout passed) and the settle time over."""
+        if self.lock_started:
+            return True
+        if self.lock_matched_wall is None:
+            subs_ok = all(self.pubs[t].get_subscription_count() > 0 for t in
+                          ('/ntv/tilt/potentiometer', '/ntv/steering', '/ntv/odom'))
+            if subs_ok and self.cmd_sub.get_publisher_count() > 0:
+                self.lock_matched_wall = now
+            elif now - self.wall_start > self.cfg.lockstep_start_timeout_s:
+                self.get_logger().warning('lockstep: no controller matched; starting anyway')
+                self.lock_matched_wall = now - self.cfg.lockstep_settle_s
+            else:
+                return False
+        if now - self.lock_matched_wall < self.cfg.lockstep_settle_s:
+            return False
+        self.lock_started = True
+        self.next_deadline = now
+        return True
+
+    def lockstep_tick(self) -> None:
+        """Step while the due command is in (or its wait timed out) and the clock allows."""
+        now = time.monotonic()
+        if not self._lockstep_ready(now):
+            return
+        while not self.run.done:
+            torque = 0.0
+            if self.wait_stamp_ns is not None:
+                waited = now - self.wait_wall
+                if self.lock_torque is not None:
+                    torque = self.lock_torque
+                elif waited > self.cfg.lockstep_timeout_s:
+                    self.lock['timeouts'] += 1
+                    self.get_logger().warning(
+                        f'lockstep: no command for stamp {self.wait_stamp_ns * 1e-9:.3f} s in '
+                        f'{waited:.2f} s: zero torque for this step')
+                else:
+                    return
+            if now < self.next_deadline:
+                return                                 # not faster than real_time_factor
+            if self.wait_stamp_ns is not None:
+                w = now - self.wait_wall
+                self.lock['wait_wall_s'] += w
+                self.lock['max_wait_wall_s'] = max(self.lock['max_wait_wall_s'], w)
+            # behind schedule (a slow controller): restart the schedule here, no burst
+            self.next_deadline = max(self.next_deadline + self.period, now)
+            messages = self.run.step(torque)
+            self._publish(messages)
+            self.lock_torque = None
+            self.wait_stamp_ns = None
+            if messages and not self.run.done:
+                ns = int(round(messages[0][1] * 1e9))
+                self.wait_stamp_ns = ns
+                self.wait_wall = time.monotonic()
+            now = time.monotonic()
+        self._finish()
+
+    def _publish(self, messages: list) -> None:
+        for topic, t, fields in messages:
+            pub = self.pubs.get(topic)
+            if pub is not None:
+                pub.publish(fill(TOPIC_TYPES[topic](), fields))
+                self.published += 1
+        if self.clock_pub is not None and messages:
+            self.clock_pub.publish(fill(ClockMsg(), {'clock': stamp(messages[0][1])}))
+
+    def _finish(self) -> None:
+        if self.run.done and self.cfg.exit_at_end:
+            self.on_diagnostics()
+            raise SystemExit(0)
 
     def on_tick(self) -> None:
-        # Absolute deadlines: the rate holds on average however the timer jitters.
+        if self.lockstep:
+            self.lockstep_tick()
+            return
         now = time.monotonic()
+        if self.run.k == 0 and self.cfg.wait_for_subscribers > 0:
+            # A recorder or a test that must see sample 0: start when it listens.
+            first = next(p for t, p in self.pubs.items() if t in SENSOR_TOPICS)
+            if first.get_subscription_count() < self.cfg.wait_for_subscribers:
+                self.next_deadline = now + 0.5       # then half a second to match the rest
+                return
+        # Absolute deadlines: the rate holds on average however the timer jitters.
         while now >= self.next_deadline and not self.run.done:
             self.next_deadline += self.period
             torque = 0.0
@@ -161,27 +292,27 @@ class SimNode(Node):
                     torque = self.torque
                 elif self.run.k > 0:
                     self.rejected['stale'] += 1
-            messages = self.run.step(torque)
-            for topic, t, fields in messages:
-                pub = self.pubs.get(topic)
-                if pub is not None:
-                    pub.publish(fill(TOPIC_TYPES[topic](), fields))
-                    self.published += 1
-            if self.clock_pub is not None and messages:
-                self.clock_pub.publish(fill(ClockMsg(), {'clock': stamp(messages[0][1])}))
-        if self.run.done and self.cfg.exit_at_end:
-            self.on_diagnostics()
-            raise SystemExit(0)
+            self._publish(self.run.step(torque))
+        self._finish()
 
     def on_diagnostics(self) -> None:
         st = DiagnosticStatus(name='ntv_sim: sim_node', hardware_id=self.run.req.model)
-        problems = sum(self.rejected.values())
+        problems = sum(self.rejected.values()) + self.lock['timeouts']
         st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
         st.message = ('run complete' if self.run.done else 'running') + (
-            f', {problems} tilt commands rejected' if problems else '')
+            f', {sum(self.rejected.values())} tilt commands rejected'
+            if sum(self.rejected.values()) else '') + (
+            f', {self.lock["timeouts"]} lockstep timeouts (zero torque)'
+            if self.lock['timeouts'] else '')
         values = {'samples': self.run.k, 'messages_published': self.published,
                   'max_constraint_violation': self.run.max_constraint_violation,
                   **{f'rejected_{k}': v for k, v in self.rejected.items()}}
+        if self.lockstep:
+            n = max(1, self.run.k - 1)
+            values.update(lockstep_timeouts=self.lock['timeouts'],
+                          lockstep_foreign_stamps=self.lock['foreign_stamp'],
+                          lockstep_mean_wait_ms=f'{1e3 * self.lock["wait_wall_s"] / n:.3f}',
+                          lockstep_max_wait_ms=f'{1e3 * self.lock["max_wait_wall_s"]:.3f}')
         st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()

@@ -44,14 +44,9 @@ def run(args: argparse.Namespace) -> int:
                      speed_mps=DEFAULT_SPEED[args.model] if args.speed is None else args.speed,
                      tilt=args.tilt, duration_s=args.duration, seed=args.seed,
                      noise=args.noise == 'on', effects_path=args.effects, mirror=args.mirror)
-    controller = None
     if req.model == 'ipm' and req.tilt == 'controller':
-        try:
-            from ntv_control.offline import make_offline_controller
-        except ImportError:
-            raise ValueError('--tilt controller needs the ntv_control package') from None
-        controller = make_offline_controller(req)
-    result = simulate_run(req, controller=controller, ipm_data=args.data)
+        return _closed_loop(args, req)
+    result = simulate_run(req, ipm_data=args.data)
     counts = sim_bag.write_run(args.out, result, truth=not args.no_truth, storage=args.storage)
     m = result.motion
     summary = {
@@ -68,10 +63,46 @@ def run(args: argparse.Namespace) -> int:
     }
     if 'transitions' in m.extra:
         summary['transitions'] = m.extra['transitions']
+    return _report(args, req, summary)
+
+
+def _closed_loop(args: argparse.Namespace, req: RunRequest) -> int:
+    """The IPM with the tilt controller (seed 001 eq. 7 law) in the loop, in one process."""
+    import time
+    if args.effects or args.data:
+        raise ValueError('--tilt controller runs the nominal vehicle: no --effects or --data')
+    try:
+        from ntv_control.offline import closed_loop_messages
+    except ImportError:
+        raise ValueError('--tilt controller needs the ntv_control package') from None
+    from ntv_sim import topics
+    t0 = time.perf_counter()
+    messages, live = closed_loop_messages(req)
+    wall = time.perf_counter() - t0
+    wanted = dict(topics.MEASURED_TOPICS)
+    if not args.no_truth:
+        wanted[topics.TRUTH_TOPIC[0]] = topics.TRUTH_TOPIC[1]
+    counts = sim_bag.write_messages(args.out, wanted, messages, args.storage)
+    truth = [f for topic, _, f in messages if topic == topics.TRUTH_TOPIC[0]]
+    t = [m[1] for m in messages if m[0] == '/ntv/imu/chassis']
+    roll = np.abs(np.array([f['body_roll'] for f in truth])).max(0)
+    summary = {
+        'model': 'ipm', 'scenario': req.scenario, 'speed_mps': req.speed_mps,
+        'tilt': 'controller', 'noise': req.noise, 'seed': req.seed, 'bag': str(args.out),
+        'duration_s': float(t[-1] - t[0]), 'wall_s': wall,
+        'real_time_factor': float((t[-1] - t[0]) / wall),
+        'max_constraint_violation': live.max_constraint_violation,
+        'max_abs_roll_rad': {'m_b1': float(roll[0]), 'm_b2': float(roll[1])},
+        'messages': counts,
+    }
+    return _report(args, req, summary)
+
+
+def _report(args: argparse.Namespace, req: RunRequest, summary: dict) -> int:
     text = json.dumps(summary, indent=2)
     if args.json:
         Path(args.json).write_text(text + '\n')
     rolls = ', '.join(f'{k} {v:.4f}' for k, v in summary['max_abs_roll_rad'].items())
     print(f'{req.model} {req.scenario} at {req.speed_mps:g} m/s: {summary["duration_s"]:.2f} s '
-          f'simulated in {result.wall_s:.2f} s; max |roll| rad: {rolls}; bag {args.out}')
+          f'simulated in {summary["wall_s"]:.2f} s; max |roll| rad: {rolls}; bag {args.out}')
     return 0

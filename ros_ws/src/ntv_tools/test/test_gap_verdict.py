@@ -66,3 +66,12 @@ def test_set_when_indistinguishable():
     assert v.effect == 'accel_bias'
     assert set(v.set) == {'accel_bias', 'imu_misalignment'}
     assert v.separating_run and v.separating_run[0]['pair'] == ['accel_bias', 'imu_misalignment']
+
+
+def test_localised_gap_without_candidate_is_unexplained():
+    # the average is within the floor, but a band x phase cell is beyond it (Holm)
+    f = make_fit('accel_bias', delta=-5.0, dnorm=3.0)
+    cells = {'beyond': 2, 'alpha_familywise': 1e-3, 'gap': True}
+    assert vd.decide([f], 0.01, [], [], gap_cells=cells).effect == 'unexplained'
+    assert vd.decide([f], 0.01, [], [], gap_cells={'beyond': 0, 'alpha_familywise': 1e-3,
+                                                   'gap': False}).effect == 'none'

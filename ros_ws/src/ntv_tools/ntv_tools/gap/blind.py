@@ -6,8 +6,13 @@ vehicle data). The truth runs differ from the diagnosis model beyond the effect 
 the inverse crime): integration step 0.5 ms (the replay uses 1 ms), perturbed nominal
 parameters (masses and inertias +-2 %, m_b2 +-1 %, spring and tire stiffness +-3 %), the
 full sensor chain with a per-case seed, and the bag round trip (written, read back).
-Not yet done (notes/gap.md): truth forms that differ from the candidates' (Stribeck
-friction, another ISO 8608 generator), bias drift, latency and clock skew.
+Truth forms differ from the candidates' where it is cheap: joint friction is a
+Stribeck law (static peak 1.6 F_c, Stribeck speed 15 mm/s, 5 mm/s smoothing) through the
+force-plugin API, not the library's tanh Coulomb law; the road is a two-track profile from
+another generator (FFT-shaped white noise on a 5 cm grid, left/right coherence 0.5,
+another seed), not the library's sum of cosines; the sensor chain adds an IMU latency of
+0-1.5 ms and a random-walk bias drift (accelerometers 0.01 m/s^2, gyros 1e-3 rad/s RMS at
+the end of the run) that the floor does not model.
 
 Run layout per case: fit runs at 4.7 (driver), 5.5 (none), 6.9 (driver) m/s, held-out
 run at 8.0 m/s (driver).
@@ -36,11 +41,34 @@ from .runs import load_run
 
 FIT_LAYOUT = ((4.7, 'driver'), (5.5, 'none'), (6.9, 'driver'))
 HOLD_LAYOUT = ((8.0, 'driver'),)
-# magnitudes in units of Param.typical (see notes/gap.md: not yet tied to the measured
-# detection thresholds of identifiability.signatures)
-LOW, HIGH = 1.0, 2.5
-OUT_OF_LIBRARY = ('aero_roll_moment', 'asymmetric_tire_stiffness', 'chassis_torsion_mode')
+DURATION_S = 12.0             # the slalom ends at 35 m: 7.5 s at 4.7 m/s
+# Detection thresholds, in units of Param.typical: the magnitude at which the held-out
+# z of the verdict reaches Z_EFFECT = 5 on this layout (held-out run 8.0 m/s driver,
+# 12 s), measured by identifiability.signatures() on nominal runs
+# (``measure_thresholds()``; notes/gap.md). road_roughness: Whittle z of the spectrum.
+THRESHOLDS_TYPICALS = {
+    'joint_friction': 0.267, 'road_roughness': 0.00021, 'imu_misalignment': 0.309,
+    'accel_bias': 3.813, 'pot_offset': 0.319, 'sensor_delay': 0.151,
+    'tire_lateral_compliance': 0.089, 'driver_lean': 1.21, 'mass_error': 0.763,
+    'road_bank': 0.35}
+LOW, HIGH = 2.0, 5.0          # x the detection threshold (clipped to the plausible range)
+OUT_OF_LIBRARY = ('aero_roll_moment', 'asymmetric_tire_stiffness', 'chassis_torsion_mode',
+                  'gyroscopic_roll_moment')
 TRUTH_DT_S = 5e-4
+STRIBECK = (1.6, 0.015, 0.005)          # static / Coulomb, Stribeck speed, smoothing (m/s)
+
+
+def measure_thresholds(seed: int = 100) -> dict:
+    """identifiability.signatures() on nominal runs of this layout (held-out z)."""
+    from ntv_sim import replay
+    from ntv_sim.run import simulate_run
+    from . import identifiability
+    runs = []
+    for k, (v, tilt) in enumerate(FIT_LAYOUT + HOLD_LAYOUT):
+        res = simulate_run(RunRequest(speed_mps=v, tilt=tilt, duration_s=DURATION_S,
+                                      seed=seed + k, noise=True))
+        runs.append(replay.from_streams(f'{k}_{tilt}_{v:g}', res.streams))
+    return identifiability.signatures(runs, threshold_runs=[runs[-1].name])
 
 
 def case_plan(n: int, seed: int) -> list[dict]:
@@ -55,7 +83,7 @@ def case_plan(n: int, seed: int) -> list[dict]:
         cases.append({'kind': 'in', 'effect': names[k % len(names)],
                       'level': 'low' if (k // len(names)) % 2 == 0 else 'high'})
     cases += [{'kind': 'null', 'effect': 'none', 'level': None} for _ in range(n_null)]
-    cases += [{'kind': 'out', 'effect': OUT_OF_LIBRARY[k % 3], 'level': None}
+    cases += [{'kind': 'out', 'effect': OUT_OF_LIBRARY[k % len(OUT_OF_LIBRARY)], 'level': None}
               for k in range(n_out)]
     for k, c in enumerate(cases):
         c['seed'] = int(rng.integers(1 << 30))
@@ -65,7 +93,7 @@ def case_plan(n: int, seed: int) -> list[dict]:
 
 def truth_params(effect: str, level: str, rng: np.random.Generator) -> dict[str, float]:
     e = fx.LIBRARY[effect]
-    m = LOW if level == 'low' else HIGH
+    m = (LOW if level == 'low' else HIGH) * THRESHOLDS_TYPICALS[effect]
     out = {}
     for p in e.params:
         sign = 1.0 if p.low >= 0 else rng.choice([-1.0, 1.0])
@@ -90,7 +118,87 @@ def perturbed_model(rng: np.random.Generator, asym_tire: float = 0.0) -> ipm.Ipm
     return ipm.build(data)
 
 
+def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float):
+    """Strut friction of Stribeck form as a force plugin (CONTRACT.md plugin API):
+    F(v) = (F_c + (F_s - F_c) exp(-(v / v_s)^2)) tanh(v / v_eps) along each strut."""
+    ratio, v_s, v_eps = STRIBECK
+    bi, bj = model.sp_b[:, 0].astype(int), model.sp_b[:, 1].astype(int)
+    si, sj = np.asarray(model.sp_si, float), np.asarray(model.sp_sj, float)
+    fs = ratio * coulomb_n
+
+    def point(q, qd, b, s_):
+        c, sn = np.cos(q[3 * b + 2]), np.sin(q[3 * b + 2])
+        r = np.stack([c * s_[:, 0] - sn * s_[:, 1], sn * s_[:, 0] + c * s_[:, 1]], 1)
+        p = np.stack([q[3 * b], q[3 * b + 1]], 1) + r
+        w = qd[3 * b + 2][:, None]
+        v = np.stack([qd[3 * b], qd[3 * b + 1]], 1) + w * np.stack([-r[:, 1], r[:, 0]], 1)
+        return p, v, r
+
+    def friction(t, q, qd):
+        pi_, vi, ri = point(q, qd, bi, si)
+        pj, vj, rj = point(q, qd, bj, sj)
+        d = pj - pi_
+        u = d / np.linalg.norm(d, axis=1)[:, None]
+        rate = np.sum(u * (vj - vi), 1)
+        mag = (coulomb_n + (fs - coulomb_n) * np.exp(-(rate / v_s) ** 2)) * np.tanh(rate / v_eps)
+        fj = -mag[:, None] * u                    # opposes the extension on j, reacts on i
+        f = np.zeros(q.size)
+        for k in range(len(bi)):
+            for b, ff, r in ((bj[k], fj[k], rj[k]), (bi[k], -fj[k], ri[k])):
+                f[3 * b] += ff[0]
+                f[3 * b + 1] += ff[1]
+                f[3 * b + 2] += r[0] * ff[1] - r[1] * ff[0]
+        return f
+    return friction
+
+
+def two_track_road(gd_n0_m3: float, seed: int, wheel_gap_m: float, length_m: float = 200.0,
+                   dx: float = 0.05, coherence: float = 0.5):
+    """A road from another generator than the library's: white noise shaped in the
+    spatial-frequency domain to Gd(n) = Gd(n0) (n / n0)^-2 (0.02-10 cycle/m), two tracks
+    with left/right coherence ``coherence``, W1 on their mean (front and rear wheel)."""
+    rng = np.random.default_rng(seed)
+    n = int(length_m / dx)
+    nf = np.fft.rfftfreq(n, dx)
+    psd = np.where((nf >= 0.02) & (nf <= 10.0), gd_n0_m3 * (np.maximum(nf, 1e-6) / 0.1) ** -2,
+                   0.0)
+    amp = np.sqrt(psd * n / (4 * dx))          # var = sum G dn (one-sided G)
+
+    def track():
+        w = rng.normal(size=nf.size) + 1j * rng.normal(size=nf.size)
+        return np.fft.irfft(amp * w, n=n)
+    common, a, b = track(), track(), track()
+    left = np.sqrt(coherence) * common + np.sqrt(1 - coherence) * a
+    right = np.sqrt(coherence) * common + np.sqrt(1 - coherence) * b
+    x = np.arange(n) * dx - 20.0
+    centre = 0.5 * (left + right)
+
+    def profile(s, tire):
+        s = np.asarray(s, float)
+        if tire == 'W1':
+            return 0.5 * (np.interp(s, x, centre) + np.interp(s - wheel_gap_m, x, centre))
+        return np.interp(s, x, right if tire == 'W2' else left)
+    return profile
+
+
 def _plugins(case: dict, model: ipm.IpmModel, speed: float, rng: np.random.Generator) -> list:
+    if case['kind'] == 'in' and case['effect'] == 'joint_friction':
+        return [stribeck_plugin(model, case['truth_params']['strut_coulomb_n'])]
+    if case['effect'] == 'gyroscopic_roll_moment':
+        # wheel-spin gyroscopic roll moment on the chassis: M = (I_spin / r_w) a_lat,
+        # a_lat = v^2 kappa(v t) from the course (not in the library)
+        from ntv_sim.course import Slalom
+        c = model.data['course']
+        course = Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']),
+                        False, float(c['transition_m']))
+        k = 2.5 * rng.choice([-1, 1])                      # N m per m/s^2
+        b1 = model.body('m_b1')
+
+        def gyro(t, q, qd, _i=3 * b1 + 2):
+            f = np.zeros(q.size)
+            f[_i] = k * speed ** 2 * float(course.curvature(np.array([speed * t]))[0])
+            return f
+        return [gyro]
     if case['effect'] == 'aero_roll_moment':
         k = 0.6 * rng.choice([-1, 1])                   # N m per (m/s)^2 on m_b2
         b2 = model.body('m_b2')
@@ -123,17 +231,43 @@ def simulate_truth(case: dict, speed: float, tilt: str, seed: int) -> RunResult:
     rng = np.random.default_rng(case['seed'])
     model = perturbed_model(rng, 0.25 if case['effect'] == 'asymmetric_tire_stiffness' else 0.0)
     effects = []
-    if case['kind'] == 'in':
+    road = None
+    if case['kind'] == 'in' and case['effect'] not in ('joint_friction', 'road_roughness'):
         effects = [(case['effect'], case['truth_params'])]
+    if case['kind'] == 'in' and case['effect'] == 'road_roughness':
+        lay = model.data['layout']
+        road = two_track_road(case['truth_params']['gd_n0_m3'], case['truth_params']['seed'],
+                              float(lay['wheelbase_m']) + float(lay['l_c_m']))
     dyn, sen = fx.split(effects)
-    cfg = ipm_sim.RunConfig(speed, tilt, duration_s=20.0, dt_s=TRUTH_DT_S)
-    sim = ipm_sim.IpmSimulator(model, cfg, dynamics=dyn,
+    cfg = ipm_sim.RunConfig(speed, tilt, duration_s=DURATION_S, dt_s=TRUTH_DT_S)
+    sim = ipm_sim.IpmSimulator(model, cfg, dynamics=dyn, road=road,
                                plugins=_plugins(case, model, speed, rng))
     motion = sim.run()
-    streams = sensors.measure(motion, rng=np.random.default_rng(seed), noise=True)
+    srng = np.random.default_rng(seed)
+    streams = sensors.measure(motion, rng=srng, noise=True)
+    streams = _sensor_chain_extras(streams, srng)
     streams = fx.apply_sensor_effects(streams, sen)
-    req = RunRequest(speed_mps=speed, tilt=tilt, duration_s=20.0, seed=seed)
+    req = RunRequest(speed_mps=speed, tilt=tilt, duration_s=DURATION_S, seed=seed)
     return RunResult(req, motion, streams, 0.0, _noise_covariance(100.0, True))
+
+
+def _sensor_chain_extras(streams: sensors.SensorStreams, rng: np.random.Generator
+                         ) -> sensors.SensorStreams:
+    """What the floor's sensor model lacks: IMU latency (0-1.5 ms against the
+    potentiometer) and random-walk bias drift."""
+    from dataclasses import replace
+    n = streams.t.size
+    imus = []
+    lat = float(rng.uniform(0.0, 1.5e-3))
+    for imu in streams.imus:
+        walk_a = np.cumsum(rng.normal(size=(n, 3)), 0) * (0.01 / np.sqrt(n))
+        walk_g = np.cumsum(rng.normal(size=(n, 3)), 0) * (1e-3 / np.sqrt(n))
+        walk_a[:, 0] = 0.0
+        imus.append(replace(imu, linear_acceleration=imu.linear_acceleration + walk_a,
+                            angular_velocity=imu.angular_velocity + walk_g))
+    streams = replace(streams, imus=tuple(imus))
+    e = fx.LIBRARY['sensor_delay']
+    return fx.apply_sensor_effects(streams, [(e, e.check({'imu_delay_s': lat}))])
 
 
 def run_case(case: dict, out_dir: str) -> dict:

@@ -56,7 +56,7 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
     rate = 1.0 / float(runs[0].streams.t[1] - runs[0].streams.t[0])
     mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res) in zip(runs, outs)]
     floor = rs.Floor.from_residuals(mc, rate)
-    blocks = [rs.make_block(r, r.streams, p, floor) for r, (p, _) in zip(runs, outs)]
+    blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _), m in zip(runs, outs, mc)]
     nominal = {r.name: p for r, (p, _) in zip(runs, outs)}
     nf = len(fit_runs)
     return cd.DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], nominal), floor
@@ -106,6 +106,7 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     data, floor = prepare(list(fit_runs), list(hold_runs), pool, progress)
     t1 = time.perf_counter()
     where = rs.where(data.all_blocks, fit_info + hold_info)
+    where['cells'] = rs.cell_tests(data.all_blocks)
     fitter = cd.Fitter(data, pool, progress)
     fitter.sims = 3 * len(names)
     fits = [fitter.fit(name) for name in (effects or fx.EFFECT_NAMES)]
@@ -120,7 +121,7 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     fits.sort(key=lambda f: -f.delta_hold)
     kinds = [{'tilt': i.tilt, 'mirrored': i.mirrored, 'speed_mps': i.speed_mps}
              for i in fit_info + hold_info]
-    verdict = vd.decide(fits, gap_excess, data.fit, data.hold, kinds)
+    verdict = vd.decide(fits, gap_excess, data.fit, data.hold, kinds, where['cells'])
     calibration: dict = {}
     check: dict = {'checked': False}
     if baseline:
@@ -133,3 +134,50 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     return Diagnosis(fit_info, hold_info, where, fits, verdict, calibration, check, gap_excess,
                      {'prepare_s': t1 - t0, 'fit_s': t2 - t1, 'calibration_s': t3 - t2,
                       'total_s': t3 - t0}, data, fitter.sims)
+
+
+def bench_diagnosis(workers: int = 2, duration_s: float = 20.0,
+                    effect: tuple[str, dict] = ('driver_lean', {'offset_m': 0.02})) -> dict:
+    """Wall time of one diagnosis of 3 fit + 1 held-out runs (``ntv bench``).
+
+    The runs are made in a temp dir: nominal model plus one effect (default a 2 cm
+    driver lean), full sensor chain, written as bags and read back like real ones.
+    Keys carry their units."""
+    import tempfile
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing as mp
+    from pathlib import Path
+    from ntv_tools import sim_bag
+    from .runs import load_run
+    layout = ((4.7, 'driver'), (5.5, 'none'), (6.9, 'driver'), (8.0, 'driver'))
+    with tempfile.TemporaryDirectory(prefix='ntv_gap_bench_') as tmp:
+        eff = Path(tmp) / 'effects.yaml'
+        eff.write_text(f'effects: [{{name: {effect[0]}, params: '
+                       f'{{{", ".join(f"{k}: {v}" for k, v in effect[1].items())}}}}}]\n')
+        t0 = time.perf_counter()
+        paths = []
+        for k, (v, tilt) in enumerate(layout):
+            res = simulate_run(RunRequest(speed_mps=v, tilt=tilt, duration_s=duration_s,
+                                          seed=500 + k, noise=True, effects_path=str(eff)))
+            p = Path(tmp) / f'{k}_{tilt}_{v:g}'
+            sim_bag.write_run(p, res, truth=False)
+            paths.append(p)
+        t1 = time.perf_counter()
+        loaded = [load_run(p) for p in paths]
+        pool = (ProcessPoolExecutor(workers, mp_context=mp.get_context('fork'))
+                if workers > 1 else None)
+        try:
+            t2 = time.perf_counter()
+            d = diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
+                         [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], pool=pool)
+            t3 = time.perf_counter()
+        finally:
+            if pool is not None:
+                pool.shutdown()
+    return {'gap_diagnosis_3fit_1holdout_wall_s': t3 - t2,
+            'gap_diagnosis_load_bags_wall_s': t2 - t1,
+            'gap_diagnosis_make_bags_wall_s': t1 - t0,
+            'gap_diagnosis_run_duration_s': float(duration_s),
+            'gap_diagnosis_workers': int(workers),
+            'gap_diagnosis_simulations': int(d.sims),
+            'gap_diagnosis_verdict': d.verdict.effect}

@@ -104,8 +104,12 @@ def nominal_runs(speeds: Sequence[float] = (4.7, 6.9), tilts: Sequence[str] = ('
 
 
 def signatures(runs: Sequence[replay.MeasuredRun], z_effect: float = 5.0,
-               effects: Sequence[str] | None = None) -> dict:
-    """Signature and detection threshold of every effect on ``runs`` (simulated)."""
+               effects: Sequence[str] | None = None,
+               threshold_runs: Sequence[str] | None = None) -> dict:
+    """Signature and detection threshold of every effect on ``runs`` (simulated).
+
+    ``threshold_runs``: names of the runs that play the held-out role (the verdict's z is
+    a held-out z); default all of ``runs``."""
     from .diagnose import prepare
     data, _ = prepare(list(runs), [], pool=None)
     names = list(effects or fx.EFFECT_NAMES)
@@ -136,7 +140,10 @@ def signatures(runs: Sequence[replay.MeasuredRun], z_effect: float = 5.0,
         per_run = {r.name: float(np.sum(np.abs(z) ** 2)) for r, z in zip(data.fit_runs, zs)}
         # detection threshold: z = p |d| / 2 reaches z_effect for a held-out set as big
         # as this one (|d| per unit magnitude = sqrt(norm2) at typical)
-        typical_norm = float(np.sqrt(norm2))
+        if threshold_runs:
+            typical_norm = float(np.sqrt(sum(per_run[n] for n in threshold_runs)))
+        else:
+            typical_norm = float(np.sqrt(norm2))
         thr = float(2 * z_effect / max(typical_norm, 1e-12))     # in units of typical
         if name == 'road_roughness':
             thr = thr ** 2            # Gd scales the power, not the amplitude

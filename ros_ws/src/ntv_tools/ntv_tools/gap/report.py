@@ -71,6 +71,12 @@ def summary(d: Diagnosis) -> str:
                                              for p, m in w['by_phase'].items()))
     lines.append('  by band:   ' + ', '.join(f'{b} {m["ratio"]:.2f}'
                                              for b, m in w['by_band'].items()))
+    if 'cells' in w:
+        c = w['cells']
+        lines.append(f'  band x phase: {c["beyond"]} of {c["tests"]} cells beyond the floor '
+                     f'(Holm, family-wise {c["alpha_familywise"]:g})'
+                     + ''.join(f'; {x["band"]} {x["phase"]} {x["signal"]} x{x["ratio"]:.2f}'
+                               for x in c['cells_beyond'][:3]))
     lines.append('which (held-out chi^2 decrease, z, shrink of the RMS beyond the floor):')
     for f in d.fits[:5]:
         ps = ', '.join(f'{k}={val:.4g} [{f.ci90[k][0]:.3g}, {f.ci90[k][1]:.3g}]'

@@ -193,6 +193,7 @@ class Block:
     lateral_mps2: Array    # (N,) odometry speed x yaw rate (the model's input)
     theta: Array           # (N,) potentiometer
     rate_hz: float
+    mc: Array | None = None   # (N, S) the Monte Carlo residual of this run (the floor's draw)
 
     @property
     def n(self) -> int:
@@ -210,7 +211,8 @@ class Block:
 
 
 def make_block(run: MeasuredRun, measured_streams: sensors.SensorStreams,
-               predicted_streams: sensors.SensorStreams, floor: Floor) -> Block:
+               predicted_streams: sensors.SensorStreams, floor: Floor,
+               mc: Array | None = None) -> Block:
     sl = trim_slice(run.streams.t)
     y = signals(measured_streams)[sl]
     p = signals(predicted_streams)[sl]
@@ -218,7 +220,7 @@ def make_block(run: MeasuredRun, measured_streams: sensors.SensorStreams,
            * run.yaw_rate)[sl]
     rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
     return Block(run.name, y, p, floor.per_bin(y.shape[0], p), phase_labels(run)[sl],
-                 lat, run.streams.tilt[sl], rate)
+                 lat, run.streams.tilt[sl], rate, mc)
 
 
 # ----------------------------------------------------------------------- statistics
@@ -333,6 +335,108 @@ def where(blocks: Sequence[Block], infos: Sequence, predicted: Sequence[Array] |
     total_d = sum(v[1] for v in tot.values())
     return {'by_signal': out_sig, 'by_phase': out_phase, 'by_band': out_band, 'by_run': runs,
             'ratio': float(total_c / total_d), 'beyond_noise': bool(_beyond(total_c, total_d))}
+
+
+CELL_ALPHA = 1e-3            # family-wise level of the band x phase tests (Holm)
+
+
+def _window_trace(win: Array, band_mask_full: Array) -> tuple[float, float]:
+    """Mean and variance of Q = sum_{t in win} (F_b x)_t^2 for white unit x (F_b the
+    projector on a band): tr(F_b W) and 2 tr(F_b W F_b W) via the lag sums."""
+    n = win.size
+    k = np.real(np.fft.ifft(band_mask_full.astype(float)))        # kernel of F_b
+    c = np.real(np.fft.ifft(np.abs(np.fft.fft(win.astype(float))) ** 2))   # window pairs
+    mean = float(win.sum() * band_mask_full.sum() / n)
+    var = 2.0 * float(np.sum(c * k ** 2))
+    return mean, var
+
+
+def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
+               predicted: Sequence[Array] | None = None) -> dict:
+    """The gap tested band by band and phase by phase (and per signal in each cell).
+
+    In each cell the statistic is Q = sum over the phase's samples of the band-passed
+    whitened residual squared, summed over runs (and signals); under the floor it is a
+    quadratic form of white noise whose mean and variance are exact (window and band
+    projector traces); its tail is taken from the Satterthwaite scaled chi^2
+    (g chi^2_nu, g nu = mean, 2 g^2 nu = var). All cells are one family: Holm's step-down
+    correction at family-wise level ``alpha``. A gap confined to one phase and band (a
+    transient at the arc switch, a resonance) is found although the average over the
+    whole run is within the floor.
+    """
+    nb, npz, ns = len(BANDS_HZ), len(PHASES), len(SIGNALS)
+    q = np.zeros((nb, npz, ns))
+    mu = np.zeros((nb, npz, ns))
+    var = np.zeros((nb, npz, ns))
+    qmc = np.zeros((nb, npz, ns))
+    use_mc = all(b.mc is not None for b in blocks)
+    for k, b in enumerate(blocks):
+        pred = b.predicted if predicted is None else predicted[k]
+        z = b.whiten(b.measured - pred)
+        f = freqs(b.n, b.rate_hz)
+        bands = band_of(f)
+        f_full = np.abs(np.fft.fftfreq(b.n, 1.0 / b.rate_hz))
+        bands_full = band_of(f_full)
+        zm = b.whiten(b.mc) if use_mc else None
+        for bi in range(nb):
+            zb = np.where((bands == bi)[:, None], z, 0.0)
+            wb = idft(zb, b.n)                               # (N, S) band-passed, white
+            wm = idft(np.where((bands == bi)[:, None], zm, 0.0), b.n) if use_mc else None
+            mfull = bands_full == bi
+            for pi in range(npz):
+                win = b.phase == pi
+                if win.sum() < 5:
+                    continue
+                m_, v_ = _window_trace(win, mfull)
+                q[bi, pi] += np.sum(wb[win] ** 2, axis=0)
+                if use_mc:
+                    qmc[bi, pi] += np.sum(wm[win] ** 2, axis=0)
+                mu[bi, pi] += m_
+                var[bi, pi] += v_
+    cells = []
+
+    def add(bi, pi, sig, qq, mm, vv, qm):
+        if mm <= 0 or vv <= 0:
+            return
+        g = vv / (2 * mm)
+        nu = 2 * mm ** 2 / vv
+        lo, hi = BANDS_HZ[bi]
+        if use_mc:
+            # time-localised floor: the same cell of the Monte Carlo residual (same
+            # manoeuvre, same sensor chain, same replay); Q / Q_mc ~ F(nu, nu)
+            ratio = float(qq / max(qm, 1e-300))
+            p = float(stats.f.sf(ratio, nu, nu))
+        else:
+            ratio = float(qq / mm)
+            p = float(stats.chi2.sf(qq / g, nu))
+        cells.append({'band': f'{lo:g}-{hi:g}_hz' if np.isfinite(hi) else f'>{lo:g}_hz',
+                      'phase': PHASES[pi], 'signal': sig, 'ratio': ratio,
+                      'dof': float(nu), 'p': p})
+    for bi in range(nb):
+        for pi in range(npz):
+            add(bi, pi, 'all', q[bi, pi].sum(), mu[bi, pi].sum(), var[bi, pi].sum(),
+                qmc[bi, pi].sum())
+            for j, s in enumerate(SIGNALS):
+                add(bi, pi, s, q[bi, pi, j], mu[bi, pi, j], var[bi, pi, j], qmc[bi, pi, j])
+    # Holm step-down
+    order = sorted(range(len(cells)), key=lambda i: cells[i]['p'])
+    m = len(cells)
+    rejecting = True
+    for rank, i in enumerate(order):
+        thr = alpha / (m - rank)
+        if rejecting and cells[i]['p'] <= thr:
+            cells[i]['beyond_noise'] = True
+        else:
+            rejecting = False
+            cells[i]['beyond_noise'] = False
+        cells[i]['p_holm'] = float(min(1.0, max(cells[i]['p'] * (m - rank), 0.0)))
+    beyond = [c for c in cells if c['beyond_noise']]
+    beyond.sort(key=lambda c: c['p'])
+    return {'tests': m, 'alpha_familywise': alpha, 'correction': 'holm',
+            'reference': 'monte_carlo_cell' if use_mc else 'stationary_floor',
+            'beyond': len(beyond), 'gap': bool(beyond),
+            'cells_beyond': beyond[:20],
+            'cells': [c for c in cells if c['signal'] == 'all']}
 
 
 def _beyond(c: float, bins: float, p: float = 1e-3) -> bool:

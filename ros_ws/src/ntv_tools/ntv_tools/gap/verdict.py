@@ -67,24 +67,31 @@ def distance_sd(a: Fit, b: Fit, blocks_fit, blocks_hold) -> float:
 
 
 def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
-           run_kinds: Sequence[dict] | None = None) -> Verdict:
-    """The verdict from the ranked fits (best first) and the nominal excess power."""
+           run_kinds: Sequence[dict] | None = None, gap_cells: dict | None = None) -> Verdict:
+    """The verdict from the ranked fits (best first), the nominal excess power and the
+    band x phase tests (``residuals.cell_tests``: a gap in any cell after Holm's
+    correction is a gap, even when the average over the run is within the floor)."""
     ranked = sorted(fits, key=lambda f: -f.delta_hold)
     good = [f for f in ranked if qualifies(f)]
+    n_cells = int(gap_cells['beyond']) if gap_cells else 0
+    gap = gap_excess >= GAP_EXCESS or n_cells > 0
+    where_txt = (f'; {n_cells} band x phase cells beyond the floor (Holm, family-wise '
+                 f'{gap_cells["alpha_familywise"]:g})' if n_cells else '')
     if not good:
-        if gap_excess < GAP_EXCESS:
+        if not gap:
             best_z = max((f.z_hold for f in ranked), default=0.0)
             conf = float(stats.norm.cdf(Z_EFFECT - best_z))
             return Verdict('none', [], conf,
                            f'residual within the floor (excess power {gap_excess:.3f} < '
                            f'{GAP_EXCESS}) and no candidate reaches z = {Z_EFFECT} on the '
                            f'held-out runs (best z = {best_z:.1f})')
-        return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, gap_excess / (4 * GAP_EXCESS)),
-                       f'residual beyond the floor (excess power {gap_excess:.3f}) and no '
-                       f'candidate explains it on the held-out runs',
+        return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, max(gap_excess, GAP_EXCESS)
+                                                          / (4 * GAP_EXCESS)),
+                       f'residual beyond the floor (excess power {gap_excess:.3f}'
+                       f'{where_txt}) and no candidate explains it on the held-out runs',
                        partial=ranked[0].effect if ranked else None)
     best = good[0]
-    if best.holdout_shrink < SHRINK_MIN and gap_excess < GAP_EXCESS:
+    if best.holdout_shrink < SHRINK_MIN and not gap:
         return Verdict('none', [], 0.5 + 0.5 * (1 - best.holdout_shrink / SHRINK_MIN),
                        f'residual within the floor (excess power {gap_excess:.3f} < '
                        f'{GAP_EXCESS}); the best candidate, {best.effect}, fits a systematic '

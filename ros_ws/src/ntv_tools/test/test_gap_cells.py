@@ -1,0 +1,85 @@
+"""Band x phase gap tests (Holm) on constructed residuals, and the blind suite's truth
+forms (no simulation)."""
+import numpy as np
+import pytest
+
+from ntv_sim.model import ipm
+from ntv_tools.gap import blind
+from ntv_tools.gap import residuals as rs
+
+N, RATE = 1000, 100.0
+
+
+def block(measured, mc=None):
+    s = len(rs.SIGNALS)
+    phase = np.repeat(np.arange(5), N // 5)
+    return rs.Block('x', measured, np.zeros((N, s)), np.ones((N // 2 + 1, s)), phase,
+                    np.zeros(N), np.zeros(N), RATE, mc)
+
+
+def white(seed):
+    return np.random.default_rng(seed).normal(size=(N, len(rs.SIGNALS)))
+
+
+@pytest.mark.parametrize('use_mc', [False, True])
+def test_null_has_no_cell_beyond(use_mc):
+    blocks = [block(white(k), white(100 + k) if use_mc else None) for k in range(4)]
+    out = rs.cell_tests(blocks)
+    assert out['tests'] == 4 * 5 * (1 + len(rs.SIGNALS))
+    assert out['beyond'] == 0 and not out['gap']
+    # the cell statistics are calibrated: median p near 0.5
+    assert 0.3 < np.median([c['p'] for c in out['cells']]) < 0.7
+
+
+@pytest.mark.parametrize('use_mc', [False, True])
+def test_transient_in_one_phase_and_band_is_found(use_mc):
+    blocks = [block(white(k), white(100 + k) if use_mc else None) for k in range(4)]
+    t = np.arange(N) / RATE
+    j = rs.SIGNALS.index('accel_y_m_b1')
+    # a 4 Hz burst in the transition phase only: + 0.4 % of the total power
+    burst = np.where(blocks[0].phase == 2, 1.2 * np.sin(2 * np.pi * 4.0 * t), 0.0)
+    blocks[0].measured[:, j] += burst
+    total = sum(rs.chi2(b.z_residual()) for b in blocks) / sum(b.z_residual().size
+                                                                for b in blocks)
+    assert total < 1.05                     # invisible in the average
+    out = rs.cell_tests(blocks)
+    assert out['gap']
+    top = out['cells_beyond'][0]
+    assert top['phase'] == 'transition' and top['band'] == '2-8_hz'
+
+
+def test_two_track_road_level_and_coherence():
+    prof = blind.two_track_road(64e-6, 3, 1.5, length_m=4000.0)
+    s = np.linspace(0, 3900, 100000)
+    n = np.linspace(0.02, 10, 10000)
+    var = np.trapezoid(64e-6 * (n / 0.1) ** -2, n)
+    assert np.var(prof(s, 'W2')) == pytest.approx(var, rel=0.35)
+    assert 0.2 < np.corrcoef(prof(s, 'W2'), prof(s, 'W3'))[0, 1] < 0.7
+
+
+def test_stribeck_plugin_opposes_strut_motion():
+    model = ipm.load()
+    f = blind.stribeck_plugin(model, 100.0)
+    q = model.q0.copy()
+    assert np.allclose(f(0.0, q, np.zeros(q.size)), 0.0)
+    qd = np.zeros(q.size)
+    qd[1::3] = 0.0
+    b = int(model.sp_b[1, 1])
+    qd[3 * b + 1] = 0.05            # one strut end moving: friction does negative power
+    gen = f(0.0, q, qd)
+    assert float(gen @ qd) < 0
+    # static peak above the Coulomb level at low speed, Coulomb level at high speed
+    slow, fast = qd * (blind.STRIBECK[1] / 0.05), qd * 10
+    assert abs(f(0.0, q, slow) @ slow) / np.linalg.norm(slow) > abs(f(0.0, q, fast) @ fast) \
+        / np.linalg.norm(fast)
+
+
+def test_magnitudes_follow_thresholds():
+    rng = np.random.default_rng(0)
+    for name, thr in blind.THRESHOLDS_TYPICALS.items():
+        from ntv_sim import effects as fx
+        e = fx.LIBRARY[name]
+        p = blind.truth_params(name, 'low', rng)
+        for par in e.params:
+            mag = abs(p[par.name]) / par.typical
+            assert mag <= 2.0 * thr * 1.2 + 1e-12
