@@ -68,8 +68,9 @@ def _noise_covariance(rate_hz: float, noise: bool) -> dict[str, float]:
 def simulate_run(req: RunRequest, ipm_data: str | None = None) -> RunResult:
     """Simulate, then measure with the sensor models (seeded by ``req.seed``)."""
     t0 = time.perf_counter()
+    spec = _load_effects(req.effects_path) if req.effects_path is not None else None
     if req.model == 'ipm':
-        motion = _simulate_ipm(req, ipm_data)
+        motion = _simulate_ipm(req, ipm_data, spec)
     elif req.model == 'trike':
         from ntv_sim.model import trike
         motion = trike.simulate(trike.load_params(), req.scenario, req.speed_mps,
@@ -81,9 +82,9 @@ def simulate_run(req: RunRequest, ipm_data: str | None = None) -> RunResult:
                                duration_s=req.duration_s, sample_rate_hz=req.sample_rate_hz,
                                mirror=req.mirror)
     streams = sensors.measure(motion, rng=np.random.default_rng(req.seed), noise=req.noise)
-    if req.effects_path is not None:
+    if spec is not None:
         from ntv_sim import effects
-        _, sensor_effects = effects.split(list(_load_effects(req.effects_path).effects))
+        _, sensor_effects = effects.split(list(spec.effects))
         streams = effects.apply_sensor_effects(streams, sensor_effects)
     return RunResult(req, motion, streams, time.perf_counter() - t0,
                      _noise_covariance(req.sample_rate_hz, req.noise))
@@ -94,7 +95,8 @@ def _load_effects(path: str) -> effects_file.EffectsSpec:
     return effects_file.load(path, library=EFFECT_NAMES)
 
 
-def _simulate_ipm(req: RunRequest, ipm_data: str | None) -> VehicleMotion:
+def _simulate_ipm(req: RunRequest, ipm_data: str | None,
+                  spec: effects_file.EffectsSpec | None) -> VehicleMotion:
     from ntv_sim import ipm_sim
     from ntv_sim.model import ipm
     model = ipm.load(ipm_data)
@@ -104,9 +106,8 @@ def _simulate_ipm(req: RunRequest, ipm_data: str | None) -> VehicleMotion:
     plugins: tuple = ()
     road = None
     dynamics: list = []
-    if req.effects_path is not None:
+    if spec is not None:
         from ntv_sim import effects
-        spec = _load_effects(req.effects_path)
         plugins, road = spec.plugins, spec.road
         dynamics, _ = effects.split(list(spec.effects))
     if req.tilt == 'controller':
