@@ -102,7 +102,10 @@ def load(path: str | Path, library: tuple[str, ...] = ()) -> EffectsSpec:
 
         def road(s: Any, tire: str, _fn: Callable[..., Any] = fn, _p: dict = params) -> Any:
             s = np.asarray(s, float)
-            out = np.asarray(_fn(s, tire, _p), float)
+            try:
+                out = np.asarray(_fn(s, tire, _p), float)
+            except (TypeError, ValueError):   # e.g. math.sin on an array
+                out = np.empty(0)
             if out.shape != s.shape:   # a scalar-only user function: call it per point
                 out = np.array([float(_fn(float(x), tire, _p)) for x in s.ravel()])
             return out.reshape(s.shape)

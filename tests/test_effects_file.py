@@ -1,0 +1,46 @@
+"""`ntv sim --effects FILE`: plugins and a road profile exactly as CONTRACT.md describes."""
+import json
+import subprocess
+import textwrap
+
+import numpy as np
+
+
+def test_plugin_and_road_profile_change_the_run(ws_env, tmp_path):
+    (tmp_path / 'my_effect.py').write_text(textwrap.dedent('''
+        import numpy as np
+        def push(t, q, qd, params):
+            f = np.zeros(24)
+            f[3 * 1 + 2] = params['torque_nm']      # a roll torque on m_b2
+            return f
+    '''))
+    (tmp_path / 'my_road.py').write_text(textwrap.dedent('''
+        import math
+        def bump(s, tire, params):                  # scalar-only on purpose (math.sin)
+            return params['h_m'] * math.sin(s) if tire == 'W3' else 0.0
+    '''))
+    (tmp_path / 'fx.yaml').write_text(textwrap.dedent('''
+        plugins: [{path: my_effect.py, function: push, params: {torque_nm: 30.0}}]
+        road_profile: {path: my_road.py, function: bump, params: {h_m: 0.005}}
+    '''))
+    out = {}
+    for name, extra in (('nominal', []), ('effects', ['--effects', str(tmp_path / 'fx.yaml')])):
+        j = tmp_path / f'{name}.json'
+        p = subprocess.run(['ntv', 'sim', '--speed', '5.5', '--tilt', 'none', '--noise', 'off',
+                            '--duration', '3', '--out', str(tmp_path / name), '--json', str(j),
+                            *extra], env=ws_env, capture_output=True, text=True, timeout=300)
+        assert p.returncode == 0, p.stderr
+        out[name] = json.loads(j.read_text())
+    # a steady 30 N m roll torque on m_b2 rolls the vehicle: the maximum roll grows
+    assert out['effects']['max_abs_roll_rad']['m_b2'] > out['nominal']['max_abs_roll_rad']['m_b2']
+    assert out['effects']['max_constraint_violation'] < 1e-8
+
+
+def test_unknown_effect_is_one_line(ws_env, tmp_path):
+    (tmp_path / 'fx.yaml').write_text('effects: [{name: gremlins, params: {}}]\n')
+    p = subprocess.run(['ntv', 'sim', '--effects', str(tmp_path / 'fx.yaml'), '--out',
+                        str(tmp_path / 'b')], env=ws_env, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and 'gremlins' in lines[0]
