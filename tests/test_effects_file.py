@@ -3,7 +3,6 @@ import json
 import subprocess
 import textwrap
 
-import numpy as np
 
 
 def test_plugin_and_road_profile_change_the_run(ws_env, tmp_path):
