@@ -4,7 +4,6 @@ import subprocess
 import textwrap
 
 
-
 def test_plugin_and_road_profile_change_the_run(ws_env, tmp_path):
     (tmp_path / 'my_effect.py').write_text(textwrap.dedent('''
         import numpy as np
