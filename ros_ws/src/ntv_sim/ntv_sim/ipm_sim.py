@@ -142,6 +142,19 @@ def driver_tilt(model: ipm_model.IpmModel, course: Slalom, speed: float, t: Arra
     return np.column_stack([th, thd, acc])
 
 
+def sampled_tilt(t: Array, theta: Array, t_half: Array) -> Array:
+    """theta_d, theta_d', theta_d'' on ``t_half`` from a sampled theta_d (a measurement).
+
+    A cubic spline through the samples: theta'' is continuous (the derivatives of a linear
+    interpolation between samples are steps and spikes at every sample, which would drive
+    the model with spurious accelerations). Held at the ends.
+    """
+    from scipy import interpolate
+    spline = interpolate.CubicSpline(t, theta)
+    tt = np.clip(t_half, t[0], t[-1])
+    return np.column_stack([spline(tt), spline(tt, 1), spline(tt, 2)])
+
+
 @dataclass
 class _Outputs:
     q: list[Array] = field(default_factory=list)

@@ -19,7 +19,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import numpy.typing as npt
-from scipy import interpolate, signal
+from scipy import signal
 
 from ntv_sim import effects as fx
 from ntv_sim import ipm_sim
@@ -77,15 +77,10 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
                             sample_rate_hz=rate)
     n_half = 2 * cfg.n_samples * cfg.steps_per_sample + 1
     h = cfg.dt_s
-    # a cubic spline through the filtered samples: theta'' continuous (the derivatives of
-    # a linear interpolation between samples are steps and spikes at every sample)
-    spline = interpolate.CubicSpline(s.t, theta)
-    th_t = np.clip(np.arange(n_half) * h / 2, s.t[0], s.t[-1])
-    th, thd, thdd = spline(th_t), spline(th_t, 1), spline(th_t, 2)
+    drive = ipm_sim.sampled_tilt(s.t, theta, np.arange(n_half) * h / 2)
     lateral = model.total_mass * run.speed_mps * _half_grid(s.t, run.yaw_rate, n_half, h)
     sim = ipm_sim.IpmSimulator(model, cfg, dynamics=dyn,
-                               inputs={'theta': np.column_stack([th, thd, thdd]),
-                                       'lateral': lateral})
+                               inputs={'theta': drive, 'lateral': lateral})
     motion = sim.run()
     pred = sensors.measure(motion, noise=False)
     pred = fx.apply_sensor_effects(pred, sen)

@@ -73,12 +73,10 @@ def compare(path: str | Path, zero_phase: bool = False) -> Comparison:
     cfg = ipm_sim.RunConfig(speed, 'driver', duration_s=float(s.t[-1] - s.t[0]),
                             sample_rate_hz=rate)
     n_half = 2 * cfg.n_samples * cfg.steps_per_sample + 1
-    th = np.interp(np.arange(n_half) * cfg.dt_s / 2, s.t, est.theta_d)
-    thd = np.gradient(th, cfg.dt_s / 2)
-    lateral = np.interp(np.arange(n_half) * cfg.dt_s / 2, s.t, est.force[:, :, 1].sum(1))
+    t_half = np.arange(n_half) * cfg.dt_s / 2
+    lateral = np.interp(t_half, s.t, est.force[:, :, 1].sum(1))
     sim = ipm_sim.IpmSimulator(model, cfg, inputs={
-        'theta': np.column_stack([th, thd, np.gradient(thd, cfg.dt_s / 2)]),
-        'lateral': lateral})
+        'theta': ipm_sim.sampled_tilt(s.t, est.theta_d, t_half), 'lateral': lateral})
     motion = sim.run()
     measured = np.column_stack([rpy_quaternion(imus[k].orientation)[:, 0]
                                 for k in ('chassis', 'body')])
