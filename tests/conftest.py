@@ -73,3 +73,16 @@ def venv_python() -> str:
     if not VENV_PYTHON.exists():
         pytest.fail(f'{VENV_PYTHON} missing: run `make setup` first', pytrace=False)
     return str(VENV_PYTHON)
+
+
+@pytest.fixture(scope='session', autouse=True)
+def compiled_kernels(ws_env, tmp_path_factory):
+    """Compile the simulator's numba kernels into their on-disk cache before any test.
+
+    Why: in a fresh clone the first process that imports them compiles for tens of
+    seconds; a node started by a multi-process test would then miss its start-up timeout.
+    Once cached (cache=True, next to the installed modules) this costs about a second.
+    """
+    out = tmp_path_factory.mktemp('warmup') / 'bag'
+    subprocess.run(['ntv', 'sim', '--duration', '0.2', '--out', str(out)], env=ws_env,
+                   check=True, capture_output=True, timeout=600)
