@@ -3,6 +3,8 @@ import json
 import subprocess
 import textwrap
 
+import numpy as np
+
 
 def test_plugin_and_road_profile_change_the_run(ws_env, tmp_path):
     (tmp_path / 'my_effect.py').write_text(textwrap.dedent('''
@@ -29,8 +31,18 @@ def test_plugin_and_road_profile_change_the_run(ws_env, tmp_path):
                             *extra], env=ws_env, capture_output=True, text=True, timeout=300)
         assert p.returncode == 0, p.stderr
         out[name] = json.loads(j.read_text())
-    # a steady 30 N m roll torque on m_b2 rolls the vehicle: the maximum roll grows
-    assert out['effects']['max_abs_roll_rad']['m_b2'] > out['nominal']['max_abs_roll_rad']['m_b2']
+    from ntv_tools import bag_arrays
+    truth = {name: bag_arrays.load(tmp_path / name).truth for name in out}
+    lead_in = (truth['nominal']['t'] > 1.0) & (truth['nominal']['t'] < 2.5)   # straight
+    # a steady +30 N m roll torque on m_b2 leans the straight-running vehicle to the right
+    shift = (truth['effects']['body_roll'][lead_in].mean(0)
+             - truth['nominal']['body_roll'][lead_in].mean(0))
+    assert np.all(shift > 1e-3), shift
+    # a 5 mm sine under the left tire (W3) makes its load vary (the body follows the slow
+    # 0.9 Hz wave almost quasi-statically: a few N); on the flat road it is steady
+    w3 = truth['nominal']['tire_names'].index('W3')
+    std = {k: truth[k]['tire_normal_force'][lead_in, w3].std() for k in truth}
+    assert std['nominal'] < 1e-6 and std['effects'] > 1.0, std
     assert out['effects']['max_constraint_violation'] < 1e-8
 
 
