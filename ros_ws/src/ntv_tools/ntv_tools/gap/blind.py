@@ -287,7 +287,10 @@ def run_case(case: dict, out_dir: str) -> dict:
                     [i for _, i in loaded[:nf]], [i for _, i in loaded[nf:]], pool=None)
     v = d.verdict
     out = {**case, 'verdict': v.effect, 'set': v.set, 'confidence': v.confidence,
-           'calibration_holdout_shrink': d.calibration.get('holdout_shrink')}
+           'calibration_holdout_shrink': d.calibration.get('holdout_shrink'),
+           'reason': v.reason, 'partial_candidate': v.partial,
+           'cells_beyond': int(d.where['cells']['beyond']),
+           'cells_beyond_null_model': int(d.where.get('cells_null_model', {}).get('beyond', -1))}
     fit = next((f for f in d.fits if f.effect == case['effect']), None)
     if case['kind'] == 'in' and fit is not None:
         tp = {k: x for k, x in case['truth_params'].items() if k != 'seed'}

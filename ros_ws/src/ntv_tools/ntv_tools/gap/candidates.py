@@ -144,6 +144,8 @@ class Fit:
     whittle_g: list[Array] = field(default_factory=list)      # stochastic: per-bin excess
     qaic: float = float('nan')
     converged: bool = True
+    # between-run spread of the parameter (random-effects tau) relative to its size
+    heterogeneity_rel: float = float('inf')
 
     # RMS of the whitened residual (1 = the floor) and the shrink of its excess
     @property
@@ -313,7 +315,8 @@ class Fitter:
         dz = [b.whiten(p - b.predicted) for b, p in zip(d.hold, hold_pred)]
         dnorm = float(np.sqrt(_inner(dz, dz)))
         delta = self.chi_hold0 - chi_hold
-        homo = self._homogeneity(x, jac_fit + [], jac_hold, e_fit, e_hold)
+        homo, het = self._homogeneity(x, jac_fit + [], jac_hold, e_fit, e_hold,
+                                      self._bounds(effect)[2])
         rms = {}
         before_f, after_f = _rms_by_signal(d.fit, None), _rms_by_signal(d.fit, fit_pred)
         before_h, after_h = _rms_by_signal(d.hold, None), _rms_by_signal(d.hold, hold_pred)
@@ -323,10 +326,17 @@ class Fitter:
         return Fit(effect, self._params(effect, x), ci, False, len(x), self.chi_fit0, chi_fit,
                    self.chi_hold0, chi_hold, self.fit_bins, self.hold_bins, delta,
                    delta / max(2 * dnorm, 1e-9), dnorm, homo, screened, sims, rms,
-                   hold_pred, fit_pred, converged=converged)
+                   hold_pred, fit_pred, converged=converged, heterogeneity_rel=het)
 
-    def _homogeneity(self, x: Array, jac_fit, jac_hold, e_fit, e_hold) -> float:
-        """p-value that every run has the same parameter (linearised, sandwich per run)."""
+    def _homogeneity(self, x: Array, jac_fit, jac_hold, e_fit, e_hold,
+                     typical: Array | None = None) -> tuple[float, float]:
+        """p-value that every run has the same parameter (linearised, sandwich per run),
+        and the between-run spread relative to the parameter's size: the largest over the
+        parameters of the DerSimonian-Laird tau over max(|pooled estimate|, 0.1 typical).
+        With strong effects the per-run estimates are so precise that the nominal
+        tolerance (perturbed masses, per-run latency) alone makes p tiny; ``tau_rel`` says
+        whether the disagreement is material (an aerodynamic v^2 moment fitted as a lean
+        gives tau_rel ~ 0.46 on the 4.7-8.0 m/s layout)."""
         k = len(x)
         ests, covs = [], []
         for b in range(len(e_fit) + len(e_hold)):
@@ -341,12 +351,25 @@ class Fitter:
             ests.append(x + np.linalg.solve(a, g))
             covs.append(_sandwich([[jb[i]] for i in range(k)], [eb]))
         if len(ests) < 2:
-            return 1.0
+            return 1.0, 0.0
         w = [np.linalg.pinv(c) for c in covs]
         wsum = np.linalg.pinv(sum(w))
         mean = wsum @ sum(wi @ e for wi, e in zip(w, ests))
         q = float(sum((e - mean) @ wi @ (e - mean) for wi, e in zip(w, ests)))
-        return float(stats.chi2.sf(q, k * (len(ests) - 1)))
+        p = float(stats.chi2.sf(q, k * (len(ests) - 1)))
+        typ = np.abs(typical) if typical is not None else np.zeros(k)
+        rel = 0.0
+        for j in range(k):
+            v = np.array([max(c[j, j], 1e-300) for c in covs])
+            e = np.array([x_[j] for x_ in ests])
+            wj = 1.0 / v
+            mj = float(np.sum(wj * e) / np.sum(wj))
+            qj = float(np.sum(wj * (e - mj) ** 2))
+            den = float(np.sum(wj) - np.sum(wj ** 2) / np.sum(wj))
+            tau2 = max(0.0, (qj - (len(e) - 1)) / max(den, 1e-300))
+            scale = max(abs(mj), 0.1 * float(typ[j]), 1e-300)
+            rel = max(rel, float(np.sqrt(tau2) / scale))
+        return p, rel
 
     def _fit_cheap(self, effect: str) -> Fit:
         d = self.d
@@ -501,6 +524,9 @@ class Fitter:
         jobs = [(d.all_runs, [], {c: step}) for c in CALIBRATION]
         outs = self._sim_many(jobs)
         nf = len(d.fit)
+        # raw (unwhitened) sensitivities, all runs: the null model's tolerance re-fit
+        self.cal_raw = [[(p - b.predicted) / step for b, p in zip(d.all_blocks, o)]
+                        for o in outs]
         jf = [[b.whiten((p - b.predicted) / step) for b, p in zip(d.fit, o[:nf])] for o in outs]
         jh = [[b.whiten((p - b.predicted) / step) for b, p in zip(d.hold, o[nf:])] for o in outs]
         return jf, jh

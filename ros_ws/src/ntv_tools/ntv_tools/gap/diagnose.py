@@ -20,6 +20,7 @@ from ntv_sim.sensors import models as sensors
 
 from . import candidates as cd
 from . import residuals as rs
+from . import null_model as nm
 from . import verdict as vd
 from .runs import RunInfo, info as run_info
 
@@ -121,12 +122,18 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     fits.sort(key=lambda f: -f.delta_hold)
     kinds = [{'tilt': i.tilt, 'mirrored': i.mirrored, 'speed_mps': i.speed_mps}
              for i in fit_info + hold_info]
-    verdict = vd.decide(fits, gap_excess, data.fit, data.hold, kinds, where['cells'])
     calibration: dict = {}
     check: dict = {'checked': False}
+    jf = jh = None
     if baseline:
         jf, jh = fitter.calibration_jacobian()
         calibration = cd.calibration_fit(fitter, jf, jh)
+    # the null model: nominal within its stated tolerance (gap/null_model.py)
+    where['cells_null_model'] = nm.null_cells(data.all_blocks,
+                                              getattr(fitter, 'cal_raw', None))
+    verdict = vd.decide(fits, gap_excess, data.fit, data.hold, kinds, where['cells'],
+                        null_cells=where['cells_null_model'])
+    if baseline:
         if verdict.effect not in ('none', 'unexplained'):
             best = next(f for f in fits if f.effect == verdict.effect)
             check = cd.nominal_check(fitter, best, jf)

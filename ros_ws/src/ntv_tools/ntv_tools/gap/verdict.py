@@ -35,6 +35,7 @@ GAP_EXCESS = 0.10
 SHRINK_MIN = 0.45
 HOMOGENEITY_P = 1e-4
 Z_SET = 2.0
+HETEROGENEITY_REL = 0.2       # material between-run spread (tau / |estimate|), see _homogeneity
 MAX_SET = 3
 
 
@@ -67,7 +68,8 @@ def distance_sd(a: Fit, b: Fit, blocks_fit, blocks_hold) -> float:
 
 
 def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
-           run_kinds: Sequence[dict] | None = None, gap_cells: dict | None = None) -> Verdict:
+           run_kinds: Sequence[dict] | None = None, gap_cells: dict | None = None,
+           null_cells: dict | None = None) -> Verdict:
     """The verdict from the ranked fits (best first), the nominal excess power and the
     band x phase tests (``residuals.cell_tests``: a gap in any cell after Holm's
     correction is a gap, even when the average over the run is within the floor)."""
@@ -78,6 +80,15 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
     where_txt = (f'; {n_cells} band x phase cells beyond the floor (Holm, family-wise '
                  f'{gap_cells["alpha_familywise"]:g})' if n_cells else '')
     if not good:
+        if (gap and gap_excess < GAP_EXCESS and null_cells is not None
+                and int(null_cells['beyond']) == 0):
+            best_z = max((f.z_hold for f in ranked), default=0.0)
+            return Verdict('none', [], float(stats.norm.cdf(Z_EFFECT - best_z)),
+                           f'{n_cells} band x phase cells beyond the exact-nominal floor, none '
+                           f'after re-fitting the nominal model within its stated tolerance '
+                           f'(tables, IMU latency, in-run bias drift: null_model.py); no '
+                           f'candidate reaches z = {Z_EFFECT} (best z = {best_z:.1f})',
+                           partial=ranked[0].effect if ranked else None)
         if not gap:
             best_z = max((f.z_hold for f in ranked), default=0.0)
             conf = float(stats.norm.cdf(Z_EFFECT - best_z))
@@ -102,11 +113,12 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
                        f'the best candidate, {best.effect}, removes only '
                        f'{best.holdout_shrink:.2f} of the held-out residual beyond the '
                        f'floor (< {SHRINK_MIN})', partial=best.effect)
-    if best.homogeneity_p < HOMOGENEITY_P:
+    if best.homogeneity_p < HOMOGENEITY_P and best.heterogeneity_rel > HETEROGENEITY_REL:
         return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, -np.log10(
             max(best.homogeneity_p, 1e-300)) / 10),
             f'the best candidate, {best.effect}, needs a different parameter on every run '
-            f'(homogeneity p = {best.homogeneity_p:.1e} < {HOMOGENEITY_P})',
+            f'(homogeneity p = {best.homogeneity_p:.1e} < {HOMOGENEITY_P}, between-run '
+            f'spread {best.heterogeneity_rel:.2f} of the estimate > {HETEROGENEITY_REL})',
             partial=best.effect)
     chi_best = best.fit_chi2_after + best.hold_chi2_after
     members = [best]
