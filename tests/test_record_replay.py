@@ -60,6 +60,9 @@ PUBLISHER = textwrap.dedent('''
 
 # Timestamps every /ntv/imu/chassis arrival with time.monotonic(); exits after N or a
 # timeout, writing the arrivals as JSON.
+# Arrival times are the rmw's receive timestamps of each sample (taken from the DDS
+# layer), not the time a Python executor got round to a callback: the test measures the
+# replay's timing on the wire, not the scheduling of the measuring process.
 ARRIVALS = textwrap.dedent('''
     import json, sys, time
     import rclpy
@@ -68,13 +71,18 @@ ARRIVALS = textwrap.dedent('''
     n, out, timeout = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
     rclpy.init()
     node = rclpy.create_node('test_arrivals')
+    sub = node.create_subscription(Imu, '/ntv/imu/chassis', lambda m: None,
+                                   qos_profile_sensor_data)
     arrivals = []
-    node.create_subscription(Imu, '/ntv/imu/chassis', lambda m: arrivals.append(time.monotonic()),
-                             qos_profile_sensor_data)
     print('ready', flush=True)
     end = time.monotonic() + timeout
     while len(arrivals) < n and time.monotonic() < end:
-        rclpy.spin_once(node, timeout_sec=0.1)
+        with sub.handle:
+            got = sub.handle.take_message(Imu, False)
+        if got is None:
+            time.sleep(0.0005)
+            continue
+        arrivals.append(got[1]['received_timestamp'] * 1e-9)
     json.dump(arrivals, open(out, 'w'))
     node.destroy_node(); rclpy.try_shutdown()
 ''')
