@@ -168,6 +168,7 @@ class SimNode(Node):
         self.wait_wall = 0.0
         self.lock_torque: float | None = None
         self.published = 0
+        self.end_wall: float | None = None        # when the run ended (exit_at_end)
         self.wall_start = time.monotonic()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = 1.0 / (self.cfg.sample_rate_hz * self.cfg.real_time_factor)
@@ -266,8 +267,14 @@ class SimNode(Node):
             self.clock_pub.publish(fill(ClockMsg(), {'clock': stamp(messages[0][1])}))
 
     def _finish(self) -> None:
-        if self.run.done and self.cfg.exit_at_end:
+        if not (self.run.done and self.cfg.exit_at_end):
+            return
+        if self.end_wall is None:
+            # the final status first, and half a second for it (and the last samples) to
+            # reach the subscribers before the publishers go away
             self.on_diagnostics()
+            self.end_wall = time.monotonic()
+        elif time.monotonic() - self.end_wall >= 0.5:
             raise SystemExit(0)
 
     def on_tick(self) -> None:
