@@ -187,7 +187,9 @@ def test_fuzz_10000_messages(ws_env, venv_python):
                 h.pub[stream].publish(_imu_msg(st, row))
                 total += 1
             sent_kinds.add(kind)
-            if total % 20 == 0:
+            # ~1000 messages/s: above the sensors' 300/s, below what a Python node can
+            # take without its best-effort queues (depth 5) overflowing on 2 cores
+            if total % 5 == 0:
                 h.spin(0.004)
         h.spin(3.0)
         assert h.proc.poll() is None, 'estimator_node died'
