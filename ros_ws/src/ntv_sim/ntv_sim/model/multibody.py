@@ -398,70 +398,9 @@ def _j_times_into(jac, row_bi, row_bj, v, out):
 # ------------------------------------------------------------ dense helpers (kept for callers)
 
 @njit(cache=True, error_model='numpy')
-def _schur(jac, row_bi, row_bj, minv):
-    """A = Phi_q M^-1 Phi_q^T from the compact Jacobian, dense Cholesky-factored (lower)."""
-    nr = jac.shape[0]
-    a = np.zeros((nr, nr))
-    for k in range(nr):
-        bk0 = row_bi[k]
-        bk1 = row_bj[k]
-        for m in range(k + 1):
-            bm0 = row_bi[m]
-            bm1 = row_bj[m]
-            s = 0.0
-            for ak in range(2):
-                bk = bk0 if ak == 0 else bk1
-                for am in range(2):
-                    bm = bm0 if am == 0 else bm1
-                    if bk == bm:
-                        for c in range(3):
-                            s += jac[k, ak, c] * jac[m, am, c] * minv[3 * bk + c]
-            a[k, m] = s
-            a[m, k] = s
-    for k in range(nr):
-        s = a[k, k]
-        for p in range(k):
-            s -= a[k, p] * a[k, p]
-        if s <= 0.0:
-            raise ValueError('constraint Jacobian lost rank (singular configuration)')
-        d = np.sqrt(s)
-        a[k, k] = d
-        for m in range(k + 1, nr):
-            s = a[m, k]
-            for p in range(k):
-                s -= a[m, p] * a[k, p]
-            a[m, k] = s / d
-    return a
-
-
-@njit(cache=True, error_model='numpy')
-def _chol_solve(lo, b):
-    n = b.shape[0]
-    y = b.copy()
-    for k in range(n):
-        s = y[k]
-        for p in range(k):
-            s -= lo[k, p] * y[p]
-        y[k] = s / lo[k, k]
-    for k in range(n - 1, -1, -1):
-        s = y[k]
-        for p in range(k + 1, n):
-            s -= lo[p, k] * y[p]
-        y[k] = s / lo[k, k]
-    return y
-
-
-@njit(cache=True, error_model='numpy')
 def _jt_times(jac, row_bi, row_bj, lam, n3):
     out = np.zeros(n3)
     _jt_times_into(jac, row_bi, row_bj, lam, out)
-    return out
-
-
-@njit(cache=True, error_model='numpy')
-def _j_times(jac, row_bi, row_bj, v):
-    out = np.zeros(jac.shape[0])
-    _j_times_into(jac, row_bi, row_bj, v, out)
     return out
 
 
