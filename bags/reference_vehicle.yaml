@@ -4,6 +4,7 @@
 # orientation error). Effect names, units and ranges: ntv_sim/effects.py.
 effects:
   - name: road_roughness          # an ISO 8608 class B road (Gd(n0) = 64e-6 m^3), the same
-    params: {gd_n0_m3: 64.0e-6, seed: 2008}   # stretch of road under every run
+    # stretch of road under every run; left/right coherence 0.5 (assumed: a middle value)
+    params: {gd_n0_m3: 64.0e-6, track_coherence: 0.5, seed: 2008}
   - name: joint_friction          # Coulomb friction in the suspension struts and links
     params: {strut_coulomb_n: 120.0}

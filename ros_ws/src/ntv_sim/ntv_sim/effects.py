@@ -84,7 +84,8 @@ def _joint_friction(sim: Any, p: Mapping[str, float]) -> None:
 def _road_roughness(sim: Any, p: Mapping[str, float]) -> None:
     profile = iso8608_profile(p['gd_n0_m3'], int(p.get('seed', 0)),
                               float(sim.model.data['layout']['wheelbase_m']) +
-                              float(sim.model.data['layout']['l_c_m']))
+                              float(sim.model.data['layout']['l_c_m']),
+                              coherence=p['track_coherence'])
     sim.set_road(profile)
 
 
@@ -167,9 +168,20 @@ def _pot_offset(streams: SensorStreams, p: Mapping[str, float]) -> SensorStreams
 
 
 def _shift(t: Array, x: Array, delay: float) -> Array:
-    """x delayed by ``delay`` s on the grid t (linear interpolation, held at the ends)."""
+    """x delayed by ``delay`` s on the uniform grid t: an exact (band-limited) fractional
+    delay, the DFT times exp(-i 2 pi f delay). Linear interpolation would also low-pass
+    the signal most at half-sample delays, which puts ripples of one sample period into
+    any fit of a delay. The record is extended by a raised-cosine blend from its last
+    value back to its first, so its periodic continuation is smooth at the wrap."""
     flat = x.reshape(x.shape[0], -1)
-    out = np.column_stack([np.interp(t - delay, t, flat[:, j]) for j in range(flat.shape[1])])
+    n = flat.shape[0]
+    dt = float(t[1] - t[0])
+    pad = max(32, 2 * int(np.ceil(abs(delay) / dt)))
+    w = 0.5 - 0.5 * np.cos(np.pi * (np.arange(1, 2 * pad + 1) / (2 * pad + 1)))[:, None]
+    ext = np.concatenate([flat, (1 - w) * flat[-1] + w * flat[0]])
+    f = np.fft.rfftfreq(ext.shape[0], dt)[:, None]
+    out = np.fft.irfft(np.fft.rfft(ext, axis=0) * np.exp(-2j * np.pi * f * delay),
+                       n=ext.shape[0], axis=0)[:n]
     return out.reshape(x.shape)
 
 
@@ -200,11 +212,16 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            _joint_friction),
     Effect('road_roughness', 'dynamics',
            (Param('gd_n0_m3', 'm^3', 0.0, 1e-3, 64e-6,
-                  'ISO 8608 displacement PSD Gd(n0) at n0 = 0.1 cycle/m (class B: 64e-6)'),),
-           'ISO 8608:2016 road profile, Gd(n) = Gd(n0) (n / n0)^-2, random phases',
-           'A road height profile under the tires instead of a flat road; the left and '
-           'right tracks are independent, W1 averages the front and rear wheel on the '
-           'centre track.',
+                  'ISO 8608 displacement PSD Gd(n0) at n0 = 0.1 cycle/m of each track '
+                  '(class B: 64e-6)'),
+            Param('track_coherence', '1', 0.0, 1.0, 0.5,
+                  'left/right track coherence, constant over the band (the roll input '
+                  'is the tracks\' difference, of PSD 2 (1 - c) Gd)')),
+           'ISO 8608:2016 road profile, Gd(n) = Gd(n0) (n / n0)^-2, random phases; two '
+           'parallel tracks of constant coherence (real roads: coherence falls with '
+           'wavenumber x track width, Bogsch/Ammon; a constant is its one-number form)',
+           'A road height profile under the tires instead of a flat road: W2 and W3 on the '
+           'right and left track, W1 (front and rear wheel) on the centre line, their mean.',
            _road_roughness),
     Effect('imu_misalignment', 'sensor',
            (Param('chassis_roll_rad', 'rad', -0.1, 0.1, 0.02, 'roll of the chassis IMU mount'),
@@ -257,28 +274,39 @@ EFFECT_NAMES = tuple(LIBRARY)
 
 
 def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
-                    n_band: tuple[float, float] = (0.05, 10.0), n_waves: int = 200
-                    ) -> Callable[[Array, str], Array]:
+                    n_band: tuple[float, float] = (0.05, 10.0), n_waves: int = 200,
+                    coherence: float = 0.0) -> Callable[[Array, str], Array]:
     """A road profile h(s, tire) of ISO 8608 displacement PSD Gd(n) = Gd(n0) (n/n0)^-2.
 
     Sum of cosines at log-spaced spatial frequencies with random phases, amplitude
-    sqrt(2 Gd(n) dn) each (the standard spectral representation). Left and right tracks
-    are independent; W1 is the mean of the front wheel and of the rear wheel, which runs
-    ``wheel_gap_m`` later on the same centre track.
+    sqrt(2 Gd(n) dn) each (the standard spectral representation). The two tracks share a
+    common part: L = sqrt(c) C + sqrt(1 - c) A, R = sqrt(c) C + sqrt(1 - c) B with C, A, B
+    independent of PSD Gd, so each track has PSD Gd and the two coherence c. W1 runs on
+    the centre line (L + R) / 2: the mean of the front wheel and of the rear wheel, which
+    runs ``wheel_gap_m`` later on the same line.
     """
+    if not 0.0 <= coherence <= 1.0:
+        raise ValueError(f'track coherence must be in [0, 1], got {coherence}')
     rng = np.random.default_rng(seed)
     edges = np.geomspace(*n_band, n_waves + 1)
     n = np.sqrt(edges[1:] * edges[:-1])
     amp = np.sqrt(2 * gd_n0_m3 * (n / 0.1) ** -2 * np.diff(edges))
-    phases = {k: rng.uniform(0, 2 * np.pi, n_waves) for k in ('centre', 'left', 'right')}
+    phases = {k: rng.uniform(0, 2 * np.pi, n_waves) for k in ('common', 'left', 'right')}
+    wc, wi = np.sqrt(coherence), np.sqrt(1.0 - coherence)
 
-    def track(s: Array, name: str) -> Array:
-        s = np.asarray(s, float)
-        return (amp * np.cos(2 * np.pi * n * s[..., None] + phases[name])).sum(-1)
+    def part(s: Array, name: str) -> Array:
+        return (amp * np.cos(2 * np.pi * n * np.asarray(s, float)[..., None]
+                             + phases[name])).sum(-1)
+
+    def track(s: Array, side: str) -> Array:
+        return wc * part(s, 'common') + wi * part(s, side)
+
+    def centre(s: Array) -> Array:
+        return wc * part(s, 'common') + 0.5 * wi * (part(s, 'left') + part(s, 'right'))
 
     def profile(s: Array, tire: str) -> Array:
         if tire == 'W1':
-            return 0.5 * (track(s, 'centre') + track(np.asarray(s) - wheel_gap_m, 'centre'))
+            return 0.5 * (centre(s) + centre(np.asarray(s) - wheel_gap_m))
         return track(s, 'right' if tire == 'W2' else 'left')
     return profile
 

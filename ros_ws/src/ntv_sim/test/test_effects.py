@@ -93,3 +93,16 @@ def test_iso8608_profile_level():
     var = np.trapezoid(64e-6 * (n / 0.1) ** -2, n)
     assert np.var(h) == pytest.approx(var, rel=0.3)
     assert not np.allclose(prof(s[:100], 'W2'), prof(s[:100], 'W3'))
+    assert abs(np.corrcoef(h, prof(s, 'W3'))[0, 1]) < 0.15     # independent tracks
+
+
+def test_iso8608_track_coherence():
+    s = np.linspace(0, 2000, 200001)
+    for c in (0.0, 0.5, 1.0):
+        prof = fx.iso8608_profile(64e-6, 5, 1.5, coherence=c)
+        left, right = prof(s, 'W3'), prof(s, 'W2')
+        # each track keeps the level; their difference (the roll input) has 2 (1 - c) Gd
+        assert np.var(right) / np.var(left) == pytest.approx(1.0, rel=0.3)
+        assert np.var(left - right) / np.var(left) == pytest.approx(2 * (1 - c), abs=0.3)
+    with pytest.raises(ValueError, match='coherence'):
+        fx.iso8608_profile(64e-6, 5, 1.5, coherence=1.5)

@@ -49,12 +49,16 @@ def test_transient_in_one_phase_and_band_is_found(use_mc):
 
 
 def test_two_track_road_level_and_coherence():
-    prof = blind.two_track_road(64e-6, 3, 1.5, length_m=4000.0)
+    prof = blind.two_track_road(64e-6, 3, 1.5, length_m=4000.0, coherence_corner=0.3)
     s = np.linspace(0, 3900, 100000)
-    n = np.linspace(0.02, 10, 10000)
-    var = np.trapezoid(64e-6 * (n / 0.1) ** -2, n)
+    n = np.linspace(0.02, 10, 100000)
+    g = 64e-6 * (n / 0.1) ** -2
+    var = np.trapezoid(g, n)
     assert np.var(prof(s, 'W2')) == pytest.approx(var, rel=0.35)
-    assert 0.2 < np.corrcoef(prof(s, 'W2'), prof(s, 'W3'))[0, 1] < 0.7
+    # the tracks' correlation: the coherence gamma(n) = 1 / (1 + (n / 0.3)^2) averaged
+    # over the PSD (0.87 here); the difference (the roll input) keeps the short waves
+    rho = np.trapezoid(g / (1 + (n / 0.3) ** 2), n) / var
+    assert np.corrcoef(prof(s, 'W2'), prof(s, 'W3'))[0, 1] == pytest.approx(rho, abs=0.08)
 
 
 def test_stribeck_plugin_opposes_strut_motion():
@@ -81,5 +85,28 @@ def test_magnitudes_follow_thresholds():
         e = fx.LIBRARY[name]
         p = blind.truth_params(name, 'low', rng)
         for par in e.params:
+            if par.name not in p:       # the road's coherence: a function in the truth
+                continue
             mag = abs(p[par.name]) / par.typical
             assert mag <= 2.0 * thr * 1.2 + 1e-12
+
+
+def test_quantised_staircase_cell_has_fewer_dof():
+    # a static phase of a quantised orientation: a slow error crossing the steps gives a
+    # handful of step edges, whose high-band power varies far more between realisations
+    # than chi^2 with the Gaussian dof says; the cell's dof follow its kurtosis
+    j = rs.SIGNALS.index('roll_m_b1')
+
+    def staircase(seed):
+        rng = np.random.default_rng(seed)
+        x = white(seed)
+        slow = np.cumsum(rng.normal(size=N)) * 0.5
+        x[:N // 5, j] = 3.0 * np.round(slow[:N // 5] / 3.0)          # lead-in only
+        return x
+    blocks = [block(staircase(r), staircase(1000 + r)) for r in range(4)]
+    dof = {(c['band'], c['phase'], c['signal']): c['dof']
+           for c in rs.cell_tests(blocks)['cells_per_signal']}
+    assert dof[('>8_hz', 'lead_in', 'roll_m_b1')] < 0.5 * dof[('>8_hz', 'lead_in', 'roll_m_b2')]
+    # elsewhere the signal is white: Gaussian dof
+    assert dof[('>8_hz', 'arc_2', 'roll_m_b1')] == pytest.approx(
+        dof[('>8_hz', 'arc_2', 'roll_m_b2')], rel=0.3)

@@ -45,12 +45,12 @@ def test_localised_burst_survives_the_tolerance_refit():
     assert nm.null_cells(blocks)['beyond'] > 0
 
 
-def make_fit(effect, delta, dnorm, homo=0.5, het=float('inf')):
+def make_fit(effect, delta, dnorm, homo=0.5, het=float('inf'), shrink=0.9):
     bins, before = 1000, 2000.0
-    after = bins * (1 + (before / bins - 1) * 0.01)
+    after = bins * (1 + (before / bins - 1) * (1 - shrink) ** 2)
     return Fit(effect, {'p': 1.0}, {'p': [0.5, 1.5]}, False, 1, before, after, before, after,
                bins, bins, delta, delta / (2 * dnorm), dnorm, homo, False, 2,
-               hold_pred=[np.zeros((4, 10))], fit_pred=[], heterogeneity_rel=het)
+               hold_pred=[np.zeros((4, 10))], fit_pred=[], heterogeneity=het)
 
 
 def test_verdict_none_when_tolerance_refit_removes_the_cells():
@@ -66,8 +66,30 @@ def test_verdict_none_when_tolerance_refit_removes_the_cells():
 
 
 def test_precise_but_immaterial_disagreement_is_homogeneous_enough():
-    # p tiny because the per-run estimates are very precise, but they agree within 5 %
-    f = make_fit('pot_offset', delta=600.0, dnorm=20.0, homo=1e-200, het=0.05)
+    # p tiny because the per-run estimates are very precise, but run-specific parameters
+    # would remove only 1 % more than the shared one
+    f = make_fit('pot_offset', delta=600.0, dnorm=20.0, homo=1e-200, het=0.01, shrink=0.6)
     assert vd.decide([f], 1.0, [], []).effect == 'pot_offset'
-    g = make_fit('pot_offset', delta=600.0, dnorm=20.0, homo=1e-200, het=0.5)
-    assert vd.decide([g], 1.0, [], []).effect == 'unexplained'
+
+
+def test_material_disagreement_is_unexplained_unless_it_transfers():
+    g = make_fit('driver_lean', delta=600.0, dnorm=20.0, homo=1e-200, het=0.3, shrink=0.6)
+    v = vd.decide([g], 1.0, [], [])
+    assert (v.effect, v.partial) == ('unexplained', 'driver_lean')
+    # the shared parameter predicts the held-out run (another speed): named, with a warning
+    h = make_fit('joint_friction', delta=600.0, dnorm=20.0, homo=1e-200, het=0.3, shrink=0.95)
+    v = vd.decide([h], 1.0, [], [])
+    assert v.effect == 'joint_friction' and 'form warning' in v.reason
+
+
+def test_random_candidate_must_explain_the_cells_where_they_are():
+    f = make_fit('road_roughness', delta=600.0, dnorm=20.0)
+    f.stochastic = True
+    null = {'beyond': 6, 'alpha_familywise': 1e-3, 'gap': True}
+    cell = {'band': '2-8_hz', 'phase': 'transition', 'signal': 'all', 'ratio': 3.0}
+    f.cells_with_it = {'beyond': 1, 'cells_beyond': [cell]}      # a stray cell: explained
+    assert vd.decide([f], 1.0, [], [], null_cells=null).effect == 'road_roughness'
+    f.cells_with_it = {'beyond': 5, 'cells_beyond': [cell]}      # a localised gap
+    v = vd.decide([f], 1.0, [], [], null_cells=null)
+    assert (v.effect, v.partial) == ('unexplained', 'road_roughness')
+    assert 'transition' in v.reason

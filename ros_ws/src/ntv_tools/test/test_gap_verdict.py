@@ -45,7 +45,9 @@ def test_unexplained_when_best_explains_little():
 
 
 def test_unexplained_when_parameter_differs_between_runs():
-    f = make_fit('driver_lean', delta=500.0, dnorm=10.0, homo=1e-9)
+    # a different parameter on every run (material: heterogeneity defaults to inf) and a
+    # held-out shrink of 0.6 < SHRINK_TRANSFER
+    f = make_fit('driver_lean', delta=500.0, dnorm=10.0, homo=1e-9, shrink_after_frac=0.4)
     assert vd.decide([f], 1.0, [], []).effect == 'unexplained'
 
 

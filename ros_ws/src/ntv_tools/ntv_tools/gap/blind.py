@@ -9,8 +9,9 @@ full sensor chain with a per-case seed, and the bag round trip (written, read ba
 Truth forms differ from the candidates' where it is cheap: joint friction is a
 Stribeck law (static peak 1.6 F_c, Stribeck speed 15 mm/s, 5 mm/s smoothing) through the
 force-plugin API, not the library's tanh Coulomb law; the road is a two-track profile from
-another generator (FFT-shaped white noise on a 5 cm grid, left/right coherence 0.5,
-another seed), not the library's sum of cosines; the sensor chain adds an IMU latency of
+another generator (FFT-shaped white noise on a 5 cm grid, left/right coherence falling
+with spatial frequency, another seed), not the library's sum of cosines with a constant
+coherence; the sensor chain adds an IMU latency of
 0-1.5 ms and a random-walk bias drift (accelerometers 0.01 m/s^2, gyros 1e-3 rad/s RMS at
 the end of the run) that the floor does not model.
 
@@ -47,7 +48,7 @@ DURATION_S = 12.0             # the slalom ends at 35 m: 7.5 s at 4.7 m/s
 # 12 s), measured by identifiability.signatures() on nominal runs
 # (``measure_thresholds()``; notes/gap.md). road_roughness: Whittle z of the spectrum.
 THRESHOLDS_TYPICALS = {
-    'joint_friction': 0.267, 'road_roughness': 0.00021, 'imu_misalignment': 0.309,
+    'joint_friction': 0.267, 'road_roughness': 5.3e-05, 'imu_misalignment': 0.309,
     'accel_bias': 3.813, 'pot_offset': 0.319, 'sensor_delay': 0.151,
     'tire_lateral_compliance': 0.089, 'driver_lean': 1.21, 'mass_error': 0.763,
     'road_bank': 0.35}
@@ -99,7 +100,11 @@ def truth_params(effect: str, level: str, rng: np.random.Generator) -> dict[str,
         sign = 1.0 if p.low >= 0 else rng.choice([-1.0, 1.0])
         out[p.name] = float(np.clip(sign * m * p.typical * rng.uniform(0.8, 1.2), p.low, p.high))
     if effect == 'road_roughness':
+        # the truth's coherence is a function (two_track_road), not the candidate's constant:
+        # only the level Gd is scored
+        del out['track_coherence']
         out['seed'] = int(rng.integers(1000, 10 ** 6))
+        out['coherence_corner'] = float(rng.uniform(0.1, 0.5))
     return out
 
 
@@ -153,23 +158,26 @@ def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float):
 
 
 def two_track_road(gd_n0_m3: float, seed: int, wheel_gap_m: float, length_m: float = 200.0,
-                   dx: float = 0.05, coherence: float = 0.5):
+                   dx: float = 0.05, coherence_corner: float = 0.3):
     """A road from another generator than the library's: white noise shaped in the
     spatial-frequency domain to Gd(n) = Gd(n0) (n / n0)^-2 (0.02-10 cycle/m), two tracks
-    with left/right coherence ``coherence``, W1 on their mean (front and rear wheel)."""
+    whose coherence falls with spatial frequency, gamma(n) = 1 / (1 + (n / n_c)^2)
+    (long waves are shared by both tracks, short ones are not: the form of measured
+    parallel-track coherence; the library's candidate has a constant coherence), W1 on
+    their mean (front and rear wheel)."""
     rng = np.random.default_rng(seed)
     n = int(length_m / dx)
     nf = np.fft.rfftfreq(n, dx)
     psd = np.where((nf >= 0.02) & (nf <= 10.0), gd_n0_m3 * (np.maximum(nf, 1e-6) / 0.1) ** -2,
                    0.0)
     amp = np.sqrt(psd * n / (4 * dx))          # var = sum G dn (one-sided G)
+    gamma = 1.0 / (1.0 + (nf / coherence_corner) ** 2)
 
-    def track():
-        w = rng.normal(size=nf.size) + 1j * rng.normal(size=nf.size)
-        return np.fft.irfft(amp * w, n=n)
-    common, a, b = track(), track(), track()
-    left = np.sqrt(coherence) * common + np.sqrt(1 - coherence) * a
-    right = np.sqrt(coherence) * common + np.sqrt(1 - coherence) * b
+    def spectrum():
+        return amp * (rng.normal(size=nf.size) + 1j * rng.normal(size=nf.size))
+    common, a, b = spectrum(), spectrum(), spectrum()
+    left = np.fft.irfft(np.sqrt(gamma) * common + np.sqrt(1 - gamma) * a, n=n)
+    right = np.fft.irfft(np.sqrt(gamma) * common + np.sqrt(1 - gamma) * b, n=n)
     x = np.arange(n) * dx - 20.0
     centre = 0.5 * (left + right)
 
@@ -237,7 +245,8 @@ def simulate_truth(case: dict, speed: float, tilt: str, seed: int) -> RunResult:
     if case['kind'] == 'in' and case['effect'] == 'road_roughness':
         lay = model.data['layout']
         road = two_track_road(case['truth_params']['gd_n0_m3'], case['truth_params']['seed'],
-                              float(lay['wheelbase_m']) + float(lay['l_c_m']))
+                              float(lay['wheelbase_m']) + float(lay['l_c_m']),
+                              coherence_corner=case['truth_params']['coherence_corner'])
     dyn, sen = fx.split(effects)
     cfg = ipm_sim.RunConfig(speed, tilt, duration_s=DURATION_S, dt_s=TRUTH_DT_S)
     sim = ipm_sim.IpmSimulator(model, cfg, dynamics=dyn, road=road,
@@ -293,7 +302,8 @@ def run_case(case: dict, out_dir: str) -> dict:
            'cells_beyond_null_model': int(d.where.get('cells_null_model', {}).get('beyond', -1))}
     fit = next((f for f in d.fits if f.effect == case['effect']), None)
     if case['kind'] == 'in' and fit is not None:
-        tp = {k: x for k, x in case['truth_params'].items() if k != 'seed'}
+        tp = {k: x for k, x in case['truth_params'].items()
+              if k not in ('seed', 'coherence_corner')}
         est = np.array([fit.params[k] for k in tp])
         tru = np.array(list(tp.values()))
         out['param_error'] = float(np.linalg.norm(est - tru) / max(np.linalg.norm(tru), 1e-12))

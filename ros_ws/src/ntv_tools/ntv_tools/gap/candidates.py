@@ -144,8 +144,15 @@ class Fit:
     whittle_g: list[Array] = field(default_factory=list)      # stochastic: per-bin excess
     qaic: float = float('nan')
     converged: bool = True
-    # between-run spread of the parameter (random-effects tau) relative to its size
-    heterogeneity_rel: float = float('inf')
+    # chi^2 that run-specific parameters would add, over the shared fit's (_homogeneity)
+    heterogeneity: float = float('inf')
+    jac_fit: list[list[Array]] = field(default_factory=list)   # whitened, [param][fit run]
+    cov: Array | None = None                                    # sandwich covariance
+    birge: Array | None = None          # per parameter: fit runs' scatter / stated variance
+    # stochastic: one realisation of the fitted effect's response per run (fit + held-out,
+    # time domain), and the band x phase cell tests against floor + it (diagnose)
+    realisation: list[Array] = field(default_factory=list)
+    cells_with_it: dict = field(default_factory=dict)
 
     # RMS of the whitened residual (1 = the floor) and the shrink of its excess
     @property
@@ -184,11 +191,12 @@ def _inner(a: Sequence[Array], b: Sequence[Array]) -> float:
     return float(sum(np.sum(np.real(np.conj(x) * y)) for x, y in zip(a, b)))
 
 
-def _sandwich(jac: list[list[Array]], resid: list[Array]) -> Array:
-    """Cov = A^-1 B A^-1 over blocks; jac[i][b] the whitened sensitivity to param i."""
+def _normal_equations(jac: list[list[Array]], resid: list[Array]) -> tuple[Array, Array, Array]:
+    """A = J'J, g = J'e and the sandwich's meat B = J' V J / 2 over blocks (jac[i][b] the
+    whitened sensitivity to parameter i on block b), V the smoothed periodogram of the
+    residual e itself (coloured or unexplained residual widens the interval)."""
     k = len(jac)
-    a = np.array([[_inner(jac[i], jac[j]) for j in range(k)] for i in range(k)])
-    bmat = np.zeros((k, k))
+    a, g, bmat = np.zeros((k, k)), np.zeros(k), np.zeros((k, k))
     for b, e in enumerate(resid):
         n = e.shape[0]
         f = np.arange(n, dtype=float)
@@ -196,10 +204,16 @@ def _sandwich(jac: list[list[Array]], resid: list[Array]) -> Array:
         v = rs.expand(rs.band_mean(np.abs(e) ** 2, f, edges), f, edges)
         v[0] = np.maximum(np.abs(e[0]) ** 2, 1.0)
         v = np.maximum(v, 0.25)
-        for i in range(k):
-            for j in range(i, k):
-                bmat[i, j] += 0.5 * float(np.sum(v * np.real(np.conj(jac[i][b]) * jac[j][b])))
-                bmat[j, i] = bmat[i, j]
+        m = np.stack([jac[i][b].ravel() for i in range(k)])
+        a += np.real(np.conj(m) @ m.T)
+        g += np.real(np.conj(m) @ e.ravel())
+        bmat += 0.5 * np.real((np.conj(m) * v.ravel()) @ m.T)
+    return a, g, bmat
+
+
+def _sandwich(jac: list[list[Array]], resid: list[Array]) -> Array:
+    """Cov = A^-1 B A^-1 (frequency-domain form of a HAC covariance)."""
+    a, _, bmat = _normal_equations(jac, resid)
     ainv = np.linalg.pinv(a)
     return ainv @ bmat @ ainv
 
@@ -315,8 +329,9 @@ class Fitter:
         dz = [b.whiten(p - b.predicted) for b, p in zip(d.hold, hold_pred)]
         dnorm = float(np.sqrt(_inner(dz, dz)))
         delta = self.chi_hold0 - chi_hold
-        homo, het = self._homogeneity(x, jac_fit + [], jac_hold, e_fit, e_hold,
-                                      self._bounds(effect)[2])
+        homo, het, birge = self._homogeneity(x, jac_fit, jac_hold, e_fit, e_hold,
+                                             (self.chi_fit0 - chi_fit)
+                                             + (self.chi_hold0 - chi_hold))
         rms = {}
         before_f, after_f = _rms_by_signal(d.fit, None), _rms_by_signal(d.fit, fit_pred)
         before_h, after_h = _rms_by_signal(d.hold, None), _rms_by_signal(d.hold, hold_pred)
@@ -326,50 +341,61 @@ class Fitter:
         return Fit(effect, self._params(effect, x), ci, False, len(x), self.chi_fit0, chi_fit,
                    self.chi_hold0, chi_hold, self.fit_bins, self.hold_bins, delta,
                    delta / max(2 * dnorm, 1e-9), dnorm, homo, screened, sims, rms,
-                   hold_pred, fit_pred, converged=converged, heterogeneity_rel=het)
+                   hold_pred, fit_pred, converged=converged, heterogeneity=het,
+                   jac_fit=jac_fit, cov=cov, birge=birge)
 
-    def _homogeneity(self, x: Array, jac_fit, jac_hold, e_fit, e_hold,
-                     typical: Array | None = None) -> tuple[float, float]:
-        """p-value that every run has the same parameter (linearised, sandwich per run),
-        and the between-run spread relative to the parameter's size: the largest over the
-        parameters of the DerSimonian-Laird tau over max(|pooled estimate|, 0.1 typical).
-        With strong effects the per-run estimates are so precise that the nominal
-        tolerance (perturbed masses, per-run latency) alone makes p tiny; ``tau_rel`` says
-        whether the disagreement is material (an aerodynamic v^2 moment fitted as a lean
-        gives tau_rel ~ 0.46 on the 4.7-8.0 m/s layout)."""
+    def _homogeneity(self, x: Array, jac_fit, jac_hold, e_fit, e_hold, pooled_gain: float
+                     ) -> tuple[float, float, Array]:
+        """Does one parameter serve every run?
+
+        Returns the p-value of Cochran's Q over the per-run linearised estimates (sandwich
+        covariance per run) and the *material* heterogeneity h: the chi^2 that run-specific
+        parameters would remove beyond the shared one (sum over runs of the projection of
+        the run's post-fit residual on its sensitivities, less its noise expectation k/2),
+        over the chi^2 the shared parameter removes. h is basis-free: a parameter that a
+        run cannot identify (pot gain on a no-tilt run) has a wild per-run estimate but
+        adds no chi^2. With strong effects p is tiny from the nominal tolerance alone
+        (perturbed masses, per-run latency); h says whether the disagreement matters. A
+        constant fitted to a v^2 mechanism on the 4.7-8.0 m/s layout gives h ~ CV^2 ~ 0.16.
+
+        Third, per parameter, the Birge ratio Q_j / (n_j - 1) of the fit runs' estimates
+        (>= 1; runs that hold less than 5 % of the parameter's information left out): the
+        factor by which the runs' scatter exceeds their stated variances, used to widen
+        the interval (``tolerance_interval``)."""
         k = len(x)
-        ests, covs = [], []
+        ests, covs, infos, fit_run, extra = [], [], [], [], 0.0
         for b in range(len(e_fit) + len(e_hold)):
             if b < len(e_fit):
                 jb, eb = [j[b] for j in jac_fit], e_fit[b]
             else:
                 jb, eb = [j[b - len(e_fit)] for j in jac_hold], e_hold[b - len(e_fit)]
             a = np.array([[_inner([jb[i]], [jb[j]]) for j in range(k)] for i in range(k)])
+            g = np.array([_inner([jb[i]], [eb]) for i in range(k)])
+            extra += max(0.0, float(g @ np.linalg.pinv(a, rcond=1e-10) @ g) - 0.5 * k)
             if np.linalg.cond(a) > 1e10:
                 continue
-            g = np.array([_inner([jb[i]], [eb]) for i in range(k)])
             ests.append(x + np.linalg.solve(a, g))
             covs.append(_sandwich([[jb[i]] for i in range(k)], [eb]))
+            infos.append(np.diag(a))
+            fit_run.append(b < len(e_fit))
+        h = extra / max(pooled_gain, 1e-9)
+        birge = np.ones(k)
+        for j in range(k):
+            info = np.array([i[j] for i, f in zip(infos, fit_run) if f])
+            use = [r for r, f in enumerate(fit_run) if f and infos[r][j] >= 0.05 * info.sum()]
+            if len(use) < 2:
+                continue
+            e = np.array([ests[r][j] for r in use])
+            w = 1.0 / np.array([max(covs[r][j, j], 1e-300) for r in use])
+            m = float(np.sum(w * e) / np.sum(w))
+            birge[j] = max(1.0, float(np.sum(w * (e - m) ** 2)) / (len(use) - 1))
         if len(ests) < 2:
-            return 1.0, 0.0
+            return 1.0, h, birge
         w = [np.linalg.pinv(c) for c in covs]
         wsum = np.linalg.pinv(sum(w))
         mean = wsum @ sum(wi @ e for wi, e in zip(w, ests))
         q = float(sum((e - mean) @ wi @ (e - mean) for wi, e in zip(w, ests)))
-        p = float(stats.chi2.sf(q, k * (len(ests) - 1)))
-        typ = np.abs(typical) if typical is not None else np.zeros(k)
-        rel = 0.0
-        for j in range(k):
-            v = np.array([max(c[j, j], 1e-300) for c in covs])
-            e = np.array([x_[j] for x_ in ests])
-            wj = 1.0 / v
-            mj = float(np.sum(wj * e) / np.sum(wj))
-            qj = float(np.sum(wj * (e - mj) ** 2))
-            den = float(np.sum(wj) - np.sum(wj ** 2) / np.sum(wj))
-            tau2 = max(0.0, (qj - (len(e) - 1)) / max(den, 1e-300))
-            scale = max(abs(mj), 0.1 * float(typ[j]), 1e-300)
-            rel = max(rel, float(np.sqrt(tau2) / scale))
-        return p, rel
+        return float(stats.chi2.sf(q, k * (len(ests) - 1))), h, birge
 
     def _fit_cheap(self, effect: str) -> Fit:
         d = self.d
@@ -471,52 +497,94 @@ class Fitter:
 
     def _fit_stochastic(self, effect: str) -> Fit:
         """A random road: its waveform is unknown, its spectrum is not. Whittle fit of the
-        excess PSD g(f) = Gd s1(f), s1 from one simulated road of Gd = typical."""
+        excess PSD g(f) = Gd [c s_c(f) + (1 - c) s_i(f)] (Gd each track's level, c the
+        tracks' coherence), s_c and s_i from one simulated road of each kind at
+        Gd = typical: tracks identical (c = 1) and independent (c = 0). Responses to
+        independent road components add in power, so the two spectra span every
+        coherence. Intervals by profile likelihood, scaled by the residual's dispersion."""
         d = self.d
         lo, hi, typ = self._bounds(effect)
         sims0 = self.sims
-        name = fx.LIBRARY[effect].params[0].name
-        out = self._sim(d.all_runs, [(effect, {name: typ[0], 'seed': 7})])
-        s1 = []
-        for b, p in zip(d.all_blocks, out):
-            dz = b.whiten(p - b.predicted)
-            f = rs.freqs(b.n, b.rate_hz)
-            edges = rs.smooth_edges(b.rate_hz)
-            s = rs.expand(rs.band_mean(np.abs(dz) ** 2, f, edges), f, edges) / typ[0]
-            s[0] = 0.0
-            s1.append(s)
+        gd_name, c_name = (p.name for p in fx.LIBRARY[effect].params)
+        outs = self._sim_many([(d.all_runs, [(effect, {gd_name: typ[0], c_name: c,
+                                                        'seed': 7})], None)
+                               for c in (1.0, 0.0)])
+        spectra = []                                   # per kind, per block: per unit Gd
+        for out in outs:
+            per = []
+            for b, p in zip(d.all_blocks, out):
+                dz = b.whiten(p - b.predicted)
+                f = rs.freqs(b.n, b.rate_hz)
+                edges = rs.smooth_edges(b.rate_hz)
+                sp = rs.expand(rs.band_mean(np.abs(dz) ** 2, f, edges), f, edges) / typ[0]
+                sp[0] = 0.0
+                per.append(sp)
+            spectra.append(per)
         nf = len(d.fit)
-        zz_fit = [np.abs(z) ** 2 for z in self.z_fit]
-        zz_hold = [np.abs(z) ** 2 for z in self.z_hold]
+        zz = [np.abs(z) ** 2 for z in self.z_fit + self.z_hold]
 
-        def dev(g: float, zz, ss) -> float:
-            return float(sum(np.sum(a / (1 + g * s) + np.log1p(g * s)) for a, s in zip(zz, ss)))
-        r = optimize.minimize_scalar(lambda g: dev(g, zz_fit, s1[:nf]), bounds=(0.0, hi[0]),
-                                     method='bounded', options={'xatol': 1e-3 * typ[0]})
-        g = float(r.x) if dev(r.x, zz_fit, s1[:nf]) < dev(0.0, zz_fit, s1[:nf]) else 0.0
-        d0 = dev(g, zz_fit, s1[:nf])
-        # profile likelihood interval: deviance within chi2_1(0.90) of its minimum, scaled
-        # by the dispersion of the whitened residual (>= 1)
-        disp = max(1.0, d0 / self.fit_bins - 0.0)
-        crit = stats.chi2.ppf(CI_LEVEL, 1) * disp
-        grid = np.concatenate([[0.0], np.geomspace(1e-3 * typ[0], hi[0], 80)])
-        devs = np.array([dev(v, zz_fit, s1[:nf]) for v in grid])
-        inside = grid[devs - d0 <= crit]
-        ci = {name: [float(inside.min()), float(inside.max())] if inside.size else [g, g]}
-        chi_fit = float(sum(np.sum(a / (1 + g * s)) for a, s in zip(zz_fit, s1[:nf])))
-        chi_hold = float(sum(np.sum(a / (1 + g * s)) for a, s in zip(zz_hold, s1[nf:])))
-        delta = float(sum(np.sum(a - a / (1 + g * s) - np.log1p(g * s))
-                          for a, s in zip(zz_hold, s1[nf:])))
-        sd0 = float(np.sqrt(sum(np.sum((g * s / (1 + g * s)) ** 2) for s in s1[nf:])))
+        def g_of(gd: float, c: float, blocks: range) -> list[Array]:
+            return [gd * (c * spectra[0][i] + (1 - c) * spectra[1][i]) for i in blocks]
+
+        fit_idx, hold_idx = range(nf), range(nf, nf + len(d.hold))
+
+        def dev(gd: float, c: float) -> float:
+            return float(sum(np.sum(zz[i] / (1 + g) + np.log1p(g))
+                             for i, g in zip(fit_idx, g_of(gd, c, fit_idx))))
+
+        def best_c(gd: float) -> tuple[float, float]:
+            r = optimize.minimize_scalar(lambda c: dev(gd, c), bounds=(0.0, 1.0),
+                                         method='bounded', options={'xatol': 1e-3})
+            return (float(r.x), float(r.fun)) if r.fun < dev(gd, 0.0) else (0.0, dev(gd, 0.0))
+
+        def best_gd(c: float) -> tuple[float, float]:
+            r = optimize.minimize_scalar(lambda g: dev(g, c), bounds=(0.0, hi[0]),
+                                         method='bounded', options={'xatol': 1e-4 * typ[0]})
+            return (float(r.x), float(r.fun)) if r.fun < dev(0.0, c) else (0.0, dev(0.0, c))
+        # coordinate descent from c = 0.5 (the deviance is smooth and nearly separable)
+        c, gd = 0.5, 0.0
+        for _ in range(4):
+            gd, _ = best_gd(c)
+            if gd <= 0:
+                break
+            c, _ = best_c(gd)
+        d0 = dev(gd, c)
+        # profile likelihood: deviance within chi2_1(0.90) x dispersion (>= 1) of its minimum
+        crit = stats.chi2.ppf(CI_LEVEL, 1) * max(1.0, d0 / self.fit_bins)
+
+        def interval(prof: Callable[[float], float], x0: float, lo_: float, hi_: float
+                     ) -> list[float]:
+            out = []
+            for end in (lo_, hi_):
+                if prof(end) - d0 <= crit:
+                    out.append(end)
+                    continue
+                out.append(float(optimize.brentq(lambda v: prof(v) - d0 - crit, x0, end,
+                                                 xtol=1e-6 * (hi_ - lo_) + 1e-12 * typ[0]))
+                           if end != x0 else x0)
+            return sorted(out)
+        ci = {gd_name: interval(lambda v: best_c(v)[1], gd, 0.0, float(hi[0])),
+              c_name: (interval(lambda v: best_gd(v)[1], c, 0.0, 1.0) if gd > 0
+                       else [0.0, 1.0])}
+        g_all = g_of(gd, c, range(nf + len(d.hold)))
+        # a realisation of the fitted road: the simulated responses scaled to (Gd, c)
+        # (independent road components add in power)
+        real = [np.sqrt(gd * c / typ[0]) * (pc - b.predicted)
+                + np.sqrt(gd * (1 - c) / typ[0]) * (pi - b.predicted)
+                for b, pc, pi in zip(d.all_blocks, outs[0], outs[1])]
+        chi_fit = float(sum(np.sum(zz[i] / (1 + g_all[i])) for i in fit_idx))
+        chi_hold = float(sum(np.sum(zz[i] / (1 + g_all[i])) for i in hold_idx))
+        delta = float(sum(np.sum(zz[i] - zz[i] / (1 + g_all[i]) - np.log1p(g_all[i]))
+                          for i in hold_idx))
+        sd0 = float(np.sqrt(sum(np.sum((g_all[i] / (1 + g_all[i])) ** 2) for i in hold_idx)))
         rms = {s: {'fit_before': v, 'fit_after': v, 'holdout_before': w, 'holdout_after': w}
                for (s, v), w in zip(_rms_by_signal(d.fit, None).items(),
                                     _rms_by_signal(d.hold, None).values())}
-        fit = Fit(effect, {name: g}, ci, True, 1, self.chi_fit0, chi_fit, self.chi_hold0,
-                  chi_hold, self.fit_bins, self.hold_bins, delta,
-                  delta / max(sd0, 1e-9), sd0, 1.0, g <= 0, self.sims - sims0, rms,
-                  [b.predicted for b in d.hold], [b.predicted for b in d.fit],
-                  whittle_g=[g * s for s in s1])
-        return fit
+        return Fit(effect, {gd_name: gd, c_name: c}, ci, True, 2, self.chi_fit0, chi_fit,
+                   self.chi_hold0, chi_hold, self.fit_bins, self.hold_bins, delta,
+                   delta / max(sd0, 1e-9), sd0, 1.0, gd <= 0, self.sims - sims0, rms,
+                   [b.predicted for b in d.hold], [b.predicted for b in d.fit],
+                   whittle_g=g_all, heterogeneity=0.0, realisation=real)
 
     # -- calibration (the nominal parameters) -------------------------------------------
     def calibration_jacobian(self, step: float = 0.05) -> tuple[list, list]:
@@ -550,6 +618,48 @@ def calibration_fit(fitter: Fitter, jf: list, jh: list, prior_sd: float | None =
             'fit_chi2_after': float(chi_f), 'hold_chi2_after': float(chi_h),
             'holdout_shrink': excess_shrink(fitter.chi_hold0, chi_h, fitter.hold_bins),
             'fit_shrink': excess_shrink(fitter.chi_fit0, chi_f, fitter.fit_bins)}
+
+
+def tolerance_interval(fitter: Fitter, fit: Fit, cal_raw: Sequence | None) -> None:
+    """The effect's estimate and interval with the nominal model's stated tolerance.
+
+    The nuisances of ``null_model`` (calibration scales, IMU latency, in-run bias drift,
+    each with its prior sd) enter a linearised joint fit with the effect around the
+    simulated fit: the estimate moves by what the nuisances explain instead (an IMU
+    latency looks like a tire lag), and the effect's covariance is the nuisance-marginal
+    sandwich, prior included as pseudo-observations. The sandwich is then scaled by the
+    Birge ratio of the fit runs' estimates (``_homogeneity``; the standard treatment of
+    measurements that disagree beyond their errors). Without this the interval saw the
+    noise only and held the truth in half of the blind cases."""
+    from . import null_model
+    if fit.stochastic or not fit.jac_fit or fit.cov is None:
+        return
+    d = fitter.d
+    nf = len(d.fit)
+    cols = null_model.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None)
+    k = len(fit.jac_fit)
+    jac = list(fit.jac_fit)
+    for _, parts in cols:
+        jac.append([blk.whiten(parts[b]) if b in parts else np.zeros_like(fit.jac_fit[0][b])
+                    for b, blk in enumerate(d.fit)])
+    resid = [blk.z_residual(p) for blk, p in zip(d.fit, fit.fit_pred)]
+    a, g, bmat = _normal_equations(jac, resid)
+    # prior c^2 / (2 sd^2) in chi^2 units (as null_model.refit); as a pseudo-observation
+    # it adds half its precision to the meat
+    prec = np.concatenate([np.zeros(k), 1.0 / (2 * np.array([sd for sd, _ in cols]) ** 2)])
+    a = a + np.diag(prec)
+    bmat = bmat + np.diag(prec / 2)
+    ainv = np.linalg.pinv(a)
+    step = (ainv @ g)[:k]
+    scale = np.sqrt(fit.birge if fit.birge is not None else np.ones(k))
+    cov = (ainv @ bmat @ ainv)[:k, :k] * np.outer(scale, scale)
+    zq = stats.norm.ppf(0.5 + CI_LEVEL / 2)
+    for i, p in enumerate(fx.LIBRARY[fit.effect].params):
+        v = float(np.clip(fit.params[p.name] + step[i], p.low, p.high))
+        sd = float(np.sqrt(max(cov[i, i], 0.0)))
+        fit.params[p.name] = v
+        fit.ci90[p.name] = [float(max(v - zq * sd, p.low)), float(min(v + zq * sd, p.high))]
+    fit.cov = cov
 
 
 def nominal_check(fitter: Fitter, fit: Fit, jf_cal: list) -> dict[str, Any]:

@@ -10,8 +10,10 @@ least-squares re-fit of these nuisances (prior sd = the stated tolerance):
 - calibration scales of the nominal tables (``candidates.CALIBRATION``: m_b1 mass and
   inertia, suspension and tire stiffness), prior sd ``candidates.PRIOR_CAL_SD`` = 3 %,
   shared by all runs (linearised with the calibration Jacobian);
-- IMU time-stamp latency, one per run, prior sd ``LATENCY_SD_S`` (assumed: the sensor
-  chain does not state its latency; 1 ms is a USB/serial IMU's order of magnitude);
+- IMU time-stamp latency: one shared by the runs (the same acquisition chain), prior sd
+  ``LATENCY_SD_S``, and a per-run part, prior sd ``LATENCY_JITTER_SD_S`` (both assumed:
+  the sensor chain does not state its latency; 1 ms is a USB/serial IMU's order of
+  magnitude, the per-run part half of it);
 - in-run bias drift of every gyro and accelerometer channel, per run, Legendre degree 1
   and 2 over the run, prior sd ``DRIFT_FRACTION`` x the data sheet's bias stability
   (the sheet's bias stability bounds the run-to-run bias; the in-run part is taken as a
@@ -32,6 +34,7 @@ from ntv_sim.sensors import models as sensors
 from . import residuals as rs
 
 LATENCY_SD_S = 1e-3
+LATENCY_JITTER_SD_S = 0.5e-3
 DRIFT_FRACTION = 0.25
 DRIFT_DEGREES = (1, 2)
 
@@ -41,7 +44,7 @@ def _sheet() -> tuple[float, float]:
     return float(d['accel_bias_mps2']), float(d['gyro_bias_radps'])
 
 
-def _columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[np.ndarray]] | None):
+def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[np.ndarray]] | None):
     """Raw (unwhitened) nuisance columns: list of (prior_sd, {block index: (N, S) array})."""
     acc_b, gyr_b = _sheet()
     cols = []
@@ -49,9 +52,10 @@ def _columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[np.ndarray]]
         from .candidates import PRIOR_CAL_SD
         for per_block in cal_raw:
             cols.append((PRIOR_CAL_SD, {k: d for k, d in enumerate(per_block)}))
+    lag = {k: -np.gradient(b.predicted, 1.0 / b.rate_hz, axis=0) for k, b in enumerate(blocks)}
+    cols.append((LATENCY_SD_S, lag))
     for k, b in enumerate(blocks):
-        dt = 1.0 / b.rate_hz
-        cols.append((LATENCY_SD_S, {k: -np.gradient(b.predicted, dt, axis=0)}))
+        cols.append((LATENCY_JITTER_SD_S, {k: lag[k]}))
         u = np.linspace(-1.0, 1.0, b.n)
         for j, s in enumerate(rs.SIGNALS):
             if s.startswith('accel'):
@@ -69,7 +73,7 @@ def _columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[np.ndarray]]
 
 def refit(blocks: Sequence[rs.Block], cal_raw=None) -> tuple[list[np.ndarray], dict]:
     """Predictions of the nominal model re-fitted within tolerance, and the nuisances."""
-    cols = _columns(blocks, cal_raw)
+    cols = columns(blocks, cal_raw)
     z = [b.z_residual() for b in blocks]
 
     def flat(parts: dict) -> np.ndarray:

@@ -359,7 +359,14 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
     whitened residual squared, summed over runs (and signals); under the floor it is a
     quadratic form of white noise whose mean and variance are exact (window and band
     projector traces); its tail is taken from the Satterthwaite scaled chi^2
-    (g chi^2_nu, g nu = mean, 2 g^2 nu = var). All cells are one family: Holm's step-down
+    (g chi^2_nu, g nu = mean, 2 g^2 nu = var). The variance is the Gaussian one times
+    (kappa - 1) / 2, kappa the sample kurtosis (>= 3) of the cell's band-passed residual
+    under the null, i.e. of the Monte Carlo residual (of the measured one without it): a
+    quantised orientation in a static phase is a staircase whose high band is a handful
+    of step edges, not chi^2 with hundreds of dof (exact for independent samples; a
+    Gaussian kappa = 3 changes nothing). The measured kurtosis is not used: a gap in one
+    run would raise it and hide itself. All cells
+    are one family: Holm's step-down
     correction at family-wise level ``alpha``. A gap confined to one phase and band (a
     transient at the arc switch, a resonance) is found although the average over the
     whole run is within the floor.
@@ -369,6 +376,8 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
     mu = np.zeros((nb, npz, ns))
     var = np.zeros((nb, npz, ns))
     qmc = np.zeros((nb, npz, ns))
+    # sums of w^2, w^4 and counts of the measured [0] and Monte Carlo [1] samples
+    m2, m4, cnt = np.zeros((2, nb, npz, ns)), np.zeros((2, nb, npz, ns)), np.zeros((nb, npz))
     use_mc = all(b.mc is not None for b in blocks)
     for k, b in enumerate(blocks):
         pred = b.predicted if predicted is None else predicted[k]
@@ -389,10 +398,18 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
                     continue
                 m_, v_ = _window_trace(win, mfull)
                 q[bi, pi] += np.sum(wb[win] ** 2, axis=0)
+                m2[0, bi, pi] += np.sum(wb[win] ** 2, axis=0)
+                m4[0, bi, pi] += np.sum(wb[win] ** 4, axis=0)
+                cnt[bi, pi] += win.sum()
                 if use_mc:
                     qmc[bi, pi] += np.sum(wm[win] ** 2, axis=0)
+                    m2[1, bi, pi] += np.sum(wm[win] ** 2, axis=0)
+                    m4[1, bi, pi] += np.sum(wm[win] ** 4, axis=0)
                 mu[bi, pi] += m_
                 var[bi, pi] += v_
+    with np.errstate(invalid='ignore', divide='ignore'):
+        kappa = np.nan_to_num(cnt[None, :, :, None] * m4 / m2 ** 2, nan=3.0)
+    var = var * np.maximum(3.0, kappa[1] if use_mc else kappa[0]) / 2.0 - var / 2.0
     cells = []
 
     def add(bi, pi, sig, qq, mm, vv, qm):
@@ -436,7 +453,8 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
             'reference': 'monte_carlo_cell' if use_mc else 'stationary_floor',
             'beyond': len(beyond), 'gap': bool(beyond),
             'cells_beyond': beyond[:20],
-            'cells': [c for c in cells if c['signal'] == 'all']}
+            'cells': [c for c in cells if c['signal'] == 'all'],
+            'cells_per_signal': [c for c in cells if c['signal'] != 'all']}
 
 
 def _beyond(c: float, bins: float, p: float = 1e-3) -> bool:

@@ -14,7 +14,21 @@ Explicit thresholds (notes/gap.md says why each has its value):
                   little of a big gap is not its cause).
 ``HOMOGENEITY_P`` the effect's parameter fitted run by run must agree across runs (an
                   aerodynamic moment fitted as a driver lean wants a different lean at
-                  every speed); p below this -> ``unexplained``.
+                  every speed). The disagreement counts when p is below this, the
+                  run-specific parameters would remove more than ``HETEROGENEITY`` of the
+                  chi^2 the shared one removes (material), *and* the shared parameter
+                  does not transfer to the held-out run (shrink < ``SHRINK_TRANSFER``):
+                  the held-out run is at a speed outside the fit runs', so a mechanism
+                  with the wrong speed trend mispredicts it (a v^2 moment fitted as a
+                  constant on 4.7-6.9 m/s predicts ~55 % of it at 8.0 m/s: shrink ~0.55).
+                  An effect that transfers is named, its heterogeneity stated as a form
+                  warning (a Stribeck friction fitted as Coulomb: the level that fits
+                  depends on the strut speed).
+(stochastic)      a random candidate (the road) fits a spectrum; it explains the gap only
+                  where it is: of the band x phase cells beyond the floor (after the
+                  tolerance re-fit), at most half may stay beyond the floor plus a
+                  realisation of it (``diagnose.stationarity_cells``; one realisation
+                  makes a stray cell likely), else ``unexplained``.
 ``Z_SET``         a runner-up whose chi^2 (all runs) is within Z_SET sd of the best's, the
                   sd being 2 |d_ab| with d_ab the whitened difference of their
                   predictions, cannot be told apart: both go in ``set``.
@@ -35,7 +49,8 @@ GAP_EXCESS = 0.10
 SHRINK_MIN = 0.45
 HOMOGENEITY_P = 1e-4
 Z_SET = 2.0
-HETEROGENEITY_REL = 0.2       # material between-run spread (tau / |estimate|), see _homogeneity
+HETEROGENEITY = 0.1           # material: run-specific parameters add > 10 % (candidates._homogeneity)
+SHRINK_TRANSFER = 0.8
 MAX_SET = 3
 
 
@@ -113,13 +128,30 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
                        f'the best candidate, {best.effect}, removes only '
                        f'{best.holdout_shrink:.2f} of the held-out residual beyond the '
                        f'floor (< {SHRINK_MIN})', partial=best.effect)
-    if best.homogeneity_p < HOMOGENEITY_P and best.heterogeneity_rel > HETEROGENEITY_REL:
+    n_it = int(best.cells_with_it.get('beyond', 0)) if best.stochastic else 0
+    n_null = int(null_cells['beyond']) if null_cells is not None else n_cells
+    if n_it > 0 and n_it > 0.5 * n_null:
+        top = best.cells_with_it['cells_beyond'][0]
+        return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, n_it / max(n_null, 1)),
+                       f'the best candidate, {best.effect}, matches the spectrum but not where '
+                       f'the gap is: {n_it} of the {n_null} band x phase cells beyond the floor '
+                       f'stay beyond it plus a realisation of the fitted {best.effect} (first: '
+                       f'{top["band"]} {top["phase"]} {top["signal"]} x{top["ratio"]:.2f}); a '
+                       f'random excitation is stationary over the run, this gap is localised',
+                       partial=best.effect)
+    heterogeneous = best.homogeneity_p < HOMOGENEITY_P and best.heterogeneity > HETEROGENEITY
+    form_txt = (f'; form warning: run-specific parameters would remove '
+                f'{best.heterogeneity:.2f} more (homogeneity p = {best.homogeneity_p:.1e}): '
+                f'the mechanism transfers, its law may differ from the library\'s'
+                if heterogeneous else '')
+    if heterogeneous and best.holdout_shrink < SHRINK_TRANSFER:
         return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, -np.log10(
             max(best.homogeneity_p, 1e-300)) / 10),
             f'the best candidate, {best.effect}, needs a different parameter on every run '
-            f'(homogeneity p = {best.homogeneity_p:.1e} < {HOMOGENEITY_P}, between-run '
-            f'spread {best.heterogeneity_rel:.2f} of the estimate > {HETEROGENEITY_REL})',
-            partial=best.effect)
+            f'(homogeneity p = {best.homogeneity_p:.1e} < {HOMOGENEITY_P}; run-specific '
+            f'parameters would remove {best.heterogeneity:.2f} more than the shared one, '
+            f'> {HETEROGENEITY}) and transfers only {best.holdout_shrink:.2f} to the '
+            f'held-out run (< {SHRINK_TRANSFER})', partial=best.effect)
     chi_best = best.fit_chi2_after + best.hold_chi2_after
     members = [best]
     zs = []
@@ -137,9 +169,9 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
         return Verdict(best.effect, [], min(conf, 1.0),
                        f'{best.effect} removes {best.holdout_shrink:.2f} of the held-out '
                        f'residual beyond the floor (z = {best.z_hold:.1f}); the runner-up is '
-                       f'{z_runner:.1f} sd worse')
+                       f'{z_runner:.1f} sd worse{form_txt}')
     names = [m.effect for m in members]
     sep = identifiability.separating_runs(names, run_kinds or [])
     return Verdict(best.effect, names, float(stats.norm.cdf(z_runner)) if zs else 0.5,
                    f'{", ".join(names)} explain the runs equally well (within {Z_SET} sd): '
-                   f'these data cannot tell them apart', separating_run=sep)
+                   f'these data cannot tell them apart{form_txt}', separating_run=sep)
