@@ -21,6 +21,7 @@ run at 8.0 m/s (driver).
 from __future__ import annotations
 
 import copy
+import json
 from concurrent.futures import ProcessPoolExecutor
 import multiprocessing as mp
 from pathlib import Path
@@ -310,6 +311,8 @@ def run_case(case: dict, out_dir: str) -> dict:
         out['ci_covers'] = bool(all(fit.ci90[k][0] <= x <= fit.ci90[k][1] for k, x in tp.items()))
         out['holdout_shrink'] = fit.holdout_shrink
     out['wall_s'] = d.timings.get('total_s')
+    (Path(out_dir) / f'case{case["id"]:03d}' / 'result.json').write_text(
+        json.dumps(out, indent=1, default=float))
     return out
 
 

@@ -621,16 +621,19 @@ def calibration_fit(fitter: Fitter, jf: list, jh: list, prior_sd: float | None =
 
 
 def tolerance_interval(fitter: Fitter, fit: Fit, cal_raw: Sequence | None) -> None:
-    """The effect's estimate and interval with the nominal model's stated tolerance.
+    """Widen ``fit.ci90`` by the fit runs' scatter and by what the nominal model's stated
+    tolerance can do to the estimate.
 
-    The nuisances of ``null_model`` (calibration scales, IMU latency, in-run bias drift,
-    each with its prior sd) enter a linearised joint fit with the effect around the
-    simulated fit: the estimate moves by what the nuisances explain instead (an IMU
-    latency looks like a tire lag), and the effect's covariance is the nuisance-marginal
-    sandwich, prior included as pseudo-observations. The sandwich is then scaled by the
-    Birge ratio of the fit runs' estimates (``_homogeneity``; the standard treatment of
-    measurements that disagree beyond their errors). Without this the interval saw the
-    noise only and held the truth in half of the blind cases."""
+    Scatter: the sandwich is scaled by the Birge ratio of the per-run estimates
+    (``_homogeneity``; the standard treatment of measurements that disagree beyond their
+    errors). Tolerance: the nuisances of ``null_model`` (calibration scales, IMU latency,
+    in-run bias drift, each with its prior sd) are not fitted, so each one that resembles
+    the effect biases it by G c, G = A^-1 J_e' N (linearised); with c drawn from its
+    prior the estimate's covariance gains G S G' (S the prior variances). Not a joint
+    fit: a latency is almost collinear with an IMU delay, and a linearised joint step
+    exploits the small difference of the two columns (it moved a 5.8 ms delay by 9 ms).
+    Without this the interval saw the noise only and held the truth in half of the
+    blind cases."""
     from . import null_model
     if fit.stochastic or not fit.jac_fit or fit.cov is None:
         return
@@ -642,22 +645,15 @@ def tolerance_interval(fitter: Fitter, fit: Fit, cal_raw: Sequence | None) -> No
     for _, parts in cols:
         jac.append([blk.whiten(parts[b]) if b in parts else np.zeros_like(fit.jac_fit[0][b])
                     for b, blk in enumerate(d.fit)])
-    resid = [blk.z_residual(p) for blk, p in zip(d.fit, fit.fit_pred)]
-    a, g, bmat = _normal_equations(jac, resid)
-    # prior c^2 / (2 sd^2) in chi^2 units (as null_model.refit); as a pseudo-observation
-    # it adds half its precision to the meat
-    prec = np.concatenate([np.zeros(k), 1.0 / (2 * np.array([sd for sd, _ in cols]) ** 2)])
-    a = a + np.diag(prec)
-    bmat = bmat + np.diag(prec / 2)
-    ainv = np.linalg.pinv(a)
-    step = (ainv @ g)[:k]
+    a, _, _ = _normal_equations(jac, [np.zeros_like(j) for j in fit.jac_fit[0]])
+    g = np.linalg.pinv(a[:k, :k]) @ a[:k, k:]
+    prior = np.array([sd for sd, _ in cols]) ** 2
     scale = np.sqrt(fit.birge if fit.birge is not None else np.ones(k))
-    cov = (ainv @ bmat @ ainv)[:k, :k] * np.outer(scale, scale)
+    cov = fit.cov * np.outer(scale, scale) + (g * prior) @ g.T
     zq = stats.norm.ppf(0.5 + CI_LEVEL / 2)
     for i, p in enumerate(fx.LIBRARY[fit.effect].params):
-        v = float(np.clip(fit.params[p.name] + step[i], p.low, p.high))
+        v = fit.params[p.name]
         sd = float(np.sqrt(max(cov[i, i], 0.0)))
-        fit.params[p.name] = v
         fit.ci90[p.name] = [float(max(v - zq * sd, p.low)), float(min(v + zq * sd, p.high))]
     fit.cov = cov
 
