@@ -191,12 +191,26 @@ def _inner(a: Sequence[Array], b: Sequence[Array]) -> float:
     return float(sum(np.sum(np.real(np.conj(x) * y)) for x, y in zip(a, b)))
 
 
-def _normal_equations(jac: list[list[Array]], resid: list[Array]) -> tuple[Array, Array, Array]:
-    """A = J'J, g = J'e and the sandwich's meat B = J' V J / 2 over blocks (jac[i][b] the
-    whitened sensitivity to parameter i on block b), V the smoothed periodogram of the
-    residual e itself (coloured or unexplained residual widens the interval)."""
+def _stack(jac: list[list[Array]], b: int) -> Array:
+    return np.stack([j[b].ravel() for j in jac])
+
+
+def _gram(jac: list[list[Array]]) -> Array:
+    """A = J'J over blocks (jac[i][b] the whitened sensitivity to parameter i on block b)."""
     k = len(jac)
-    a, g, bmat = np.zeros((k, k)), np.zeros(k), np.zeros((k, k))
+    a = np.zeros((k, k))
+    for b in range(len(jac[0])):
+        m = _stack(jac, b)
+        a += np.real(np.conj(m) @ m.T)
+    return a
+
+
+def _sandwich(jac: list[list[Array]], resid: list[Array]) -> Array:
+    """Cov = A^-1 B A^-1 (frequency-domain form of a HAC covariance), the meat
+    B = J' V J / 2 with V the smoothed periodogram of the residual e itself (coloured or
+    unexplained residual widens the interval)."""
+    k = len(jac)
+    bmat = np.zeros((k, k))
     for b, e in enumerate(resid):
         n = e.shape[0]
         f = np.arange(n, dtype=float)
@@ -204,17 +218,9 @@ def _normal_equations(jac: list[list[Array]], resid: list[Array]) -> tuple[Array
         v = rs.expand(rs.band_mean(np.abs(e) ** 2, f, edges), f, edges)
         v[0] = np.maximum(np.abs(e[0]) ** 2, 1.0)
         v = np.maximum(v, 0.25)
-        m = np.stack([jac[i][b].ravel() for i in range(k)])
-        a += np.real(np.conj(m) @ m.T)
-        g += np.real(np.conj(m) @ e.ravel())
+        m = _stack(jac, b)
         bmat += 0.5 * np.real((np.conj(m) * v.ravel()) @ m.T)
-    return a, g, bmat
-
-
-def _sandwich(jac: list[list[Array]], resid: list[Array]) -> Array:
-    """Cov = A^-1 B A^-1 (frequency-domain form of a HAC covariance)."""
-    a, _, bmat = _normal_equations(jac, resid)
-    ainv = np.linalg.pinv(a)
+    ainv = np.linalg.pinv(_gram(jac))
     return ainv @ bmat @ ainv
 
 
@@ -645,7 +651,7 @@ def tolerance_interval(fitter: Fitter, fit: Fit, cal_raw: Sequence | None) -> No
     for _, parts in cols:
         jac.append([blk.whiten(parts[b]) if b in parts else np.zeros_like(fit.jac_fit[0][b])
                     for b, blk in enumerate(d.fit)])
-    a, _, _ = _normal_equations(jac, [np.zeros_like(j) for j in fit.jac_fit[0]])
+    a = _gram(jac)
     g = np.linalg.pinv(a[:k, :k]) @ a[:k, k:]
     prior = np.array([sd for sd, _ in cols]) ** 2
     scale = np.sqrt(fit.birge if fit.birge is not None else np.ones(k))

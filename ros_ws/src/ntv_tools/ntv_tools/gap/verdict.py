@@ -54,7 +54,7 @@ GAP_EXCESS = 0.10
 SHRINK_MIN = 0.25
 HOMOGENEITY_P = 1e-4
 Z_SET = 2.0
-HETEROGENEITY = 0.1           # material: run-specific parameters add > 10 % (candidates._homogeneity)
+HETEROGENEITY = 0.1           # run-specific parameters add > 10 % (candidates._homogeneity)
 SHRINK_TRANSFER = 0.8
 MAX_SET = 3
 
