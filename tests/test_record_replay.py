@@ -296,8 +296,10 @@ def test_replay_clock_drives_sim_time(tmp_path, ws_env, venv_python):
     n = 300  # 3 s of bag time starting at t = 1000 s
     src = tmp_path / 'src'
     _imu_bag(src, n, with_forces=False)
+    # The sampler's window (15 s) must outlast the replay's start-up (a cold first import
+    # in a fresh clone took over 3 s), its 1 s delay and the 3 s of bag.
     sub = _start([venv_python, _script(tmp_path, 'simclock.py', SIM_CLOCK),
-                  tmp_path / 'clock.json', 7.0], ws_env, tmp_path, 'sub')
+                  tmp_path / 'clock.json', 15.0], ws_env, tmp_path, 'sub')
     _wait_for(lambda: 'ready' in _log(tmp_path, 'sub'), 20, 'the sim-time node to start')
     play = subprocess.run(['ntv', 'replay', src, '--clock', '--topics', '/ntv/imu/chassis',
                            '--delay', '1.0'], env=ws_env, capture_output=True, text=True,
