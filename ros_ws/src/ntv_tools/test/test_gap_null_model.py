@@ -30,7 +30,8 @@ def test_bias_drift_within_tolerance_is_not_a_gap():
         m[:, j] += 0.01 * (k + 1) / 4 * u           # in-run drift, 0.01 m/s^2 at most
         blocks.append(block(m, white(100 + k)))
     assert rs.cell_tests(blocks)['beyond'] > 0       # the exact-nominal floor flags it
-    assert nm.null_cells(blocks)['beyond'] == 0      # within the stated tolerance
+    # within the stated tolerance
+    assert nm.null_cells(blocks, nm.refit(blocks))['beyond'] == 0
 
 
 def test_localised_burst_survives_the_tolerance_refit():
@@ -42,7 +43,7 @@ def test_localised_burst_survives_the_tolerance_refit():
         win = np.repeat(np.arange(5), N // 5) == 2
         m[win, j] += 0.01 * np.sin(2 * np.pi * 4.0 * t[win])
         blocks.append(block(m, white(100 + k)))
-    assert nm.null_cells(blocks)['beyond'] > 0
+    assert nm.null_cells(blocks, nm.refit(blocks))['beyond'] > 0
 
 
 def make_fit(effect, delta, dnorm, homo=0.5, het=float('inf'), shrink=0.9):

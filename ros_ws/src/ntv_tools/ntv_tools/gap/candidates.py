@@ -240,7 +240,7 @@ def _rms_by_signal(blocks: Sequence[rs.Block], preds: Sequence[Array] | None) ->
 def _solve(jac: list[list[Array]], z: list[Array], lo: Array, hi: Array) -> Array:
     """Bounded linear least squares min |z - sum x_i J_i| (real stacking)."""
     k = len(jac)
-    a = np.array([[_inner(jac[i], jac[j]) for j in range(k)] for i in range(k)])
+    a = _gram(jac)
     g = np.array([_inner(jac[i], z) for i in range(k)])
     scale = np.sqrt(np.maximum(np.diag(a), 1e-300))
     an = a / np.outer(scale, scale) + 1e-9 * np.eye(k)
@@ -375,7 +375,7 @@ class Fitter:
                 jb, eb = [j[b] for j in jac_fit], e_fit[b]
             else:
                 jb, eb = [j[b - len(e_fit)] for j in jac_hold], e_hold[b - len(e_fit)]
-            a = np.array([[_inner([jb[i]], [jb[j]]) for j in range(k)] for i in range(k)])
+            a = _gram([[x] for x in jb])
             g = np.array([_inner([jb[i]], [eb]) for i in range(k)])
             extra += max(0.0, float(g @ np.linalg.pinv(a, rcond=1e-10) @ g) - 0.5 * k)
             if np.linalg.cond(a) > 1e10:
@@ -610,7 +610,7 @@ def calibration_fit(fitter: Fitter, jf: list, jh: list, prior_sd: float | None =
                     ) -> dict[str, Any]:
     """Calibration only: re-fit the nominal parameters (no new effect), linearised."""
     k = len(jf)
-    a = np.array([[_inner(jf[i], jf[j]) for j in range(k)] for i in range(k)])
+    a = _gram(jf)
     g = np.array([_inner(jf[i], fitter.z_fit) for i in range(k)])
     if prior_sd:
         a = a + np.eye(k) / (2 * prior_sd ** 2)
@@ -626,34 +626,39 @@ def calibration_fit(fitter: Fitter, jf: list, jh: list, prior_sd: float | None =
             'fit_shrink': excess_shrink(fitter.chi_fit0, chi_f, fitter.fit_bins)}
 
 
-def tolerance_interval(fitter: Fitter, fit: Fit, cal_raw: Sequence | None) -> None:
+def tolerance_columns(fitter: Fitter, cal_raw: Sequence | None
+                      ) -> tuple[list[list[Array]], Array]:
+    """The null model's nuisances on the fit runs, whitened like a Jacobian
+    ([column][fit run]), and their prior variances (the same for every candidate)."""
+    from . import null_model
+    d = fitter.d
+    nf = len(d.fit)
+    cols = null_model.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None)
+    jac = [[blk.whiten(parts[b]) if b in parts else np.zeros(blk.floor_var.shape, complex)
+            for b, blk in enumerate(d.fit)] for _, parts in cols]
+    return jac, np.array([sd for sd, _ in cols]) ** 2
+
+
+def tolerance_interval(fit: Fit, nuisance: tuple[list[list[Array]], Array]) -> None:
     """Widen ``fit.ci90`` by the fit runs' scatter and by what the nominal model's stated
     tolerance can do to the estimate.
 
     Scatter: the sandwich is scaled by the Birge ratio of the per-run estimates
     (``_homogeneity``; the standard treatment of measurements that disagree beyond their
-    errors). Tolerance: the nuisances of ``null_model`` (calibration scales, IMU latency,
-    in-run bias drift, each with its prior sd) are not fitted, so each one that resembles
-    the effect biases it by G c, G = A^-1 J_e' N (linearised); with c drawn from its
-    prior the estimate's covariance gains G S G' (S the prior variances). Not a joint
-    fit: a latency is almost collinear with an IMU delay, and a linearised joint step
-    exploits the small difference of the two columns (it moved a 5.8 ms delay by 9 ms).
-    Without this the interval saw the noise only and held the truth in half of the
-    blind cases."""
-    from . import null_model
+    errors). Tolerance: the nuisances of ``null_model`` (``tolerance_columns``:
+    calibration scales, IMU latency, in-run bias drift, each with its prior sd) are not
+    fitted, so each one that resembles the effect biases it by G c, G = A^-1 J_e' N
+    (linearised); with c drawn from its prior the estimate's covariance gains G S G' (S
+    the prior variances). Not a joint fit: a latency is almost collinear with an IMU
+    delay, and a linearised joint step exploits the small difference of the two columns
+    (it moved a 5.8 ms delay by 9 ms). Without this the interval saw the noise only and
+    held the truth in half of the blind cases."""
     if fit.stochastic or not fit.jac_fit or fit.cov is None:
         return
-    d = fitter.d
-    nf = len(d.fit)
-    cols = null_model.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None)
+    cols, prior = nuisance
     k = len(fit.jac_fit)
-    jac = list(fit.jac_fit)
-    for _, parts in cols:
-        jac.append([blk.whiten(parts[b]) if b in parts else np.zeros_like(fit.jac_fit[0][b])
-                    for b, blk in enumerate(d.fit)])
-    a = _gram(jac)
+    a = _gram(list(fit.jac_fit) + cols)
     g = np.linalg.pinv(a[:k, :k]) @ a[:k, k:]
-    prior = np.array([sd for sd, _ in cols]) ** 2
     scale = np.sqrt(fit.birge if fit.birge is not None else np.ones(k))
     cov = fit.cov * np.outer(scale, scale) + (g * prior) @ g.T
     zq = stats.norm.ppf(0.5 + CI_LEVEL / 2)
@@ -678,7 +683,7 @@ def nominal_check(fitter: Fitter, fit: Fit, jf_cal: list) -> dict[str, Any]:
     ke = len(x0)
     e_res = [b.z_residual(p) for b, p in zip(d.fit, fit.fit_pred)]
     kc = len(jf_cal)
-    a = np.array([[_inner(jf_cal[i], jf_cal[j]) for j in range(kc)] for i in range(kc)])
+    a = _gram(jf_cal)
     a = a + np.eye(kc) / (2 * PRIOR_CAL_SD ** 2)
     g = np.array([_inner(jf_cal[i], e_res) for i in range(kc)])
     xc = np.linalg.solve(a, g)

@@ -128,15 +128,16 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     if baseline:
         jf, jh = fitter.calibration_jacobian()
         calibration = cd.calibration_fit(fitter, jf, jh)
+    cal_raw = getattr(fitter, 'cal_raw', None)
+    nuisance = cd.tolerance_columns(fitter, cal_raw)
     for f in fits:
-        cd.tolerance_interval(fitter, f, getattr(fitter, 'cal_raw', None))
+        cd.tolerance_interval(f, nuisance)
     # the null model: nominal within its stated tolerance (gap/null_model.py)
-    where['cells_null_model'] = nm.null_cells(data.all_blocks,
-                                              getattr(fitter, 'cal_raw', None))
+    refitted = nm.refit(data.all_blocks, cal_raw)
+    where['cells_null_model'] = nm.null_cells(data.all_blocks, refitted)
     for f in fits:
         if f.stochastic and f.realisation:
-            f.cells_with_it = stationarity_cells(data.all_blocks, f,
-                                                 getattr(fitter, 'cal_raw', None))
+            f.cells_with_it = stationarity_cells(data.all_blocks, f, refitted[0])
     verdict = vd.decide(fits, gap_excess, data.fit, data.hold, kinds, where['cells'],
                         null_cells=where['cells_null_model'])
     if baseline:
@@ -149,19 +150,20 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
                       'total_s': t3 - t0}, data, fitter.sims)
 
 
-def stationarity_cells(blocks: Sequence[rs.Block], fit: cd.Fit, cal_raw=None) -> dict:
+def stationarity_cells(blocks: Sequence[rs.Block], fit: cd.Fit,
+                       refitted: Sequence[np.ndarray]) -> dict:
     """A random effect explains a gap only where it is: the band x phase cell tests
     against the floor's Monte Carlo residual *plus a realisation of the fitted effect*
-    (same manoeuvre), after the tolerance re-fit of the null model. A road excites every
-    phase alike at constant speed; a transient at the arc switches (a torsion mode) fitted
-    as a road leaves its cells beyond this reference."""
+    (same manoeuvre), of the residual after the tolerance re-fit of the null model
+    (``refitted``: its predictions). A road excites every phase alike at constant speed;
+    a transient at the arc switches (a torsion mode) fitted as a road leaves its cells
+    beyond this reference."""
     from dataclasses import replace
     with_it = [replace(b, mc=b.mc + r) for b, r in zip(blocks, fit.realisation)
                if b.mc is not None]
     if len(with_it) != len(blocks):
         return {'beyond': 0, 'cells_beyond': []}
-    preds, _ = nm.refit(blocks, cal_raw)
-    return rs.cell_tests(with_it, predicted=preds)
+    return rs.cell_tests(with_it, predicted=refitted)
 
 
 def bench_diagnosis(workers: int = 2, duration_s: float = 20.0,

@@ -101,9 +101,10 @@ def refit(blocks: Sequence[rs.Block], cal_raw=None) -> tuple[list[np.ndarray], d
     return preds, info
 
 
-def null_cells(blocks: Sequence[rs.Block], cal_raw=None) -> dict:
-    """``residuals.cell_tests`` against the nominal model re-fitted within tolerance."""
-    preds, info = refit(blocks, cal_raw)
+def null_cells(blocks: Sequence[rs.Block], refitted: tuple[list[np.ndarray], dict]) -> dict:
+    """``residuals.cell_tests`` against the nominal model re-fitted within tolerance
+    (``refitted``: what :func:`refit` returned)."""
+    preds, info = refitted
     out = rs.cell_tests(blocks, predicted=preds)
     out['null_model'] = info
     return out

@@ -365,8 +365,7 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
     quantised orientation in a static phase is a staircase whose high band is a handful
     of step edges, not chi^2 with hundreds of dof (exact for independent samples; a
     Gaussian kappa = 3 changes nothing). The measured kurtosis is not used: a gap in one
-    run would raise it and hide itself. All cells
-    are one family: Holm's step-down
+    run would raise it and hide itself. All cells are one family: Holm's step-down
     correction at family-wise level ``alpha``. A gap confined to one phase and band (a
     transient at the arc switch, a resonance) is found although the average over the
     whole run is within the floor.
@@ -376,8 +375,9 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
     mu = np.zeros((nb, npz, ns))
     var = np.zeros((nb, npz, ns))
     qmc = np.zeros((nb, npz, ns))
-    # sums of w^2, w^4 and counts of the measured [0] and Monte Carlo [1] samples
-    m2, m4, cnt = np.zeros((2, nb, npz, ns)), np.zeros((2, nb, npz, ns)), np.zeros((nb, npz))
+    # sums of w^4 and sample counts of the null's residual (Monte Carlo, else measured):
+    # with the sums of w^2 (qmc, q) they give the kurtosis
+    m4, cnt = np.zeros((nb, npz, ns)), np.zeros((nb, npz))
     use_mc = all(b.mc is not None for b in blocks)
     for k, b in enumerate(blocks):
         pred = b.predicted if predicted is None else predicted[k]
@@ -398,18 +398,15 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
                     continue
                 m_, v_ = _window_trace(win, mfull)
                 q[bi, pi] += np.sum(wb[win] ** 2, axis=0)
-                m2[0, bi, pi] += np.sum(wb[win] ** 2, axis=0)
-                m4[0, bi, pi] += np.sum(wb[win] ** 4, axis=0)
                 cnt[bi, pi] += win.sum()
                 if use_mc:
                     qmc[bi, pi] += np.sum(wm[win] ** 2, axis=0)
-                    m2[1, bi, pi] += np.sum(wm[win] ** 2, axis=0)
-                    m4[1, bi, pi] += np.sum(wm[win] ** 4, axis=0)
+                m4[bi, pi] += np.sum((wm if use_mc else wb)[win] ** 4, axis=0)
                 mu[bi, pi] += m_
                 var[bi, pi] += v_
     with np.errstate(invalid='ignore', divide='ignore'):
-        kappa = np.nan_to_num(cnt[None, :, :, None] * m4 / m2 ** 2, nan=3.0)
-    var = var * np.maximum(3.0, kappa[1] if use_mc else kappa[0]) / 2.0 - var / 2.0
+        kappa = np.nan_to_num(cnt[:, :, None] * m4 / (qmc if use_mc else q) ** 2, nan=3.0)
+    var = var * (np.maximum(3.0, kappa) - 1.0) / 2.0
     cells = []
 
     def add(bi, pi, sig, qq, mm, vv, qm):
