@@ -60,9 +60,11 @@ def _half_grid(t: Array, x: Array, n_half: int, h: float) -> Array:
 
 
 def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]] = (),
-            model: ipm.IpmModel | None = None, dt_s: float = 1e-3
+            model: ipm.IpmModel | None = None, dt_s: float = 1e-3,
+            input_cutoff_hz: float = INPUT_CUTOFF_HZ
             ) -> tuple[sensors.SensorStreams, VehicleMotion]:
-    """The model's noise-free readings for ``run`` with the candidate effects added."""
+    """The model's noise-free readings for ``run`` with the candidate effects added
+    (``input_cutoff_hz``: of the zero-phase low-pass on the potentiometer)."""
     model = model or ipm.load()
     dyn, sen = fx.split(list(candidate))
     s = run.streams
@@ -72,7 +74,7 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
     for e, p in sen:
         if e.name == 'pot_offset':      # the model is driven by the theta_d the reading implies
             tilt = (tilt - p['offset_rad']) / (1.0 + p['gain_error'])
-    theta = zero_phase_lowpass(tilt, rate)
+    theta = zero_phase_lowpass(tilt, rate, input_cutoff_hz)
     cfg = ipm_sim.RunConfig(run.speed_mps, 'driver', duration_s=duration, dt_s=dt_s,
                             sample_rate_hz=rate)
     n_half = 2 * cfg.n_samples * cfg.steps_per_sample + 1

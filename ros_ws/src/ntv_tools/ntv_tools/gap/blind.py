@@ -8,7 +8,8 @@ parameters (masses and inertias +-2 %, m_b2 +-1 %, spring and tire stiffness +-3
 full sensor chain with a per-case seed, and the bag round trip (written, read back).
 Truth forms differ from the candidates' where it is cheap: joint friction is a
 Stribeck law (static peak 1.6 F_c, Stribeck speed 15 mm/s, 5 mm/s smoothing) through the
-force-plugin API, not the library's tanh Coulomb law; the road is a two-track profile from
+force-plugin API, not the library's tanh Coulomb law (scored against its breakaway
+level, ``STRIBECK`` below); the road is a two-track profile from
 another generator (FFT-shaped white noise on a 5 cm grid, left/right coherence falling
 with spatial frequency, another seed), not the library's sum of cosines with a constant
 coherence; the sensor chain adds an IMU latency of
@@ -49,15 +50,21 @@ DURATION_S = 12.0             # the slalom ends at 35 m: 7.5 s at 4.7 m/s
 # 12 s), measured by identifiability.signatures() on nominal runs
 # (``measure_thresholds()``; notes/gap.md). road_roughness: Whittle z of the spectrum.
 THRESHOLDS_TYPICALS = {
-    'joint_friction': 0.267, 'road_roughness': 5.3e-05, 'imu_misalignment': 0.309,
-    'accel_bias': 3.813, 'pot_offset': 0.319, 'sensor_delay': 0.151,
-    'tire_lateral_compliance': 0.089, 'driver_lean': 1.21, 'mass_error': 0.763,
-    'road_bank': 0.35}
+    'joint_friction': 0.302, 'road_roughness': 5.3e-05, 'imu_misalignment': 0.310,
+    'accel_bias': 3.813, 'pot_offset': 0.323, 'sensor_delay': 0.184,
+    'tire_lateral_compliance': 0.089, 'driver_lean': 1.44, 'mass_error': 0.824,
+    'road_bank': 0.351}
 LOW, HIGH = 2.0, 5.0          # x the detection threshold (clipped to the plausible range)
 OUT_OF_LIBRARY = ('aero_roll_moment', 'asymmetric_tire_stiffness', 'chassis_torsion_mode',
                   'gyroscopic_roll_moment')
 TRUTH_DT_S = 5e-4
 STRIBECK = (1.6, 0.015, 0.005)          # static / Coulomb, Stribeck speed, smoothing (m/s)
+# A Coulomb fit of the Stribeck truth is scored against its static (breakaway) level
+# F_s = 1.6 F_c, not its sliding level F_c: on this layout the struts mostly stick (the
+# 4.7 m/s run never slides faster than 2 cm/s), a stuck strut moves the vehicle alike
+# under any law whose level exceeds its load, and the response changes where the load
+# breaks it free, at F_s. Measured on seed 3: Coulomb estimates 1.03 and 1.04 F_s at
+# F_c = 31 and 39 N, 0.90 and 0.92 F_s at 96 N (notes/gap.md, "Friction: which level").
 
 
 def measure_thresholds(seed: int = 100) -> dict:
@@ -305,8 +312,12 @@ def run_case(case: dict, out_dir: str) -> dict:
     if case['kind'] == 'in' and fit is not None:
         tp = {k: x for k, x in case['truth_params'].items()
               if k not in ('seed', 'coherence_corner')}
+        if case['effect'] == 'joint_friction':
+            tp = {'strut_coulomb_n': STRIBECK[0] * tp['strut_coulomb_n']}
+            out['truth_equivalent'] = tp
         est = np.array([fit.params[k] for k in tp])
         tru = np.array(list(tp.values()))
+        out['estimate'], out['ci90'] = fit.params, fit.ci90
         out['param_error'] = float(np.linalg.norm(est - tru) / max(np.linalg.norm(tru), 1e-12))
         out['ci_covers'] = bool(all(fit.ci90[k][0] <= x <= fit.ci90[k][1] for k, x in tp.items()))
         out['holdout_shrink'] = fit.holdout_shrink

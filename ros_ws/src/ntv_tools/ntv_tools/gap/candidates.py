@@ -46,6 +46,14 @@ SCREEN_MIN_CHI2 = 8.0
 CI_LEVEL = 0.90
 PRIOR_CAL_SD = 0.03          # calibration parameters: 3 % prior sd (tables' accuracy)
 CALIBRATION = ('m_b1_scale', 'suspension_k_scale', 'tire_k_scale')
+# An effect's change of the prediction is simulated on the replay driven by the
+# potentiometer low-passed at this cutoff, then added to the nominal prediction. At the
+# replay's 8 Hz the change holds the effect's response to the pot *noise*, which the truth
+# does not have (errors in variables): the driver-lean estimate came out 33-45 % low. At
+# 3 Hz the whitened lean sensitivity on noisy runs is 0.98-1.07 x the noise-free one
+# (correlation 0.98-0.99), the mass error's 1.00-1.05 x (was 0.86-0.98 x); a tilt law's
+# content above 3 Hz is small (notes/gap.md, "Errors in variables").
+SENSITIVITY_CUTOFF_HZ = 3.0
 
 
 # ----------------------------------------------------------------- simulation tasks
@@ -71,9 +79,11 @@ def calibrated_model(cal: dict[str, float] | None) -> ipm.IpmModel | None:
 
 
 def simulate_signals(task: tuple) -> Array:
-    """(run, candidate list, calibration) -> predicted signals, full length (picklable)."""
+    """(run, candidate list, calibration) -> signals of the denoised replay (full length,
+    picklable)."""
     run, candidate, cal = task
-    pred, _ = replay.predict(run, candidate, model=calibrated_model(cal))
+    pred, _ = replay.predict(run, candidate, model=calibrated_model(cal),
+                             input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
     return rs.signals(pred)
 
 
@@ -98,13 +108,15 @@ def run_tasks(tasks: list[tuple], pool: Executor | None, progress: Callable | No
 
 @dataclass
 class DataSet:
-    """Fit and held-out runs with their nominal predictions and whitened blocks."""
+    """Fit and held-out runs with their nominal predictions and whitened blocks;
+    ``denoised``: the nominal replay on denoised inputs (``SENSITIVITY_CUTOFF_HZ``), the
+    base of every candidate's change."""
 
     fit_runs: list[replay.MeasuredRun]
     hold_runs: list[replay.MeasuredRun]
     fit: list[rs.Block]
     hold: list[rs.Block]
-    nominal_streams: dict[str, sensors.SensorStreams]
+    denoised: dict[str, sensors.SensorStreams]
 
     @property
     def all_runs(self) -> list[replay.MeasuredRun]:
@@ -271,14 +283,22 @@ class Fitter:
         self.hold_bins = int(sum(z.size for z in self.z_hold))
         self.chi_fit0 = sum(rs.chi2(z) for z in self.z_fit)
         self.chi_hold0 = sum(rs.chi2(z) for z in self.z_hold)
+        self._nominal = {r.name: b.predicted for r, b in zip(data.all_runs, data.all_blocks)}
+        self._denoised = {r.name: _trim(r, rs.signals(data.denoised[r.name]))
+                          for r in data.all_runs}
 
     # -- predictions ----------------------------------------------------------------
-    def _sim(self, runs: Sequence[replay.MeasuredRun], candidate: list,
-             cal: dict | None = None) -> list[Array]:
+    def _with_change(self, run: replay.MeasuredRun, sig: Array) -> Array:
+        """The nominal prediction plus the change a candidate made to the denoised replay
+        (``sig``: its signals, full length)."""
+        return self._nominal[run.name] + _trim(run, sig) - self._denoised[run.name]
+
+    def simulate(self, runs: Sequence[replay.MeasuredRun], candidate: list,
+                 cal: dict | None = None) -> list[Array]:
         tasks = [(r, candidate, cal) for r in runs]
         self.sims += len(tasks)
         out = run_tasks(tasks, self.pool, self.progress)
-        return [_trim(r, s) for r, s in zip(runs, out)]
+        return [self._with_change(r, s) for r, s in zip(runs, out)]
 
     def _sim_many(self, jobs: list[tuple[Sequence[replay.MeasuredRun], list, dict | None]]
                   ) -> list[list[Array]]:
@@ -290,7 +310,7 @@ class Fitter:
         flat = run_tasks(tasks, self.pool, self.progress)
         out, i = [], 0
         for (runs, _, _), n in zip(jobs, sizes):
-            out.append([_trim(r, s) for r, s in zip(runs, flat[i:i + n])])
+            out.append([self._with_change(r, s) for r, s in zip(runs, flat[i:i + n])])
             i += n
         return out
 
@@ -298,8 +318,8 @@ class Fitter:
         e = fx.LIBRARY[effect]
         out = []
         for r in runs:
-            st = fx.apply_sensor_effects(self.d.nominal_streams[r.name], [(e, e.check(params))])
-            out.append(_trim(r, rs.signals(st)))
+            st = fx.apply_sensor_effects(self.d.denoised[r.name], [(e, e.check(params))])
+            out.append(self._with_change(r, rs.signals(st)))
         return out
 
     # -- one candidate ----------------------------------------------------------------
@@ -472,7 +492,7 @@ class Fitter:
                                 self.sims - sims0)
         best = None
         for it in range(MAX_ITER):
-            out = self._sim(d.all_runs, [(effect, self._params(effect, x))])
+            out = self.simulate(d.all_runs, [(effect, self._params(effect, x))])
             fp, hp = out[:nf], out[nf:]
             zf = [b.z_residual(p) for b, p in zip(d.fit, fp)]
             chi = sum(rs.chi2(z) for z in zf)

@@ -27,10 +27,12 @@ from .runs import RunInfo, info as run_info
 MC_SEED = 12345
 
 
-def _nominal_task(task: tuple) -> tuple[sensors.SensorStreams, Any]:
-    """Nominal prediction and one Monte Carlo residual of the sensor chain."""
+def _nominal_task(task: tuple) -> tuple[sensors.SensorStreams, Any, sensors.SensorStreams]:
+    """Nominal prediction, one Monte Carlo residual of the sensor chain and the nominal
+    replay on denoised inputs."""
     run, seed = task
     pred, _ = replay.predict(run)
+    denoised, _ = replay.predict(run, input_cutoff_hz=cd.SENSITIVITY_CUTOFF_HZ)
     # the floor of the method: a nominal simulation of the same manoeuvre (speed, tilt
     # mode, length), measured by the sensor chain and replayed like the real run
     rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
@@ -40,7 +42,7 @@ def _nominal_task(task: tuple) -> tuple[sensors.SensorStreams, Any]:
     sim = simulate_run(req)
     mc_run = replay.from_streams(run.name + '_mc', sim.streams)
     mc_pred, _ = replay.predict(mc_run)
-    return pred, rs.signals(sim.streams) - rs.signals(mc_pred)
+    return pred, rs.signals(sim.streams) - rs.signals(mc_pred), denoised
 
 
 def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredRun],
@@ -53,14 +55,14 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
     else:
         outs = list(pool.map(_nominal_task, tasks))
     if progress:
-        progress(3 * len(runs))
+        progress(4 * len(runs))
     rate = 1.0 / float(runs[0].streams.t[1] - runs[0].streams.t[0])
-    mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res) in zip(runs, outs)]
+    mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res, _) in zip(runs, outs)]
     floor = rs.Floor.from_residuals(mc, rate)
-    blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _), m in zip(runs, outs, mc)]
-    nominal = {r.name: p for r, (p, _) in zip(runs, outs)}
+    blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _, _), m in zip(runs, outs, mc)]
+    denoised = {r.name: dn for r, (_, _, dn) in zip(runs, outs)}
     nf = len(fit_runs)
-    return cd.DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], nominal), floor
+    return cd.DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised), floor
 
 
 @dataclass
@@ -81,7 +83,7 @@ class Diagnosis:
 def expected_sims(n_runs: int, n_fit: int) -> int:
     dyn = [n for n, e in fx.LIBRARY.items() if n not in cd.CHEAP]
     per = sum(len(fx.LIBRARY[n].params) * n_runs + cd.MAX_ITER * n_runs for n in dyn)
-    return 3 * n_runs + per + len(cd.CALIBRATION) * n_runs
+    return 4 * n_runs + per + len(cd.CALIBRATION) * n_runs
 
 
 def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.MeasuredRun],
@@ -109,7 +111,7 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     where = rs.where(data.all_blocks, fit_info + hold_info)
     where['cells'] = rs.cell_tests(data.all_blocks)
     fitter = cd.Fitter(data, pool, progress)
-    fitter.sims = 3 * len(names)
+    fitter.sims = 4 * len(names)
     fits = [fitter.fit(name) for name in (effects or fx.EFFECT_NAMES)]
     t2 = time.perf_counter()
     bins = fitter.fit_bins + fitter.hold_bins

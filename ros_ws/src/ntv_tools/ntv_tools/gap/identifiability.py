@@ -110,8 +110,10 @@ def signatures(runs: Sequence[replay.MeasuredRun], z_effect: float = 5.0,
 
     ``threshold_runs``: names of the runs that play the held-out role (the verdict's z is
     a held-out z); default all of ``runs``."""
+    from .candidates import Fitter
     from .diagnose import prepare
     data, _ = prepare(list(runs), [], pool=None)
+    fitter = Fitter(data)
     names = list(effects or fx.EFFECT_NAMES)
     sens: dict[str, list] = {}
     table = {}
@@ -121,11 +123,8 @@ def signatures(runs: Sequence[replay.MeasuredRun], z_effect: float = 5.0,
         params = {p.name: p.typical for p in e.params}
         if name == 'road_roughness':
             params['seed'] = 3
-        zs = []
-        for run, blk in zip(data.fit_runs, data.fit):
-            pred, _ = replay.predict(run, [(name, params)])
-            sig = rs.signals(pred)[rs.trim_slice(run.streams.t)]
-            zs.append(blk.whiten(sig - blk.predicted))
+        zs = [blk.whiten(p - blk.predicted) for blk, p in
+              zip(data.fit, fitter.simulate(data.fit_runs, [(name, params)]))]
         sens[name] = zs
         norm2 = sum(float(np.sum(np.abs(z) ** 2)) for z in zs)
         by_signal = {s: sum(float(np.sum(np.abs(z[:, j]) ** 2)) for z in zs) / max(norm2, 1e-30)
