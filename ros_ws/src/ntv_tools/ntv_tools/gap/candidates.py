@@ -42,6 +42,7 @@ Array = npt.NDArray[np.float64]
 CHEAP = ('imu_misalignment', 'accel_bias', 'sensor_delay')
 STOCHASTIC = ('road_roughness',)
 MAX_ITER = 2
+STEP_TOL_SD = 0.1            # secant Gauss-Newton: stop when every step < 0.1 sd
 SCREEN_MIN_CHI2 = 8.0
 CI_LEVEL = 0.90
 PRIOR_CAL_SD = 0.03          # calibration parameters: 3 % prior sd (tables' accuracy)
@@ -515,7 +516,10 @@ class Fitter:
                 for i in range(k):
                     jac_hold[i][b] = jac_hold[i][b] + (s_w - lin) * (x[i] / typ[i] ** 2) / nx
             x_new = _solve(jac_fit, self.z_fit, lo, hi)
-            if np.all(np.abs(x_new - x) < 0.03 * typ):
+            # converged when the step is small against the estimate's own precision (a
+            # fixed fraction of the typical magnitude left a tire lag 5 % high, 1 sd)
+            sd = np.sqrt(np.maximum(np.diag(np.linalg.pinv(_gram(jac_fit))), 0.0))
+            if np.all(np.abs(x_new - x) < STEP_TOL_SD * sd):
                 break
             x = x_new
         chi, x, fp, hp = best
