@@ -87,6 +87,20 @@ ARRIVALS = textwrap.dedent('''
     node.destroy_node(); rclpy.try_shutdown()
 ''')
 
+# The machine's own timer jitter, side by side with a replay: a plain sleeper on an
+# absolute 100 Hz schedule, wake-ups in wall time (the clock of rmw's receive stamps).
+TICKER = textwrap.dedent('''
+    import json, sys, time
+    duration, out = float(sys.argv[1]), sys.argv[2]
+    t0, wakes = time.monotonic(), []
+    for k in range(int(duration / 0.01)):
+        wait = t0 + k * 0.01 - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        wakes.append(time.time())
+    json.dump(wakes, open(out, 'w'))
+''')
+
 # A node with use_sim_time: samples its own clock every 50 ms of wall time.
 SIM_CLOCK = textwrap.dedent('''
     import json, sys, time
@@ -233,8 +247,9 @@ def _cpu_times() -> tuple[int, int]:
     return values[3] + values[4], sum(values)
 
 
-# Reruns: the 2 ms bound is about this code on an otherwise quiet machine; another job
-# saturating both cores (seen while developing) delays the processes themselves.
+# The bound is 2 ms beyond a plain sleeper's p99 in the same seconds: this VM stalls now
+# and then (a 20 ms stall once in nine quiet runs, the player late too). Reruns: a stall
+# the sleeper happens not to share.
 @pytest.mark.flaky(reruns=2)
 def test_replay_timing_jitter(tmp_path, ws_env, venv_python):
     n = 500  # 5 s at 100 Hz
@@ -244,6 +259,8 @@ def test_replay_timing_jitter(tmp_path, ws_env, venv_python):
                   tmp_path / 'arrivals.json', 25], ws_env, tmp_path, 'sub')
     _wait_for(lambda: 'ready' in _log(tmp_path, 'sub'), 20, 'the subscriber to start')
     idle0, total0 = _cpu_times()
+    ticker = _start([venv_python, _script(tmp_path, 'ticker.py', TICKER), 15,
+                     tmp_path / 'ticks.json'], ws_env, tmp_path, 'ticker')
     play = subprocess.run(['ntv', 'replay', src, '--wait-subscribers', '1', '--delay', '0.5',
                            '--json', tmp_path / 'play.json'], env=ws_env, capture_output=True,
                           text=True, timeout=40, cwd=tmp_path)
@@ -253,17 +270,27 @@ def test_replay_timing_jitter(tmp_path, ws_env, venv_python):
     assert sub.wait(timeout=30) == 0, _log(tmp_path, 'sub')
     arrivals = json.loads((tmp_path / 'arrivals.json').read_text())
     assert len(arrivals) == n, f'expected {n} arrivals, got {len(arrivals)}'
-    dev_ms = sorted(abs((b - a) * 1e3 - 10.0) for a, b in zip(arrivals, arrivals[1:]))
+    assert ticker.wait(timeout=30) == 0, _log(tmp_path, 'ticker')
+    ticks = [t for t in json.loads((tmp_path / 'ticks.json').read_text())
+             if arrivals[0] <= t <= arrivals[-1]]
+    assert len(ticks) > 0.9 * n, 'the reference sleeper did not cover the replay'
+
+    def deviations_ms(stamps):
+        return sorted(abs((b - a) * 1e3 - 10.0) for a, b in zip(stamps, stamps[1:]))
+    dev_ms, machine_ms = deviations_ms(arrivals), deviations_ms(ticks)
     p99 = dev_ms[int(0.99 * (len(dev_ms) - 1))]
     p50 = dev_ms[len(dev_ms) // 2]
+    machine_p99 = machine_ms[int(0.99 * (len(machine_ms) - 1))]
     # Drift check: absolute schedule, so the whole run lasts (n - 1) periods.
     span_ms = (arrivals[-1] - arrivals[0]) * 1e3
     late = json.loads((tmp_path / 'play.json').read_text())['lateness_ms']
     summary = (f'inter-arrival |dt - 10 ms|: p50 {p50:.3f} ms, p99 {p99:.3f} ms, max '
                f'{dev_ms[-1]:.3f} ms; span {span_ms:.1f} ms for {n - 1} periods; player '
-               f'lateness p99 {late["p99"]:.3f} ms; machine CPU idle {idle:.0%} during the run')
+               f'lateness p99 {late["p99"]:.3f} ms; a plain sleeper beside it p99 '
+               f'{machine_p99:.3f} ms; machine CPU idle {idle:.0%} during the run')
     print(summary)
-    assert p99 < 2.0, summary
+    # 2 ms beyond what the machine's own timers did in the same seconds
+    assert p99 < 2.0 + machine_p99, summary
     assert abs(span_ms - (n - 1) * 10.0) < 5.0, summary
 
 
