@@ -90,19 +90,24 @@ def _closed_loop(law: str, with_estimator: bool) -> dict:
     node = rclpy.create_node('closed_loop_test', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    got = {'truth': [], 'cmd': [], 'diag': [], 'sim_values': {}}
+    got = {'truth': [], 'cmd': [], 'diag': [], 'sim_values': {}, 'ctrl_values': {},
+           'withheld': 0}
     relay = node.create_publisher(Odometry, '/test/odom', 10)
 
     def on_odom(msg):
         t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         if not (GAP[0] <= t < GAP[1]):
             relay.publish(msg)
+        else:
+            got['withheld'] += 1
 
     def on_diag(m):
         for st in m.status:
             got['diag'].append((st.name, st.level, st.message))
             if 'sim_node' in st.name:
                 got['sim_values'] = {kv.key: kv.value for kv in st.values}
+            if 'tilt_controller' in st.name:
+                got['ctrl_values'] = {kv.key: kv.value for kv in st.values}
     node.create_subscription(Odometry, '/ntv/odom', on_odom, 10)
     node.create_subscription(VehicleTruth, '/ntv/sim/truth', lambda m: got['truth'].append(
         (_ns(m), m.theta_d, m.tilt_torque)), 500)
@@ -175,7 +180,15 @@ def _check(got: dict, law: str) -> None:
     print(f'\n{law}: {truth.shape[0]} truth / {cmd.shape[0]} commands received, sim wall '
           f'{got["sim_wall_s"]:.1f} s; RMS error vs target DDS {rms:.6f} rad, offline '
           f'{rms_off:.6f} rad; max |DDS - offline| theta_d {d_theta:.3e} rad, torque '
-          f'{d_torque:.3e} N m, modes differing {d_mode}; sim lockstep {sv}')
+          f'{d_torque:.3e} N m, modes differing {d_mode}; sim lockstep {sv}; controller '
+          f'{got["ctrl_values"]}')
+    # The controller's input-sync waits expire in the odom gap (once per withheld odom,
+    # +1 measured). More means an input other than odom came later than input_sync_s of
+    # wall time: the machine stalled (seen once: a 368 ms lockstep wait), not the code.
+    expired = int(got['ctrl_values'].get('sync_waits_expired', 0))
+    assert expired <= got['withheld'] + 1, (
+        f'machine stall: {expired} input-sync waits expired for {got["withheld"]} withheld '
+        f'odom messages (lockstep max wait {sv.get("lockstep_max_wait_ms")} ms)')
     assert d_theta <= AGREE_THETA_RAD, f'max |DDS - offline theta_d| {d_theta:.3e} rad'
     assert d_torque <= AGREE_TORQUE_NM, f'max |DDS - offline torque| {d_torque:.3e} N m'
     assert d_mode == 0
@@ -199,6 +212,7 @@ def test_slalom_8mps_steering_law_over_dds():
 
 @pytest.mark.skipif(not (SIM.exists() and CTRL.exists() and ESTIMATOR.exists()),
                     reason='workspace not built (zero_torque needs estimator_node)')
+@pytest.mark.flaky(reruns=2, only_rerun=['machine stall'])
 def test_slalom_8mps_zero_torque_law_three_processes():
     _check(_closed_loop('zero_torque', with_estimator=True), 'zero_torque')
 
