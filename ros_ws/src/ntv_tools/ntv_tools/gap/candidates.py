@@ -438,23 +438,24 @@ class Fitter:
         res = optimize.least_squares(fun, np.zeros(len(typ)), bounds=(lo / typ, hi / typ),
                                      x_scale=1.0, diff_step=1e-3, method='trf', max_nfev=60)
         x = res.x * typ
-        jac_fit, jac_hold = self._fd_jac(effect, x, typ, cheap=True)
         fit_pred = self._sensor_pred(d.fit_runs, d.fit, effect, self._params(effect, x))
         hold_pred = self._sensor_pred(d.hold_runs, d.hold, effect, self._params(effect, x))
+        jac_fit, jac_hold = self._fd_jac(effect, x, typ, fit_pred, hold_pred)
         return self._finish(effect, x, jac_fit, jac_hold, fit_pred, hold_pred, False, 0,
                             bool(res.success))
 
-    def _fd_jac(self, effect: str, x: Array, typ: Array, cheap: bool):
+    def _fd_jac(self, effect: str, x: Array, typ: Array, base_f: list[Array],
+                base_h: list[Array]):
+        """Whitened one-sided differences of a sensor effect at ``x`` (``base_*``: the
+        predictions at ``x``)."""
         d = self.d
         jf, jh = [], []
-        lo, hi, _ = self._bounds(effect)
+        _, hi, _ = self._bounds(effect)
         for i in range(len(x)):
             h = 0.05 * typ[i]
             xp = x.copy()
-            xp[i] = min(x[i] + h, hi[i]) if x[i] + h <= hi[i] else x[i] - h
+            xp[i] = x[i] + h if x[i] + h <= hi[i] else x[i] - h
             step = xp[i] - x[i]
-            base_f = self._sensor_pred(d.fit_runs, d.fit, effect, self._params(effect, x))
-            base_h = self._sensor_pred(d.hold_runs, d.hold, effect, self._params(effect, x))
             pf = self._sensor_pred(d.fit_runs, d.fit, effect, self._params(effect, xp))
             ph = self._sensor_pred(d.hold_runs, d.hold, effect, self._params(effect, xp))
             jf.append([b.whiten((p - q) / step) for b, p, q in zip(d.fit, pf, base_f)])
