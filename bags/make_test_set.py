@@ -13,7 +13,7 @@ import shutil
 import sys
 
 from ntv_sim.run import RunRequest, simulate_run
-from ntv_tools import sim_bag
+from ntv_sim import sim_bag
 
 HERE = Path(__file__).resolve().parent
 SPEEDS = (4.7, 5.5, 6.9, 8.0)           # seed 000 section VI

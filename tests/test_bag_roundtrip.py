@@ -32,7 +32,7 @@ def record(ws_env, bag, topics):
 
 
 def messages(bag):
-    from ntv_tools import bagio
+    from ntv_bag import bagio
     out = {}
     for topic, _, _, msg in bagio.read_bag(bag):
         out.setdefault(topic, []).append(bagio.msg_to_dict(msg))
@@ -95,7 +95,7 @@ def test_bag_into_estimator_node_matches_ntv_forces(ws_env, tmp_path):
     assert len(live) >= 0.95 * 601, len(live)
 
     from ntv_estimation import pipeline
-    from ntv_tools import bag_arrays
+    from ntv_ingest import bag_arrays
     run = bag_arrays.load(bag)
     imus = {i.name: bag_arrays.imu_rows(i) for i in run.streams.imus}
     ref = pipeline.estimate_bag_arrays(run.streams.t, imus['chassis'], imus['body'],

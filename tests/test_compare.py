@@ -24,7 +24,8 @@ def test_nominal_bag_error_is_the_filter_delay(ws_env, tmp_path):
     # the inputs, so the roll error is tau x roll rate (10 % for the filter's amplitude
     # roll-off above the delay); filtering forward and backward removes the delay and
     # leaves less than a fifth of it.
-    from ntv_tools import bag_arrays, compare
+    from ntv_ingest import bag_arrays
+    from ntv_gap import compare
     bag = _nominal(ws_env, tmp_path, 8.0, 'driver')
     truth = bag_arrays.load(bag).truth
     rate = np.gradient(truth['body_roll'], 0.01, axis=0)

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from ntv_tools import bagio
+from ntv_bag import bagio
 
 RATE_HZ = 100
 PERIOD_NS = 10_000_000

@@ -70,13 +70,13 @@ def closed_loop(out: Path) -> None:
                 p.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 p.kill()
-    from ntv_tools import bagio
+    from ntv_bag import bagio
     info = bagio.bag_info(bag)
     counts = {t: v['count'] for t, v in info['topics'].items()}
     print(f'recorded {sum(counts.values())} messages into {bag}:')
     for t, n in sorted(counts.items()):
         print(f'  {t:28s} {n}')
-    from ntv_tools import bag_arrays
+    from ntv_ingest import bag_arrays
     run = bag_arrays.load(bag)
     if run.truth is not None:
         import numpy as np

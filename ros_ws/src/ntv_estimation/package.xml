@@ -7,20 +7,18 @@
   <maintainer email="maintainers@ntv-stack.org">NTV stack maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>ntv_msgs</exec_depend>
   <exec_depend>ntv_sim</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- pip only, no rosdep key: filterpy (the "kalman" estimator method); installed by requirements/venv.txt here
-       and by the pip step of docker/Dockerfile. -->
+  <!-- pip only, no rosdep key: filterpy (Kalman filter);
+       installed by requirements/venv.txt here and by the pip step of docker/Dockerfile. -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -3,29 +3,19 @@
 <package format="3">
   <name>ntv_tools</name>
   <version>0.1.0</version>
-  <description>The ntv command line (equilibrium, sim, forces, compare, gap diagnosis, replay, record, rollover, bench) and the bag recorder and player nodes.</description>
+  <description>The ntv command line (equilibrium, sim, forces, compare, gap, replay, record, rollover, bench): one thin module per verb.</description>
   <maintainer email="maintainers@ntv-stack.org">NTV stack maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>rclpy</exec_depend>
-  <exec_depend>std_msgs</exec_depend>
-  <exec_depend>geometry_msgs</exec_depend>
-  <exec_depend>sensor_msgs</exec_depend>
-  <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>diagnostic_msgs</exec_depend>
-  <exec_depend>rosgraph_msgs</exec_depend>
-  <exec_depend>ntv_msgs</exec_depend>
-  <exec_depend>ntv_sim</exec_depend>
-  <exec_depend>ntv_estimation</exec_depend>
+  <exec_depend>ntv_bag</exec_depend>
   <exec_depend>ntv_control</exec_depend>
+  <exec_depend>ntv_estimation</exec_depend>
+  <exec_depend>ntv_gap</exec_depend>
+  <exec_depend>ntv_ingest</exec_depend>
+  <exec_depend>ntv_sim</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- pip only, no rosdep key: rosbags, mcap, mcap-ros2-support (bag I/O); installed by requirements/venv.txt here
-       and by the pip step of docker/Dockerfile. -->
 
   <test_depend>python3-pytest</test_depend>
 

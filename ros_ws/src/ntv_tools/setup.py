@@ -1,27 +1,9 @@
-"""Packaging of ntv_tools (ament_python; built by colcon, see tools/build_ws.sh)."""
-from glob import glob
+"""Packaging of ntv_tools: the metadata is in setup.cfg; this adds the copy of `ntv` to bin/."""
 import os
 import shutil
 
-from setuptools import find_packages, setup
+from setuptools import setup
 from setuptools.command.install_scripts import install_scripts
-
-package_name = 'ntv_tools'
-
-
-def share_yaml(subdir):
-    """Install <subdir>/*.yaml of the package root to share/<pkg>/<subdir>/, if any."""
-    files = sorted(glob(os.path.join(subdir, '*.yaml')))
-    return [(os.path.join('share', package_name, subdir), files)] if files else []
-
-
-def package_data_files():
-    """Data files inside the Python package (e.g. vehicle tables), for importlib.resources."""
-    patterns = ('*.yaml', '*.json', '*.csv')
-    found = []
-    for pattern in patterns:
-        found += glob(os.path.join(package_name, '**', pattern), recursive=True)
-    return sorted(os.path.relpath(f, package_name) for f in found)
 
 
 class InstallScriptsAlsoToBin(install_scripts):
@@ -52,30 +34,4 @@ class InstallScriptsAlsoToBin(install_scripts):
             self.outfiles.append(dst)
 
 
-setup(
-    name=package_name,
-    version='0.1.0',
-    packages=find_packages(exclude=['test', 'test.*']),
-    package_data={package_name: package_data_files()},
-    data_files=[
-        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
-        *share_yaml('config'),
-        *share_yaml('data'),
-    ],
-    install_requires=['setuptools'],
-    zip_safe=False,
-    maintainer='NTV stack maintainers',
-    maintainer_email='maintainers@ntv-stack.org',
-    description='The ntv command line and the bag recorder and player nodes.',
-    license='Apache-2.0',
-    entry_points={
-        # The modules may not exist yet: a console script only imports at run time.
-        'console_scripts': [
-            'bag_recorder = ntv_tools.bag_recorder_node:main',
-            'bag_player = ntv_tools.bag_player_node:main',
-            'ntv = ntv_tools.cli:main',
-        ],
-    },
-    cmdclass={'install_scripts': InstallScriptsAlsoToBin},
-)
+setup(cmdclass={'install_scripts': InstallScriptsAlsoToBin})

@@ -1,1 +1,1 @@
-"""The ntv command line (equilibrium, sim, forces, compare, gap diagnosis, replay, record, rollover, bench) and the bag recorder and player nodes."""
+"""The `ntv` command line: one thin module per verb over the other packages' libraries."""

@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         out.update(pipeline.bench_offline(method=method))
     if not args.skip_gap:
         try:
-            from ntv_tools.gap.diagnose import bench_diagnosis
+            from ntv_gap.diagnose import bench_diagnosis
         except ImportError:
             out['gap_diagnosis_reason'] = 'bench_diagnosis not available'
         else:

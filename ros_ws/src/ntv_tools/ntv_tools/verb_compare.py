@@ -5,7 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ntv_tools import compare
+from ntv_gap import compare
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

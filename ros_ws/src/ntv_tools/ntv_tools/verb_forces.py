@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from ntv_estimation import pipeline
-from ntv_tools import bag_arrays
+from ntv_ingest import bag_arrays
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -44,8 +44,8 @@ def _pool(workers: int):
 
 def run_diagnose(args: argparse.Namespace) -> int:
     from tqdm import tqdm
-    from ntv_tools.gap import diagnose as dg, report
-    from ntv_tools.gap.runs import load_run
+    from ntv_gap import diagnose as dg, report
+    from ntv_gap.runs import load_run
     for path in list(args.fit) + list(args.holdout):
         if not Path(path).exists():
             raise ValueError(f'bag {path} does not exist')
@@ -73,7 +73,7 @@ def run_diagnose(args: argparse.Namespace) -> int:
 
 
 def run_blind(args: argparse.Namespace) -> int:
-    from ntv_tools.gap import blind
+    from ntv_gap import blind
     if args.cases < 1:
         raise ValueError(f'--cases must be >= 1, got {args.cases}')
     res = blind.run_suite(args.cases, args.seed, workers=args.workers, out_dir=args.out)

@@ -3,30 +3,8 @@
 The same code as the ``bag_player`` node executable (bag_player_node.replay).
 """
 import argparse
-from pathlib import Path
 
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The player's options, shared by ``ntv replay`` and the ``bag_player`` node."""
-    parser.add_argument('bag', type=Path, help='bag directory (or .mcap / .db3 file)')
-    parser.add_argument('--rate', type=float, default=1.0, metavar='R',
-                        help='playback speed factor (default 1.0)')
-    parser.add_argument('--loop', action='store_true', help='play again and again until SIGINT')
-    parser.add_argument('--clock', action='store_true',
-                        help='publish rosgraph_msgs/Clock on /clock from the bag time')
-    parser.add_argument('--clock-rate', type=float, default=100.0, metavar='HZ',
-                        help='/clock ticks per second of bag time with --clock (default 100)')
-    parser.add_argument('--topics', nargs='+', metavar='T', help='only these topics')
-    parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
-                        help='skip the first S seconds of the bag')
-    parser.add_argument('--wait-subscribers', type=int, default=0, metavar='N',
-                        help='before playing, wait until every topic has N subscribers')
-    parser.add_argument('--wait-timeout', type=float, default=10.0, metavar='S',
-                        help='longest wait for --wait-subscribers, s (default 10)')
-    parser.add_argument('--delay', type=float, default=0.0, metavar='S',
-                        help='wait S seconds before playing (lets subscribers match)')
-    parser.add_argument('--json', type=Path, metavar='PATH',
-                        help='write counts and timing statistics here at the end')
+from ntv_bag import replay_options
 
 
 def add_parser(subparsers) -> None:
@@ -35,11 +13,11 @@ def add_parser(subparsers) -> None:
         'replay', help='publish a bag on the ROS graph with its original timing',
         description='Publish a rosbag2 bag on the ROS graph with its original timing '
                     '(or --rate), restoring each topic\'s QoS; --clock publishes /clock.')
-    add_arguments(parser)
+    replay_options.add_arguments(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Replay; returns the exit code (bad input raises ValueError: exit 2 in the CLI)."""
-    from ntv_tools import bag_player_node
+    from ntv_bag import bag_player_node
     return bag_player_node.replay(args)

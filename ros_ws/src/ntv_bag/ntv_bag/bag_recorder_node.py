@@ -1,0 +1,233 @@
+"""Bag recorder node: records topics of the ROS graph into a rosbag2 bag (thin over bagio).
+
+Subscriptions are raw (``raw=True``): the CDR bytes go to the bag as they came, never
+deserialized, so nothing is lost or altered in a round trip. Each message is stored at
+its receive time on the node clock, as rosbag2 does (with ``use_sim_time`` that is sim
+time); the measurement time of sensor messages stays in their ``header.stamp``.
+
+Types come from the graph (``get_topic_names_and_types``), re-read every
+``discovery_period_s`` so publishers that start late are caught. QoS matches what is
+offered: best effort if any publisher is best effort (always for the contract's sensor
+topics), reliable otherwise; transient local only if every publisher is. The offered
+profiles are stored in the bag so a replay restores them.
+
+Crash safety: the MCAP chunks are small and closed, the file flushed and
+``metadata.yaml`` refreshed every ``flush_every_s`` (0.5 s), so after a SIGKILL the bag
+opens with everything but the last half second. SIGINT and SIGTERM finish the bag
+cleanly: pending messages are taken, the summary written, the counts checked.
+
+Usage: ``ros2 run ntv_bag bag_recorder --out BAG [--topics T ...] [--storage S]`` or
+``ntv record --out BAG ...`` (the same code).
+"""
+import argparse
+from collections import defaultdict
+import importlib
+import json
+import signal
+import sys
+import time
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
+from rosbags.interfaces import (
+    Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
+
+from ntv_bag import bagio, record_options
+
+# Local history of the recorder's subscriptions: only this process's queue (DDS matching
+# does not look at it), deep enough that a slow moment of the executor drops nothing.
+_SUB_DEPTH = 1000
+
+
+def message_class(msgtype: str):
+    """The rclpy message class of ``pkg/msg/Name`` (e.g. ``sensor_msgs.msg.Imu``)."""
+    pkg, kind, name = msgtype.split('/')
+    try:
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+    except (ImportError, AttributeError):
+        raise ValueError(f'message type {msgtype}: expected an importable {pkg}.{kind}.'
+                         f'{name} (is its package built and sourced?)') from None
+
+
+def _qos_time(duration) -> QosTime:
+    ns = duration.nanoseconds
+    return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def to_bag_qos(profile: QoSProfile) -> Qos:
+    """An rclpy QoSProfile as rosbags' Qos (what rosbag2 stores as offered_qos_profiles)."""
+    return Qos(QosHistory(int(profile.history)), int(profile.depth),
+               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
+               _qos_time(profile.deadline), _qos_time(profile.lifespan),
+               QosLiveliness(int(profile.liveliness)),
+               _qos_time(profile.liveliness_lease_duration),
+               bool(profile.avoid_ros_namespace_conventions))
+
+
+class BagRecorder(Node):
+    """Subscribes to topics as their publishers appear and writes every message to a bag.
+
+    Parameters
+    ----------
+    bag : bagio.BagWriter
+        Open writer.
+    topics : list of str or None
+        Topics to record; None records the contract's topics (bagio.CONTRACT_TOPICS).
+    discovery_period_s : float
+        How often the graph is searched for topics not yet subscribed.
+    """
+
+    def __init__(self, bag: bagio.BagWriter, topics=None, discovery_period_s: float = 0.5):
+        super().__init__('ntv_bag_recorder')
+        self.bag = bag
+        self.wanted = list(topics) if topics else list(bagio.CONTRACT_TOPICS)
+        self.received: dict[str, int] = defaultdict(int)
+        self.written: dict[str, int] = defaultdict(int)
+        self._subs = {}
+        self.create_timer(discovery_period_s, self.discover)
+        # Refresh the on-disk state also while no message comes (metadata.yaml, chunk).
+        self.create_timer(bag.flush_every_s or 0.5, bag.flush)
+        self._subscribe_contract_topics()
+        self.discover()
+
+    def _subscribe_contract_topics(self) -> None:
+        """Subscribe at once to the wanted topics whose type the contract fixes.
+
+        Why: waiting for a publisher to show up in discovery loses the first messages of a
+        run that starts right away (the first second of a sim_node run); with the
+        contract's QoS (sensor data best effort, the rest reliable) the subscription
+        matches the contract's publishers as soon as they appear.
+        """
+        for topic in self.wanted:
+            msgtype = bagio.CONTRACT_TOPICS.get(topic)
+            if msgtype is None or topic in self._subs:
+                continue
+            sensor = topic in bagio.SENSOR_TOPICS
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_SUB_DEPTH,
+                             reliability=(ReliabilityPolicy.BEST_EFFORT if sensor
+                                          else ReliabilityPolicy.RELIABLE),
+                             durability=DurabilityPolicy.VOLATILE)
+            self.bag.add_topic(topic, msgtype, qos=bagio.default_qos_kind(topic))
+            self._subs[topic] = self.create_subscription(
+                message_class(msgtype), topic,
+                lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+
+    def _subscription_qos(self, topic: str) -> tuple[QoSProfile, list[Qos]]:
+        infos = self.get_publishers_info_by_topic(topic)
+        offered = [to_bag_qos(i.qos_profile) for i in infos]
+        best_effort = (topic in bagio.SENSOR_TOPICS or any(
+            i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos))
+        latched = bool(infos) and all(
+            i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+        qos = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST, depth=_SUB_DEPTH,
+            reliability=(ReliabilityPolicy.BEST_EFFORT if best_effort
+                         else ReliabilityPolicy.RELIABLE),
+            durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                        else DurabilityPolicy.VOLATILE))
+        if not offered:
+            offered = [bagio.qos_profile(bagio.default_qos_kind(topic))]
+        return qos, offered
+
+    def discover(self) -> None:
+        """Subscribe to every wanted topic that now has a publisher and a known type."""
+        for topic, types in self.get_topic_names_and_types():
+            if topic not in self.wanted or topic in self._subs or not types:
+                continue
+            expected = bagio.CONTRACT_TOPICS.get(topic)
+            msgtype = expected if expected in types else types[0]
+            if len(types) > 1:
+                self.get_logger().warning(f'{topic} has several types {types}; recording '
+                                          f'{msgtype}')
+            try:
+                cls = message_class(msgtype)
+                qos, offered = self._subscription_qos(topic)
+                self.bag.add_topic(topic, msgtype, qos=offered)
+            except ValueError as exc:  # unknown type: record the rest, say so once
+                self.get_logger().error(f'not recording {topic}: {exc}')
+                self._subs[topic] = None
+                continue
+            self._subs[topic] = self.create_subscription(
+                cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
+            self.get_logger().info(f'recording {topic} ({msgtype}, '
+                                   f'{qos.reliability.name.lower()})')
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        self.received[topic] += 1
+        self.bag.write_raw(topic, self.get_clock().now().nanoseconds, data)
+        self.written[topic] += 1
+
+
+def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
+    """Record until SIGINT/SIGTERM; return the exit code (0 when all counts agree).
+
+    Raises
+    ------
+    ValueError
+        Bad input (e.g. ``--out`` exists), or the bag does not hold what was received.
+    """
+    if args.flush_period <= 0:
+        raise ValueError(f'--flush-period must be > 0 s, got {args.flush_period}')
+    if args.out.exists():
+        raise ValueError(f'--out {args.out}: expected a path that does not exist, it does')
+    stop = []
+    # Our own handlers, not rclpy's: a signal only sets a flag, so the loop below can
+    # take the messages still queued and close the bag before rclpy shuts down.
+    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, lambda *_: stop.append(True))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    try:
+        bag = bagio.BagWriter(args.out, args.storage, chunk_bytes=64 * 1024,
+                              flush_every_s=args.flush_period).open()
+        node = BagRecorder(bag, args.topics)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        print(f'ntv record: recording to {args.out} ({args.storage})', file=sys.stderr,
+              flush=True)
+        while not stop:
+            executor.spin_once(timeout_sec=0.05)
+        # Drain: what DDS delivered before the signal is still in the reader queues.
+        quiet_until = time.monotonic() + 0.3
+        last = sum(node.received.values())
+        while time.monotonic() < quiet_until:
+            executor.spin_once(timeout_sec=0.02)
+            now = sum(node.received.values())
+            if now != last:
+                last, quiet_until = now, time.monotonic() + 0.3
+        received = dict(node.received)
+        written = bag.close(expected=received)
+        report = {'bag': str(args.out), 'storage': args.storage, 'messages': written,
+                  'received': received, 'subscribed': sorted(
+                      t for t, s in node._subs.items() if s is not None)}
+        print('ntv record: ' + json.dumps(report), flush=True)
+        if args.json:
+            args.json.write_text(json.dumps(report, indent=2) + '\n', encoding='utf-8')
+        return 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console script ``bag_recorder``; ROS arguments (``--ros-args ...``) pass to rclpy."""
+    argv = sys.argv if argv is None else argv
+    parser = argparse.ArgumentParser(prog='bag_recorder', description=__doc__.split('\n')[0])
+    record_options.add_arguments(parser)
+    args = parser.parse_args(remove_ros_args(argv)[1:])
+    try:
+        return record(args, ros_args=argv)
+    except (ValueError, OSError) as exc:
+        print(f'bag_recorder: error: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,30 @@
+"""Options of the bag player: shared by ``ntv replay`` and the ``bag_player`` node.
+
+Plain argparse, no rclpy: the verb and the node both import this module and not
+each other.
+"""
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The player's options, shared by ``ntv replay`` and the ``bag_player`` node."""
+    parser.add_argument('bag', type=Path, help='bag directory (or .mcap / .db3 file)')
+    parser.add_argument('--rate', type=float, default=1.0, metavar='R',
+                        help='playback speed factor (default 1.0)')
+    parser.add_argument('--loop', action='store_true', help='play again and again until SIGINT')
+    parser.add_argument('--clock', action='store_true',
+                        help='publish rosgraph_msgs/Clock on /clock from the bag time')
+    parser.add_argument('--clock-rate', type=float, default=100.0, metavar='HZ',
+                        help='/clock ticks per second of bag time with --clock (default 100)')
+    parser.add_argument('--topics', nargs='+', metavar='T', help='only these topics')
+    parser.add_argument('--start-offset', type=float, default=0.0, metavar='S',
+                        help='skip the first S seconds of the bag')
+    parser.add_argument('--wait-subscribers', type=int, default=0, metavar='N',
+                        help='before playing, wait until every topic has N subscribers')
+    parser.add_argument('--wait-timeout', type=float, default=10.0, metavar='S',
+                        help='longest wait for --wait-subscribers, s (default 10)')
+    parser.add_argument('--delay', type=float, default=0.0, metavar='S',
+                        help='wait S seconds before playing (lets subscribers match)')
+    parser.add_argument('--json', type=Path, metavar='PATH',
+                        help='write counts and timing statistics here at the end')

@@ -1,0 +1,437 @@
+r"""The blind validation suite: hidden truths -> bags -> diagnosis -> score.
+
+Each case draws a truth the diagnosis never sees: one library effect at a low or high
+magnitude, nothing (null), or an effect outside the library (force plugin or changed
+vehicle data). The truth runs differ from the diagnosis model beyond the effect (against
+the inverse crime): integration step 0.5 ms (the replay uses 1 ms), perturbed nominal
+parameters (masses and inertias +-2 %, m_b2 +-1 %, spring and tire stiffness +-3 %), the
+full sensor chain with a per-case seed, and the bag round trip (written, read back).
+Truth forms differ from the candidates' where it is cheap: joint friction is a
+Stribeck law (static peak 1.6 F_c, Stribeck speed 15 mm/s, 5 mm/s smoothing) through the
+force-plugin API, not the library's tanh Coulomb law (scored against its breakaway
+level, ``STRIBECK`` below); the road is a two-track profile from
+another generator (FFT-shaped white noise on a 5 cm grid, left/right coherence falling
+with spatial frequency, another seed), not the library's sum of cosines with a constant
+coherence; the sensor chain adds an IMU latency of
+0-1.5 ms and a random-walk bias drift (accelerometers 0.01 m/s^2, gyros 1e-3 rad/s RMS at
+the end of the run) that the floor does not model.
+
+Run layout per case: fit runs at 4.7 (driver), 5.5 (none), 6.9 (driver) m/s, held-out
+run at 8.0 m/s (driver).
+"""
+from __future__ import annotations
+
+import copy
+import json
+from concurrent.futures import ProcessPoolExecutor
+import multiprocessing as mp
+from pathlib import Path
+import sys
+import tempfile
+from typing import Any
+
+import numpy as np
+
+from ntv_sim import effects as fx
+from ntv_sim import ipm_sim
+from ntv_sim.model import ipm
+from ntv_sim.run import RunRequest, RunResult, _noise_covariance
+from ntv_sim.sensors import models as sensors
+from ntv_sim import sim_bag
+
+from . import diagnose as dg
+from .runs import load_run
+
+FIT_LAYOUT = ((4.7, 'driver'), (5.5, 'none'), (6.9, 'driver'))
+HOLD_LAYOUT = ((8.0, 'driver'),)
+DURATION_S = 12.0             # the slalom ends at 35 m: 7.5 s at 4.7 m/s
+# Detection thresholds, in units of Param.typical: the magnitude at which the held-out
+# z of the verdict reaches Z_EFFECT = 5 on this layout (held-out run 8.0 m/s driver,
+# 12 s), measured by identifiability.signatures() on nominal runs
+# (``measure_thresholds()``; notes/gap.md). road_roughness: Whittle z of the spectrum.
+THRESHOLDS_TYPICALS = {
+    'joint_friction': 0.302, 'road_roughness': 5.3e-05, 'imu_misalignment': 0.310,
+    'accel_bias': 3.813, 'pot_offset': 0.323, 'sensor_delay': 0.184,
+    'tire_lateral_compliance': 0.089, 'driver_lean': 1.44, 'mass_error': 0.824,
+    'road_bank': 0.351}
+LOW, HIGH = 2.0, 5.0          # x the detection threshold (clipped to the plausible range)
+OUT_OF_LIBRARY = ('aero_roll_moment', 'asymmetric_tire_stiffness', 'chassis_torsion_mode',
+                  'gyroscopic_roll_moment')
+TRUTH_DT_S = 5e-4
+STRIBECK = (1.6, 0.015, 0.005)          # static / Coulomb, Stribeck speed, smoothing (m/s)
+# A Coulomb fit of the Stribeck truth is scored against its static (breakaway) level
+# F_s = 1.6 F_c, not its sliding level F_c: on this layout the struts mostly stick (the
+# 4.7 m/s run never slides faster than 2 cm/s), a stuck strut moves the vehicle alike
+# under any law whose level exceeds its load, and the response changes where the load
+# breaks it free, at F_s. Measured on seed 3: Coulomb estimates 1.03 and 1.04 F_s at
+# F_c = 31 and 39 N, 0.90 and 0.92 F_s at 96 N (notes/gap.md, "Friction: which level").
+
+
+def measure_thresholds(seed: int = 100) -> dict:
+    """identifiability.signatures() on nominal runs of this layout (held-out z)."""
+    from ntv_sim import replay
+    from ntv_sim.run import simulate_run
+    from . import identifiability
+    runs = []
+    for k, (v, tilt) in enumerate(FIT_LAYOUT + HOLD_LAYOUT):
+        res = simulate_run(RunRequest(speed_mps=v, tilt=tilt, duration_s=DURATION_S,
+                                      seed=seed + k, noise=True))
+        runs.append(replay.from_streams(f'{k}_{tilt}_{v:g}', res.streams))
+    return identifiability.signatures(runs, threshold_runs=[runs[-1].name])
+
+
+def case_plan(n: int, seed: int) -> list[dict]:
+    """40:10:10 in-library : null : out-of-library for n = 60 (proportional otherwise)."""
+    rng = np.random.default_rng(seed)
+    n_null = max(1, round(n / 6)) if n >= 3 else 0
+    n_out = max(1, round(n / 6)) if n >= 3 else 0
+    n_in = n - n_null - n_out
+    names = list(fx.EFFECT_NAMES)
+    cases = []
+    for k in range(n_in):
+        cases.append({'kind': 'in', 'effect': names[k % len(names)],
+                      'level': 'low' if (k // len(names)) % 2 == 0 else 'high'})
+    cases += [{'kind': 'null', 'effect': 'none', 'level': None} for _ in range(n_null)]
+    cases += [{'kind': 'out', 'effect': OUT_OF_LIBRARY[k % len(OUT_OF_LIBRARY)], 'level': None}
+              for k in range(n_out)]
+    for k, c in enumerate(cases):
+        c['seed'] = int(rng.integers(1 << 30))
+        c['id'] = k
+    return cases
+
+
+def truth_params(effect: str, level: str, rng: np.random.Generator) -> dict[str, float]:
+    e = fx.LIBRARY[effect]
+    m = (LOW if level == 'low' else HIGH) * THRESHOLDS_TYPICALS[effect]
+    out = {}
+    for p in e.params:
+        sign = 1.0 if p.low >= 0 else rng.choice([-1.0, 1.0])
+        out[p.name] = float(np.clip(sign * m * p.typical * rng.uniform(0.8, 1.2), p.low, p.high))
+    if effect == 'road_roughness':
+        # the truth's coherence is a function (two_track_road), not the candidate's constant:
+        # only the level Gd is scored
+        del out['track_coherence']
+        out['seed'] = int(rng.integers(1000, 10 ** 6))
+        out['coherence_corner'] = float(rng.uniform(0.1, 0.5))
+    return out
+
+
+def perturbed_model(rng: np.random.Generator, asym_tire: float = 0.0) -> ipm.IpmModel:
+    data = copy.deepcopy(ipm.load().data)
+    for b in data['bodies']:
+        s = 0.01 if b['name'] == 'm_b2' else 0.02
+        b['mass_kg'] = float(b['mass_kg']) * (1 + rng.uniform(-s, s))
+        b['inertia_kgm2'] = float(b['inertia_kgm2']) * (1 + rng.uniform(-s, s))
+    for s in data['suspensions']:
+        s['stiffness_npm'] = float(s['stiffness_npm']) * (1 + rng.uniform(-0.03, 0.03))
+    for t in data['tires']:
+        t['stiffness_npm'] = float(t['stiffness_npm']) * (1 + rng.uniform(-0.03, 0.03))
+        if t['name'] == 'W2':
+            t['stiffness_npm'] *= 1 - asym_tire
+    return ipm.build(data)
+
+
+def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float):
+    """Strut friction of Stribeck form as a force plugin (CONTRACT.md plugin API):
+    F(v) = (F_c + (F_s - F_c) exp(-(v / v_s)^2)) tanh(v / v_eps) along each strut."""
+    ratio, v_s, v_eps = STRIBECK
+    bi, bj = model.sp_b[:, 0].astype(int), model.sp_b[:, 1].astype(int)
+    si, sj = np.asarray(model.sp_si, float), np.asarray(model.sp_sj, float)
+    fs = ratio * coulomb_n
+
+    def point(q, qd, b, s_):
+        c, sn = np.cos(q[3 * b + 2]), np.sin(q[3 * b + 2])
+        r = np.stack([c * s_[:, 0] - sn * s_[:, 1], sn * s_[:, 0] + c * s_[:, 1]], 1)
+        p = np.stack([q[3 * b], q[3 * b + 1]], 1) + r
+        w = qd[3 * b + 2][:, None]
+        v = np.stack([qd[3 * b], qd[3 * b + 1]], 1) + w * np.stack([-r[:, 1], r[:, 0]], 1)
+        return p, v, r
+
+    def friction(t, q, qd):
+        pi_, vi, ri = point(q, qd, bi, si)
+        pj, vj, rj = point(q, qd, bj, sj)
+        d = pj - pi_
+        u = d / np.linalg.norm(d, axis=1)[:, None]
+        rate = np.sum(u * (vj - vi), 1)
+        mag = (coulomb_n + (fs - coulomb_n) * np.exp(-(rate / v_s) ** 2)) * np.tanh(rate / v_eps)
+        fj = -mag[:, None] * u                    # opposes the extension on j, reacts on i
+        f = np.zeros(q.size)
+        for k in range(len(bi)):
+            for b, ff, r in ((bj[k], fj[k], rj[k]), (bi[k], -fj[k], ri[k])):
+                f[3 * b] += ff[0]
+                f[3 * b + 1] += ff[1]
+                f[3 * b + 2] += r[0] * ff[1] - r[1] * ff[0]
+        return f
+    return friction
+
+
+def two_track_road(gd_n0_m3: float, seed: int, wheel_gap_m: float, length_m: float = 200.0,
+                   dx: float = 0.05, coherence_corner: float = 0.3):
+    """A road from another generator than the library's: white noise shaped in the
+    spatial-frequency domain to Gd(n) = Gd(n0) (n / n0)^-2 (0.02-10 cycle/m), two tracks
+    whose coherence falls with spatial frequency, gamma(n) = 1 / (1 + (n / n_c)^2)
+    (long waves are shared by both tracks, short ones are not: the form of measured
+    parallel-track coherence; the library's candidate has a constant coherence), W1 on
+    their mean (front and rear wheel)."""
+    rng = np.random.default_rng(seed)
+    n = int(length_m / dx)
+    nf = np.fft.rfftfreq(n, dx)
+    psd = np.where((nf >= 0.02) & (nf <= 10.0), gd_n0_m3 * (np.maximum(nf, 1e-6) / 0.1) ** -2,
+                   0.0)
+    amp = np.sqrt(psd * n / (4 * dx))          # var = sum G dn (one-sided G)
+    gamma = 1.0 / (1.0 + (nf / coherence_corner) ** 2)
+
+    def spectrum():
+        return amp * (rng.normal(size=nf.size) + 1j * rng.normal(size=nf.size))
+    common, a, b = spectrum(), spectrum(), spectrum()
+    left = np.fft.irfft(np.sqrt(gamma) * common + np.sqrt(1 - gamma) * a, n=n)
+    right = np.fft.irfft(np.sqrt(gamma) * common + np.sqrt(1 - gamma) * b, n=n)
+    x = np.arange(n) * dx - 20.0
+    centre = 0.5 * (left + right)
+
+    def profile(s, tire):
+        s = np.asarray(s, float)
+        if tire == 'W1':
+            return 0.5 * (np.interp(s, x, centre) + np.interp(s - wheel_gap_m, x, centre))
+        return np.interp(s, x, right if tire == 'W2' else left)
+    return profile
+
+
+def _plugins(case: dict, model: ipm.IpmModel, speed: float, rng: np.random.Generator) -> list:
+    if case['kind'] == 'in' and case['effect'] == 'joint_friction':
+        return [stribeck_plugin(model, case['truth_params']['strut_coulomb_n'])]
+    if case['effect'] == 'gyroscopic_roll_moment':
+        # wheel-spin gyroscopic roll moment on the chassis: M = (I_spin / r_w) a_lat,
+        # a_lat = v^2 kappa(v t) from the course (not in the library)
+        from ntv_sim.course import Slalom
+        c = model.data['course']
+        course = Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']),
+                        False, float(c['transition_m']))
+        k = 2.5 * rng.choice([-1, 1])                      # N m per m/s^2
+        b1 = model.body('m_b1')
+
+        def gyro(t, q, qd, _i=3 * b1 + 2):
+            f = np.zeros(q.size)
+            f[_i] = k * speed ** 2 * float(course.curvature(np.array([speed * t]))[0])
+            return f
+        return [gyro]
+    if case['effect'] == 'aero_roll_moment':
+        k = 0.6 * rng.choice([-1, 1])                   # N m per (m/s)^2 on m_b2
+        b2 = model.body('m_b2')
+
+        def aero(t, q, qd, _k=k * speed ** 2, _i=3 * b2 + 2):
+            f = np.zeros(q.size)
+            f[_i] = _k
+            return f
+        return [aero]
+    if case['effect'] == 'chassis_torsion_mode':
+        b1 = model.body('m_b1')
+        c = model.data['course']
+        from ntv_sim.course import Slalom
+        edges = np.array(Slalom(float(c['radius_m']), float(c['offset_m']),
+                                float(c['lead_in_m'])).phase_edges_m) / speed
+        amp, w, zeta = 60.0, 2 * np.pi * 4.0, 0.08
+
+        def torsion(t, q, qd, _e=edges, _i=3 * b1 + 2):
+            f = np.zeros(q.size)
+            for k, te in enumerate(_e):
+                if t >= te:
+                    tau = t - te
+                    f[_i] += (-1) ** k * amp * np.exp(-zeta * w * tau) * np.sin(w * tau)
+            return f
+        return [torsion]
+    return []
+
+
+def simulate_truth(case: dict, speed: float, tilt: str, seed: int) -> RunResult:
+    rng = np.random.default_rng(case['seed'])
+    model = perturbed_model(rng, 0.25 if case['effect'] == 'asymmetric_tire_stiffness' else 0.0)
+    effects = []
+    road = None
+    if case['kind'] == 'in' and case['effect'] not in ('joint_friction', 'road_roughness'):
+        effects = [(case['effect'], case['truth_params'])]
+    if case['kind'] == 'in' and case['effect'] == 'road_roughness':
+        lay = model.data['layout']
+        road = two_track_road(case['truth_params']['gd_n0_m3'], case['truth_params']['seed'],
+                              float(lay['wheelbase_m']) + float(lay['l_c_m']),
+                              coherence_corner=case['truth_params']['coherence_corner'])
+    dyn, sen = fx.split(effects)
+    cfg = ipm_sim.RunConfig(speed, tilt, duration_s=DURATION_S, dt_s=TRUTH_DT_S)
+    sim = ipm_sim.IpmSimulator(model, cfg, dynamics=dyn, road=road,
+                               plugins=_plugins(case, model, speed, rng))
+    motion = sim.run()
+    srng = np.random.default_rng(seed)
+    streams = sensors.measure(motion, rng=srng, noise=True)
+    streams = _sensor_chain_extras(streams, srng)
+    streams = fx.apply_sensor_effects(streams, sen)
+    req = RunRequest(speed_mps=speed, tilt=tilt, duration_s=DURATION_S, seed=seed)
+    return RunResult(req, motion, streams, 0.0, _noise_covariance(100.0, True))
+
+
+def _sensor_chain_extras(streams: sensors.SensorStreams, rng: np.random.Generator
+                         ) -> sensors.SensorStreams:
+    """What the floor's sensor model lacks: IMU latency (0-1.5 ms against the
+    potentiometer) and random-walk bias drift."""
+    from dataclasses import replace
+    n = streams.t.size
+    imus = []
+    lat = float(rng.uniform(0.0, 1.5e-3))
+    for imu in streams.imus:
+        walk_a = np.cumsum(rng.normal(size=(n, 3)), 0) * (0.01 / np.sqrt(n))
+        walk_g = np.cumsum(rng.normal(size=(n, 3)), 0) * (1e-3 / np.sqrt(n))
+        walk_a[:, 0] = 0.0
+        imus.append(replace(imu, linear_acceleration=imu.linear_acceleration + walk_a,
+                            angular_velocity=imu.angular_velocity + walk_g))
+    streams = replace(streams, imus=tuple(imus))
+    e = fx.LIBRARY['sensor_delay']
+    return fx.apply_sensor_effects(streams, [(e, e.check({'imu_delay_s': lat}))])
+
+
+def run_case(case: dict, out_dir: str) -> dict:
+    rng = np.random.default_rng(case['seed'] + 1)
+    if case['kind'] == 'in':
+        case['truth_params'] = truth_params(case['effect'], case['level'], rng)
+    paths = []
+    for k, (v, tilt) in enumerate(FIT_LAYOUT + HOLD_LAYOUT):
+        res = simulate_truth(case, v, tilt, case['seed'] + 10 + k)
+        p = Path(out_dir) / f'case{case["id"]:03d}' / f'{k}_{tilt}_{v:g}'
+        p.parent.mkdir(parents=True, exist_ok=True)
+        sim_bag.write_run(p, res, truth=False)
+        paths.append(p)
+    loaded = [load_run(p) for p in paths]
+    nf = len(FIT_LAYOUT)
+    d = dg.diagnose([r for r, _ in loaded[:nf]], [r for r, _ in loaded[nf:]],
+                    [i for _, i in loaded[:nf]], [i for _, i in loaded[nf:]], pool=None)
+    v = d.verdict
+    out = {**case, 'verdict': v.effect, 'set': v.set, 'confidence': v.confidence,
+           'calibration_holdout_shrink': d.calibration.get('holdout_shrink'),
+           'reason': v.reason, 'partial_candidate': v.partial,
+           'cells_beyond': int(d.where['cells']['beyond']),
+           'cells_beyond_null_model': int(d.where.get('cells_null_model', {}).get('beyond', -1))}
+    fit = next((f for f in d.fits if f.effect == case['effect']), None)
+    if case['kind'] == 'in' and fit is not None:
+        tp = {k: x for k, x in case['truth_params'].items()
+              if k not in ('seed', 'coherence_corner')}
+        if case['effect'] == 'joint_friction':
+            tp = {'strut_coulomb_n': STRIBECK[0] * tp['strut_coulomb_n']}
+            out['truth_equivalent'] = tp
+        est = np.array([fit.params[k] for k in tp])
+        tru = np.array(list(tp.values()))
+        out['estimate'], out['ci90'] = fit.params, fit.ci90
+        out['param_error'] = float(np.linalg.norm(est - tru) / max(np.linalg.norm(tru), 1e-12))
+        out['ci_covers'] = bool(all(fit.ci90[k][0] <= x <= fit.ci90[k][1] for k, x in tp.items()))
+        out['holdout_shrink'] = fit.holdout_shrink
+    out['wall_s'] = d.timings.get('total_s')
+    (Path(out_dir) / f'case{case["id"]:03d}' / 'result.json').write_text(
+        json.dumps(out, indent=1, default=float))
+    return out
+
+
+def _score(c: dict) -> dict:
+    truth, v, s = c['effect'], c['verdict'], c['set']
+    if c['kind'] == 'in':
+        hit = v == truth if not s else (truth in s and len(s) <= 2)
+        wrong = v not in ('none', 'unexplained') and not hit
+    elif c['kind'] == 'null':
+        hit = v == 'none'
+        wrong = v not in ('none', 'unexplained')
+    else:
+        hit = v == 'unexplained'
+        wrong = v not in ('none', 'unexplained')
+    return {'hit': bool(hit), 'wrong_effect': bool(wrong)}
+
+
+def _run_case_star(a):
+    return run_case(*a)
+
+
+def run_suite(n: int, seed: int, workers: int = 2, out_dir: str | None = None) -> dict:
+    from tqdm import tqdm
+    cases = case_plan(n, seed)
+    tmp = None
+    if out_dir is None:
+        tmp = tempfile.TemporaryDirectory(prefix='ntv_gap_blind_')
+        out_dir = tmp.name
+    results = []
+    try:
+        with tqdm(total=len(cases), desc='ntv gap blind', unit='case', disable=None,
+                  file=sys.stderr) as bar:
+            if workers > 1:
+                with ProcessPoolExecutor(workers, mp_context=mp.get_context('fork')) as pool:
+                    for r in pool.map(_run_case_star, [(c, out_dir) for c in cases]):
+                        results.append(r)
+                        bar.update(1)
+            else:
+                for c in cases:
+                    results.append(run_case(c, out_dir))
+                    bar.update(1)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    return summarize(results)
+
+
+def summarize(results: list[dict]) -> dict:
+    for r in results:
+        r.update(_score(r))
+    ins = [r for r in results if r['kind'] == 'in']
+
+    def acc(rs_):
+        return float(np.mean([r['hit'] for r in rs_])) if rs_ else None
+    names = list(fx.EFFECT_NAMES) + ['none', 'unexplained']
+    conf: dict[str, dict[str, int]] = {}
+    for r in results:
+        row = conf.setdefault(r['effect'], {})
+        row[r['verdict']] = row.get(r['verdict'], 0) + 1
+    pe = [r['param_error'] for r in ins if 'param_error' in r and r['hit']]
+    sh = [r['holdout_shrink'] for r in ins if 'holdout_shrink' in r and r['hit']]
+    cov = [r['ci_covers'] for r in ins if 'ci_covers' in r and r['hit']]
+    base = [r['calibration_holdout_shrink'] for r in ins
+            if r.get('calibration_holdout_shrink') is not None]
+    return {
+        'cases': len(results),
+        'top1_accuracy': acc(ins),
+        'top1_accuracy_high': acc([r for r in ins if r['level'] == 'high']),
+        'top1_accuracy_low': acc([r for r in ins if r['level'] == 'low']),
+        'false_attribution_rate': float(np.mean([r['wrong_effect'] for r in results])),
+        'null_false_alarm_rate': (float(np.mean([not r['hit'] for r in results
+                                                 if r['kind'] == 'null']))
+                                  if any(r['kind'] == 'null' for r in results) else None),
+        'out_of_library_wrong_effect_rate': (
+            float(np.mean([r['wrong_effect'] for r in results if r['kind'] == 'out']))
+            if any(r['kind'] == 'out' for r in results) else None),
+        'median_param_error': float(np.median(pe)) if pe else None,
+        'median_holdout_shrink': float(np.median(sh)) if sh else None,
+        'median_holdout_shrink_high': _med([r for r in ins if r['level'] == 'high' and r['hit']]),
+        'median_holdout_shrink_low': _med([r for r in ins if r['level'] == 'low' and r['hit']]),
+        'ci90_coverage': float(np.mean(cov)) if cov else None,
+        'baseline_calibration_only': {
+            'top1_accuracy': 0.0,
+            'median_holdout_shrink': float(np.median(base)) if base else None},
+        'confusion': conf, 'labels': names,
+        'results': results,
+    }
+
+
+def _med(rs_: list[dict]) -> float | None:
+    v = [r['holdout_shrink'] for r in rs_ if 'holdout_shrink' in r]
+    return float(np.median(v)) if v else None
+
+
+def summary(res: dict) -> str:
+    def f(x: Any) -> str:
+        return 'n/a' if x is None else f'{x:.3f}'
+    lines = [f'blind suite: {res["cases"]} cases',
+             f'  top-1 accuracy {f(res["top1_accuracy"])} (high {f(res["top1_accuracy_high"])}, '
+             f'low {f(res["top1_accuracy_low"])})',
+             f'  false attribution rate {f(res["false_attribution_rate"])}; null false alarms '
+             f'{f(res["null_false_alarm_rate"])}; out-of-library wrong effect '
+             f'{f(res["out_of_library_wrong_effect_rate"])}',
+             f'  median parameter error {f(res["median_param_error"])}; median held-out shrink '
+             f'{f(res["median_holdout_shrink"])}; 90 % CI coverage {f(res["ci90_coverage"])}',
+             f'  baseline (calibration only): median held-out shrink '
+             f'{f(res["baseline_calibration_only"]["median_holdout_shrink"])}',
+             '  confusion (truth -> verdicts):']
+    for t, row in res['confusion'].items():
+        lines.append(f'    {t:26s} ' + ', '.join(f'{k}: {v}' for k, v in sorted(row.items())))
+    return '\n'.join(lines)

@@ -1,0 +1,96 @@
+"""The null model (nominal within its stated tolerance) and the materiality of the
+per-run parameter disagreement, on constructed data (no simulation)."""
+import numpy as np
+
+from ntv_gap import null_model as nm
+from ntv_gap import residuals as rs
+from ntv_gap import verdict as vd
+from ntv_gap.candidates import Fit
+
+N, RATE, SIG = 1000, 100.0, 0.003
+
+
+def block(measured, mc):
+    s = len(rs.SIGNALS)
+    phase = np.repeat(np.arange(5), N // 5)
+    return rs.Block('x', measured, np.zeros((N, s)), np.full((N // 2 + 1, s), SIG ** 2),
+                    phase, np.zeros(N), np.zeros(N), RATE, mc)
+
+
+def white(seed):
+    return SIG * np.random.default_rng(seed).normal(size=(N, len(rs.SIGNALS)))
+
+
+def test_bias_drift_within_tolerance_is_not_a_gap():
+    j = rs.SIGNALS.index('accel_y_m_b1')
+    u = np.linspace(-1, 1, N)
+    blocks = []
+    for k in range(4):
+        m = white(k)
+        m[:, j] += 0.01 * (k + 1) / 4 * u           # in-run drift, 0.01 m/s^2 at most
+        blocks.append(block(m, white(100 + k)))
+    assert rs.cell_tests(blocks)['beyond'] > 0       # the exact-nominal floor flags it
+    # within the stated tolerance
+    assert nm.null_cells(blocks, nm.refit(blocks))['beyond'] == 0
+
+
+def test_localised_burst_survives_the_tolerance_refit():
+    j = rs.SIGNALS.index('accel_y_m_b1')
+    t = np.arange(N) / RATE
+    blocks = []
+    for k in range(4):
+        m = white(k)
+        win = np.repeat(np.arange(5), N // 5) == 2
+        m[win, j] += 0.01 * np.sin(2 * np.pi * 4.0 * t[win])
+        blocks.append(block(m, white(100 + k)))
+    assert nm.null_cells(blocks, nm.refit(blocks))['beyond'] > 0
+
+
+def make_fit(effect, delta, dnorm, homo=0.5, het=float('inf'), shrink=0.9):
+    bins, before = 1000, 2000.0
+    after = bins * (1 + (before / bins - 1) * (1 - shrink) ** 2)
+    return Fit(effect, {'p': 1.0}, {'p': [0.5, 1.5]}, False, 1, before, after, before, after,
+               bins, bins, delta, delta / (2 * dnorm), dnorm, homo, False, 2,
+               hold_pred=[np.zeros((4, 10))], fit_pred=[], heterogeneity=het)
+
+
+def test_verdict_none_when_tolerance_refit_removes_the_cells():
+    f = make_fit('accel_bias', delta=-5.0, dnorm=3.0)
+    cells = {'beyond': 1, 'alpha_familywise': 1e-3, 'gap': True}
+    assert vd.decide([f], -0.1, [], [], gap_cells=cells).effect == 'unexplained'
+    v = vd.decide([f], -0.1, [], [], gap_cells=cells,
+                  null_cells={'beyond': 0, 'alpha_familywise': 1e-3, 'gap': False})
+    assert v.effect == 'none'
+    v = vd.decide([f], -0.1, [], [], gap_cells=cells,
+                  null_cells={'beyond': 2, 'alpha_familywise': 1e-3, 'gap': True})
+    assert v.effect == 'unexplained'
+
+
+def test_precise_but_immaterial_disagreement_is_homogeneous_enough():
+    # p tiny because the per-run estimates are very precise, but run-specific parameters
+    # would remove only 1 % more than the shared one
+    f = make_fit('pot_offset', delta=600.0, dnorm=20.0, homo=1e-200, het=0.01, shrink=0.6)
+    assert vd.decide([f], 1.0, [], []).effect == 'pot_offset'
+
+
+def test_material_disagreement_is_unexplained_unless_it_transfers():
+    g = make_fit('driver_lean', delta=600.0, dnorm=20.0, homo=1e-200, het=0.3, shrink=0.6)
+    v = vd.decide([g], 1.0, [], [])
+    assert (v.effect, v.partial) == ('unexplained', 'driver_lean')
+    # the shared parameter predicts the held-out run (another speed): named, with a warning
+    h = make_fit('joint_friction', delta=600.0, dnorm=20.0, homo=1e-200, het=0.3, shrink=0.95)
+    v = vd.decide([h], 1.0, [], [])
+    assert v.effect == 'joint_friction' and 'form warning' in v.reason
+
+
+def test_random_candidate_must_explain_the_cells_where_they_are():
+    f = make_fit('road_roughness', delta=600.0, dnorm=20.0)
+    f.stochastic = True
+    null = {'beyond': 6, 'alpha_familywise': 1e-3, 'gap': True}
+    cell = {'band': '2-8_hz', 'phase': 'transition', 'signal': 'all', 'ratio': 3.0}
+    f.cells_with_it = {'beyond': 1, 'cells_beyond': [cell]}      # a stray cell: explained
+    assert vd.decide([f], 1.0, [], [], null_cells=null).effect == 'road_roughness'
+    f.cells_with_it = {'beyond': 5, 'cells_beyond': [cell]}      # a localised gap
+    v = vd.decide([f], 1.0, [], [], null_cells=null)
+    assert (v.effect, v.partial) == ('unexplained', 'road_roughness')
+    assert 'transition' in v.reason

@@ -1,0 +1,79 @@
+"""Verdict logic of ntv gap on constructed fits (no simulation)."""
+import numpy as np
+import pytest
+
+from ntv_gap import verdict as vd
+from ntv_gap.candidates import Fit, excess_shrink
+
+
+def make_fit(effect, delta, dnorm, shrink_after_frac=0.1, homo=0.5, bins=1000,
+             before=2000.0, pred=None):
+    after = bins * (1 + (before / bins - 1) * shrink_after_frac ** 2)
+    hold_pred = [pred if pred is not None else np.zeros((4, 10))]
+    return Fit(effect, {'p': 1.0}, {'p': [0.5, 1.5]}, False, 1, before, after, before, after,
+               bins, bins, delta, delta / (2 * dnorm), dnorm, homo, False, 2,
+               hold_pred=hold_pred, fit_pred=[])
+
+
+class _Blk:
+    def whiten(self, x):
+        return x
+
+
+def test_excess_shrink():
+    assert excess_shrink(2000, 1000, 1000) == pytest.approx(1.0)
+    assert excess_shrink(2000, 2000, 1000) == pytest.approx(0.0)
+    assert excess_shrink(5000, 2000, 1000) == pytest.approx(0.5)
+
+
+def test_none_when_within_floor():
+    f = make_fit('accel_bias', delta=2.0, dnorm=1.0)
+    v = vd.decide([f], 0.01, [], [])
+    assert v.effect == 'none' and v.set == []
+
+
+def test_unexplained_when_gap_but_no_candidate():
+    f = make_fit('accel_bias', delta=-5.0, dnorm=3.0)
+    v = vd.decide([f], 0.8, [], [])
+    assert v.effect == 'unexplained'
+
+
+def test_unexplained_when_best_explains_little():
+    f = make_fit('driver_lean', delta=500.0, dnorm=10.0, shrink_after_frac=0.8)
+    v = vd.decide([f], 1.0, [], [])
+    assert v.effect == 'unexplained' and v.partial == 'driver_lean'
+
+
+def test_unexplained_when_parameter_differs_between_runs():
+    # a different parameter on every run (material: heterogeneity defaults to inf) and a
+    # held-out shrink of 0.6 < SHRINK_TRANSFER
+    f = make_fit('driver_lean', delta=500.0, dnorm=10.0, homo=1e-9, shrink_after_frac=0.4)
+    assert vd.decide([f], 1.0, [], []).effect == 'unexplained'
+
+
+def test_single_effect():
+    rng = np.random.default_rng(0)
+    a = make_fit('road_bank', 900.0, 15.0, pred=rng.normal(0, 5, (4, 10)))
+    b = make_fit('accel_bias', 100.0, 15.0, shrink_after_frac=0.9,
+                 pred=rng.normal(0, 5, (4, 10)))
+    v = vd.decide([b, a], 1.0, [], [_Blk()])
+    assert v.effect == 'road_bank' and v.set == []
+
+
+def test_set_when_indistinguishable():
+    p = np.ones((4, 10))
+    a = make_fit('accel_bias', 900.0, 15.0, pred=p)
+    b = make_fit('imu_misalignment', 899.0, 15.0, pred=p * 1.001)
+    v = vd.decide([a, b], 1.0, [], [_Blk()])
+    assert v.effect == 'accel_bias'
+    assert set(v.set) == {'accel_bias', 'imu_misalignment'}
+    assert v.separating_run and v.separating_run[0]['pair'] == ['accel_bias', 'imu_misalignment']
+
+
+def test_localised_gap_without_candidate_is_unexplained():
+    # the average is within the floor, but a band x phase cell is beyond it (Holm)
+    f = make_fit('accel_bias', delta=-5.0, dnorm=3.0)
+    cells = {'beyond': 2, 'alpha_familywise': 1e-3, 'gap': True}
+    assert vd.decide([f], 0.01, [], [], gap_cells=cells).effect == 'unexplained'
+    assert vd.decide([f], 0.01, [], [], gap_cells={'beyond': 0, 'alpha_familywise': 1e-3,
+                                                   'gap': False}).effect == 'none'
