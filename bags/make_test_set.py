@@ -12,8 +12,8 @@ from pathlib import Path
 import shutil
 import sys
 
-from ntv_sim.run import RunRequest, simulate_run
 from ntv_sim import sim_bag
+from ntv_sim.run import RunRequest, simulate_run
 
 HERE = Path(__file__).resolve().parent
 SPEEDS = (4.7, 5.5, 6.9, 8.0)           # seed 000 section VI

@@ -136,7 +136,7 @@ def test_init_modules_import_nothing_of_the_project():
             assert not {m for m in IMPORTS[name] if m.split('.')[0] in PACKAGES}, name
 
 
-@pytest.mark.parametrize('pkg', [p for p in PACKAGES])
+@pytest.mark.parametrize('pkg', list(PACKAGES))
 def test_package_xml_lists_exactly_its_imports(pkg):
     top = {m.split('.')[0] for name, imported in IMPORTS.items()
            if name.split('.')[0] == pkg for m in imported}

@@ -6,7 +6,6 @@ import subprocess
 import time
 
 import numpy as np
-import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 LIB = REPO / 'ros_ws' / 'install'
@@ -32,10 +31,11 @@ def record(ws_env, bag, topics):
 
 
 def messages(bag):
-    from ntv_bag import bagio
+    from ntv_bag.reader import read_bag
+    from ntv_bag.typestore import msg_to_dict
     out = {}
-    for topic, _, _, msg in bagio.read_bag(bag):
-        out.setdefault(topic, []).append(bagio.msg_to_dict(msg))
+    for topic, _, _, msg in read_bag(bag):
+        out.setdefault(topic, []).append(msg_to_dict(msg))
     return out
 
 
@@ -73,7 +73,6 @@ def test_live_record_then_replay_gives_the_same_messages(ws_env, tmp_path):
 
 
 def test_bag_into_estimator_node_matches_ntv_forces(ws_env, tmp_path):
-    import json
     bag = tmp_path / 'sim'
     subprocess.run(['ntv', 'sim', '--speed', '8.0', '--duration', '6', '--out', str(bag)],
                    env=ws_env, check=True, capture_output=True, timeout=300)

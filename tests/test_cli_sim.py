@@ -56,7 +56,7 @@ def test_sim_bag_opens_with_rosbags(sim_bag):
     counts = {}
     # A fresh reader that knows nothing of ntv_msgs: the definitions travel in the bag.
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        for conn, t, raw in reader.messages():
+        for conn, _t, raw in reader.messages():
             msg = reader.deserialize(raw, conn.msgtype)
             counts[conn.topic] = counts.get(conn.topic, 0) + 1
             if conn.topic == '/ntv/sim/truth':

@@ -34,6 +34,9 @@ import time
 import numpy as np
 import pytest
 
+from ntv_bag.stamps import header_ns
+from ntv_control.input_sync import header_s
+
 rclpy = pytest.importorskip('rclpy')
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,15 +74,12 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.kill()
 
 
-def _ns(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-
-
 def _closed_loop(law: str, with_estimator: bool) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from nav_msgs.msg import Odometry
-    from ntv_msgs.msg import TiltCommand, VehicleTruth
     from rclpy.executors import SingleThreadedExecutor
+
+    from ntv_msgs.msg import TiltCommand, VehicleTruth
     env = _env()
     procs = [_start(CTRL, ['-p', f'law:={law}', '-p', f'input_sync_s:={INPUT_SYNC_S}',
                            '-r', '/ntv/odom:=/test/odom'], env)]
@@ -95,7 +95,7 @@ def _closed_loop(law: str, with_estimator: bool) -> dict:
     relay = node.create_publisher(Odometry, '/test/odom', 10)
 
     def on_odom(msg):
-        t = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        t = header_s(msg)
         if not (GAP[0] <= t < GAP[1]):
             relay.publish(msg)
         else:
@@ -110,9 +110,9 @@ def _closed_loop(law: str, with_estimator: bool) -> dict:
                 got['ctrl_values'] = {kv.key: kv.value for kv in st.values}
     node.create_subscription(Odometry, '/ntv/odom', on_odom, 10)
     node.create_subscription(VehicleTruth, '/ntv/sim/truth', lambda m: got['truth'].append(
-        (_ns(m), m.theta_d, m.tilt_torque)), 500)
+        (header_ns(m), m.theta_d, m.tilt_torque)), 500)
     node.create_subscription(TiltCommand, '/ntv/tilt/command', lambda m: got['cmd'].append(
-        (_ns(m), m.theta_d_target, m.mode, m.torque)), 500)
+        (header_ns(m), m.theta_d_target, m.mode, m.torque)), 500)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
     try:
         # the controller linearises its loop at start (~ 3 s): wait for its diagnostics

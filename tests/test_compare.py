@@ -1,6 +1,6 @@
 """`ntv compare` (seed 000 section VI) on a nominal bag and on the shipped test set."""
-from pathlib import Path
 import json
+from pathlib import Path
 import subprocess
 
 import numpy as np
@@ -24,8 +24,8 @@ def test_nominal_bag_error_is_the_filter_delay(ws_env, tmp_path):
     # the inputs, so the roll error is tau x roll rate (10 % for the filter's amplitude
     # roll-off above the delay); filtering forward and backward removes the delay and
     # leaves less than a fifth of it.
-    from ntv_ingest import bag_arrays
     from ntv_gap import compare
+    from ntv_ingest import bag_arrays
     bag = _nominal(ws_env, tmp_path, 8.0, 'driver')
     truth = bag_arrays.load(bag).truth
     rate = np.gradient(truth['body_roll'], 0.01, axis=0)

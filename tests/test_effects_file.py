@@ -7,22 +7,22 @@ import numpy as np
 
 
 def test_plugin_and_road_profile_change_the_run(ws_env, tmp_path):
-    (tmp_path / 'my_effect.py').write_text(textwrap.dedent('''
+    (tmp_path / 'my_effect.py').write_text(textwrap.dedent("""
         import numpy as np
         def push(t, q, qd, params):
             f = np.zeros(24)
             f[3 * 1 + 2] = params['torque_nm']      # a roll torque on m_b2
             return f
-    '''))
-    (tmp_path / 'my_road.py').write_text(textwrap.dedent('''
+    """))
+    (tmp_path / 'my_road.py').write_text(textwrap.dedent("""
         import math
         def bump(s, tire, params):                  # scalar-only on purpose (math.sin)
             return params['h_m'] * math.sin(s) if tire == 'W3' else 0.0
-    '''))
-    (tmp_path / 'fx.yaml').write_text(textwrap.dedent('''
+    """))
+    (tmp_path / 'fx.yaml').write_text(textwrap.dedent("""
         plugins: [{path: my_effect.py, function: push, params: {torque_nm: 30.0}}]
         road_profile: {path: my_road.py, function: bump, params: {h_m: 0.005}}
-    '''))
+    """))
     out = {}
     for name, extra in (('nominal', []), ('effects', ['--effects', str(tmp_path / 'fx.yaml')])):
         j = tmp_path / f'{name}.json'

@@ -7,6 +7,8 @@ import time
 import numpy as np
 import pytest
 
+from ntv_bag.stamps import header_ns, ns_fields
+
 REPO = Path(__file__).resolve().parents[1]
 EXE = REPO / 'ros_ws' / 'install' / 'ntv_estimation' / 'lib' / 'ntv_estimation' / 'estimator_node'
 
@@ -24,9 +26,10 @@ def _sim_samples(n, speed=8.0, seed=5):
 class _Harness:
     def __init__(self, ws_env, venv_python):
         from diagnostic_msgs.msg import DiagnosticArray
-        from ntv_msgs.msg import GroundForces
         from rclpy.qos import qos_profile_sensor_data
         from sensor_msgs.msg import Imu, JointState
+
+        from ntv_msgs.msg import GroundForces
         self.proc = subprocess.Popen([venv_python, str(EXE)], env=ws_env,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         self.ctx = rclpy.Context()
@@ -70,9 +73,10 @@ class _Harness:
 
 
 def _imu_msg(stamp_ns, row):
+    from builtin_interfaces.msg import Time
     from sensor_msgs.msg import Imu
     m = Imu()
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    m.header.stamp = Time(**ns_fields(stamp_ns))
     (m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w,
      m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
      m.linear_acceleration.x, m.linear_acceleration.y,
@@ -81,9 +85,10 @@ def _imu_msg(stamp_ns, row):
 
 
 def _tilt_msg(stamp_ns, v):
+    from builtin_interfaces.msg import Time
     from sensor_msgs.msg import JointState
     m = JointState()
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    m.header.stamp = Time(**ns_fields(stamp_ns))
     m.name = ['tilt_joint']
     m.position = [float(v)]
     return m
@@ -122,7 +127,7 @@ def test_one_groundforces_per_imu_sample(ws_env, venv_python):
         end = time.monotonic() + 10
         while len(h.forces) < len(sent) and time.monotonic() < end:
             h.spin(0.1)
-        got = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in h.forces]
+        got = [header_ns(m) for m in h.forces]
         assert got == sent
         assert all(_finite(m) for m in h.forces)
         assert {m.method for m in h.forces} == {'kalman'}
@@ -164,7 +169,8 @@ def test_fuzz_10000_messages(ws_env, venv_python):
                         # now and then one stream falls silent for a while (stale)
                         if stream == 'body' and (stamp // 10_000_000) % 500 < 40:
                             continue
-                        h.pub[stream].publish(_imu_msg(stamp, (ch if stream == 'chassis' else bd)[i]))
+                        row = (ch if stream == 'chassis' else bd)[i]
+                        h.pub[stream].publish(_imu_msg(stamp, row))
                         total += 1
             else:
                 stream = 'chassis' if rng.random() < 0.5 else 'body'
@@ -195,7 +201,7 @@ def test_fuzz_10000_messages(ws_env, venv_python):
         assert h.proc.poll() is None, 'estimator_node died'
         assert len(h.forces) > 1000
         assert all(_finite(m) for m in h.forces)
-        stamps = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for m in h.forces]
+        stamps = [header_ns(m) for m in h.forces]
         assert all(b > a for a, b in zip(stamps, stamps[1:]))
         end = time.monotonic() + 5
         while not h.diags and time.monotonic() < end:

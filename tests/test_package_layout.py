@@ -1,4 +1,5 @@
-"""Install layout of every ament_python package: what `ros2 run <pkg> <exe>` and the ament index rely on."""
+"""Install layout of every ament_python package, as `ros2 run <pkg> <exe>` and the ament index
+rely on it."""
 import configparser
 import os
 from pathlib import Path
@@ -27,7 +28,7 @@ def test_every_package_is_listed():
 def _prefix(pkg: str) -> Path:
     """Install prefix of pkg: from the ament index when sourced, else this checkout's."""
     try:
-        from ament_index_python.packages import get_package_prefix, PackageNotFoundError
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
         return Path(get_package_prefix(pkg))
     except (ImportError, PackageNotFoundError):
         prefix = SRC_ROOT.parent / 'install' / pkg

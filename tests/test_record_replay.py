@@ -1,7 +1,7 @@
 """`ntv record` and `ntv replay` as real processes over real DDS (loopback, own domain).
 
 Each test starts the processes it needs (the helper nodes are small scripts written to
-tmp_path), stops them with signals as a user would, and checks the bags with bagio.
+tmp_path), stops them with signals as a user would, and checks the bags with the bag reader.
 """
 import json
 from pathlib import Path
@@ -12,14 +12,17 @@ import time
 
 import pytest
 
-from ntv_bag import bagio
+from ntv_bag.errors import BagRecoveredWarning
+from ntv_bag.reader import bag_info, load_topics, read_bag
+from ntv_bag.typestore import make, msg_to_dict
+from ntv_bag.writer import BagWriter
 
 RATE_HZ = 100
 PERIOD_NS = 10_000_000
 
 # Publishes N Imu at 100 Hz (sensor QoS) and a GroundForces every 20th sample (reliable),
 # with content derived from the index, once the recorder has matched both topics.
-PUBLISHER = textwrap.dedent('''
+PUBLISHER = textwrap.dedent("""
     import sys, time
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
@@ -56,14 +59,14 @@ PUBLISHER = textwrap.dedent('''
             time.sleep(delay)
     time.sleep(0.5)  # reliable samples still in flight
     node.destroy_node(); rclpy.try_shutdown()
-''')
+""")
 
 # Timestamps every /ntv/imu/chassis arrival with time.monotonic(); exits after N or a
 # timeout, writing the arrivals as JSON.
 # Arrival times are the rmw's receive timestamps of each sample (taken from the DDS
 # layer), not the time a Python executor got round to a callback: the test measures the
 # replay's timing on the wire, not the scheduling of the measuring process.
-ARRIVALS = textwrap.dedent('''
+ARRIVALS = textwrap.dedent("""
     import json, sys, time
     import rclpy
     from rclpy.qos import qos_profile_sensor_data
@@ -85,11 +88,11 @@ ARRIVALS = textwrap.dedent('''
         arrivals.append(got[1]['received_timestamp'] * 1e-9)
     json.dump(arrivals, open(out, 'w'))
     node.destroy_node(); rclpy.try_shutdown()
-''')
+""")
 
 # The machine's own timer jitter, side by side with a replay: a plain sleeper on an
 # absolute 100 Hz schedule, wake-ups in wall time (the clock of rmw's receive stamps).
-TICKER = textwrap.dedent('''
+TICKER = textwrap.dedent("""
     import json, sys, time
     duration, out = float(sys.argv[1]), sys.argv[2]
     t0, wakes = time.monotonic(), []
@@ -99,10 +102,10 @@ TICKER = textwrap.dedent('''
             time.sleep(wait)
         wakes.append(time.time())
     json.dump(wakes, open(out, 'w'))
-''')
+""")
 
 # A node with use_sim_time: samples its own clock every 50 ms of wall time.
-SIM_CLOCK = textwrap.dedent('''
+SIM_CLOCK = textwrap.dedent("""
     import json, sys, time
     import rclpy
     from rclpy.parameter import Parameter
@@ -121,7 +124,7 @@ SIM_CLOCK = textwrap.dedent('''
             next_sample += 0.05
     json.dump(samples, open(out, 'w'))
     node.destroy_node(); rclpy.try_shutdown()
-''')
+""")
 
 
 def _script(tmp_path: Path, name: str, text: str) -> Path:
@@ -163,24 +166,24 @@ def _wait_for(path_or_pred, timeout: float, what: str):
 
 def _imu_bag(path: Path, n: int, t0_ns: int = 1000 * 10**9, with_forces: bool = True) -> None:
     """A 100 Hz bag of n Imu (content from the index) and a GroundForces every 20th."""
-    with bagio.BagWriter(path) as bag:
+    with BagWriter(path) as bag:
         bag.add_topic('/ntv/imu/chassis', 'sensor_msgs/msg/Imu', 'sensor')
         if with_forces:
             bag.add_topic('/ntv/ground_forces', 'ntv_msgs/msg/GroundForces', 'default')
         for i in range(n):
             t = t0_ns + i * PERIOD_NS
             stamp = {'sec': t // 10**9, 'nanosec': t % 10**9}
-            bag.write('/ntv/imu/chassis', t, bagio.make(
+            bag.write('/ntv/imu/chassis', t, make(
                 'sensor_msgs/msg/Imu', header={'stamp': stamp, 'frame_id': 'imu_chassis'},
                 linear_acceleration={'z': 9.81 + 0.001 * i}, angular_velocity={'x': float(i)}))
             if with_forces and i % 20 == 0:
-                bag.write('/ntv/ground_forces', t + 1, bagio.make(
+                bag.write('/ntv/ground_forces', t + 1, make(
                     'ntv_msgs/msg/GroundForces', header={'stamp': stamp},
                     front={'z': 300.0 + i}, method='paper', status=1, front_contact=True))
 
 
 def _check_published_content(bag: Path, n: int) -> None:
-    data = bagio.load_topics(bag)
+    data = load_topics(bag)
     imu = data['/ntv/imu/chassis']
     assert len(imu) == n, f'expected {n} Imu in the bag, got {len(imu)}'
     assert [int(m.angular_velocity.x) for _, m in imu] == list(range(n))
@@ -208,7 +211,7 @@ def test_record_holds_exactly_what_was_published(tmp_path, ws_env, venv_python):
     assert report['received'] == report['messages']
     _check_published_content(bag, n)
     # Receive times are the recorder's clock, increasing; QoS of the publishers is kept.
-    info = bagio.bag_info(bag)
+    info = bag_info(bag)
     assert info['damage'] is None
     assert info['topics']['/ntv/imu/chassis']['qos'][0].reliability.name == 'BEST_EFFORT'
     assert info['topics']['/ntv/ground_forces']['qos'][0].reliability.name == 'RELIABLE'
@@ -232,8 +235,8 @@ def test_replay_into_recorder_gives_same_messages(tmp_path, ws_env):
 
     def by_topic(path):
         result = {}
-        for topic, _type, _t, msg in bagio.read_bag(path):
-            result.setdefault(topic, []).append(bagio.msg_to_dict(msg))
+        for topic, _type, _t, msg in read_bag(path):
+            result.setdefault(topic, []).append(msg_to_dict(msg))
         return result
     # Same content, same order. (Not byte-equal: the DDS layer pads CDR payloads to a
     # multiple of 4 bytes, which rosbags' serializer does not, so the recorded copy may
@@ -306,8 +309,8 @@ def test_sigkill_leaves_readable_bag(tmp_path, ws_env, venv_python):
     rec.wait(timeout=10)
     published = len((tmp_path / 'pub.log').read_text().split())
     _stop(pub, tmp_path, 'pub', signal.SIGTERM)
-    with pytest.warns(bagio.BagRecoveredWarning):
-        imu = [m for t, _, _, m in bagio.read_bag(bag) if t == '/ntv/imu/chassis']
+    with pytest.warns(BagRecoveredWarning):
+        imu = [m for t, _, _, m in read_bag(bag) if t == '/ntv/imu/chassis']
     got = len(imu)
     # Bound: the recorder makes the bag durable every 0.5 s (50 samples at 100 Hz) and
     # discovery can miss nothing (the publisher waited for the match), so at least 80 %

@@ -2,7 +2,6 @@
 import os
 from pathlib import Path
 import subprocess
-import threading
 import time
 
 import pytest
@@ -53,4 +52,4 @@ def test_sim_node_publishes_sensors_at_100_hz(ws_env):
         assert rate == pytest.approx(100.0, rel=0.02), f'{topic}: {rate:.2f} Hz'
         # stamps are sim time of the measurement: 10 ms apart exactly
         d = [b - a_ for a_, b in zip(stamps[topic], stamps[topic][1:])]
-        assert max(abs(x - 0.01) for x in d) < 1e-6 or len(set(round(x, 6) for x in d)) <= 2
+        assert max(abs(x - 0.01) for x in d) < 1e-6 or len({round(x, 6) for x in d}) <= 2

@@ -70,8 +70,8 @@ def closed_loop(out: Path) -> None:
                 p.wait(timeout=15)
             except subprocess.TimeoutExpired:
                 p.kill()
-    from ntv_bag import bagio
-    info = bagio.bag_info(bag)
+    from ntv_bag.reader import bag_info
+    info = bag_info(bag)
     counts = {t: v['count'] for t, v in info['topics'].items()}
     print(f'recorded {sum(counts.values())} messages into {bag}:')
     for t, n in sorted(counts.items()):
@@ -103,7 +103,7 @@ def main() -> int:
     step('3. closed tilt loop over DDS: sim_node + estimator_node + tilt_controller_node')
     closed_loop(OUT)
 
-    step('4. the paper\'s verification (ntv compare) on the slalom test set '
+    step("4. the paper's verification (ntv compare) on the slalom test set "
          '(simulated stand-ins: bags/README.md)')
     rows = []
     for b in sorted(SET.iterdir()):

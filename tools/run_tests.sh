@@ -21,6 +21,10 @@ for d in ros_ws/src/*/test; do
     [[ -d "$d" ]] && test_dirs+=("$d")
 done
 
+# Static checks first (ruff.toml, mypy.ini): they take seconds and name the line.
+"$root/.venv/bin/ruff" check --quiet
+"$root/.venv/bin/mypy"
+
 # importlib mode: several packages have test files of the same name
 # (test_package_layout.py) and ROS test dirs have no __init__.py.
 exec "$root/.venv/bin/python" -m pytest --rootdir "$root" --import-mode=importlib \

@@ -12,8 +12,10 @@
   <exec_depend>rosgraph_msgs</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
-  <!-- pip only, no rosdep key: rosbags (bag I/O), ruamel.yaml (rosbag2 metadata);
-       installed by requirements/venv.txt here and by the pip step of docker/Dockerfile. -->
+  <!-- pip only, no rosdep key: rosbags (typestore, rosbag2 layer, sqlite3 storage),
+       mcap (MCAP files: CRC'd chunks, flush, stream reading), ruamel.yaml (rosbag2
+       metadata); installed by requirements/venv.txt here and by the pip step of
+       docker/Dockerfile. -->
 
   <test_depend>python3-pytest</test_depend>
 

@@ -9,6 +9,7 @@
 
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>ntv_bag</exec_depend>
   <exec_depend>ntv_estimation</exec_depend>
   <exec_depend>ntv_msgs</exec_depend>
   <exec_depend>ntv_sim</exec_depend>

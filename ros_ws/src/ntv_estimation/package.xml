@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>ntv_bag</exec_depend>
   <exec_depend>ntv_msgs</exec_depend>
   <exec_depend>ntv_sim</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

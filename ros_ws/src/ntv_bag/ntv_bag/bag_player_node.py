@@ -16,22 +16,20 @@ Usage: ``ros2 run ntv_bag bag_player BAG [--rate R] [--loop] [--clock] [--topics
 [--start-offset S]`` or ``ntv replay BAG ...`` (the same code). Exit 0 when done, 2 with a
 one-line error on bad input.
 """
-import argparse
-import json
-import signal
 import sys
 import time
+from typing import Any
 import warnings
 
-import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
 
-from ntv_bag import bagio, replay_options
+from ntv_bag import node_main, replay_options
 from ntv_bag.bag_recorder_node import message_class
 from ntv_bag.errors import BagRecoveredWarning
+from ntv_bag.qos import default_qos_kind, qos_profile
+from ntv_bag.reader import bag_info, read_bag
+from ntv_bag.replay_options import ReplayOptions
 
 # Sleep until this long before a deadline, then spin: covers the sleep's overshoot.
 _SPIN_S = 0.0015
@@ -46,8 +44,7 @@ def publisher_qos(topic: str, offered: list) -> QoSProfile:
     accepts.
     """
     if not offered:
-        kind = bagio.default_qos_kind(topic)
-        offered = [bagio.qos_profile(kind)]
+        offered = [qos_profile(default_qos_kind(topic))]
     first = offered[0]
     best_effort = any(q.reliability.name == 'BEST_EFFORT' for q in offered)
     latched = all(q.durability.name == 'TRANSIENT_LOCAL' for q in offered)
@@ -135,7 +132,7 @@ class BagPlayer(Node):
 
     def play(self, events, rate: float, loop: bool, stop: list) -> dict:
         """Publish ``events`` at their deadlines; return counts and lateness statistics."""
-        counts = {t: 0 for t in self.pubs}
+        counts = dict.fromkeys(self.pubs, 0)
         clock_count = 0
         lateness = []
         if not events:
@@ -174,78 +171,55 @@ class BagPlayer(Node):
                                 'max': max(late_ms) if late_ms else 0.0}}
 
 
-def replay(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
-    """Play the bag of ``args``; return the exit code.
+def replay(options: ReplayOptions, ros_args: list[str] | None = None) -> dict[str, Any]:
+    """Play the bag; return the report (messages published per topic, lateness, ...).
 
     Raises
     ------
     ValueError
-        Bad input: not a bag, bad rate or offset, unknown topic (one-line message).
+        Bad input: not a bag, an offset past its end, unknown topic (one-line message).
     """
-    if not args.rate > 0:
-        raise ValueError(f'--rate must be > 0, got {args.rate}')
-    if args.start_offset < 0:
-        raise ValueError(f'--start-offset must be >= 0 s, got {args.start_offset}')
-    if args.clock and not args.clock_rate > 0:
-        raise ValueError(f'--clock-rate must be > 0 Hz, got {args.clock_rate}')
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter('always', BagRecoveredWarning)
-        messages = list(bagio.read_bag(args.bag, args.topics, raw=True))
-        info = bagio.bag_info(args.bag)
+        messages = list(read_bag(options.bag, options.topics, raw=True))
+        info = bag_info(options.bag)
     for w in caught:
         print(f'ntv replay: warning: {w.message}', file=sys.stderr)
     if messages:
-        start_ns = messages[0][2] + int(args.start_offset * 1e9)
+        start_ns = messages[0][2] + int(options.start_offset_s * 1e9)
         if start_ns > messages[-1][2]:
-            raise ValueError(f'--start-offset {args.start_offset} s: expected less than '
+            raise ValueError(f'--start-offset {options.start_offset_s} s: expected less than '
                              f'the bag duration {info["duration_s"]:.3f} s')
         messages = [m for m in messages if m[2] >= start_ns]
-    wanted = set(args.topics) if args.topics else set(info['topics'])
+    wanted = set(options.topics) if options.topics else set(info['topics'])
     connections = {t: (v['type'], v['qos']) for t, v in info['topics'].items() if t in wanted}
-    events = schedule(messages, args.clock_rate if args.clock else None)
+    events = schedule(messages, options.clock_rate_hz if options.clock else None)
 
-    stop = []
-    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, lambda *_: stop.append(True))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
-        node = BagPlayer(connections, args.clock)
-        if args.wait_subscribers > 0 and not node.wait_for_subscribers(
-                args.wait_subscribers, args.wait_timeout):
-            print(f'ntv replay: warning: not every topic had {args.wait_subscribers} '
-                  f'subscriber(s) after {args.wait_timeout} s; playing anyway',
-                  file=sys.stderr)
-        if args.delay > 0:
-            time.sleep(args.delay)
-        report = node.play(events, args.rate, args.loop, stop)
-        # Reliable publishers: give DDS a moment to deliver the last samples before the
-        # participant goes away.
-        time.sleep(0.2)
-        report['bag'] = str(args.bag)
-        print('ntv replay: ' + json.dumps(report), flush=True)
-        if args.json:
-            args.json.write_text(json.dumps(report, indent=2) + '\n', encoding='utf-8')
-        return 0
-    finally:
-        if node is not None:
+    with node_main.rclpy_until_signal(ros_args) as stop:
+        node = BagPlayer(connections, options.clock)
+        try:
+            if options.wait_subscribers > 0 and not node.wait_for_subscribers(
+                    options.wait_subscribers, options.wait_timeout_s):
+                print(f'ntv replay: warning: not every topic had {options.wait_subscribers} '
+                      f'subscriber(s) after {options.wait_timeout_s} s; playing anyway',
+                      file=sys.stderr)
+            if options.delay_s > 0:
+                time.sleep(options.delay_s)
+            report = node.play(events, options.rate, options.loop, stop)
+            # Reliable publishers: give DDS a moment to deliver the last samples before the
+            # participant goes away.
+            time.sleep(0.2)
+        finally:
             node.destroy_node()
-        rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    report['bag'] = str(options.bag)
+    return report
 
 
 def main(argv: list[str] | None = None) -> int:
     """Console script ``bag_player``; ROS arguments (``--ros-args ...``) pass to rclpy."""
-    argv = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(prog='bag_player', description=__doc__.split('\n')[0])
-    replay_options.add_arguments(parser)
-    args = parser.parse_args(remove_ros_args(argv)[1:])
-    try:
-        return replay(args, ros_args=argv)
-    except (ValueError, OSError) as exc:
-        print(f'bag_player: error: {exc}', file=sys.stderr)
-        return 2
+    return node_main.report_main(
+        'bag_player', 'ntv replay', __doc__.split('\n')[0], replay_options.add_arguments,
+        lambda args, ros_args: replay(ReplayOptions.from_args(args), ros_args), argv)
 
 
 if __name__ == '__main__':

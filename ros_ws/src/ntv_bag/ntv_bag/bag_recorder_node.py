@@ -1,4 +1,4 @@
-"""Bag recorder node: records topics of the ROS graph into a rosbag2 bag (thin over bagio).
+"""Bag recorder node: records topics of the ROS graph into a rosbag2 bag (thin over the writer).
 
 Subscriptions are raw (``raw=True``): the CDR bytes go to the bag as they came, never
 deserialized, so nothing is lost or altered in a round trip. Each message is stored at
@@ -19,24 +19,27 @@ cleanly: pending messages are taken, the summary written, the counts checked.
 Usage: ``ros2 run ntv_bag bag_recorder --out BAG [--topics T ...] [--storage S]`` or
 ``ntv record --out BAG ...`` (the same code).
 """
-import argparse
 from collections import defaultdict
 import importlib
-import json
-import signal
 import sys
 import time
+from typing import Any
 
-import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
-from rclpy.utilities import remove_ros_args
-from rosbags.interfaces import (
-    Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
+from rosbags.interfaces import Qos
 
-from ntv_bag import bagio, record_options
+from ntv_bag import node_main, record_options
+from ntv_bag.qos import (
+    CONTRACT_TOPICS,
+    SENSOR_TOPICS,
+    default_qos_kind,
+    qos_profile,
+    to_bag_qos,
+)
+from ntv_bag.record_options import RecordOptions
+from ntv_bag.writer import BagWriter
 
 # Local history of the recorder's subscriptions: only this process's queue (DDS matching
 # does not look at it), deep enough that a slow moment of the executor drops nothing.
@@ -53,38 +56,23 @@ def message_class(msgtype: str):
                          f'{name} (is its package built and sourced?)') from None
 
 
-def _qos_time(duration) -> QosTime:
-    ns = duration.nanoseconds
-    return QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
-
-
-def to_bag_qos(profile: QoSProfile) -> Qos:
-    """An rclpy QoSProfile as rosbags' Qos (what rosbag2 stores as offered_qos_profiles)."""
-    return Qos(QosHistory(int(profile.history)), int(profile.depth),
-               QosReliability(int(profile.reliability)), QosDurability(int(profile.durability)),
-               _qos_time(profile.deadline), _qos_time(profile.lifespan),
-               QosLiveliness(int(profile.liveliness)),
-               _qos_time(profile.liveliness_lease_duration),
-               bool(profile.avoid_ros_namespace_conventions))
-
-
 class BagRecorder(Node):
     """Subscribes to topics as their publishers appear and writes every message to a bag.
 
     Parameters
     ----------
-    bag : bagio.BagWriter
+    bag : BagWriter
         Open writer.
     topics : list of str or None
-        Topics to record; None records the contract's topics (bagio.CONTRACT_TOPICS).
+        Topics to record; None records the contract's topics (qos.CONTRACT_TOPICS).
     discovery_period_s : float
         How often the graph is searched for topics not yet subscribed.
     """
 
-    def __init__(self, bag: bagio.BagWriter, topics=None, discovery_period_s: float = 0.5):
+    def __init__(self, bag: BagWriter, topics=None, discovery_period_s: float = 0.5):
         super().__init__('ntv_bag_recorder')
         self.bag = bag
-        self.wanted = list(topics) if topics else list(bagio.CONTRACT_TOPICS)
+        self.wanted = list(topics) if topics else list(CONTRACT_TOPICS)
         self.received: dict[str, int] = defaultdict(int)
         self.written: dict[str, int] = defaultdict(int)
         self._subs = {}
@@ -103,15 +91,15 @@ class BagRecorder(Node):
         matches the contract's publishers as soon as they appear.
         """
         for topic in self.wanted:
-            msgtype = bagio.CONTRACT_TOPICS.get(topic)
+            msgtype = CONTRACT_TOPICS.get(topic)
             if msgtype is None or topic in self._subs:
                 continue
-            sensor = topic in bagio.SENSOR_TOPICS
+            sensor = topic in SENSOR_TOPICS
             qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_SUB_DEPTH,
                              reliability=(ReliabilityPolicy.BEST_EFFORT if sensor
                                           else ReliabilityPolicy.RELIABLE),
                              durability=DurabilityPolicy.VOLATILE)
-            self.bag.add_topic(topic, msgtype, qos=bagio.default_qos_kind(topic))
+            self.bag.add_topic(topic, msgtype, qos=default_qos_kind(topic))
             self._subs[topic] = self.create_subscription(
                 message_class(msgtype), topic,
                 lambda data, t=topic: self._on_message(t, data), qos, raw=True)
@@ -119,7 +107,7 @@ class BagRecorder(Node):
     def _subscription_qos(self, topic: str) -> tuple[QoSProfile, list[Qos]]:
         infos = self.get_publishers_info_by_topic(topic)
         offered = [to_bag_qos(i.qos_profile) for i in infos]
-        best_effort = (topic in bagio.SENSOR_TOPICS or any(
+        best_effort = (topic in SENSOR_TOPICS or any(
             i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for i in infos))
         latched = bool(infos) and all(
             i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
@@ -130,7 +118,7 @@ class BagRecorder(Node):
             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                         else DurabilityPolicy.VOLATILE))
         if not offered:
-            offered = [bagio.qos_profile(bagio.default_qos_kind(topic))]
+            offered = [qos_profile(default_qos_kind(topic))]
         return qos, offered
 
     def discover(self) -> None:
@@ -138,7 +126,7 @@ class BagRecorder(Node):
         for topic, types in self.get_topic_names_and_types():
             if topic not in self.wanted or topic in self._subs or not types:
                 continue
-            expected = bagio.CONTRACT_TOPICS.get(topic)
+            expected = CONTRACT_TOPICS.get(topic)
             msgtype = expected if expected in types else types[0]
             if len(types) > 1:
                 self.get_logger().warning(f'{topic} has several types {types}; recording '
@@ -162,71 +150,49 @@ class BagRecorder(Node):
         self.written[topic] += 1
 
 
-def record(args: argparse.Namespace, ros_args: list[str] | None = None) -> int:
-    """Record until SIGINT/SIGTERM; return the exit code (0 when all counts agree).
+def record(options: RecordOptions, ros_args: list[str] | None = None) -> dict[str, Any]:
+    """Record until SIGINT/SIGTERM; return the report (messages written per topic, ...).
 
     Raises
     ------
     ValueError
         Bad input (e.g. ``--out`` exists), or the bag does not hold what was received.
     """
-    if args.flush_period <= 0:
-        raise ValueError(f'--flush-period must be > 0 s, got {args.flush_period}')
-    if args.out.exists():
-        raise ValueError(f'--out {args.out}: expected a path that does not exist, it does')
-    stop = []
-    # Our own handlers, not rclpy's: a signal only sets a flag, so the loop below can
-    # take the messages still queued and close the bag before rclpy shuts down.
-    rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, lambda *_: stop.append(True))
-                for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
-    try:
-        bag = bagio.BagWriter(args.out, args.storage, chunk_bytes=64 * 1024,
-                              flush_every_s=args.flush_period).open()
-        node = BagRecorder(bag, args.topics)
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        print(f'ntv record: recording to {args.out} ({args.storage})', file=sys.stderr,
-              flush=True)
-        while not stop:
-            executor.spin_once(timeout_sec=0.05)
-        # Drain: what DDS delivered before the signal is still in the reader queues.
-        quiet_until = time.monotonic() + 0.3
-        last = sum(node.received.values())
-        while time.monotonic() < quiet_until:
-            executor.spin_once(timeout_sec=0.02)
-            now = sum(node.received.values())
-            if now != last:
-                last, quiet_until = now, time.monotonic() + 0.3
-        received = dict(node.received)
-        written = bag.close(expected=received)
-        report = {'bag': str(args.out), 'storage': args.storage, 'messages': written,
-                  'received': received, 'subscribed': sorted(
-                      t for t, s in node._subs.items() if s is not None)}
-        print('ntv record: ' + json.dumps(report), flush=True)
-        if args.json:
-            args.json.write_text(json.dumps(report, indent=2) + '\n', encoding='utf-8')
-        return 0
-    finally:
-        if node is not None:
+    if options.out.exists():
+        raise ValueError(f'--out {options.out}: expected a path that does not exist, it does')
+    with node_main.rclpy_until_signal(ros_args) as stop:
+        bag = BagWriter(options.out, options.storage, chunk_bytes=64 * 1024,
+                        flush_every_s=options.flush_period_s).open()
+        node = BagRecorder(bag, options.topics)
+        try:
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            print(f'ntv record: recording to {options.out} ({options.storage})',
+                  file=sys.stderr, flush=True)
+            while not stop:
+                executor.spin_once(timeout_sec=0.05)
+            # Drain: what DDS delivered before the signal is still in the reader queues.
+            quiet_until = time.monotonic() + 0.3
+            last = sum(node.received.values())
+            while time.monotonic() < quiet_until:
+                executor.spin_once(timeout_sec=0.02)
+                now = sum(node.received.values())
+                if now != last:
+                    last, quiet_until = now, time.monotonic() + 0.3
+            received = dict(node.received)
+            written = bag.close(expected=received)
+            return {'bag': str(options.out), 'storage': options.storage, 'messages': written,
+                    'received': received, 'subscribed': sorted(
+                        t for t, s in node._subs.items() if s is not None)}
+        finally:
             node.destroy_node()
-        rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Console script ``bag_recorder``; ROS arguments (``--ros-args ...``) pass to rclpy."""
-    argv = sys.argv if argv is None else argv
-    parser = argparse.ArgumentParser(prog='bag_recorder', description=__doc__.split('\n')[0])
-    record_options.add_arguments(parser)
-    args = parser.parse_args(remove_ros_args(argv)[1:])
-    try:
-        return record(args, ros_args=argv)
-    except (ValueError, OSError) as exc:
-        print(f'bag_recorder: error: {exc}', file=sys.stderr)
-        return 2
+    return node_main.report_main(
+        'bag_recorder', 'ntv record', __doc__.split('\n')[0], record_options.add_arguments,
+        lambda args, ros_args: record(RecordOptions.from_args(args), ros_args), argv)
 
 
 if __name__ == '__main__':

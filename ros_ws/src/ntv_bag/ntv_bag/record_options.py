@@ -1,9 +1,12 @@
 """Options of the bag recorder: shared by ``ntv record`` and the ``bag_recorder`` node.
 
 Plain argparse, no rclpy: the verb and the node both import this module and not
-each other.
+each other. The arguments are read once into :class:`RecordOptions`, which checks them.
 """
+from __future__ import annotations
+
 import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -19,3 +22,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='write {"messages": {topic: count}, ...} here at the end')
     parser.add_argument('--flush-period', type=float, default=0.5, metavar='S',
                         help='make the bag durable at least this often, s (default 0.5)')
+
+
+@dataclass(frozen=True)
+class RecordOptions:
+    """What to record and how (``--json`` is the caller's: the node returns its report)."""
+
+    out: Path
+    topics: tuple[str, ...] | None = None  # None: every contract topic
+    storage: str = 'mcap'
+    flush_period_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.flush_period_s <= 0:
+            raise ValueError(f'--flush-period must be > 0 s, got {self.flush_period_s}')
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> RecordOptions:
+        """The options parsed by :func:`add_arguments`."""
+        return cls(args.out, tuple(args.topics) if args.topics else None, args.storage,
+                   args.flush_period)

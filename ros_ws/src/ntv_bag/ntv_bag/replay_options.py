@@ -1,9 +1,12 @@
 """Options of the bag player: shared by ``ntv replay`` and the ``bag_player`` node.
 
 Plain argparse, no rclpy: the verb and the node both import this module and not
-each other.
+each other. The arguments are read once into :class:`ReplayOptions`, which checks them.
 """
+from __future__ import annotations
+
 import argparse
+from dataclasses import dataclass
 from pathlib import Path
 
 
@@ -28,3 +31,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='wait S seconds before playing (lets subscribers match)')
     parser.add_argument('--json', type=Path, metavar='PATH',
                         help='write counts and timing statistics here at the end')
+
+
+@dataclass(frozen=True)
+class ReplayOptions:
+    """What to play and how (``--json`` is the caller's: the node returns its report)."""
+
+    bag: Path
+    rate: float = 1.0
+    loop: bool = False
+    clock: bool = False
+    clock_rate_hz: float = 100.0
+    topics: tuple[str, ...] | None = None  # None: every topic of the bag
+    start_offset_s: float = 0.0
+    wait_subscribers: int = 0
+    wait_timeout_s: float = 10.0
+    delay_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.rate > 0:
+            raise ValueError(f'--rate must be > 0, got {self.rate}')
+        if self.start_offset_s < 0:
+            raise ValueError(f'--start-offset must be >= 0 s, got {self.start_offset_s}')
+        if self.clock and not self.clock_rate_hz > 0:
+            raise ValueError(f'--clock-rate must be > 0 Hz, got {self.clock_rate_hz}')
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> ReplayOptions:
+        """The options parsed by :func:`add_arguments`."""
+        return cls(args.bag, args.rate, args.loop, args.clock, args.clock_rate,
+                   tuple(args.topics) if args.topics else None, args.start_offset,
+                   args.wait_subscribers, args.wait_timeout, args.delay)

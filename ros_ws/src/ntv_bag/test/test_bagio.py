@@ -1,22 +1,26 @@
-"""bagio: round trips of every contract type, outside readers, damaged bags.
+"""The bag layer: round trips of every contract type, outside readers, damaged bags.
 
-No ROS graph here: bagio is plain Python. The outside readers (rosbags' AnyReader with
-only the definitions stored in the bag, Foxglove's mcap_ros2) are the proof that the
-custom ntv_msgs definitions travel inside the bag.
+No ROS graph here: the writer and reader are plain Python. The outside readers (rosbags'
+AnyReader with only the definitions stored in the bag, Foxglove's mcap_ros2) are the
+proof that the custom ntv_msgs definitions travel inside the bag.
 """
 from pathlib import Path
 import warnings
 
 import pytest
 
-from ntv_bag import bagio
 from ntv_bag.errors import BagReadError, BagRecoveredWarning, BagWriteError
+from ntv_bag.qos import default_qos_kind
+from ntv_bag.reader import bag_info, load_topics, read_bag
+from ntv_bag.recovery import STORAGES
+from ntv_bag.typestore import make, msg_to_dict
+from ntv_bag.writer import BagWriter
 
 
 def sample_messages(i: int) -> dict[str, tuple[str, object]]:
     """One message per contract topic, every field group non-default, varying with i."""
     stamp = {'sec': 100 + i, 'nanosec': 1000 * i}
-    m = bagio.make
+    m = make
     imu = m('sensor_msgs/msg/Imu', header={'stamp': stamp, 'frame_id': 'imu_chassis'},
             orientation={'x': 0.01 * i, 'w': 1.0},
             orientation_covariance=[0.1 * k for k in range(9)],
@@ -57,40 +61,41 @@ def sample_messages(i: int) -> dict[str, tuple[str, object]]:
 def write_sample_bag(path: Path, storage: str, n: int = 5, **kwargs) -> list:
     """Write n rounds of sample_messages; return [(topic, type, t_ns, dict)] written."""
     written = []
-    with bagio.BagWriter(path, storage, **kwargs) as bag:
+    with BagWriter(path, storage, **kwargs) as bag:
         for topic, (msgtype, _msg) in sample_messages(0).items():
-            bag.add_topic(topic, msgtype, qos=bagio.default_qos_kind(topic))
+            bag.add_topic(topic, msgtype, qos=default_qos_kind(topic))
         for i in range(n):
             for k, (topic, (msgtype, msg)) in enumerate(sample_messages(i).items()):
                 t_ns = 1_000_000_000 + i * 10_000_000 + k
                 bag.write(topic, t_ns, msg)
-                written.append((topic, msgtype, t_ns, bagio.msg_to_dict(msg)))
+                written.append((topic, msgtype, t_ns, msg_to_dict(msg)))
     return written
 
 
-@pytest.mark.parametrize('storage', bagio.STORAGES)
+@pytest.mark.parametrize('storage', STORAGES)
 def test_round_trip_every_contract_type(tmp_path, storage):
     written = write_sample_bag(tmp_path / 'bag', storage)
-    read = [(t, ty, ts, bagio.msg_to_dict(m)) for t, ty, ts, m in bagio.read_bag(tmp_path / 'bag')]
+    read = [(t, ty, ts, msg_to_dict(m)) for t, ty, ts, m in read_bag(tmp_path / 'bag')]
     assert read == written
-    info = bagio.bag_info(tmp_path / 'bag')
+    info = bag_info(tmp_path / 'bag')
     assert info['storage'] == storage and info['damage'] is None
-    assert {t: v['count'] for t, v in info['topics'].items()} == {t: 5 for t in sample_messages(0)}
+    counts = {t: v['count'] for t, v in info['topics'].items()}
+    assert counts == dict.fromkeys(sample_messages(0), 5)
     # QoS travels with the topic: sensor topics best effort, the others reliable.
     assert info['topics']['/ntv/imu/chassis']['qos'][0].reliability.name == 'BEST_EFFORT'
     assert info['topics']['/ntv/odom']['qos'][0].reliability.name == 'RELIABLE'
-    grouped = bagio.load_topics(tmp_path / 'bag', topics=['/ntv/sim/truth'])
+    grouped = load_topics(tmp_path / 'bag', topics=['/ntv/sim/truth'])
     assert list(grouped) == ['/ntv/sim/truth'] and len(grouped['/ntv/sim/truth']) == 5
     assert (tmp_path / 'bag' / 'metadata.yaml').is_file()
 
 
-@pytest.mark.parametrize('storage', bagio.STORAGES)
+@pytest.mark.parametrize('storage', STORAGES)
 def test_rosbags_anyreader_decodes_with_bag_definitions_only(tmp_path, storage):
     from rosbags.highlevel import AnyReader
     written = write_sample_bag(tmp_path / 'bag', storage, n=2)
     # No default_typestore: AnyReader must build the ntv_msgs types from the bag itself.
     with AnyReader([tmp_path / 'bag']) as reader:
-        got = [(c.topic, c.msgtype, t, bagio.msg_to_dict(reader.deserialize(raw, c.msgtype)))
+        got = [(c.topic, c.msgtype, t, msg_to_dict(reader.deserialize(raw, c.msgtype)))
                for c, t, raw in reader.messages()]
     assert sorted(got, key=lambda x: x[2]) == written
 
@@ -102,7 +107,7 @@ def test_foxglove_mcap_ros2_reader_decodes_custom_types(tmp_path):
     seen = {}
     for m in read_ros2_messages(str(tmp_path / 'bag' / 'bag.mcap')):
         seen.setdefault(m.channel.topic, []).append(m.ros_msg)
-    assert {t: len(v) for t, v in seen.items()} == {t: 3 for t in sample_messages(0)}
+    assert {t: len(v) for t, v in seen.items()} == dict.fromkeys(sample_messages(0), 3)
     truth = seen['/ntv/sim/truth'][2]
     assert list(truth.body_names) == ['m_b1', 'm_b2'] and truth.body_roll[0] == pytest.approx(0.02)
     assert list(truth.tire_contact) == [True, False, True]
@@ -122,12 +127,12 @@ def test_truncated_mcap_recovers_complete_chunks(tmp_path):
     data = mcap.read_bytes()
     mcap.write_bytes(data[:len(data) // 2])  # cuts a chunk (or its index) in the middle
     with pytest.raises(BagReadError, match=r'truncated') as err:
-        list(bagio.read_bag(tmp_path / 'bag', recover=False))
+        list(read_bag(tmp_path / 'bag', recover=False))
     n = err.value.recovered
     assert 0 < n < len(written), f'recovered {n} of {len(written)}'
     assert f'{n} complete messages' in str(err.value)
     with pytest.warns(BagRecoveredWarning, match=f'recovered the {n} complete messages'):
-        got = [(t, ty, ts, bagio.msg_to_dict(m)) for t, ty, ts, m in bagio.read_bag(tmp_path / 'bag')]
+        got = [(t, ty, ts, msg_to_dict(m)) for t, ty, ts, m in read_bag(tmp_path / 'bag')]
     # The recovered part is exactly the head of what was written, nothing altered.
     assert got == written[:n]
     # Half the file holds about half the messages; small chunks lose little.
@@ -144,16 +149,16 @@ def test_corrupt_chunk_is_detected_by_crc(tmp_path):
     data[pos + 6] ^= 0x01
     mcap.write_bytes(bytes(data))
     with pytest.warns(BagRecoveredWarning, match='CRC mismatch'):
-        got = [(t, ty, ts, bagio.msg_to_dict(m)) for t, ty, ts, m in bagio.read_bag(tmp_path / 'bag')]
+        got = [(t, ty, ts, msg_to_dict(m)) for t, ty, ts, m in read_bag(tmp_path / 'bag')]
     # Everything before the damaged chunk, unaltered; the damaged round is not in it.
     assert 0 < len(got) < len(written) and got == written[:len(got)]
     assert all(d['status'][0]['message'] != 'stale 20' for t, _, _, d in got if t == '/diagnostics')
 
 
-@pytest.mark.parametrize('storage', bagio.STORAGES)
+@pytest.mark.parametrize('storage', STORAGES)
 def test_killed_writer_keeps_what_was_flushed(tmp_path, storage):
     """A writer that is never closed (as after SIGKILL) leaves every flushed message."""
-    bag = bagio.BagWriter(tmp_path / 'bag', storage).open()
+    bag = BagWriter(tmp_path / 'bag', storage).open()
     bag.add_topic('/ntv/imu/chassis', 'sensor_msgs/msg/Imu', 'sensor')
     imu = sample_messages(0)['/ntv/imu/chassis'][1]
     for i in range(30):
@@ -165,51 +170,51 @@ def test_killed_writer_keeps_what_was_flushed(tmp_path, storage):
         bag._writer.storage.bio.flush()  # as the OS would keep a killed process's writes
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', BagRecoveredWarning)
-        got = list(bagio.read_bag(tmp_path / 'bag'))
+        got = list(read_bag(tmp_path / 'bag'))
     assert [t for _, _, t, _ in got] == list(range(30))
     # Also without metadata.yaml (a recorder killed before writing it): reindexed.
     (tmp_path / 'bag' / 'metadata.yaml').unlink()
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', BagRecoveredWarning)
-        info = bagio.bag_info(tmp_path / 'bag')
+        info = bag_info(tmp_path / 'bag')
     assert info['reindexed'] and info['topics']['/ntv/imu/chassis']['count'] == 30
 
 
 def test_missing_metadata_reindexes_intact_bag(tmp_path):
     written = write_sample_bag(tmp_path / 'bag', 'mcap', n=3)
     (tmp_path / 'bag' / 'metadata.yaml').unlink()
-    got = [(t, ty, ts, bagio.msg_to_dict(m)) for t, ty, ts, m in bagio.read_bag(tmp_path / 'bag')]
-    assert got == written and bagio.bag_info(tmp_path / 'bag')['reindexed']
+    got = [(t, ty, ts, msg_to_dict(m)) for t, ty, ts, m in read_bag(tmp_path / 'bag')]
+    assert got == written and bag_info(tmp_path / 'bag')['reindexed']
 
 
 def test_not_a_bag_gives_clear_errors(tmp_path):
     with pytest.raises(BagReadError, match='no such path'):
-        bagio.bag_info(tmp_path / 'nothing')
+        bag_info(tmp_path / 'nothing')
     (tmp_path / 'empty').mkdir()
     with pytest.raises(BagReadError, match=r'expected metadata.yaml and a .mcap or .db3'):
-        list(bagio.read_bag(tmp_path / 'empty'))
+        list(read_bag(tmp_path / 'empty'))
     (tmp_path / 'text.mcap').write_text('hello, not a bag\n')
     with pytest.raises(BagReadError, match='expected a rosbag2 bag directory or an MCAP'):
-        list(bagio.read_bag(tmp_path / 'text.mcap'))
+        list(read_bag(tmp_path / 'text.mcap'))
     (tmp_path / 'd').mkdir()
     (tmp_path / 'd' / 'd.mcap').write_bytes(b'\x89MCAP0\r\n' + b'\x01')
     with pytest.raises(BagReadError, match='damaged bag.*0 complete messages'):
-        list(bagio.read_bag(tmp_path / 'd'))
+        list(read_bag(tmp_path / 'd'))
     # A BagReadError is a ValueError, which the ntv CLI turns into exit status 2.
     assert issubclass(BagReadError, ValueError)
 
 
 def test_writer_checks(tmp_path):
     with pytest.raises(BagWriteError, match='unknown storage'):
-        bagio.BagWriter(tmp_path / 'x', 'rosbag1')
-    bag = bagio.BagWriter(tmp_path / 'b').open()
+        BagWriter(tmp_path / 'x', 'rosbag1')
+    bag = BagWriter(tmp_path / 'b').open()
     bag.add_topic('/ntv/odom', 'nav_msgs/msg/Odometry')
-    bag.write('/ntv/odom', 1, bagio.make('nav_msgs/msg/Odometry'))
+    bag.write('/ntv/odom', 1, make('nav_msgs/msg/Odometry'))
     with pytest.raises(BagWriteError, match='expected counts differ'):
         bag.close(expected={'/ntv/odom': 2})
     with pytest.raises(BagWriteError, match='exists already'):
-        bagio.BagWriter(tmp_path / 'b')
+        BagWriter(tmp_path / 'b')
     with pytest.raises(ValueError, match='has no field'):
-        bagio.make('sensor_msgs/msg/Imu', accel=1.0)
+        make('sensor_msgs/msg/Imu', accel=1.0)
     with pytest.raises(BagReadError, match='expected topic'):
-        list(bagio.read_bag(tmp_path / 'b', topics=['/nope']))
+        list(read_bag(tmp_path / 'b', topics=['/nope']))

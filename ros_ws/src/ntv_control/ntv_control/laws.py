@@ -41,7 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-from ntv_control.errors import GainError, InputError
+from ntv_control.errors import GainError
 from ntv_control.pi import TiltGains, TiltPI
 
 LAWS = ('steering', 'zero_torque', 'off')

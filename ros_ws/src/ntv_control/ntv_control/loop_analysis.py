@@ -59,7 +59,8 @@ def default_motor() -> MotorParams:
 @lru_cache(maxsize=4)
 def plant(data_path: str | None = None, eps: float = 1e-6) -> tuple[Array, Array, Array]:
     """(A, B, C) of torque at J1 -> theta_d, linearised from the simulator's model."""
-    from ntv_sim.model import ipm, multibody as mb
+    from ntv_sim.model import ipm
+    from ntv_sim.model import multibody as mb
     m = ipm.load(data_path)
     eq = ipm.equilibrium(m, 0.0)
     rows = m.rows(free_tilt=True)
@@ -141,9 +142,6 @@ class LoopReport:
     delay_margin_s: float
     bandwidth_hz: float
     reason: str
-
-    def as_dict(self) -> dict[str, object]:
-        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.__dict__.items()}
 
 
 def _closed_loop_max_pole(gd: ct.StateSpace, fb: ct.TransferFunction, k: float) -> float:

@@ -3,30 +3,36 @@
 The simulator side is :class:`ntv_sim.live.LiveRun`, which yields exactly the messages
 ``sim_node`` publishes (same seed, same sensor errors); the controller side is the same
 :class:`~.laws.TiltController` core the node runs, fed the same fields in the same
-order; the ``zero_torque`` law gets its ground forces from the pairing core of
-``estimator_node`` (:class:`ntv_estimation.estimator_node.EstimatorCore`).
+order; the ``zero_torque`` law gets its ground forces from the pairing core that
+``estimator_node`` runs (:class:`ntv_estimation.estimator_core.EstimatorCore`).
 
 Timing model, the one the lockstep DDS loop realises (``sim_node`` ``lockstep:=true``,
 ``tilt_controller_node`` ``input_sync_s`` > 0): the command of sample k is computed from
 the potentiometer, steering, odometry (the latest at or before k) and ground forces of
 sample k -- every other input of a sample is delivered before its potentiometer sample
 -- and stamped with sample k's stamp; the simulator applies it over [k, k+1). Times are
-taken from the header stamps (sec + nanosec 1e-9, as the nodes read them), so a stale
-input is judged on the same float. The estimator pairs both IMUs of sample k with theta_d
-of sample k (it waits for the potentiometer of their stamp), as estimator_node does. With
-that, this loop and the lockstep DDS loop compute the same numbers.
+taken from the header stamps (:func:`.input_sync.header_s`, as the node reads them), so a
+stale input is judged on the same float. The estimator pairs both IMUs of sample k with
+theta_d of sample k (it waits for the potentiometer of their stamp), as estimator_node
+does. With that, this loop and the lockstep DDS loop compute the same numbers.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-import math
-from typing import Any, Callable
+import time
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
 
+from ntv_bag.stamps import header_ns
+from ntv_control.input_sync import header_s
 from ntv_control.laws import Command, ControllerConfig, TiltController
 from ntv_control.pi import TiltGains
+
+if TYPE_CHECKING:    # the estimator (filterpy and all) is imported for zero_torque only
+    from ntv_estimation.estimator_core import EstimatorCore
 
 Array = npt.NDArray[np.float64]
 
@@ -44,23 +50,6 @@ def default_config(law: str = 'steering', data_path: str | None = None,
                             tilt_limit_rad=float(m.data['tilt_limit_rad']), **kw)
 
 
-def stamp_s(fields: dict[str, Any]) -> float:
-    """A message's header stamp in s, computed as the nodes compute it."""
-    st = fields['header']['stamp']
-    return st['sec'] + st['nanosec'] * 1e-9
-
-
-def stamp_ns(fields: dict[str, Any]) -> int:
-    st = fields['header']['stamp']
-    return int(st['sec']) * 1_000_000_000 + int(st['nanosec'])
-
-
-def imu_row(fields: dict[str, Any]) -> Array:
-    o, w, a = fields['orientation'], fields['angular_velocity'], fields['linear_acceleration']
-    return np.array([o['x'], o['y'], o['z'], o['w'], w['x'], w['y'], w['z'],
-                     a['x'], a['y'], a['z']], float)
-
-
 class MessageFeeder:
     """Feeds (topic, t, fields) messages into a controller (and an estimator).
 
@@ -68,7 +57,7 @@ class MessageFeeder:
     a potentiometer sample, else None.
     """
 
-    def __init__(self, ctrl: TiltController, estimator: Any | None = None,
+    def __init__(self, ctrl: TiltController, estimator: EstimatorCore | None = None,
                  drop: Callable[[str, float], bool] | None = None) -> None:
         self.ctrl = ctrl
         self.estimator = estimator
@@ -78,15 +67,16 @@ class MessageFeeder:
         if self.drop is not None and self.drop(topic, t):
             return None
         c = self.ctrl
-        ts = stamp_s(fields) if 'header' in fields else t
+        ts = header_s(fields) if 'header' in fields else t
         if topic == '/ntv/odom':
             c.on_odom(ts, float(fields['twist']['twist']['linear']['x']))
         elif topic == '/ntv/steering':
             c.on_steering(ts, float(fields['position'][0]))
         elif topic in ('/ntv/imu/chassis', '/ntv/imu/body'):
             if self.estimator is not None:
+                from ntv_estimation.estimator_core import imu_row
                 stream = 'chassis' if topic == '/ntv/imu/chassis' else 'body'
-                for stamp, s in self.estimator.add_imu(stream, stamp_ns(fields),
+                for stamp, s in self.estimator.add_imu(stream, header_ns(fields),
                                                        imu_row(fields)):
                     c.on_ground_forces(stamp * 1e-9, float(s.acceleration[1]),
                                        float(s.acceleration[2]))
@@ -96,7 +86,7 @@ class MessageFeeder:
         elif topic == '/ntv/tilt/potentiometer':
             if self.estimator is not None:
                 # the estimator answers the IMU samples of this stamp once theta_d is in
-                for stamp, s in self.estimator.add_tilt(stamp_ns(fields), list(fields['name']),
+                for stamp, s in self.estimator.add_tilt(header_ns(fields), list(fields['name']),
                                                         list(fields['position'])):
                     c.on_ground_forces(stamp * 1e-9, float(s.acceleration[1]),
                                        float(s.acceleration[2]))
@@ -131,9 +121,9 @@ class LoopRun:
     wall_s: float = 0.0
 
 
-def make_estimator() -> Any:
+def make_estimator() -> EstimatorCore:
     """The pairing core of estimator_node with its default parameters."""
-    from ntv_estimation.estimator_node import EstimatorCore, NodeParams
+    from ntv_estimation.estimator_core import EstimatorCore, NodeParams
     return EstimatorCore(NodeParams())
 
 
@@ -147,7 +137,6 @@ def run_closed_loop(speed_mps: float, law: str = 'steering', gains: TiltGains | 
     ``delay_samples`` > 0 applies each command that many periods late (a latency study;
     the lockstep DDS loop has none beyond the one period by design).
     """
-    import time
     from ntv_sim.live import LiveRun
     from ntv_sim.run import RunRequest
     t0 = time.perf_counter()
@@ -189,34 +178,6 @@ def run_closed_loop(speed_mps: float, law: str = 'steering', gains: TiltGains | 
                    wall_s=time.perf_counter() - t0, **arr)
 
 
-def tracking_metrics(run: LoopRun, angle_limit_rad: float) -> dict[str, float]:
-    """RMS / peak theta_d error against theta* (clipped at the angle limit) and against the
-    loop's rate-limited target; peak |torque at J_r,d| (N m)."""
-    star = np.clip(run.theta_star, -angle_limit_rad, angle_limit_rad)
-    e_star = run.theta_d - star
-    e_loop = run.theta_d - run.target
-    return {'rms_error_theta_star_rad': float(np.sqrt(np.mean(e_star ** 2))),
-            'peak_error_theta_star_rad': float(np.abs(e_star).max()),
-            'rms_error_target_rad': float(np.sqrt(np.mean(e_loop ** 2))),
-            'peak_error_target_rad': float(np.abs(e_loop).max()),
-            'peak_abs_jrd_torque_nm': float(np.abs(run.tilt_torque).max()),
-            'rms_jrd_torque_nm': float(np.sqrt(np.mean(run.tilt_torque ** 2))),
-            'peak_abs_p2_m': float(np.abs(run.p2).max())}
-
-
-def open_loop_metrics(speed_mps: float, tilt: str) -> dict[str, float]:
-    """Peak and RMS torque at J_r,d on m_b1 of the ``driver`` / ``none`` runs (constraint)."""
-    from ntv_sim import ipm_sim
-    from ntv_sim.model import ipm
-    m = ipm.load()
-    mo = ipm_sim.simulate(m, ipm_sim.RunConfig(speed_mps, tilt,
-                                               duration_s=float(m.data['course']['duration_s'])))
-    tau = mo.tilt_torque
-    return {'peak_abs_jrd_torque_nm': float(np.abs(tau).max()),
-            'rms_jrd_torque_nm': float(np.sqrt(np.mean(tau ** 2))),
-            'peak_abs_theta_d_rad': float(np.abs(mo.tilt_angle).max())}
-
-
 def closed_loop_messages(req: Any, law: str = 'steering') -> tuple[list, Any]:
     """For ``ntv sim --tilt controller``: every message of the closed-loop run of ``req``.
 
@@ -237,6 +198,3 @@ def closed_loop_messages(req: Any, law: str = 'steering') -> tuple[list, Any]:
         torque = cmd.torque if cmd is not None else 0.0
     return out, live
 
-
-def finite_or_nan(x: float) -> float:
-    return x if math.isfinite(x) else float('nan')

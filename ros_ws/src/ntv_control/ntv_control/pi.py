@@ -27,33 +27,26 @@ from dataclasses import dataclass
 import math
 
 from ntv_control.errors import GainError, InputError
+from ntv_estimation.params import check_ranges, param
 
 
 @dataclass(frozen=True)
 class TiltGains:
-    """Gains and limits of the tilt loop; validated on construction (units in names)."""
+    """Gains and limits of the tilt loop, each a node parameter; validated on construction."""
 
-    kp_nm_per_rad: float = 2000.0
-    ki_nm_per_rad_s: float = 2000.0
-    kd_nm_s_per_rad: float = 330.0
-    rate_filter_hz: float = 25.0
-    max_torque_nm: float = 1000.0
-    max_rate_radps: float = 1.2
-    angle_limit_rad: float = 0.33
-    aw_time_s: float = 0.1
+    kp_nm_per_rad: float = param(2000.0, 'proportional gain on theta_d, N m/rad', 0.0, 1e6)
+    ki_nm_per_rad_s: float = param(2000.0, 'integral gain, N m/(rad s)', 0.0, 1e6)
+    kd_nm_s_per_rad: float = param(
+        330.0, 'rate feedback on the differentiated potentiometer, N m s/rad', 0.0, 1e6)
+    rate_filter_hz: float = param(25.0, 'low-pass of the theta_d rate, Hz', 0.5, 49.0)
+    max_torque_nm: float = param(1000.0, 'torque command limit, N m', 1.0, 3000.0)
+    max_rate_radps: float = param(1.2, 'target rate limit, rad/s', 0.01, 20.0)
+    angle_limit_rad: float = param(
+        0.33, 'target angle limit, rad (at most the tilt limiters)', 0.0, 1.0)
+    aw_time_s: float = param(0.1, 'anti-windup back-calculation time, s', 0.001, 10.0)
 
     def __post_init__(self) -> None:
-        for name in ('kp_nm_per_rad', 'ki_nm_per_rad_s', 'kd_nm_s_per_rad'):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0.0 <= v <= 1e6):
-                raise GainError(f'{name} must be in [0, 1e6], got {v}')
-        checks = {'rate_filter_hz': (0.5, 49.0), 'max_torque_nm': (1.0, 3000.0),
-                  'max_rate_radps': (0.01, 20.0), 'angle_limit_rad': (0.0, 1.0),
-                  'aw_time_s': (0.001, 10.0)}
-        for name, (lo, hi) in checks.items():
-            v = getattr(self, name)
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise GainError(f'{name} must be in [{lo}, {hi}], got {v}')
+        check_ranges(self, GainError)
 
 
 class TiltPI:

@@ -19,7 +19,7 @@ inputs of sample k whatever the DDS delivery order -- the rule ntv_control.offli
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 import math
 import sys
 import time
@@ -27,36 +27,22 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from ntv_msgs.msg import GroundForces, TiltCommand
-import rclpy
-from rclpy.executors import ExternalShutdownException
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor,
-                                SetParametersResult)
 from sensor_msgs.msg import JointState
 
+from ntv_bag.node_main import spin_node
+from ntv_bag.stamps import header_ns
 from ntv_control import loop_analysis
 from ntv_control.errors import ControlError
+from ntv_control.input_sync import InputSync, header_s
 from ntv_control.laws import LAWS, MODE_HOLD, ControllerConfig, TiltController
 from ntv_control.pi import TiltGains
+from ntv_msgs.msg import GroundForces, TiltCommand
 
-# name: (default, description, lo, hi)
-GAIN_PARAMS: dict[str, tuple[float, str, float, float]] = {
-    'kp_nm_per_rad': (TiltGains.kp_nm_per_rad, 'proportional gain on theta_d, N m/rad',
-                      0.0, 1e6),
-    'ki_nm_per_rad_s': (TiltGains.ki_nm_per_rad_s, 'integral gain, N m/(rad s)', 0.0, 1e6),
-    'kd_nm_s_per_rad': (TiltGains.kd_nm_s_per_rad,
-                        'rate feedback on the differentiated potentiometer, N m s/rad',
-                        0.0, 1e6),
-    'rate_filter_hz': (TiltGains.rate_filter_hz, 'low-pass of the theta_d rate, Hz', 0.5, 49.0),
-    'max_torque_nm': (TiltGains.max_torque_nm, 'torque command limit, N m', 1.0, 3000.0),
-    'max_rate_radps': (TiltGains.max_rate_radps, 'target rate limit, rad/s', 0.01, 20.0),
-    'angle_limit_rad': (TiltGains.angle_limit_rad,
-                        'target angle limit, rad (at most the tilt limiters)', 0.0, 1.0),
-    'aw_time_s': (TiltGains.aw_time_s, 'anti-windup back-calculation time, s', 0.001, 10.0),
-}
+GAINS = fields(TiltGains)          # each gain a parameter: description and range there
 
 
 @dataclass(frozen=True)
@@ -77,56 +63,6 @@ class NodeParams:
             raise ControlError(f'input_sync_s must be in [0, 10], got {self.input_sync_s}')
 
 
-def _stamp_s(msg: Any) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-
-
-def _stamp_ns(msg: Any) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-
-
-class InputSync:
-    """Which inputs of stamp t are still due (plain Python; stamps in ns)."""
-
-    GRID_TOL_NS = 1000
-
-    def __init__(self, law: str) -> None:
-        self.need_forces = law == 'zero_torque'
-        self.steering_ns = -1
-        self.forces_ns = -1
-        self.odom_ns: list[int] = []           # the last two odometry stamps
-        self.odom_period_ns: int | None = None
-
-    def on_odom(self, ns: int) -> None:
-        if self.odom_ns and ns > self.odom_ns[-1]:
-            d = ns - self.odom_ns[-1]
-            # the smallest spacing seen is the period (a gap only widens one)
-            self.odom_period_ns = d if self.odom_period_ns is None else min(
-                self.odom_period_ns, d)
-        self.odom_ns = (self.odom_ns + [ns])[-2:]
-
-    def odom_due(self, ns: int) -> bool:
-        if not self.odom_ns:
-            return True                        # the first ever: wait for it
-        last = self.odom_ns[-1]
-        if last >= ns:
-            return False
-        if self.odom_period_ns is None:
-            return True                        # period not known yet: wait for the next
-        r = (ns - last) % self.odom_period_ns
-        return min(r, self.odom_period_ns - r) <= self.GRID_TOL_NS
-
-    def missing(self, ns: int) -> list[str]:
-        out = []
-        if self.steering_ns < ns:
-            out.append('steering')
-        if self.need_forces and self.forces_ns < ns:
-            out.append('ground_forces')
-        if self.odom_due(ns):
-            out.append('odom')
-        return out
-
-
 class TiltControllerNode(Node):
     def __init__(self) -> None:
         super().__init__('tilt_controller_node')
@@ -140,8 +76,8 @@ class TiltControllerNode(Node):
             return self.declare_parameter(name, default, d).value
         law = param('law', 'steering', 'desired-tilt law: steering (seed 001 eq. 7), '
                     'zero_torque (seed 000 Figs. 23-24), off')
-        gains = TiltGains(**{k: float(param(k, v[0], v[1], v[2], v[3]))
-                             for k, v in GAIN_PARAMS.items()})
+        gains = TiltGains(**{f.name: float(param(f.name, f.default, f.metadata['description'],
+                                                 *f.metadata['range'])) for f in GAINS})
         self.params = NodeParams(
             law=law, gains=gains,
             input_timeout_s=param('input_timeout_s', 0.5,
@@ -182,7 +118,8 @@ class TiltControllerNode(Node):
 
     # -- parameters -----------------------------------------------------------------------
     def on_set(self, params: list) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in GAIN_PARAMS}
+        names = {f.name for f in GAINS}
+        changes = {p.name: p.value for p in params if p.name in names}
         if not changes:
             names = {p.name for p in params}
             if names & {'law', 'input_timeout_s', 'min_phase_margin_deg', 'input_sync_s'}:
@@ -210,21 +147,21 @@ class TiltControllerNode(Node):
         return None
 
     def on_odom(self, msg: Odometry) -> None:
-        self.core.on_odom(_stamp_s(msg), float(msg.twist.twist.linear.x))
-        self.sync.on_odom(_stamp_ns(msg))
+        self.core.on_odom(header_s(msg), float(msg.twist.twist.linear.x))
+        self.sync.on_odom(header_ns(msg))
         self._try_release()
 
     def on_steering(self, msg: JointState) -> None:
         d = self._joint(msg, 'steering_joint')
         if d is not None:
-            self.core.on_steering(_stamp_s(msg), d)
-            self.sync.steering_ns = max(self.sync.steering_ns, _stamp_ns(msg))
+            self.core.on_steering(header_s(msg), d)
+            self.sync.steering_ns = max(self.sync.steering_ns, header_ns(msg))
         self._try_release()
 
     def on_forces(self, msg: GroundForces) -> None:
-        self.core.on_ground_forces(_stamp_s(msg), float(msg.acceleration.y),
+        self.core.on_ground_forces(header_s(msg), float(msg.acceleration.y),
                                    float(msg.acceleration.z))
-        self.sync.forces_ns = max(self.sync.forces_ns, _stamp_ns(msg))
+        self.sync.forces_ns = max(self.sync.forces_ns, header_ns(msg))
         self._try_release()
 
     def on_pot(self, msg: JointState) -> None:
@@ -244,7 +181,7 @@ class TiltControllerNode(Node):
         if self.pending is None:
             return
         msg, theta, wall = self.pending
-        if self.sync.missing(_stamp_ns(msg)):
+        if self.sync.missing(header_ns(msg)):
             if time.monotonic() - wall < self.params.input_sync_s:
                 return
             self.sync_counts['sync_waits_expired'] += 1
@@ -255,7 +192,7 @@ class TiltControllerNode(Node):
         self._try_release()
 
     def _answer(self, msg: JointState, theta: float) -> None:
-        cmd = self.core.on_potentiometer(_stamp_s(msg), theta)
+        cmd = self.core.on_potentiometer(header_s(msg), theta)
         if cmd is None:
             return
         out = TiltCommand()
@@ -306,22 +243,9 @@ class TiltControllerNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = TiltControllerNode()
-        rclpy.spin(node)
-    except ControlError as e:        # bad or unstable gains: one line, non-zero exit
-        print(f'tilt_controller_node: error: {e}', file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    # bad or unstable gains (ControlError): one line and exit 2
+    return spin_node('tilt_controller_node', TiltControllerNode, args,
+                     config_errors=(ControlError,))
 
 
 if __name__ == '__main__':

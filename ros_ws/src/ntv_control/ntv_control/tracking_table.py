@@ -69,20 +69,22 @@ def row(speed_mps: float) -> dict[str, Any]:
     return out
 
 
+def _three(row: dict[str, Any], key: str, fmt: str) -> str:
+    """``key`` of the controller, driver and none runs, as 'a / b / c'."""
+    return ' / '.join(format(row[mode][key], fmt) for mode in ('controller', 'driver', 'none'))
+
+
 def markdown(rows: list[dict[str, Any]]) -> str:
     lines = ['| v m/s | RMS err theta* rad ctrl / driver / none | peak err theta* rad '
              'ctrl / driver / none | RMS / peak err target (ctrl) rad | peak J_r,d N m '
              'ctrl / driver / none | RMS J_r,d N m ctrl / driver / none |',
              '|---|---|---|---|---|---|']
     for r in rows:
-        c, d, n = r['controller'], r['driver'], r['none']
-
-        def three(key: str, fmt: str) -> str:
-            return ' / '.join(format(x[key], fmt) for x in (c, d, n))
-        lines.append(f"| {r['speed_mps']:g} | {three('rms_err_theta_star_rad', '.3f')} | "
-                     f"{three('peak_err_theta_star_rad', '.3f')} | "
+        c = r['controller']
+        lines.append(f"| {r['speed_mps']:g} | {_three(r, 'rms_err_theta_star_rad', '.3f')} | "
+                     f"{_three(r, 'peak_err_theta_star_rad', '.3f')} | "
                      f"{c['rms_err_target_rad']:.3f} / {c['peak_err_target_rad']:.3f} | "
-                     f"{three('peak_jrd_nm', '.0f')} | {three('rms_jrd_nm', '.0f')} |")
+                     f"{_three(r, 'peak_jrd_nm', '.0f')} | {_three(r, 'rms_jrd_nm', '.0f')} |")
     return '\n'.join(lines)
 
 

@@ -1,10 +1,6 @@
 """The controller node's input gate (which inputs of a potentiometer stamp are due) and
 the offline loop's input rule (the command of sample k uses the inputs of sample k)."""
-import pytest
-
-pytest.importorskip('rclpy')
-
-from ntv_control.tilt_controller_node import InputSync  # noqa: E402
+from ntv_control.input_sync import InputSync
 
 MS = 1_000_000
 

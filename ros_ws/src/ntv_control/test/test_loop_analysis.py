@@ -1,7 +1,5 @@
 """The linearised loop: plant facts, margins of the default gains, refusals, and the
 nonlinear closed loop meeting the linear numbers."""
-import math
-
 import control as ct
 import numpy as np
 import pytest
@@ -51,7 +49,8 @@ def test_nonlinear_closed_loop_meets_linear_numbers():
     from ntv_sim.model import ipm
     g = TiltGains(max_rate_radps=20.0)
     amp, n = 0.02, 300
-    sim = ipm_sim.IpmSimulator(ipm.load(), ipm_sim.RunConfig(0.0, 'controller', duration_s=3.0))
+    sim = ipm_sim.make_simulator(ipm.load(),
+                                 ipm_sim.RunConfig(0.0, 'controller', duration_s=3.0))
     pi = TiltPI(g)
     pi.reset(0.0)
     theta = [0.0]

@@ -61,7 +61,6 @@ from ntv_estimation.errors import ConfigError, InputError
 from ntv_estimation.kinematics import Kinematics
 
 Array = npt.NDArray[np.float64]
-TIRES = ('front', 'rear', 'left', 'right')
 STATUS_OK, STATUS_TIRE_LIFTED, STATUS_NO_LOAD, STATUS_SINGULAR = 0, 1, 2, 3
 _K_REF = 1.0e4          # N/m: deflection unknowns are solved as K_REF * deflection (N)
 _COND_MAX = 1.0e10
@@ -160,13 +159,13 @@ def equivalent_springs(p: VehicleParams, kin: Kinematics) -> tuple[Array, Array,
 class Solution:
     """Per-sample result; forces in the paper frame (x lateral left, y up, z forward)."""
 
-    force: Array          # (N, 4, 3) N, tires in TIRES order, components (x, y, z)
+    force: Array          # (N, 4, 3) N, tires front, rear, left, right; (x, y, z)
     spring: Array         # (N, 4) N, F1..F4 (F5)-(F8)
     heave: Array          # (N,) m, Delta z, + compression (O down)
     pitch: Array          # (N,) rad, psi
     roll: Array           # (N,) rad, Delta phi
     contact: Array        # (N, 4) bool
-    status: Array         # (N,) uint8
+    status: npt.NDArray[np.uint8]   # (N,)
     residual_f9: Array    # (N,) N, |sum F_y - m a_y| of (F9) as printed
     residual_f10: Array   # (N,) N m, (F10) as printed (with sum F_y, not m a_y)
     residual_f11: Array   # (N,) N m

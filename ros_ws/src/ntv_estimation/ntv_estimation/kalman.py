@@ -20,9 +20,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from filterpy.kalman import KalmanFilter
 import numpy as np
 import numpy.typing as npt
-from filterpy.kalman import KalmanFilter
 
 from ntv_estimation.errors import ConfigError
 

@@ -40,11 +40,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from ntv_estimation.errors import ConfigError
+
+if TYPE_CHECKING:
+    from ntv_sim.model.ipm import IpmModel
 
 Array = npt.NDArray[np.float64]
 
@@ -109,14 +113,13 @@ class SixLinkTable:
                           col('x_left'), col('x_right'))
 
 
-def configuration_columns(model: object, q: Array) -> dict[str, Array]:
+def configuration_columns(m: IpmModel, q: Array) -> dict[str, Array]:
     """The table's columns from simulator configurations q (N, 3n), paper frame."""
-    from ntv_sim.model import ipm as ipm_model   # the simulator's model: one source of data
+    from ntv_sim.model import ipm as ipm_model  # the simulator's model: one source of data
 
-    m = model  # type: ignore[assignment]
-    qb = np.asarray(q).reshape(len(q), m.n_bodies, 3)          # type: ignore[attr-defined]
-    b1, b2 = m.tilt_bodies                                      # type: ignore[attr-defined]
-    j1 = next(j for j in m.data['joints'] if j['name'] == 'J1')  # type: ignore[attr-defined]
+    qb = np.asarray(q).reshape(len(q), m.n_bodies, 3)
+    b1, b2 = m.tilt_bodies
+    j1 = next(j for j in m.data['joints'] if j['name'] == 'J1')
     s1 = np.asarray(j1['point_i'], float)
 
     def point(body: int, s: Array) -> tuple[Array, Array]:
@@ -124,14 +127,14 @@ def configuration_columns(model: object, q: Array) -> dict[str, Array]:
         return (qb[:, body, 0] + c * s[0] - sn * s[1], qb[:, body, 1] + sn * s[0] + c * s[1])
 
     jx, jy = point(b1, s1)
-    com = ipm_model.mass_centre(m, np.asarray(q))               # type: ignore[arg-type]
+    com = ipm_model.mass_centre(m, np.asarray(q))
     tire_x = {}
-    for w, name in enumerate(m.tire_names):                     # type: ignore[attr-defined]
-        tire_x[name] = point(int(m.tr_b[w]), m.tr_s[w])[0]      # type: ignore[attr-defined]
+    for w, name in enumerate(m.tire_names):
+        tire_x[name] = point(int(m.tr_b[w]), m.tr_s[w])[0]
     mid = 0.5 * (tire_x['W2'] + tire_x['W3'])
     return {
         'theta_b': qb[:, b2, 2], 'phi': qb[:, b1, 2],
-        'theta_sl': qb[:, m.body('m_b7'), 2], 'theta_sr': qb[:, m.body('m_b5'), 2],  # type: ignore[attr-defined]
+        'theta_sl': qb[:, m.body('m_b7'), 2], 'theta_sr': qb[:, m.body('m_b5'), 2],
         'l_cj_x': com[:, 0] - jx, 'l_cj_y': com[:, 1] - jy,
         'h_j1': jy, 'x_j1': jx - mid, 'x_front': tire_x['W1'] - mid,
         'x_left': tire_x['W3'] - mid, 'x_right': tire_x['W2'] - mid,
@@ -141,18 +144,18 @@ def configuration_columns(model: object, q: Array) -> dict[str, Array]:
 
 def build_table(data_path: str | Path | None = None, period_s: float = 80.0) -> SixLinkTable:
     """Drive the simulator's model slowly through theta_d and tabulate (6)-(13)."""
-    from ntv_sim.ipm_sim import IpmSimulator, RunConfig
+    from ntv_sim.ipm_sim import RunConfig, make_simulator
     from ntv_sim.model import ipm as ipm_model
 
     model = ipm_model.load(data_path)
     amp = THETA_TABLE_LIMIT_RAD * 1.02
-    sim = IpmSimulator(model, RunConfig(0.0, 'driver', duration_s=period_s))
-    tt = sim.t_half
+    cfg = RunConfig(0.0, 'driver', duration_s=period_s)
+    tt = cfg.t_half
     w = 2 * np.pi / period_s
     # theta_d, theta_d', theta_d'' of the quasi-static drive (replaces the driver model)
-    sim.theta = np.column_stack([amp * np.sin(w * tt), amp * w * np.cos(w * tt),
-                                 -amp * w * w * np.sin(w * tt)])
-    motion = sim.run()
+    theta = np.column_stack([amp * np.sin(w * tt), amp * w * np.cos(w * tt),
+                             -amp * w * w * np.sin(w * tt)])
+    motion = make_simulator(model, cfg, inputs={'theta': theta}).run()
     q = np.asarray(motion.extra['q'])
     th = motion.tilt_angle
     cols = configuration_columns(model, q)

@@ -7,10 +7,12 @@ the wheel-hop band (~20 Hz, the side wheel on its tire) down by 33 dB; its group
 at low frequency, sqrt(2) / (2 pi f_c) = 75 ms at 3 Hz, is the smallest of the flat
 designs of that attenuation (a 4th order doubles it).
 
-``LowPass`` is causal and carries its state sample by sample (the node); it starts in
-the steady state of its first input (scipy's sosfilt_zi scaled), so no start-up
-transient. ``filter_offline`` runs the same filter over whole arrays, or forward and
-backward (``zero_phase=True``: sosfiltfilt, no lag, squared magnitude).
+``LowPass`` is causal and carries its state sample by sample (the node): each
+second-order section through scipy's ``lfilter`` with its ``zi`` state.
+``filter_offline`` runs the same recursion over whole arrays (``sosfilt``; the two agree
+to rounding), or forward and backward (``zero_phase=True``: sosfiltfilt, no lag, squared
+magnitude). Both start in the steady state of the first input (scipy's sosfilt_zi
+scaled), so no start-up transient.
 """
 from __future__ import annotations
 
@@ -43,34 +45,16 @@ class LowPass:
         self._zi_unit = signal.sosfilt_zi(self.sos)             # (sections, 2)
         self._z: Array | None = None
 
-    def reset(self) -> None:
-        self._z = None
-
-    @property
-    def started(self) -> bool:
-        return self._z is not None
-
     def step(self, x: Array) -> Array:
         """Filter one sample (channels,) and return the filtered sample."""
-        x = np.asarray(x, dtype=float).reshape(self.channels)
+        y = np.asarray(x, dtype=float).reshape(1, self.channels)
         if self._z is None:
-            self._z = self._zi_unit[:, :, None] * x[None, None, :]
-        y, self._z = signal.sosfilt(self.sos, x[None, :], axis=0, zi=self._z)
+            self._z = self._zi_unit[:, :, None] * y
+        # each section through lfilter with its zi: sosfilt's recursion, without its
+        # per-call validation (the node calls this 100 times a second)
+        for s, section in enumerate(self.sos):
+            y, self._z[s] = signal.lfilter(section[:3], section[3:], y, axis=0, zi=self._z[s])
         return np.asarray(y[0])
-
-    def step_fast(self, x: Array) -> Array:
-        """The same as :meth:`step`, in direct-form II transposed without scipy overhead."""
-        x = np.asarray(x, dtype=float).reshape(self.channels)
-        if self._z is None:
-            self._z = self._zi_unit[:, :, None] * x[None, None, :]
-        z = self._z
-        y = x
-        for s, (b0, b1, b2, _, a1, a2) in enumerate(self.sos):
-            out = b0 * y + z[s, 0]
-            z[s, 0] = b1 * y - a1 * out + z[s, 1]
-            z[s, 1] = b2 * y - a2 * out
-            y = out
-        return np.array(y)
 
 
 def filter_offline(x: Array, cutoff_hz: float = 3.0, rate_hz: float = 100.0,

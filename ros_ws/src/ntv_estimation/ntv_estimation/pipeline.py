@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy.spatial.transform import Rotation
 
 from ntv_estimation import ground_forces as gf
 from ntv_estimation import kinematics as kn
@@ -65,7 +66,7 @@ class EstimatorConfig:
 
 def paper_config(**kw: Any) -> EstimatorConfig:
     """The paper's pipeline as printed: 3 Hz low-pass, (10)-(11), lever arms of (F10)."""
-    base = dict(method='paper', geometry='paper', mass_centre='paper')
+    base: dict[str, Any] = dict(method='paper', geometry='paper', mass_centre='paper')
     base.update(kw)
     return EstimatorConfig(**base)
 
@@ -87,24 +88,18 @@ def imu_array(imu: Any) -> Array:
 
 
 def road_rotation(quat: Array) -> Array:
-    """Sensor -> road frame (N, 3, 3): the orientation with its yaw taken out."""
-    x, y, z, w = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
-    n = np.sqrt(x * x + y * y + z * z + w * w)
-    n = np.where(n > 0, n, 1.0)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    r = np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
+    """Sensor -> road frame (N, 3, 3): the orientation with its yaw taken out.
+
+    A zero quaternion reads as no rotation and a non-finite one gives NaN (scipy refuses
+    both), so one bad sample spoils only its own row.
+    """
+    q = np.array(quat, dtype=float)
+    finite = np.all(np.isfinite(q), axis=1)
+    q[~finite | np.all(q == 0.0, axis=1)] = (0.0, 0.0, 0.0, 1.0)
+    r = Rotation.from_quat(q).as_matrix()                    # scalar last, as sensor_msgs
+    r[~finite] = np.nan
     yaw = np.arctan2(r[:, 1, 0], r[:, 0, 0])
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    rz_t = np.zeros_like(r)
-    rz_t[:, 0, 0] = cy
-    rz_t[:, 0, 1] = sy
-    rz_t[:, 1, 0] = -sy
-    rz_t[:, 1, 1] = cy
-    rz_t[:, 2, 2] = 1.0
-    return np.einsum('nij,njk->nik', rz_t, r)
+    return Rotation.from_euler('z', -yaw[:, None]).as_matrix() @ r
 
 
 def mass_centre_signals(chassis: Array, body: Array, chassis_mass_kg: float,
@@ -139,7 +134,7 @@ class ForceEstimate:
     pitch: Array           # (N,) rad, psi
     roll_deflection: Array  # (N,) rad, Delta phi
     contact: Array         # (N, 4) bool
-    status: Array          # (N,) uint8 (GroundForces.STATUS_*)
+    status: npt.NDArray[np.uint8]   # (N,) GroundForces.STATUS_*
     acceleration: Array    # (N, 3) m/s^2, filtered mass-centre specific force, REP 103
     theta_d: Array         # (N,) rad, filtered
     theta_m: Array
@@ -152,13 +147,14 @@ class ForceEstimate:
 
     def tire_normal(self) -> dict[str, Array]:
         """Normal force summed as the roll-plane model's tires W1, W2, W3."""
-        idx = {'front': 0, 'rear': 1, 'left': 2, 'right': 3}
-        return {w: sum(self.force[:, idx[n], 2] for n in names)
-                for w, names in TIRE_TRUTH.items()}
+        return self._roll_plane_tires(2)
 
     def tire_lateral(self) -> dict[str, Array]:
+        return self._roll_plane_tires(1)
+
+    def _roll_plane_tires(self, axis: int) -> dict[str, Array]:
         idx = {'front': 0, 'rear': 1, 'left': 2, 'right': 3}
-        return {w: sum(self.force[:, idx[n], 1] for n in names)
+        return {w: np.sum([self.force[:, idx[n], axis] for n in names], axis=0)
                 for w, names in TIRE_TRUTH.items()}
 
 
@@ -174,7 +170,7 @@ def _to_estimate(t: Array, method: str, sol: gf.Solution, acc: Array, theta: Arr
 
 def hold_last_valid(est: ForceEstimate) -> ForceEstimate:
     """Samples marked SINGULAR (NaN) take the last valid values (zeros before the first)."""
-    bad = ~np.isfinite(est.force).all(axis=(1, 2))
+    bad = ~np.all(np.isfinite(est.force), axis=(1, 2))
     if not bad.any():
         return est
     idx = np.where(~bad, np.arange(bad.size), -1)
@@ -354,12 +350,6 @@ class OnlineEstimator:
     def config(self) -> EstimatorConfig:
         return self.core.config
 
-    def reset(self) -> None:
-        self.lowpass.reset()
-        self.kalman.reset()
-        self._t_last = None
-        self._last_valid = None
-
     def step(self, t: float, chassis: Array, body: Array, theta_d: float) -> OnlineSample:
         """``chassis``, ``body``: (10,) IMU rows; ``theta_d`` rad; t s (increasing)."""
         ch = np.asarray(chassis, float).reshape(1, 10)
@@ -370,7 +360,7 @@ class OnlineEstimator:
         dt = 1.0 / self.config.rate_hz if self._t_last is None else max(t - self._t_last, 1e-6)
         self._t_last = t
         if self.config.method == 'paper':
-            y = self.lowpass.step_fast(z[:4])
+            y = self.lowpass.step(z[:4])
         else:
             y = self.kalman.step(z, dt)
         sol, kin = self.core.solve(y[None, :3], y[3:4])
@@ -400,12 +390,12 @@ class OnlineEstimator:
 
 def _bench_inputs(n: int) -> tuple[Array, Array, Array, Array]:
     rng = np.random.default_rng(0)
-    t = np.arange(n) * 0.01
+    t = np.arange(n, dtype=np.float64) * 0.01
     imu = np.zeros((n, 10))
     imu[:, 3] = 1.0
     imu[:, 8] = 2.0 * np.sin(2 * np.pi * 0.3 * t) + 0.05 * rng.standard_normal(n)
     imu[:, 9] = 9.81 + 0.05 * rng.standard_normal(n)
-    tilt = -0.2 * np.sin(2 * np.pi * 0.3 * t)
+    tilt = np.asarray(-0.2 * np.sin(2 * np.pi * 0.3 * t), dtype=np.float64)
     return t, imu, imu.copy(), tilt
 
 

@@ -40,19 +40,19 @@ def slalom8(model):
 
 def test_kinematics_against_settled_simulator(model, table):
     """(6)-(13) at many theta_d against the simulator held still at each theta_d."""
-    from ntv_sim.ipm_sim import IpmSimulator, RunConfig
+    from ntv_sim.ipm_sim import RunConfig, make_simulator
     levels = np.linspace(-0.45, 0.45, 13)
     hold = 3.0                                    # s per level; damped modes settle in < 1 s
-    sim = IpmSimulator(model, RunConfig(0.0, 'driver', duration_s=hold * len(levels)))
-    tt = sim.t_half
+    cfg = RunConfig(0.0, 'driver', duration_s=hold * len(levels))
+    tt = cfg.t_half
     k = np.minimum((tt // hold).astype(int), len(levels) - 1)
     prev = np.where(k > 0, levels[np.maximum(k - 1, 0)], 0.0)
     tau = np.clip((tt - k * hold) / 0.5, 0.0, 1.0)        # 0.5 s smooth step to each level
     sm = tau * tau * tau * (10 - 15 * tau + 6 * tau * tau)
     th = prev + (levels[k] - prev) * sm
     dt = tt[1] - tt[0]
-    sim.theta = np.column_stack([th, np.gradient(th, dt), np.gradient(np.gradient(th, dt), dt)])
-    motion = sim.run()
+    theta = np.column_stack([th, np.gradient(th, dt), np.gradient(np.gradient(th, dt), dt)])
+    motion = make_simulator(model, cfg, inputs={'theta': theta}).run()
     ends = (np.arange(len(levels)) + 1) * int(hold * 100) - 1
     q = motion.extra['q'][ends]
     cols = kn.configuration_columns(model, q)
@@ -156,9 +156,11 @@ def test_lowpass_online_equals_offline_and_starts_settled():
     off = lowpass.filter_offline(x)
     lp = lowpass.LowPass(4)
     on = np.array([lp.step(r) for r in x])
-    lp2 = lowpass.LowPass(4)
-    fast = np.array([lp2.step_fast(r) for r in x])
-    assert np.allclose(on, off) and np.allclose(fast, off)
+    assert np.allclose(on, off)
+    for order in (1, 2, 4, 8):            # lfilter per section vs sosfilt: rounding only
+        lp = lowpass.LowPass(4, order=order)
+        on = np.array([lp.step(r) for r in x])
+        assert np.allclose(on, lowpass.filter_offline(x, order=order), rtol=1e-12, atol=0.0)
     const = lowpass.filter_offline(np.full((50, 1), 3.0))
     assert np.allclose(const, 3.0)                        # sosfilt_zi: no start transient
     w, h = signal.sosfreqz(lowpass.design(), worN=[3.0], fs=100.0)
@@ -213,7 +215,8 @@ def test_paper_pipeline_slalom_8mps(model, slalom8, table):
     kin_g = table.evaluate(grid, 'paper')
     params = gf.load_params()
     static = gf.solve(np.tile([0.0, model.gravity, 0.0], (grid.size, 1)), kin_g, params, 'paper')
-    sim_static = {w: np.interp(grid, table.grid, table.columns[f'normal_{w}']) for w in ('W1', 'W2', 'W3')}
+    sim_static = {w: np.interp(grid, table.grid, table.columns[f'normal_{w}'])
+                  for w in ('W1', 'W2', 'W3')}
     est_static = {'W1': static.force[:, 0, 1] + static.force[:, 1, 1],
                   'W2': static.force[:, 3, 1], 'W3': static.force[:, 2, 1]}
     lp_truth = lowpass.filter_offline(motion.tire_normal_force)

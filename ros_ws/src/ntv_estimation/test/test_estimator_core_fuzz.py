@@ -1,11 +1,12 @@
-"""The node's pairing and rejection core (no rclpy): exact counts on 10,000 mixed inputs."""
+"""The estimator's pairing and rejection core: exact counts on 10,000 mixed inputs."""
 import math
 
 import numpy as np
 import pytest
 
 from ntv_estimation.errors import ConfigError
-from ntv_estimation.estimator_node import EstimatorCore, NodeParams, to_message
+from ntv_estimation.estimator_core import EstimatorCore, NodeParams
+from ntv_estimation.estimator_node import to_message
 
 
 def test_params_validated():

@@ -3,7 +3,8 @@
 * :mod:`.compare`         the paper's verification (`ntv compare`)
 * :mod:`.runs`            bags -> measured runs (the five measured topics only)
 * :mod:`.residuals`       where: residual of measurement against the nominal replay
-* :mod:`.candidates`      which: every library effect fitted, scored on held-out runs
+* :mod:`.candidates`      which: the data set, every library effect fitted, scored on
+                          held-out runs
 * :mod:`.verdict`         none / effect / set / unexplained, with explicit thresholds
 * :mod:`.identifiability` signatures, confusable pairs, the run that separates them
 * :mod:`.diagnose`        the pipeline -> a :class:`~.diagnose.Diagnosis` (data only)

@@ -21,9 +21,9 @@ run at 8.0 m/s (driver).
 """
 from __future__ import annotations
 
+from concurrent.futures import ProcessPoolExecutor
 import copy
 import json
-from concurrent.futures import ProcessPoolExecutor
 import multiprocessing as mp
 from pathlib import Path
 import sys
@@ -33,11 +33,10 @@ from typing import Any
 import numpy as np
 
 from ntv_sim import effects as fx
-from ntv_sim import ipm_sim
+from ntv_sim import ipm_sim, sim_bag
 from ntv_sim.model import ipm
-from ntv_sim.run import RunRequest, RunResult, _noise_covariance
+from ntv_sim.run import RunRequest, RunResult, noise_covariance
 from ntv_sim.sensors import models as sensors
-from ntv_sim import sim_bag
 
 from . import diagnose as dg
 from .runs import load_run
@@ -67,10 +66,11 @@ STRIBECK = (1.6, 0.015, 0.005)          # static / Coulomb, Stribeck speed, smoo
 # F_c = 31 and 39 N, 0.90 and 0.92 F_s at 96 N (notes/gap.md, "Friction: which level").
 
 
-def measure_thresholds(seed: int = 100) -> dict:
+def measure_thresholds(seed: int = 100) -> dict[str, Any]:
     """identifiability.signatures() on nominal runs of this layout (held-out z)."""
     from ntv_sim import replay
     from ntv_sim.run import simulate_run
+
     from . import identifiability
     runs = []
     for k, (v, tilt) in enumerate(FIT_LAYOUT + HOLD_LAYOUT):
@@ -80,14 +80,14 @@ def measure_thresholds(seed: int = 100) -> dict:
     return identifiability.signatures(runs, threshold_runs=[runs[-1].name])
 
 
-def case_plan(n: int, seed: int) -> list[dict]:
+def case_plan(n: int, seed: int) -> list[dict[str, Any]]:
     """40:10:10 in-library : null : out-of-library for n = 60 (proportional otherwise)."""
     rng = np.random.default_rng(seed)
     n_null = max(1, round(n / 6)) if n >= 3 else 0
     n_out = max(1, round(n / 6)) if n >= 3 else 0
     n_in = n - n_null - n_out
     names = list(fx.EFFECT_NAMES)
-    cases = []
+    cases: list[dict[str, Any]] = []
     for k in range(n_in):
         cases.append({'kind': 'in', 'effect': names[k % len(names)],
                       'level': 'low' if (k // len(names)) % 2 == 0 else 'high'})
@@ -257,15 +257,14 @@ def simulate_truth(case: dict, speed: float, tilt: str, seed: int) -> RunResult:
                               coherence_corner=case['truth_params']['coherence_corner'])
     dyn, sen = fx.split(effects)
     cfg = ipm_sim.RunConfig(speed, tilt, duration_s=DURATION_S, dt_s=TRUTH_DT_S)
-    sim = ipm_sim.IpmSimulator(model, cfg, dynamics=dyn, road=road,
-                               plugins=_plugins(case, model, speed, rng))
-    motion = sim.run()
+    motion = ipm_sim.make_simulator(model, cfg, dynamics=dyn, road=road,
+                                    plugins=_plugins(case, model, speed, rng)).run()
     srng = np.random.default_rng(seed)
     streams = sensors.measure(motion, rng=srng, noise=True)
     streams = _sensor_chain_extras(streams, srng)
     streams = fx.apply_sensor_effects(streams, sen)
     req = RunRequest(speed_mps=speed, tilt=tilt, duration_s=DURATION_S, seed=seed)
-    return RunResult(req, motion, streams, 0.0, _noise_covariance(100.0, True))
+    return RunResult(req, motion, streams, 0.0, noise_covariance(100.0, True))
 
 
 def _sensor_chain_extras(streams: sensors.SensorStreams, rng: np.random.Generator
@@ -287,7 +286,7 @@ def _sensor_chain_extras(streams: sensors.SensorStreams, rng: np.random.Generato
     return fx.apply_sensor_effects(streams, [(e, e.check({'imu_delay_s': lat}))])
 
 
-def run_case(case: dict, out_dir: str) -> dict:
+def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
     rng = np.random.default_rng(case['seed'] + 1)
     if case['kind'] == 'in':
         case['truth_params'] = truth_params(case['effect'], case['level'], rng)
@@ -302,10 +301,11 @@ def run_case(case: dict, out_dir: str) -> dict:
     nf = len(FIT_LAYOUT)
     d = dg.diagnose([r for r, _ in loaded[:nf]], [r for r, _ in loaded[nf:]],
                     [i for _, i in loaded[:nf]], [i for _, i in loaded[nf:]], pool=None)
-    v = d.verdict
-    out = {**case, 'verdict': v.effect, 'set': v.set, 'confidence': v.confidence,
+    verdict = d.verdict
+    out = {**case, 'verdict': verdict.effect, 'set': verdict.set,
+           'confidence': verdict.confidence,
            'calibration_holdout_shrink': d.calibration.get('holdout_shrink'),
-           'reason': v.reason, 'partial_candidate': v.partial,
+           'reason': verdict.reason, 'partial_candidate': verdict.partial,
            'cells_beyond': int(d.where['cells']['beyond']),
            'cells_beyond_null_model': int(d.where.get('cells_null_model', {}).get('beyond', -1))}
     fit = next((f for f in d.fits if f.effect == case['effect']), None)
@@ -318,9 +318,10 @@ def run_case(case: dict, out_dir: str) -> dict:
         est = np.array([fit.params[k] for k in tp])
         tru = np.array(list(tp.values()))
         out['estimate'], out['ci90'] = fit.params, fit.ci90
-        out['param_error'] = float(np.linalg.norm(est - tru) / max(np.linalg.norm(tru), 1e-12))
+        out['param_error'] = float(np.linalg.norm(est - tru)
+                                   / max(float(np.linalg.norm(tru)), 1e-12))
         out['ci_covers'] = bool(all(fit.ci90[k][0] <= x <= fit.ci90[k][1] for k, x in tp.items()))
-        out['holdout_shrink'] = fit.holdout_shrink
+        out['holdout_shrink'] = fit.hold_chi2.shrink
     out['wall_s'] = d.timings.get('total_s')
     (Path(out_dir) / f'case{case["id"]:03d}' / 'result.json').write_text(
         json.dumps(out, indent=1, default=float))

@@ -1,6 +1,8 @@
 r"""Which effect: every library candidate fitted on the fit runs, scored on the held-out.
 
-Per candidate (parameters scaled by ``Param.typical``):
+The data set (:func:`prepare`): per run the nominal prediction, the Monte Carlo residual
+whose periodogram is the floor, and the whitened block (:mod:`.residuals`). Per candidate
+(parameters scaled by ``Param.typical``):
 
 1. *sensitivity screen*: one simulation per parameter at its typical magnitude gives the
    whitened sensitivity d_i = dz/dp_i on every run (one-sided finite difference);
@@ -20,12 +22,17 @@ Per candidate (parameters scaled by ``Param.typical``):
    of the candidate's whitened prediction change: the noise sd of Delta), the excess
    shrink, a quasi-AIC with the dispersion of the best fit (coloured residuals), a
    per-run homogeneity test of the parameter (an effect that is real has one value).
+
+A fit's result is a frozen :class:`Fit` (what the verdict, the report and the blind suite
+read); what the steps after it need of its working arrays is a :class:`FitState`.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
+import copy
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -34,19 +41,26 @@ from scipy import optimize, stats
 from ntv_sim import effects as fx
 from ntv_sim import replay
 from ntv_sim.model import ipm
+from ntv_sim.run import RunRequest, simulate_run
 from ntv_sim.sensors import models as sensors
 
+from . import null_model as nm
 from . import residuals as rs
 
 Array = npt.NDArray[np.float64]
+Jacobian = list[list[Array]]        # whitened sensitivities, [parameter][run]
+Candidate = Sequence[tuple[str, Mapping[str, Any]]]     # (effect, parameters), as replay takes
+SimTask = tuple[replay.MeasuredRun, Candidate, dict[str, float] | None]
+SimJob = tuple[Sequence[replay.MeasuredRun], Candidate, dict[str, float] | None]  # runs alike
+Progress = Callable[[int], object]  # advanced by the number of simulations done
 CHEAP = ('imu_misalignment', 'accel_bias', 'sensor_delay')
 STOCHASTIC = ('road_roughness',)
 MAX_ITER = 2
 STEP_TOL_SD = 0.1            # secant Gauss-Newton: stop when every step < 0.1 sd
 SCREEN_MIN_CHI2 = 8.0
 CI_LEVEL = 0.90
-PRIOR_CAL_SD = 0.03          # calibration parameters: 3 % prior sd (tables' accuracy)
 CALIBRATION = ('m_b1_scale', 'suspension_k_scale', 'tire_k_scale')
+MC_SEED = 12345              # the Monte Carlo residual of run k: seed MC_SEED + k
 # An effect's change of the prediction is simulated on the replay driven by the
 # potentiometer low-passed at this cutoff, then added to the nominal prediction. At the
 # replay's 8 Hz the change holds the effect's response to the pot *noise*, which the truth
@@ -59,14 +73,11 @@ SENSITIVITY_CUTOFF_HZ = 3.0
 
 # ----------------------------------------------------------------- simulation tasks
 
-def calibrated_model(cal: dict[str, float] | None) -> ipm.IpmModel | None:
+def calibrated_model(cal: Mapping[str, float] | None) -> ipm.IpmModel | None:
     """The nominal model with calibration factors (relative changes) applied."""
     if not cal:
         return None
-    base = ipm.load()
-    data = dict(base.data)
-    import copy
-    data = copy.deepcopy(base.data)
+    data = copy.deepcopy(ipm.load().data)
     for b in data['bodies']:
         if b['name'] == 'm_b1':
             f = 1.0 + cal.get('m_b1_scale', 0.0)
@@ -79,7 +90,7 @@ def calibrated_model(cal: dict[str, float] | None) -> ipm.IpmModel | None:
     return ipm.build(data)
 
 
-def simulate_signals(task: tuple) -> Array:
+def simulate_signals(task: SimTask) -> Array:
     """(run, candidate list, calibration) -> signals of the denoised replay (full length,
     picklable)."""
     run, candidate, cal = task
@@ -88,17 +99,11 @@ def simulate_signals(task: tuple) -> Array:
     return rs.signals(pred)
 
 
-def run_tasks(tasks: list[tuple], pool: Executor | None, progress: Callable | None = None
+def run_tasks(tasks: list[SimTask], pool: Executor | None, progress: Progress | None = None
               ) -> list[Array]:
-    if pool is None:
-        out = []
-        for t in tasks:
-            out.append(simulate_signals(t))
-            if progress:
-                progress(1)
-        return out
+    results = map(simulate_signals, tasks) if pool is None else pool.map(simulate_signals, tasks)
     out = []
-    for r in pool.map(simulate_signals, tasks):
+    for r in results:
         out.append(r)
         if progress:
             progress(1)
@@ -132,66 +137,47 @@ def _trim(run: replay.MeasuredRun, sig: Array) -> Array:
     return sig[rs.trim_slice(run.streams.t)]
 
 
-@dataclass
-class Fit:
-    effect: str
-    params: dict[str, float]
-    ci90: dict[str, list[float]]
-    stochastic: bool
-    k: int
-    fit_chi2_before: float
-    fit_chi2_after: float
-    hold_chi2_before: float
-    hold_chi2_after: float
-    fit_bins: int
-    hold_bins: int
-    delta_hold: float
-    z_hold: float
-    hold_d_norm: float
-    homogeneity_p: float
-    screened_out: bool
-    sims: int
-    rms_by_signal: dict[str, dict[str, float]] = field(default_factory=dict)
-    hold_pred: list[Array] = field(default_factory=list)      # trimmed signals, per hold run
-    fit_pred: list[Array] = field(default_factory=list)
-    whittle_g: list[Array] = field(default_factory=list)      # stochastic: per-bin excess
-    qaic: float = float('nan')
-    converged: bool = True
-    # chi^2 that run-specific parameters would add, over the shared fit's (_homogeneity)
-    heterogeneity: float = float('inf')
-    jac_fit: list[list[Array]] = field(default_factory=list)   # whitened, [param][fit run]
-    cov: Array | None = None                                    # sandwich covariance
-    birge: Array | None = None          # per parameter: fit runs' scatter / stated variance
-    # stochastic: one realisation of the fitted effect's response per run (fit + held-out,
-    # time domain), and the band x phase cell tests against floor + it (diagnose)
-    realisation: list[Array] = field(default_factory=list)
-    cells_with_it: dict = field(default_factory=dict)
+def _nominal_task(task: tuple[replay.MeasuredRun, int]
+                  ) -> tuple[sensors.SensorStreams, Array, sensors.SensorStreams]:
+    """Nominal prediction, one Monte Carlo residual of the sensor chain and the nominal
+    replay on denoised inputs."""
+    run, seed = task
+    pred, _ = replay.predict(run)
+    denoised, _ = replay.predict(run, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
+    # the floor of the method: a nominal simulation of the same manoeuvre (speed, tilt
+    # mode, length), measured by the sensor chain and replayed like the real run
+    rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
+    req = RunRequest(speed_mps=float(run.speed_mps), tilt='driver' if run.tilted else 'none',
+                     duration_s=float(run.streams.t[-1] + 1.0 / rate), seed=seed, noise=True,
+                     sample_rate_hz=rate)
+    sim = simulate_run(req)
+    mc_run = replay.from_streams(run.name + '_mc', sim.streams)
+    mc_pred, _ = replay.predict(mc_run)
+    return pred, rs.signals(sim.streams) - rs.signals(mc_pred), denoised
 
-    # RMS of the whitened residual (1 = the floor) and the shrink of its excess
-    @property
-    def fit_rms_before(self) -> float:
-        return float(np.sqrt(self.fit_chi2_before / self.fit_bins))
 
-    @property
-    def fit_rms_after(self) -> float:
-        return float(np.sqrt(self.fit_chi2_after / self.fit_bins))
+def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredRun],
+            pool: Executor | None = None, progress: Progress | None = None) -> DataSet:
+    """The data set of a diagnosis: per run the nominal prediction, the floor from the
+    Monte Carlo residuals (pooled over runs) and the whitened block (4 simulations a run)."""
+    runs = fit_runs + hold_runs
+    tasks = [(r, MC_SEED + k) for k, r in enumerate(runs)]
+    if pool is None:
+        outs = [_nominal_task(t) for t in tasks]
+    else:
+        outs = list(pool.map(_nominal_task, tasks))
+    if progress:
+        progress(4 * len(runs))
+    rate = 1.0 / float(runs[0].streams.t[1] - runs[0].streams.t[0])
+    mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res, _) in zip(runs, outs)]
+    floor = rs.Floor.from_residuals(mc, rate)
+    blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _, _), m in zip(runs, outs, mc)]
+    denoised = {r.name: dn for r, (_, _, dn) in zip(runs, outs)}
+    nf = len(fit_runs)
+    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised)
 
-    @property
-    def holdout_rms_before(self) -> float:
-        return float(np.sqrt(self.hold_chi2_before / self.hold_bins))
 
-    @property
-    def holdout_rms_after(self) -> float:
-        return float(np.sqrt(self.hold_chi2_after / self.hold_bins))
-
-    @property
-    def holdout_shrink(self) -> float:
-        return excess_shrink(self.hold_chi2_before, self.hold_chi2_after, self.hold_bins)
-
-    @property
-    def fit_shrink(self) -> float:
-        return excess_shrink(self.fit_chi2_before, self.fit_chi2_after, self.fit_bins)
-
+# ---------------------------------------------------------------------- the results
 
 def excess_shrink(before: float, after: float, bins: int) -> float:
     """1 - (RMS beyond the floor after) / (RMS beyond the floor before)."""
@@ -200,15 +186,80 @@ def excess_shrink(before: float, after: float, bins: int) -> float:
     return float(1.0 - np.sqrt(ea / eb))
 
 
+@dataclass(frozen=True)
+class Chi2Change:
+    """chi^2 of the whitened residual over ``bins`` bins, nominal (``before``) and with the
+    candidate (``after``)."""
+
+    before: float
+    after: float
+    bins: int
+
+    # RMS of the whitened residual (1 = the floor) and the shrink of its excess
+    @property
+    def rms_before(self) -> float:
+        return float(np.sqrt(self.before / self.bins))
+
+    @property
+    def rms_after(self) -> float:
+        return float(np.sqrt(self.after / self.bins))
+
+    @property
+    def shrink(self) -> float:
+        return excess_shrink(self.before, self.after, self.bins)
+
+
+@dataclass(frozen=True)
+class Fit:
+    """One candidate fitted on the fit runs and scored on the held-out ones: what the
+    verdict, the report and the blind suite read (the working arrays are in
+    :class:`FitState`)."""
+
+    effect: str
+    params: dict[str, float]
+    ci90: dict[str, list[float]]
+    stochastic: bool
+    k: int                              # number of parameters
+    fit_chi2: Chi2Change
+    hold_chi2: Chi2Change
+    delta_hold: float                   # held-out chi^2 decrease
+    z_hold: float                       # delta_hold over its noise sd
+    hold_d_norm: float                  # |d|: whitened size of the held-out prediction change
+    homogeneity_p: float
+    # chi^2 that run-specific parameters would add, over the shared fit's (_homogeneity)
+    heterogeneity: float
+    screened_out: bool
+    sims: int
+    rms_by_signal: dict[str, dict[str, float]]
+    fit_pred: list[Array]               # trimmed signals, per fit run
+    hold_pred: list[Array]              # trimmed signals, per held-out run
+    qaic: float = float('nan')          # needs every candidate's fit (diagnose)
+    # stochastic: the band x phase cell tests against floor + a realisation (diagnose)
+    cells_with_it: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class FitState:
+    """The working arrays of one fit that the steps after it need: the interval's
+    widening (:func:`tolerance_interval`) and the stationarity test of a random effect."""
+
+    jac_fit: Jacobian                   # whitened, [param][fit run], at the estimate
+    cov: Array | None                   # sandwich covariance
+    birge: Array | None                 # per parameter: fit runs' scatter / stated variance
+    # stochastic: one realisation of the fitted effect's response per run (fit + held-out,
+    # time domain)
+    realisation: list[Array]
+
+
 def _inner(a: Sequence[Array], b: Sequence[Array]) -> float:
     return float(sum(np.sum(np.real(np.conj(x) * y)) for x, y in zip(a, b)))
 
 
-def _stack(jac: list[list[Array]], b: int) -> Array:
+def _stack(jac: Jacobian, b: int) -> Array:
     return np.stack([j[b].ravel() for j in jac])
 
 
-def _gram(jac: list[list[Array]]) -> Array:
+def _gram(jac: Jacobian) -> Array:
     """A = J'J over blocks (jac[i][b] the whitened sensitivity to parameter i on block b)."""
     k = len(jac)
     a = np.zeros((k, k))
@@ -218,7 +269,7 @@ def _gram(jac: list[list[Array]]) -> Array:
     return a
 
 
-def _sandwich(jac: list[list[Array]], resid: list[Array]) -> Array:
+def _sandwich(jac: Jacobian, resid: Sequence[Array]) -> Array:
     """Cov = A^-1 B A^-1 (frequency-domain form of a HAC covariance), the meat
     B = J' V J / 2 with V the smoothed periodogram of the residual e itself (coloured or
     unexplained residual widens the interval)."""
@@ -237,7 +288,8 @@ def _sandwich(jac: list[list[Array]], resid: list[Array]) -> Array:
     return ainv @ bmat @ ainv
 
 
-def _rms_by_signal(blocks: Sequence[rs.Block], preds: Sequence[Array] | None) -> dict:
+def _rms_by_signal(blocks: Sequence[rs.Block], preds: Sequence[Array] | None
+                   ) -> dict[str, float]:
     out = {}
     for j, s in enumerate(rs.SIGNALS):
         ss, n = 0.0, 0
@@ -250,7 +302,7 @@ def _rms_by_signal(blocks: Sequence[rs.Block], preds: Sequence[Array] | None) ->
     return out
 
 
-def _solve(jac: list[list[Array]], z: list[Array], lo: Array, hi: Array) -> Array:
+def _solve(jac: Jacobian, z: Sequence[Array], lo: Array, hi: Array) -> Array:
     """Bounded linear least squares min |z - sum x_i J_i| (real stacking)."""
     k = len(jac)
     a = _gram(jac)
@@ -273,11 +325,13 @@ class Fitter:
     """Fits every candidate on a :class:`DataSet` (simulations through ``pool``)."""
 
     def __init__(self, data: DataSet, pool: Executor | None = None,
-                 progress: Callable | None = None) -> None:
+                 progress: Progress | None = None) -> None:
         self.d = data
         self.pool = pool
         self.progress = progress
         self.sims = 0
+        # raw (unwhitened) calibration sensitivities, all runs (calibration_jacobian)
+        self.cal_raw: list[list[Array]] | None = None
         self.z_fit = [b.z_residual() for b in data.fit]
         self.z_hold = [b.z_residual() for b in data.hold]
         self.fit_bins = int(sum(z.size for z in self.z_fit))
@@ -294,16 +348,16 @@ class Fitter:
         (``sig``: its signals, full length)."""
         return self._nominal[run.name] + _trim(run, sig) - self._denoised[run.name]
 
-    def simulate(self, runs: Sequence[replay.MeasuredRun], candidate: list,
-                 cal: dict | None = None) -> list[Array]:
-        tasks = [(r, candidate, cal) for r in runs]
+    def simulate(self, runs: Sequence[replay.MeasuredRun], candidate: Candidate,
+                 cal: dict[str, float] | None = None) -> list[Array]:
+        tasks: list[SimTask] = [(r, candidate, cal) for r in runs]
         self.sims += len(tasks)
         out = run_tasks(tasks, self.pool, self.progress)
         return [self._with_change(r, s) for r, s in zip(runs, out)]
 
-    def _sim_many(self, jobs: list[tuple[Sequence[replay.MeasuredRun], list, dict | None]]
-                  ) -> list[list[Array]]:
-        tasks, sizes = [], []
+    def _sim_many(self, jobs: Sequence[SimJob]) -> list[list[Array]]:
+        tasks: list[SimTask] = []
+        sizes = []
         for runs, cand, cal in jobs:
             tasks += [(r, cand, cal) for r in runs]
             sizes.append(len(runs))
@@ -315,7 +369,8 @@ class Fitter:
             i += n
         return out
 
-    def _sensor_pred(self, runs, blocks, effect: str, params: dict) -> list[Array]:
+    def _sensor_pred(self, runs: Sequence[replay.MeasuredRun], effect: str,
+                     params: Mapping[str, float]) -> list[Array]:
         e = fx.LIBRARY[effect]
         out = []
         for r in runs:
@@ -324,7 +379,7 @@ class Fitter:
         return out
 
     # -- one candidate ----------------------------------------------------------------
-    def fit(self, effect: str) -> Fit:
+    def fit(self, effect: str) -> tuple[Fit, FitState]:
         if effect in STOCHASTIC:
             return self._fit_stochastic(effect)
         if effect in CHEAP:
@@ -339,9 +394,9 @@ class Fitter:
         return (np.array([p.low for p in ps]), np.array([p.high for p in ps]),
                 np.array([p.typical for p in ps]))
 
-    def _finish(self, effect: str, x: Array, jac_fit: list[list[Array]],
-                jac_hold: list[list[Array]], fit_pred: list[Array], hold_pred: list[Array],
-                screened: bool, sims: int, converged: bool = True) -> Fit:
+    def _finish(self, effect: str, x: Array, jac_fit: Jacobian, jac_hold: Jacobian,
+                fit_pred: list[Array], hold_pred: list[Array], screened: bool, sims: int
+                ) -> tuple[Fit, FitState]:
         d = self.d
         e_fit = [b.z_residual(p) for b, p in zip(d.fit, fit_pred)]
         e_hold = [b.z_residual(p) for b, p in zip(d.hold, hold_pred)]
@@ -350,7 +405,6 @@ class Fitter:
         cov = _sandwich(jac_fit, e_fit)
         sd = np.sqrt(np.maximum(np.diag(cov), 0))
         zq = stats.norm.ppf(0.5 + CI_LEVEL / 2)
-        lo, hi, _ = self._bounds(effect)
         ci = {p.name: [float(max(v - zq * s, p.low)), float(min(v + zq * s, p.high))]
               for p, v, s in zip(fx.LIBRARY[effect].params, x, sd)}
         dz = [b.whiten(p - b.predicted) for b, p in zip(d.hold, hold_pred)]
@@ -359,19 +413,22 @@ class Fitter:
         homo, het, birge = self._homogeneity(x, jac_fit, jac_hold, e_fit, e_hold,
                                              (self.chi_fit0 - chi_fit)
                                              + (self.chi_hold0 - chi_hold))
-        rms = {}
+        rms: dict[str, dict[str, float]] = {}
         before_f, after_f = _rms_by_signal(d.fit, None), _rms_by_signal(d.fit, fit_pred)
         before_h, after_h = _rms_by_signal(d.hold, None), _rms_by_signal(d.hold, hold_pred)
         for s in rs.SIGNALS:
             rms[s] = {'fit_before': before_f[s], 'fit_after': after_f[s],
                       'holdout_before': before_h[s], 'holdout_after': after_h[s]}
-        return Fit(effect, self._params(effect, x), ci, False, len(x), self.chi_fit0, chi_fit,
-                   self.chi_hold0, chi_hold, self.fit_bins, self.hold_bins, delta,
-                   delta / max(2 * dnorm, 1e-9), dnorm, homo, screened, sims, rms,
-                   hold_pred, fit_pred, converged=converged, heterogeneity=het,
-                   jac_fit=jac_fit, cov=cov, birge=birge)
+        fit = Fit(effect=effect, params=self._params(effect, x), ci90=ci, stochastic=False,
+                  k=len(x), fit_chi2=Chi2Change(self.chi_fit0, chi_fit, self.fit_bins),
+                  hold_chi2=Chi2Change(self.chi_hold0, chi_hold, self.hold_bins),
+                  delta_hold=delta, z_hold=delta / max(2 * dnorm, 1e-9), hold_d_norm=dnorm,
+                  homogeneity_p=homo, heterogeneity=het, screened_out=screened, sims=sims,
+                  rms_by_signal=rms, fit_pred=fit_pred, hold_pred=hold_pred)
+        return fit, FitState(jac_fit=jac_fit, cov=cov, birge=birge, realisation=[])
 
-    def _homogeneity(self, x: Array, jac_fit, jac_hold, e_fit, e_hold, pooled_gain: float
+    def _homogeneity(self, x: Array, jac_fit: Jacobian, jac_hold: Jacobian,
+                     e_fit: Sequence[Array], e_hold: Sequence[Array], pooled_gain: float
                      ) -> tuple[float, float, Array]:
         """Does one parameter serve every run?
 
@@ -390,13 +447,17 @@ class Fitter:
         factor by which the runs' scatter exceeds their stated variances, used to widen
         the interval (``tolerance_interval``)."""
         k = len(x)
-        ests, covs, infos, fit_run, extra = [], [], [], [], 0.0
+        ests: list[Array] = []
+        covs: list[Array] = []
+        infos: list[Array] = []
+        fit_run: list[bool] = []
+        extra = 0.0
         for b in range(len(e_fit) + len(e_hold)):
             if b < len(e_fit):
                 jb, eb = [j[b] for j in jac_fit], e_fit[b]
             else:
                 jb, eb = [j[b - len(e_fit)] for j in jac_hold], e_hold[b - len(e_fit)]
-            a = _gram([[x] for x in jb])
+            a = _gram([[j] for j in jb])
             g = np.array([_inner([jb[i]], [eb]) for i in range(k)])
             extra += max(0.0, float(g @ np.linalg.pinv(a, rcond=1e-10) @ g) - 0.5 * k)
             if np.linalg.cond(a) > 1e10:
@@ -418,57 +479,54 @@ class Fitter:
             birge[j] = max(1.0, float(np.sum(w * (e - m) ** 2)) / (len(use) - 1))
         if len(ests) < 2:
             return 1.0, h, birge
-        w = [np.linalg.pinv(c) for c in covs]
-        wsum = np.linalg.pinv(sum(w))
-        mean = wsum @ sum(wi @ e for wi, e in zip(w, ests))
-        q = float(sum((e - mean) @ wi @ (e - mean) for wi, e in zip(w, ests)))
+        weights = [np.linalg.pinv(c) for c in covs]
+        wsum = np.linalg.pinv(sum(weights))
+        mean = wsum @ sum(wi @ e for wi, e in zip(weights, ests))
+        q = float(sum((e - mean) @ wi @ (e - mean) for wi, e in zip(weights, ests)))
         return float(stats.chi2.sf(q, k * (len(ests) - 1))), h, birge
 
-    def _fit_cheap(self, effect: str) -> Fit:
+    def _fit_cheap(self, effect: str) -> tuple[Fit, FitState]:
         d = self.d
         lo, hi, typ = self._bounds(effect)
 
-        def z_of(x_scaled: Array, runs, blocks) -> list[Array]:
-            preds = self._sensor_pred(runs, blocks, effect, self._params(effect, x_scaled * typ))
-            return [b.z_residual(p) for b, p in zip(blocks, preds)]
-
         def fun(xs: Array) -> Array:
-            zs = z_of(xs, d.fit_runs, d.fit)
+            preds = self._sensor_pred(d.fit_runs, effect, self._params(effect, xs * typ))
+            zs = [b.z_residual(p) for b, p in zip(d.fit, preds)]
             return np.concatenate([np.concatenate([z.real.ravel(), z.imag.ravel()]) for z in zs])
         res = optimize.least_squares(fun, np.zeros(len(typ)), bounds=(lo / typ, hi / typ),
                                      x_scale=1.0, diff_step=1e-3, method='trf', max_nfev=60)
         x = res.x * typ
-        fit_pred = self._sensor_pred(d.fit_runs, d.fit, effect, self._params(effect, x))
-        hold_pred = self._sensor_pred(d.hold_runs, d.hold, effect, self._params(effect, x))
+        fit_pred = self._sensor_pred(d.fit_runs, effect, self._params(effect, x))
+        hold_pred = self._sensor_pred(d.hold_runs, effect, self._params(effect, x))
         jac_fit, jac_hold = self._fd_jac(effect, x, typ, fit_pred, hold_pred)
-        return self._finish(effect, x, jac_fit, jac_hold, fit_pred, hold_pred, False, 0,
-                            bool(res.success))
+        return self._finish(effect, x, jac_fit, jac_hold, fit_pred, hold_pred, False, 0)
 
     def _fd_jac(self, effect: str, x: Array, typ: Array, base_f: list[Array],
-                base_h: list[Array]):
+                base_h: list[Array]) -> tuple[Jacobian, Jacobian]:
         """Whitened one-sided differences of a sensor effect at ``x`` (``base_*``: the
         predictions at ``x``)."""
         d = self.d
-        jf, jh = [], []
+        jf: Jacobian = []
+        jh: Jacobian = []
         _, hi, _ = self._bounds(effect)
         for i in range(len(x)):
             h = 0.05 * typ[i]
             xp = x.copy()
             xp[i] = x[i] + h if x[i] + h <= hi[i] else x[i] - h
             step = xp[i] - x[i]
-            pf = self._sensor_pred(d.fit_runs, d.fit, effect, self._params(effect, xp))
-            ph = self._sensor_pred(d.hold_runs, d.hold, effect, self._params(effect, xp))
+            pf = self._sensor_pred(d.fit_runs, effect, self._params(effect, xp))
+            ph = self._sensor_pred(d.hold_runs, effect, self._params(effect, xp))
             jf.append([b.whiten((p - q) / step) for b, p, q in zip(d.fit, pf, base_f)])
             jh.append([b.whiten((p - q) / step) for b, p, q in zip(d.hold, ph, base_h)])
         return jf, jh
 
-    def _fit_sim(self, effect: str) -> Fit:
+    def _fit_sim(self, effect: str) -> tuple[Fit, FitState]:
         """Secant Gauss-Newton over simulations (dynamics effects, pot_offset)."""
         d = self.d
         lo, hi, typ = self._bounds(effect)
         k = len(typ)
         sims0 = self.sims
-        probes = []
+        probes: list[SimJob] = []
         for i in range(k):
             xp = np.zeros(k)
             xp[i] = typ[i]
@@ -492,7 +550,7 @@ class Fitter:
                 * np.sqrt(b.n), n=b.n, axis=0)) for j, b in enumerate(d.hold)]
             return self._finish(effect, x, jac_fit, jac_hold, fit_pred, hold_pred, True,
                                 self.sims - sims0)
-        best = None
+        best: tuple[float, Array, list[Array], list[Array]] | None = None
         for it in range(MAX_ITER):
             out = self.simulate(d.all_runs, [(effect, self._params(effect, x))])
             fp, hp = out[:nf], out[nf:]
@@ -523,10 +581,11 @@ class Fitter:
             if np.all(np.abs(x_new - x) < STEP_TOL_SD * sd):
                 break
             x = x_new
-        chi, x, fp, hp = best
+        assert best is not None            # MAX_ITER >= 1
+        _, x, fp, hp = best
         return self._finish(effect, x, jac_fit, jac_hold, fp, hp, False, self.sims - sims0)
 
-    def _fit_stochastic(self, effect: str) -> Fit:
+    def _fit_stochastic(self, effect: str) -> tuple[Fit, FitState]:
         """A random road: its waveform is unknown, its spectrum is not. Whittle fit of the
         excess PSD g(f) = Gd [c s_c(f) + (1 - c) s_i(f)] (Gd each track's level, c the
         tracks' coherence), s_c and s_i from one simulated road of each kind at
@@ -611,16 +670,21 @@ class Fitter:
         rms = {s: {'fit_before': v, 'fit_after': v, 'holdout_before': w, 'holdout_after': w}
                for (s, v), w in zip(_rms_by_signal(d.fit, None).items(),
                                     _rms_by_signal(d.hold, None).values())}
-        return Fit(effect, {gd_name: gd, c_name: c}, ci, True, 2, self.chi_fit0, chi_fit,
-                   self.chi_hold0, chi_hold, self.fit_bins, self.hold_bins, delta,
-                   delta / max(sd0, 1e-9), sd0, 1.0, gd <= 0, self.sims - sims0, rms,
-                   [b.predicted for b in d.hold], [b.predicted for b in d.fit],
-                   whittle_g=g_all, heterogeneity=0.0, realisation=real)
+        fit = Fit(effect=effect, params={gd_name: gd, c_name: c}, ci90=ci, stochastic=True, k=2,
+                  fit_chi2=Chi2Change(self.chi_fit0, chi_fit, self.fit_bins),
+                  hold_chi2=Chi2Change(self.chi_hold0, chi_hold, self.hold_bins),
+                  delta_hold=delta, z_hold=delta / max(sd0, 1e-9), hold_d_norm=sd0,
+                  homogeneity_p=1.0, heterogeneity=0.0, screened_out=gd <= 0,
+                  sims=self.sims - sims0, rms_by_signal=rms,
+                  fit_pred=[b.predicted for b in d.fit], hold_pred=[b.predicted for b in d.hold])
+        return fit, FitState(jac_fit=[], cov=None, birge=None, realisation=real)
 
     # -- calibration (the nominal parameters) -------------------------------------------
-    def calibration_jacobian(self, step: float = 0.05) -> tuple[list, list]:
+    def calibration_jacobian(self, step: float = 0.05) -> tuple[Jacobian, Jacobian]:
+        """Whitened sensitivities to the calibration scales on the fit and the held-out
+        runs (one-sided, ``step``); keeps the raw ones in ``cal_raw``."""
         d = self.d
-        jobs = [(d.all_runs, [], {c: step}) for c in CALIBRATION]
+        jobs: list[SimJob] = [(d.all_runs, [], {c: step}) for c in CALIBRATION]
         outs = self._sim_many(jobs)
         nf = len(d.fit)
         # raw (unwhitened) sensitivities, all runs: the null model's tolerance re-fit
@@ -631,14 +695,11 @@ class Fitter:
         return jf, jh
 
 
-def calibration_fit(fitter: Fitter, jf: list, jh: list, prior_sd: float | None = None
-                    ) -> dict[str, Any]:
+def calibration_fit(fitter: Fitter, jf: Jacobian, jh: Jacobian) -> dict[str, Any]:
     """Calibration only: re-fit the nominal parameters (no new effect), linearised."""
     k = len(jf)
     a = _gram(jf)
     g = np.array([_inner(jf[i], fitter.z_fit) for i in range(k)])
-    if prior_sd:
-        a = a + np.eye(k) / (2 * prior_sd ** 2)
     x = np.linalg.solve(a + 1e-9 * np.eye(k), g)
     x = np.clip(x, -0.3, 0.3)
     chi_f = sum(rs.chi2(z - sum(x[i] * jf[i][b] for i in range(k)))
@@ -651,21 +712,21 @@ def calibration_fit(fitter: Fitter, jf: list, jh: list, prior_sd: float | None =
             'fit_shrink': excess_shrink(fitter.chi_fit0, chi_f, fitter.fit_bins)}
 
 
-def tolerance_columns(fitter: Fitter, cal_raw: Sequence | None
-                      ) -> tuple[list[list[Array]], Array]:
+def tolerance_columns(fitter: Fitter, cal_raw: Sequence[Sequence[Array]] | None
+                      ) -> tuple[Jacobian, Array]:
     """The null model's nuisances on the fit runs, whitened like a Jacobian
     ([column][fit run]), and their prior variances (the same for every candidate)."""
-    from . import null_model
     d = fitter.d
     nf = len(d.fit)
-    cols = null_model.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None)
+    cols = nm.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None)
     jac = [[blk.whiten(parts[b]) if b in parts else np.zeros(blk.floor_var.shape, complex)
             for b, blk in enumerate(d.fit)] for _, parts in cols]
     return jac, np.array([sd for sd, _ in cols]) ** 2
 
 
-def tolerance_interval(fit: Fit, nuisance: tuple[list[list[Array]], Array]) -> None:
-    """Widen ``fit.ci90`` by the fit runs' scatter and by what the nominal model's stated
+def tolerance_interval(fit: Fit, state: FitState, nuisance: tuple[Jacobian, Array]
+                       ) -> dict[str, list[float]]:
+    """``fit.ci90`` widened by the fit runs' scatter and by what the nominal model's stated
     tolerance can do to the estimate.
 
     Scatter: the sandwich is scaled by the Birge ratio of the per-run estimates
@@ -678,45 +739,41 @@ def tolerance_interval(fit: Fit, nuisance: tuple[list[list[Array]], Array]) -> N
     delay, and a linearised joint step exploits the small difference of the two columns
     (it moved a 5.8 ms delay by 9 ms). Without this the interval saw the noise only and
     held the truth in half of the blind cases."""
-    if fit.stochastic or not fit.jac_fit or fit.cov is None:
-        return
+    if fit.stochastic or not state.jac_fit or state.cov is None:
+        return fit.ci90
     cols, prior = nuisance
-    k = len(fit.jac_fit)
-    a = _gram(list(fit.jac_fit) + cols)
+    k = len(state.jac_fit)
+    a = _gram(list(state.jac_fit) + cols)
     g = np.linalg.pinv(a[:k, :k]) @ a[:k, k:]
-    scale = np.sqrt(fit.birge if fit.birge is not None else np.ones(k))
-    cov = fit.cov * np.outer(scale, scale) + (g * prior) @ g.T
+    scale = np.sqrt(state.birge if state.birge is not None else np.ones(k))
+    cov = state.cov * np.outer(scale, scale) + (g * prior) @ g.T
     zq = stats.norm.ppf(0.5 + CI_LEVEL / 2)
+    ci = dict(fit.ci90)
     for i, p in enumerate(fx.LIBRARY[fit.effect].params):
         v = fit.params[p.name]
         sd = float(np.sqrt(max(cov[i, i], 0.0)))
-        fit.ci90[p.name] = [float(max(v - zq * sd, p.low)), float(min(v + zq * sd, p.high))]
-    fit.cov = cov
+        ci[p.name] = [float(max(v - zq * sd, p.low)), float(min(v + zq * sd, p.high))]
+    return ci
 
 
-def nominal_check(fitter: Fitter, fit: Fit, jf_cal: list) -> dict[str, Any]:
+def nominal_check(fitter: Fitter, fit: Fit, jf_cal: Jacobian) -> dict[str, Any]:
     """Did the nominal parameters have to move to absorb the effect?
 
-    Joint linearised fit of the effect with the calibration parameters (3 % prior): the
-    effect's estimate should stay within its interval and the calibration near zero."""
+    Linearised re-fit of the calibration parameters (3 % prior) on the residual the effect
+    leaves on the fit runs: with the effect in, the calibration should stay near zero."""
     if fit.stochastic or not fit.fit_pred:
         return {'checked': False}
     d = fitter.d
-    x0 = np.array(list(fit.params.values()))
-    typ = np.array([p.typical for p in fx.LIBRARY[fit.effect].params])
-    # effect sensitivity at the estimate: secant from nominal to the fitted prediction
-    ke = len(x0)
     e_res = [b.z_residual(p) for b, p in zip(d.fit, fit.fit_pred)]
     kc = len(jf_cal)
     a = _gram(jf_cal)
-    a = a + np.eye(kc) / (2 * PRIOR_CAL_SD ** 2)
+    a = a + np.eye(kc) / (2 * nm.PRIOR_CAL_SD ** 2)
     g = np.array([_inner(jf_cal[i], e_res) for i in range(kc)])
     xc = np.linalg.solve(a, g)
     chi_after = sum(rs.chi2(z - sum(xc[i] * jf_cal[i][b] for i in range(kc)))
                     for b, z in enumerate(e_res))
     chi_before = sum(rs.chi2(z) for z in e_res)
-    moved = float(np.max(np.abs(xc)) / PRIOR_CAL_SD)
-    _ = (ke, typ)
+    moved = float(np.max(np.abs(xc)) / nm.PRIOR_CAL_SD)
     return {'checked': True, 'calibration_shift': {c: float(v) for c, v in zip(CALIBRATION, xc)},
             'max_shift_in_prior_sd': moved,
             'chi2_gain': float(chi_before - chi_after),

@@ -18,11 +18,11 @@ import numpy as np
 import numpy.typing as npt
 
 from ntv_estimation import pipeline
+from ntv_ingest import bag_arrays
 from ntv_sim import ipm_sim
 from ntv_sim.model import ipm
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors.models import rpy_quaternion
-from ntv_ingest import bag_arrays
 
 Array = npt.NDArray[np.float64]
 
@@ -49,12 +49,14 @@ class Comparison:
             'bag': self.name, 'speed_mps': self.speed_mps,
             'tilt': 'driver' if self.tilted else 'none',
             'rms_roll_rad': {n: float(np.sqrt(np.mean(e[:, i] ** 2))) for i, n in enumerate(names)},
-            'max_abs_roll_error_rad': {n: float(np.abs(e[:, i]).max()) for i, n in enumerate(names)},
+            'max_abs_roll_error_rad': {n: float(np.abs(e[:, i]).max())
+                                       for i, n in enumerate(names)},
             'max_abs_measured_roll_rad': {n: float(np.abs(self.measured_roll[:, i]).max())
                                           for i, n in enumerate(names)},
             'max_abs_tilt_torque_Nm': float(np.abs(self.model.tilt_torque).max()),
             'max_abs_j2_reaction_N': [float(v) for v in
-                                      np.abs(self.model.extra['j2_reaction_on_m_b1']).max(0)],
+                                      np.abs(np.asarray(self.model.extra['j2_reaction_on_m_b1'])
+                                             ).max(0)],
         }
 
 
@@ -67,17 +69,13 @@ def compare(path: str | Path, zero_phase: bool = False) -> Comparison:
     est = pipeline.estimate_bag_arrays(s.t, bag_arrays.imu_rows(imus['chassis']),
                                        bag_arrays.imu_rows(imus['body']), s.tilt,
                                        method='paper', zero_phase=zero_phase)
-    rate = 1.0 / float(s.t[1] - s.t[0])
     model = ipm.load()
     speed = float(np.mean(s.odom_speed))
-    cfg = ipm_sim.RunConfig(speed, 'driver', duration_s=float(s.t[-1] - s.t[0]),
-                            sample_rate_hz=rate)
-    n_half = 2 * cfg.n_samples * cfg.steps_per_sample + 1
-    t_half = np.arange(n_half) * cfg.dt_s / 2
+    cfg = ipm_sim.RunConfig.for_record(s.t, speed)
+    t_half = cfg.t_half
     lateral = np.interp(t_half, s.t, est.force[:, :, 1].sum(1))
-    sim = ipm_sim.IpmSimulator(model, cfg, inputs={
-        'theta': ipm_sim.sampled_tilt(s.t, est.theta_d, t_half), 'lateral': lateral})
-    motion = sim.run()
+    motion = ipm_sim.make_simulator(model, cfg, inputs={
+        'theta': ipm_sim.sampled_tilt(s.t, est.theta_d, t_half), 'lateral': lateral}).run()
     measured = np.column_stack([rpy_quaternion(imus[k].orientation)[:, 0]
                                 for k in ('chassis', 'body')])
     return Comparison(Path(path).name, s.t, measured, motion.body_roll[:measured.shape[0]],
@@ -120,7 +118,7 @@ def plot(c: Comparison, out_dir: str | Path) -> list[Path]:
     axes[0].set_ylabel('lateral accel.\ninput (m/s^2)')
     axes[1].plot(m.t, m.tilt_torque, color='tab:purple')
     axes[1].set_ylabel('torque on m_b1\nat J_r,d (N m)')
-    j2 = m.extra['j2_reaction_on_m_b1']
+    j2 = np.asarray(m.extra['j2_reaction_on_m_b1'])
     axes[2].plot(m.t, j2[:, 0], label='x-dir force (lateral)')
     axes[2].plot(m.t, j2[:, 1], label='y-dir force (vertical)')
     axes[2].set_ylabel('reaction on m_b1\nat J2 (N)')

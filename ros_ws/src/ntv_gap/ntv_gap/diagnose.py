@@ -6,82 +6,45 @@ default from the CLI) and advance ``progress`` by one per simulation.
 """
 from __future__ import annotations
 
-from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+import multiprocessing as mp
+from pathlib import Path
+import tempfile
 import time
-from typing import Any, Callable, Sequence
-
-import numpy as np
+from typing import Any
 
 from ntv_sim import effects as fx
-from ntv_sim import replay
+from ntv_sim import replay, sim_bag
 from ntv_sim.run import RunRequest, simulate_run
-from ntv_sim.sensors import models as sensors
 
 from . import candidates as cd
-from . import residuals as rs
 from . import null_model as nm
+from . import residuals as rs
 from . import verdict as vd
-from .runs import RunInfo, info as run_info
-
-MC_SEED = 12345
-
-
-def _nominal_task(task: tuple) -> tuple[sensors.SensorStreams, Any, sensors.SensorStreams]:
-    """Nominal prediction, one Monte Carlo residual of the sensor chain and the nominal
-    replay on denoised inputs."""
-    run, seed = task
-    pred, _ = replay.predict(run)
-    denoised, _ = replay.predict(run, input_cutoff_hz=cd.SENSITIVITY_CUTOFF_HZ)
-    # the floor of the method: a nominal simulation of the same manoeuvre (speed, tilt
-    # mode, length), measured by the sensor chain and replayed like the real run
-    rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
-    req = RunRequest(speed_mps=float(run.speed_mps), tilt='driver' if run.tilted else 'none',
-                     duration_s=float(run.streams.t[-1] + 1.0 / rate), seed=seed, noise=True,
-                     sample_rate_hz=rate)
-    sim = simulate_run(req)
-    mc_run = replay.from_streams(run.name + '_mc', sim.streams)
-    mc_pred, _ = replay.predict(mc_run)
-    return pred, rs.signals(sim.streams) - rs.signals(mc_pred), denoised
-
-
-def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredRun],
-            pool: Executor | None = None, progress: Callable | None = None
-            ) -> tuple[cd.DataSet, rs.Floor]:
-    runs = fit_runs + hold_runs
-    tasks = [(r, MC_SEED + k) for k, r in enumerate(runs)]
-    if pool is None:
-        outs = [_nominal_task(t) for t in tasks]
-    else:
-        outs = list(pool.map(_nominal_task, tasks))
-    if progress:
-        progress(4 * len(runs))
-    rate = 1.0 / float(runs[0].streams.t[1] - runs[0].streams.t[0])
-    mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res, _) in zip(runs, outs)]
-    floor = rs.Floor.from_residuals(mc, rate)
-    blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _, _), m in zip(runs, outs, mc)]
-    denoised = {r.name: dn for r, (_, _, dn) in zip(runs, outs)}
-    nf = len(fit_runs)
-    return cd.DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised), floor
+from .runs import RunInfo, load_run
+from .runs import info as run_info
 
 
 @dataclass
 class Diagnosis:
     fit_info: list[RunInfo]
     hold_info: list[RunInfo]
-    where: dict
+    where: dict[str, Any]
     fits: list[cd.Fit]                   # ranked, best first
     verdict: vd.Verdict
-    calibration: dict
-    nominal_check: dict
+    calibration: dict[str, Any]
+    nominal_check: dict[str, Any]
     gap_excess: float
-    timings: dict = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
     data: cd.DataSet | None = None
     sims: int = 0
 
 
-def expected_sims(n_runs: int, n_fit: int) -> int:
-    dyn = [n for n, e in fx.LIBRARY.items() if n not in cd.CHEAP]
+def expected_sims(n_runs: int) -> int:
+    """The simulations of a diagnosis of ``n_runs`` runs (the progress bar's total)."""
+    dyn = [n for n in fx.LIBRARY if n not in cd.CHEAP]
     per = sum(len(fx.LIBRARY[n].params) * n_runs + cd.MAX_ITER * n_runs for n in dyn)
     return 4 * n_runs + per + len(cd.CALIBRATION) * n_runs
 
@@ -89,7 +52,7 @@ def expected_sims(n_runs: int, n_fit: int) -> int:
 def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.MeasuredRun],
              fit_info: Sequence[RunInfo] | None = None,
              hold_info: Sequence[RunInfo] | None = None,
-             pool: Executor | None = None, progress: Callable | None = None,
+             pool: Executor | None = None, progress: cd.Progress | None = None,
              effects: Sequence[str] | None = None, baseline: bool = True) -> Diagnosis:
     """Where, which and how far, for measured runs against the nominal model."""
     if not fit_runs:
@@ -106,62 +69,60 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     fit_info = list(fit_info or [run_info(r.name, r.name, r) for r in fit_runs])
     hold_info = list(hold_info or [run_info(r.name, r.name, r) for r in hold_runs])
     t0 = time.perf_counter()
-    data, floor = prepare(list(fit_runs), list(hold_runs), pool, progress)
+    data = cd.prepare(list(fit_runs), list(hold_runs), pool, progress)
     t1 = time.perf_counter()
     where = rs.where(data.all_blocks, fit_info + hold_info)
     where['cells'] = rs.cell_tests(data.all_blocks)
     fitter = cd.Fitter(data, pool, progress)
     fitter.sims = 4 * len(names)
-    fits = [fitter.fit(name) for name in (effects or fx.EFFECT_NAMES)]
+    fitted = [fitter.fit(name) for name in (effects or fx.EFFECT_NAMES)]
     t2 = time.perf_counter()
     bins = fitter.fit_bins + fitter.hold_bins
     gap_excess = float((fitter.chi_fit0 + fitter.chi_hold0) / bins - 1.0)
     # quasi-AIC with the dispersion of the best fit: coloured, unexplained residual
     # inflates chi^2 and must not buy parameters
-    c_hat = max(1.0, min(f.fit_chi2_after for f in fits) / fitter.fit_bins)
-    for f in fits:
-        f.qaic = float(f.fit_chi2_after / c_hat + 2 * f.k)
-    fits.sort(key=lambda f: -f.delta_hold)
+    c_hat = max(1.0, min(f.fit_chi2.after for f, _ in fitted) / fitter.fit_bins)
+    fitted.sort(key=lambda fs: -fs[0].delta_hold)
     kinds = [{'tilt': i.tilt, 'mirrored': i.mirrored, 'speed_mps': i.speed_mps}
              for i in fit_info + hold_info]
-    calibration: dict = {}
-    check: dict = {'checked': False}
-    jf = jh = None
+    calibration: dict[str, Any] = {}
+    check: dict[str, Any] = {'checked': False}
+    jf: cd.Jacobian | None = None
     if baseline:
         jf, jh = fitter.calibration_jacobian()
         calibration = cd.calibration_fit(fitter, jf, jh)
-    cal_raw = getattr(fitter, 'cal_raw', None)
-    nuisance = cd.tolerance_columns(fitter, cal_raw)
-    for f in fits:
-        cd.tolerance_interval(f, nuisance)
-    # the null model: nominal within its stated tolerance (gap/null_model.py)
-    refitted = nm.refit(data.all_blocks, cal_raw)
+    nuisance = cd.tolerance_columns(fitter, fitter.cal_raw)
+    # the null model: nominal within its stated tolerance (null_model.py)
+    refitted = nm.refit(data.all_blocks, fitter.cal_raw)
     where['cells_null_model'] = nm.null_cells(data.all_blocks, refitted)
-    for f in fits:
-        if f.stochastic and f.realisation:
-            f.cells_with_it = stationarity_cells(data.all_blocks, f, refitted[0])
+    # the results: intervals widened by the tolerance; a random candidate's cell tests
+    fits = []
+    for f, state in fitted:
+        cells = (stationarity_cells(data.all_blocks, state.realisation, refitted[0])
+                 if f.stochastic and state.realisation else {})
+        fits.append(replace(f, qaic=float(f.fit_chi2.after / c_hat + 2 * f.k),
+                            ci90=cd.tolerance_interval(f, state, nuisance),
+                            cells_with_it=cells))
     verdict = vd.decide(fits, gap_excess, data.fit, data.hold, kinds, where['cells'],
                         null_cells=where['cells_null_model'])
-    if baseline:
-        if verdict.effect not in ('none', 'unexplained'):
-            best = next(f for f in fits if f.effect == verdict.effect)
-            check = cd.nominal_check(fitter, best, jf)
+    if jf is not None and verdict.effect not in ('none', 'unexplained'):
+        best = next(f for f in fits if f.effect == verdict.effect)
+        check = cd.nominal_check(fitter, best, jf)
     t3 = time.perf_counter()
     return Diagnosis(fit_info, hold_info, where, fits, verdict, calibration, check, gap_excess,
                      {'prepare_s': t1 - t0, 'fit_s': t2 - t1, 'calibration_s': t3 - t2,
                       'total_s': t3 - t0}, data, fitter.sims)
 
 
-def stationarity_cells(blocks: Sequence[rs.Block], fit: cd.Fit,
-                       refitted: Sequence[np.ndarray]) -> dict:
+def stationarity_cells(blocks: Sequence[rs.Block], realisation: Sequence[cd.Array],
+                       refitted: Sequence[cd.Array]) -> dict[str, Any]:
     """A random effect explains a gap only where it is: the band x phase cell tests
     against the floor's Monte Carlo residual *plus a realisation of the fitted effect*
-    (same manoeuvre), of the residual after the tolerance re-fit of the null model
-    (``refitted``: its predictions). A road excites every phase alike at constant speed;
-    a transient at the arc switches (a torsion mode) fitted as a road leaves its cells
-    beyond this reference."""
-    from dataclasses import replace
-    with_it = [replace(b, mc=b.mc + r) for b, r in zip(blocks, fit.realisation)
+    (``realisation``: per run, same manoeuvre), of the residual after the tolerance re-fit
+    of the null model (``refitted``: its predictions). A road excites every phase alike at
+    constant speed; a transient at the arc switches (a torsion mode) fitted as a road
+    leaves its cells beyond this reference."""
+    with_it = [replace(b, mc=b.mc + r) for b, r in zip(blocks, realisation)
                if b.mc is not None]
     if len(with_it) != len(blocks):
         return {'beyond': 0, 'cells_beyond': []}
@@ -169,18 +130,13 @@ def stationarity_cells(blocks: Sequence[rs.Block], fit: cd.Fit,
 
 
 def bench_diagnosis(workers: int = 2, duration_s: float = 20.0,
-                    effect: tuple[str, dict] = ('driver_lean', {'offset_m': 0.02})) -> dict:
+                    effect: tuple[str, dict[str, float]] = ('driver_lean', {'offset_m': 0.02})
+                    ) -> dict[str, Any]:
     """Wall time of one diagnosis of 3 fit + 1 held-out runs (``ntv bench``).
 
     The runs are made in a temp dir: nominal model plus one effect (default a 2 cm
     driver lean), full sensor chain, written as bags and read back like real ones.
     Keys carry their units."""
-    import tempfile
-    from concurrent.futures import ProcessPoolExecutor
-    import multiprocessing as mp
-    from pathlib import Path
-    from ntv_sim import sim_bag
-    from .runs import load_run
     layout = ((4.7, 'driver'), (5.5, 'none'), (6.9, 'driver'), (8.0, 'driver'))
     with tempfile.TemporaryDirectory(prefix='ntv_gap_bench_') as tmp:
         eff = Path(tmp) / 'effects.yaml'

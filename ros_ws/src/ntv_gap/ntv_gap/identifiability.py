@@ -4,83 +4,76 @@ r"""Identifiability of the effect library for the data at hand.
   nominal runs; where its whitened sensitivity lives (signals, phases, bands), how it
   scales with speed, and the *detection threshold*: the magnitude whose held-out chi^2
   decrease reaches the verdict's ``Z_EFFECT`` (Delta ~ p^2 |d|^2, z ~ p |d| / 2).
-* :func:`confusion`: the cosine between effects' whitened sensitivities; 1 - cos^2 is
-  what is left of one after the other is fitted to it. Pairs above ``CONFUSABLE_COS``
-  cannot be separated by these runs.
+* the confusion (``signatures()['cosine']``): the cosine between effects' whitened
+  sensitivities; 1 - cos^2 is what is left of one after the other is fitted to it. Pairs
+  above ``CONFUSABLE_COS`` cannot be separated by these runs.
 * :data:`SEPARATORS`: for each pair the physics of which extra run tells them apart
-  (checked by :func:`confusion` on the designed run set, notes/gap.md).
+  (checked by the confusion on the designed run set, notes/gap.md).
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from ntv_sim import effects as fx
 from ntv_sim import replay
-from ntv_sim.run import RunRequest, simulate_run
 
+from . import candidates as cd
 from . import residuals as rs
 
 CONFUSABLE_COS = 0.9
 
-# (a, b) -> the run that separates them and why (symmetric lookup)
-SEPARATORS: dict[frozenset, dict] = {
-    frozenset({'accel_bias', 'imu_misalignment'}): {
-        'run': 'a run with larger yaw rate (higher speed) or a standstill with the vehicle '
-               'rolled on a tilt table',
-        'why': 'both tilt the measured gravity; a misalignment also rotates the yaw rate '
-               'into gyro y and scales the lateral acceleration, a bias does not'},
-    frozenset({'accel_bias', 'road_bank'}): {
-        'run': 'the mirrored course (right arc first) or the same course driven in the '
-               'opposite direction',
-        'why': 'a road bank flips sign relative to the vehicle when it drives the other way; '
-               'a sensor bias does not'},
-    frozenset({'imu_misalignment', 'road_bank'}): {
-        'run': 'the course driven in the opposite direction',
-        'why': 'the bank flips relative to the vehicle, the mounting error does not'},
-    frozenset({'driver_lean', 'road_bank'}): {
-        'run': 'the course driven in the opposite direction',
-        'why': 'the bank flips relative to the vehicle, the driver\'s offset does not'},
-    frozenset({'driver_lean', 'imu_misalignment'}): {
-        'run': 'a no-tilt run at another speed',
-        'why': 'a lean moves the mass centre (roll of both bodies, tire loads), a mounting '
-               'error only one sensor\'s reading'},
-    frozenset({'driver_lean', 'accel_bias'}): {
-        'run': 'a standstill run',
-        'why': 'a lean rolls the vehicle (gyro-consistent), a bias only the readings'},
-    frozenset({'pot_offset', 'driver_lean'}): {
-        'run': 'a no-tilt run (theta_d = 0)',
-        'why': 'a potentiometer gain error vanishes with theta_d, a driver lean does not'},
-    frozenset({'pot_offset', 'imu_misalignment'}): {
-        'run': 'a no-tilt run',
-        'why': 'a potentiometer error moves the predicted m_b2 roll only through theta_d'},
-    frozenset({'tire_lateral_compliance', 'sensor_delay'}): {
-        'run': 'a run at another speed',
-        'why': 'the relaxation lag sigma / v scales with 1 / v, a clock offset does not'},
-    frozenset({'mass_error', 'driver_lean'}): {
-        'run': 'the mirrored course',
-        'why': 'a lean is asymmetric (flips relative to the turn), a mass error symmetric'},
-    frozenset({'mass_error', 'pot_offset'}): {
-        'run': 'a no-tilt run',
-        'why': 'the gain error vanishes with theta_d = 0, a mass error does not'},
-    frozenset({'joint_friction', 'road_roughness'}): {
-        'run': 'a run at another speed on the same road',
-        'why': 'roughness excites the wheel-hop band in proportion to speed; friction '
-               'locks the struts at low excitation'},
-}
-GENERIC = {'run': 'a run at a speed outside the fit runs\' range, the mirrored course, and '
+# {a, b} -> the run that separates them and why (symmetric lookup)
+SEPARATORS: dict[frozenset[str], dict[str, str]] = {
+    frozenset((a, b)): {'run': run, 'why': why} for a, b, run, why in (
+        ('accel_bias', 'imu_misalignment',
+         'a run with larger yaw rate (higher speed) or a standstill with the vehicle rolled '
+         'on a tilt table',
+         'both tilt the measured gravity; a misalignment also rotates the yaw rate into '
+         'gyro y and scales the lateral acceleration, a bias does not'),
+        ('accel_bias', 'road_bank',
+         'the mirrored course (right arc first) or the same course driven in the opposite '
+         'direction',
+         'a road bank flips sign relative to the vehicle when it drives the other way; a '
+         'sensor bias does not'),
+        ('imu_misalignment', 'road_bank', 'the course driven in the opposite direction',
+         'the bank flips relative to the vehicle, the mounting error does not'),
+        ('driver_lean', 'road_bank', 'the course driven in the opposite direction',
+         "the bank flips relative to the vehicle, the driver's offset does not"),
+        ('driver_lean', 'imu_misalignment', 'a no-tilt run at another speed',
+         'a lean moves the mass centre (roll of both bodies, tire loads), a mounting error '
+         "only one sensor's reading"),
+        ('driver_lean', 'accel_bias', 'a standstill run',
+         'a lean rolls the vehicle (gyro-consistent), a bias only the readings'),
+        ('pot_offset', 'driver_lean', 'a no-tilt run (theta_d = 0)',
+         'a potentiometer gain error vanishes with theta_d, a driver lean does not'),
+        ('pot_offset', 'imu_misalignment', 'a no-tilt run',
+         'a potentiometer error moves the predicted m_b2 roll only through theta_d'),
+        ('tire_lateral_compliance', 'sensor_delay', 'a run at another speed',
+         'the relaxation lag sigma / v scales with 1 / v, a clock offset does not'),
+        ('mass_error', 'driver_lean', 'the mirrored course',
+         'a lean is asymmetric (flips relative to the turn), a mass error symmetric'),
+        ('mass_error', 'pot_offset', 'a no-tilt run',
+         'the gain error vanishes with theta_d = 0, a mass error does not'),
+        ('joint_friction', 'road_roughness', 'a run at another speed on the same road',
+         'roughness excites the wheel-hop band in proportion to speed; friction locks the '
+         'struts at low excitation'),
+    )}
+GENERIC = {'run': "a run at a speed outside the fit runs' range, the mirrored course, and "
                   'a no-tilt run',
            'why': 'speed, turn direction and theta_d are the three inputs that change the '
-                  'effects\' signatures differently'}
+                  "effects' signatures differently"}
 
 
-def separating_runs(names: Sequence[str], runs: Sequence[dict]) -> list[dict]:
+def separating_runs(names: Sequence[str], runs: Sequence[dict[str, Any]]
+                    ) -> list[dict[str, Any]]:
     """The extra run(s) that would separate every pair of ``names`` (static physics table),
     skipping those the data already holds (``runs``: dicts with tilt/mirrored/speed)."""
     have_mirror = any(r.get('mirrored') for r in runs)
     have_notilt = any(r.get('tilt') == 'none' for r in runs)
-    out = []
+    out: list[dict[str, Any]] = []
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             s = dict(SEPARATORS.get(frozenset({a, b}), GENERIC))
@@ -92,31 +85,18 @@ def separating_runs(names: Sequence[str], runs: Sequence[dict]) -> list[dict]:
     return out
 
 
-def nominal_runs(speeds: Sequence[float] = (4.7, 6.9), tilts: Sequence[str] = ('driver', 'none'),
-                 duration_s: float = 20.0, seed: int = 0) -> list[replay.MeasuredRun]:
-    out = []
-    for v in speeds:
-        for tilt in tilts:
-            res = simulate_run(RunRequest(speed_mps=v, tilt=tilt, duration_s=duration_s,
-                                          seed=seed, noise=True))
-            out.append(replay.from_streams(f'{tilt}_{v:g}', res.streams))
-    return out
-
-
 def signatures(runs: Sequence[replay.MeasuredRun], z_effect: float = 5.0,
                effects: Sequence[str] | None = None,
-               threshold_runs: Sequence[str] | None = None) -> dict:
+               threshold_runs: Sequence[str] | None = None) -> dict[str, Any]:
     """Signature and detection threshold of every effect on ``runs`` (simulated).
 
     ``threshold_runs``: names of the runs that play the held-out role (the verdict's z is
     a held-out z); default all of ``runs``."""
-    from .candidates import Fitter
-    from .diagnose import prepare
-    data, _ = prepare(list(runs), [], pool=None)
-    fitter = Fitter(data)
+    data = cd.prepare(list(runs), [], pool=None)
+    fitter = cd.Fitter(data)
     names = list(effects or fx.EFFECT_NAMES)
-    sens: dict[str, list] = {}
-    table = {}
+    sens: dict[str, list[cd.Array]] = {}
+    table: dict[str, dict[str, Any]] = {}
     for name in names:
         e = fx.LIBRARY[name]
         # the first parameter's direction (multi-parameter effects: all at typical)
@@ -129,7 +109,7 @@ def signatures(runs: Sequence[replay.MeasuredRun], z_effect: float = 5.0,
         norm2 = sum(float(np.sum(np.abs(z) ** 2)) for z in zs)
         by_signal = {s: sum(float(np.sum(np.abs(z[:, j]) ** 2)) for z in zs) / max(norm2, 1e-30)
                      for j, s in enumerate(rs.SIGNALS)}
-        by_band = {}
+        by_band: dict[str, float] = {}
         for bi, (lo, hi) in enumerate(rs.BANDS_HZ):
             acc = 0.0
             for z, blk in zip(zs, data.fit):
@@ -150,7 +130,7 @@ def signatures(runs: Sequence[replay.MeasuredRun], z_effect: float = 5.0,
                        'bands': by_band, 'per_run_chi2_at_typical': per_run,
                        'detection_threshold': {p.name: thr * p.typical for p in e.params},
                        'threshold_in_typicals': thr}
-    cos = {}
+    cos: dict[str, float] = {}
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             num = sum(float(np.sum(np.real(np.conj(x) * y))) for x, y in zip(sens[a], sens[b]))

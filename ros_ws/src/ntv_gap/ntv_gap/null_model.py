@@ -8,8 +8,8 @@ a candidate is called ``unexplained``, the residual is re-tested after a regular
 least-squares re-fit of these nuisances (prior sd = the stated tolerance):
 
 - calibration scales of the nominal tables (``candidates.CALIBRATION``: m_b1 mass and
-  inertia, suspension and tire stiffness), prior sd ``candidates.PRIOR_CAL_SD`` = 3 %,
-  shared by all runs (linearised with the calibration Jacobian);
+  inertia, suspension and tire stiffness), prior sd ``PRIOR_CAL_SD`` = 3 % (the tables'
+  accuracy), shared by all runs (linearised with the calibration Jacobian);
 - IMU time-stamp latency: one shared by the runs (the same acquisition chain), prior sd
   ``LATENCY_SD_S``, and a per-run part, prior sd ``LATENCY_JITTER_SD_S`` (both assumed:
   the sensor chain does not state its latency; 1 ms is a USB/serial IMU's order of
@@ -25,14 +25,20 @@ candidate qualifies; it never removes a candidate's evidence.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ntv_sim.sensors import models as sensors
 
 from . import residuals as rs
 
+Array = npt.NDArray[np.float64]
+# A nuisance column: its prior sd and its raw (unwhitened) (N, S) change per block index.
+Column = tuple[float, dict[int, Array]]
+PRIOR_CAL_SD = 0.03          # calibration scales: 3 % prior sd (the tables' accuracy)
 LATENCY_SD_S = 1e-3
 LATENCY_JITTER_SD_S = 0.5e-3
 DRIFT_FRACTION = 0.25
@@ -44,14 +50,14 @@ def _sheet() -> tuple[float, float]:
     return float(d['accel_bias_mps2']), float(d['gyro_bias_radps'])
 
 
-def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[np.ndarray]] | None):
+def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | None
+            ) -> list[Column]:
     """Raw (unwhitened) nuisance columns: list of (prior_sd, {block index: (N, S) array})."""
     acc_b, gyr_b = _sheet()
-    cols = []
+    cols: list[Column] = []
     if cal_raw:
-        from .candidates import PRIOR_CAL_SD
         for per_block in cal_raw:
-            cols.append((PRIOR_CAL_SD, {k: d for k, d in enumerate(per_block)}))
+            cols.append((PRIOR_CAL_SD, dict(enumerate(per_block))))
     lag = {k: -np.gradient(b.predicted, 1.0 / b.rate_hz, axis=0) for k, b in enumerate(blocks)}
     cols.append((LATENCY_SD_S, lag))
     for k, b in enumerate(blocks):
@@ -71,12 +77,13 @@ def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[np.ndarray]] 
     return cols
 
 
-def refit(blocks: Sequence[rs.Block], cal_raw=None) -> tuple[list[np.ndarray], dict]:
+def refit(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | None = None
+          ) -> tuple[list[Array], dict[str, Any]]:
     """Predictions of the nominal model re-fitted within tolerance, and the nuisances."""
     cols = columns(blocks, cal_raw)
     z = [b.z_residual() for b in blocks]
 
-    def flat(parts: dict) -> np.ndarray:
+    def flat(parts: dict[int, Array]) -> Array:
         out = []
         for k, b in enumerate(blocks):
             w = b.whiten(parts[k]) if k in parts else np.zeros_like(z[k])
@@ -101,7 +108,8 @@ def refit(blocks: Sequence[rs.Block], cal_raw=None) -> tuple[list[np.ndarray], d
     return preds, info
 
 
-def null_cells(blocks: Sequence[rs.Block], refitted: tuple[list[np.ndarray], dict]) -> dict:
+def null_cells(blocks: Sequence[rs.Block], refitted: tuple[list[Array], dict[str, Any]]
+               ) -> dict[str, Any]:
     """``residuals.cell_tests`` against the nominal model re-fitted within tolerance
     (``refitted``: what :func:`refit` returned)."""
     preds, info = refitted

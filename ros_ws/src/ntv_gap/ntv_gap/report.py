@@ -10,6 +10,7 @@ import html
 import io
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -21,16 +22,17 @@ def _r(x: float, n: int = 5) -> float:
     return float(round(float(x), n)) if np.isfinite(x) else float('nan')
 
 
-def ranking(d: Diagnosis) -> list[dict]:
+def ranking(d: Diagnosis) -> list[dict[str, Any]]:
     out = []
     for f in d.fits:
         out.append({
             'effect': f.effect, 'params': {k: _r(v, 6) for k, v in f.params.items()},
             'ci90': {k: [_r(a, 6), _r(b, 6)] for k, (a, b) in f.ci90.items()},
-            'fit_rms_before': _r(f.fit_rms_before), 'fit_rms_after': _r(f.fit_rms_after),
-            'holdout_rms_before': _r(f.holdout_rms_before),
-            'holdout_rms_after': _r(f.holdout_rms_after),
-            'holdout_shrink': _r(f.holdout_shrink, 4), 'fit_shrink': _r(f.fit_shrink, 4),
+            'fit_rms_before': _r(f.fit_chi2.rms_before),
+            'fit_rms_after': _r(f.fit_chi2.rms_after),
+            'holdout_rms_before': _r(f.hold_chi2.rms_before),
+            'holdout_rms_after': _r(f.hold_chi2.rms_after),
+            'holdout_shrink': _r(f.hold_chi2.shrink, 4), 'fit_shrink': _r(f.fit_chi2.shrink, 4),
             'holdout_chi2_decrease': _r(f.delta_hold, 2), 'holdout_z': _r(f.z_hold, 2),
             'qaic': _r(f.qaic, 2), 'homogeneity_p': float(f'{f.homogeneity_p:.3g}'),
             'stochastic': f.stochastic, 'screened_out': f.screened_out,
@@ -41,7 +43,7 @@ def ranking(d: Diagnosis) -> list[dict]:
     return out
 
 
-def to_json(d: Diagnosis) -> dict:
+def to_json(d: Diagnosis) -> dict[str, Any]:
     return {
         'where': d.where,
         'ranking': ranking(d),
@@ -81,7 +83,7 @@ def summary(d: Diagnosis) -> str:
     for f in d.fits[:5]:
         ps = ', '.join(f'{k}={val:.4g} [{f.ci90[k][0]:.3g}, {f.ci90[k][1]:.3g}]'
                        for k, val in f.params.items())
-        lines.append(f'  {f.effect:24s} z {f.z_hold:7.1f}  shrink {f.holdout_shrink:5.2f}  {ps}')
+        lines.append(f'  {f.effect:24s} z {f.z_hold:7.1f}  shrink {f.hold_chi2.shrink:5.2f}  {ps}')
     lines.append(f'verdict: {v.effect}' + (f' (cannot be told apart from: '
                                            f'{", ".join(v.set)})' if v.set else '')
                  + f', confidence {v.confidence:.2f}')
@@ -96,7 +98,7 @@ def summary(d: Diagnosis) -> str:
 
 # ------------------------------------------------------------------------ rendering
 
-def plot_roll(d: Diagnosis, ax=None, run: int = 0):
+def plot_roll(d: Diagnosis, ax: Any = None, run: int = 0) -> Any:
     import matplotlib.pyplot as plt
     ax = ax or plt.gca()
     blocks = d.data.hold if d.data else []
@@ -105,7 +107,7 @@ def plot_roll(d: Diagnosis, ax=None, run: int = 0):
     b = blocks[min(run, len(blocks) - 1)]
     t = np.arange(b.n) / b.rate_hz + rs.TRIM_S
     best = d.fits[0] if d.fits else None
-    for j, s in enumerate(('roll_m_b1', 'roll_m_b2')):
+    for s in ('roll_m_b1', 'roll_m_b2'):
         k = rs.SIGNALS.index(s)
         ax.plot(t, b.measured[:, k] - b.predicted[:, k], lw=0.8, label=f'{s} nominal')
         if best is not None and best.hold_pred and not best.stochastic:
@@ -118,7 +120,7 @@ def plot_roll(d: Diagnosis, ax=None, run: int = 0):
     return ax
 
 
-def plot_bars(d: Diagnosis, key: str, ax=None):
+def plot_bars(d: Diagnosis, key: str, ax: Any = None) -> Any:
     import matplotlib.pyplot as plt
     ax = ax or plt.gca()
     items = d.where[key]
@@ -133,11 +135,11 @@ def plot_bars(d: Diagnosis, key: str, ax=None):
     return ax
 
 
-def plot_ranking(d: Diagnosis, ax=None):
+def plot_ranking(d: Diagnosis, ax: Any = None) -> Any:
     import matplotlib.pyplot as plt
     ax = ax or plt.gca()
     names = [f.effect for f in d.fits]
-    ax.barh(range(len(names)), [f.holdout_shrink for f in d.fits])
+    ax.barh(range(len(names)), [f.hold_chi2.shrink for f in d.fits])
     ax.set_yticks(range(len(names)))
     ax.set_yticklabels(names, fontsize=7)
     ax.invert_yaxis()
@@ -145,7 +147,7 @@ def plot_ranking(d: Diagnosis, ax=None):
     return ax
 
 
-def _png(fig) -> str:
+def _png(fig: Any) -> str:
     buf = io.BytesIO()
     fig.savefig(buf, format='png', dpi=90, bbox_inches='tight')
     return base64.b64encode(buf.getvalue()).decode()

@@ -24,8 +24,9 @@ left out (replay filter edges); DFTs are ``rfft(x) / sqrt(N)``.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -97,7 +98,7 @@ def idft(z: Array, n: int) -> Array:
 
 
 def freqs(n: int, rate_hz: float) -> Array:
-    return np.fft.rfftfreq(n, 1.0 / rate_hz)
+    return np.asarray(np.fft.rfftfreq(n, 1.0 / rate_hz), dtype=np.float64)
 
 
 def smooth_edges(rate_hz: float) -> Array:
@@ -126,9 +127,9 @@ def expand(bands: Array, f: Array, edges: Array) -> Array:
     return out
 
 
-def dc_variance(n: int, rate_hz: float, spec: dict | None = None) -> Array:
+def dc_variance(n: int, rate_hz: float) -> Array:
     """Variance of the normalised DC bin from the per-run sensor errors (data sheet)."""
-    si = (spec or sensors.load_spec())['imu']
+    si = sensors.load_spec()['imu']
     a = np.exp(-1.0 / (rate_hz * float(si['orientation_error_tau_s'])))
     s_or = float(si['orientation_accuracy_rad']) ** 2 * (1 + a) / (1 - a)
     s_or = min(s_or, n * float(si['orientation_accuracy_rad']) ** 2)
@@ -152,7 +153,7 @@ class Floor:
     rate_hz: float
 
     @classmethod
-    def from_residuals(cls, residuals: Sequence[Array], rate_hz: float) -> 'Floor':
+    def from_residuals(cls, residuals: Sequence[Array], rate_hz: float) -> Floor:
         edges = smooth_edges(rate_hz)
         acc = []
         for r in residuals:
@@ -201,10 +202,6 @@ class Block:
 
     def whiten(self, x: Array) -> Array:
         return dft(x) / np.sqrt(self.floor_var)
-
-    @property
-    def z_measured(self) -> Array:
-        return self.whiten(self.measured)
 
     def z_residual(self, predicted: Array | None = None) -> Array:
         return self.whiten(self.measured - (self.predicted if predicted is None else predicted))
@@ -256,13 +253,12 @@ def xcorr_fraction(e: Array, u: Array, lags: int = XCORR_LAGS, level: float = 2.
     return float(np.mean(np.abs(c) > level / np.sqrt(n)))
 
 
-def band_of(f: Array) -> Array:
+def band_of(f: Array) -> npt.NDArray[np.intp]:
     edges = np.array([b[0] for b in BANDS_HZ[1:]])
     return np.searchsorted(edges, f, side='right')
 
 
-def where(blocks: Sequence[Block], infos: Sequence, predicted: Sequence[Array] | None = None
-          ) -> dict:
+def where(blocks: Sequence[Block], infos: Sequence[Any]) -> dict[str, Any]:
     """The gap located: by signal, phase, band and run, each against the floor.
 
     ``ratio`` is (residual power) / (floor power): 1 when nothing is missing; ``beyond``
@@ -275,11 +271,10 @@ def where(blocks: Sequence[Block], infos: Sequence, predicted: Sequence[Array] |
     tot = {s: [0.0, 0.0, 0.0, 0.0] for s in SIGNALS}       # chi2, dof, sumsq, n
     band_acc = {b: [0.0, 0.0] for b in range(len(BANDS_HZ))}
     phase_acc = {p: [0.0, 0.0] for p in range(len(PHASES))}
-    lb_acc = {s: [] for s in SIGNALS}
-    xc_acc = {s: [] for s in SIGNALS}
+    lb_acc: dict[str, list[float]] = {s: [] for s in SIGNALS}
+    xc_acc: dict[str, list[float]] = {s: [] for s in SIGNALS}
     for k, b in enumerate(blocks):
-        pred = b.predicted if predicted is None else predicted[k]
-        r = b.measured - pred
+        r = b.measured - b.predicted
         z = b.whiten(r)
         f = freqs(b.n, b.rate_hz)
         bands = band_of(f)
@@ -293,7 +288,7 @@ def where(blocks: Sequence[Block], infos: Sequence, predicted: Sequence[Array] |
             tot[s][1] += zz.shape[0]
             tot[s][2] += float(np.sum((r[:, j] - r[:, j].mean()) ** 2))
             tot[s][3] += b.n
-            q, p = ljung_box(w_time[:, j])
+            _, p = ljung_box(w_time[:, j])
             lb_acc[s].append(p)
             xc_acc[s].append(xcorr_fraction(w_time[:, j], b.lateral_mps2))
             run_chi[s] = float(zz[:, j].sum() / zz.shape[0])
@@ -327,9 +322,9 @@ def where(blocks: Sequence[Block], infos: Sequence, predicted: Sequence[Array] |
         c, d = band_acc[bi]
         name = f'{lo:g}-{hi:g}_hz' if np.isfinite(hi) else f'>{lo:g}_hz'
         out_band[name] = {'ratio': float(c / max(d, 1)), 'beyond_noise': bool(_beyond(c, d))}
-    for pi, p in enumerate(PHASES):
+    for pi, phase in enumerate(PHASES):
         c, d = phase_acc[pi]
-        out_phase[p] = {'ratio': float(c / max(d, 1)),
+        out_phase[phase] = {'ratio': float(c / max(d, 1)),
                         'beyond_noise': bool(d > 0 and _beyond(c, d))}
     total_c = sum(v[0] for v in tot.values())
     total_d = sum(v[1] for v in tot.values())
@@ -386,11 +381,11 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
         bands = band_of(f)
         f_full = np.abs(np.fft.fftfreq(b.n, 1.0 / b.rate_hz))
         bands_full = band_of(f_full)
-        zm = b.whiten(b.mc) if use_mc else None
+        zm = b.whiten(b.mc) if use_mc and b.mc is not None else None
         for bi in range(nb):
             zb = np.where((bands == bi)[:, None], z, 0.0)
             wb = idft(zb, b.n)                               # (N, S) band-passed, white
-            wm = idft(np.where((bands == bi)[:, None], zm, 0.0), b.n) if use_mc else None
+            wm = idft(np.where((bands == bi)[:, None], zm, 0.0), b.n) if zm is not None else None
             mfull = bands_full == bi
             for pi in range(npz):
                 win = b.phase == pi
@@ -399,9 +394,9 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
                 m_, v_ = _window_trace(win, mfull)
                 q[bi, pi] += np.sum(wb[win] ** 2, axis=0)
                 cnt[bi, pi] += win.sum()
-                if use_mc:
+                if wm is not None:
                     qmc[bi, pi] += np.sum(wm[win] ** 2, axis=0)
-                m4[bi, pi] += np.sum((wm if use_mc else wb)[win] ** 4, axis=0)
+                m4[bi, pi] += np.sum((wb if wm is None else wm)[win] ** 4, axis=0)
                 mu[bi, pi] += m_
                 var[bi, pi] += v_
     with np.errstate(invalid='ignore', divide='ignore'):

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from ntv_bag.reader import load_topics
 from ntv_sim import replay
 from ntv_sim.sensors import models as sensors
-from ntv_bag import bagio
 
 Array = npt.NDArray[np.float64]
 IMU_TOPICS = {'chassis': '/ntv/imu/chassis', 'body': '/ntv/imu/body'}
@@ -124,7 +124,7 @@ def load_run(path: str | Path) -> tuple[replay.MeasuredRun, RunInfo]:
     """A bag directory -> the measured run and what the report says about it."""
     p = Path(path)
     name = p.name or str(p)
-    topics = bagio.load_topics(p, topics=list(MEASURED))
+    topics = load_topics(p, topics=list(MEASURED))
     streams = streams_from_topics(topics, str(p))
     if not np.mean(streams.odom_speed) > 0.5:
         raise GapInputError(f'{p}: mean odometry speed {np.mean(streams.odom_speed):.2f} m/s; '

@@ -40,13 +40,15 @@ Explicit thresholds (notes/gap.md says why each has its value):
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats
 
 from . import identifiability
+from . import residuals as rs
 from .candidates import Fit, _inner
 
 Z_EFFECT = 5.0
@@ -65,10 +67,10 @@ class Verdict:
     set: list[str]
     confidence: float
     reason: str
-    separating_run: list[dict] = field(default_factory=list)
+    separating_run: list[dict[str, Any]] = field(default_factory=list)
     partial: str | None = None        # the best candidate when the gap is unexplained
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         return {'effect': self.effect, 'set': list(self.set),
                 'confidence': round(float(self.confidence), 4), 'reason': self.reason,
                 'separating_run': self.separating_run, 'partial_candidate': self.partial}
@@ -78,7 +80,8 @@ def qualifies(f: Fit) -> bool:
     return f.z_hold >= Z_EFFECT and f.delta_hold > 0
 
 
-def distance_sd(a: Fit, b: Fit, blocks_fit, blocks_hold) -> float:
+def distance_sd(a: Fit, b: Fit, blocks_fit: Sequence[rs.Block],
+                blocks_hold: Sequence[rs.Block]) -> float:
     """The noise sd of chi^2_a - chi^2_b over all runs: 2 |z_pred_a - z_pred_b|."""
     if a.stochastic or b.stochastic:
         return float(np.hypot(a.hold_d_norm, b.hold_d_norm))
@@ -87,9 +90,10 @@ def distance_sd(a: Fit, b: Fit, blocks_fit, blocks_hold) -> float:
     return 2.0 * float(np.sqrt(_inner(da, da) + _inner(dh, dh)))
 
 
-def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
-           run_kinds: Sequence[dict] | None = None, gap_cells: dict | None = None,
-           null_cells: dict | None = None) -> Verdict:
+def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit: Sequence[rs.Block],
+           blocks_hold: Sequence[rs.Block], run_kinds: Sequence[dict[str, Any]] | None = None,
+           gap_cells: dict[str, Any] | None = None, null_cells: dict[str, Any] | None = None
+           ) -> Verdict:
     """The verdict from the ranked fits (best first), the nominal excess power and the
     band x phase tests (``residuals.cell_tests``: a gap in any cell after Holm's
     correction is a gap, even when the average over the run is within the floor)."""
@@ -98,7 +102,7 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
     n_cells = int(gap_cells['beyond']) if gap_cells else 0
     gap = gap_excess >= GAP_EXCESS or n_cells > 0
     where_txt = (f'; {n_cells} band x phase cells beyond the floor (Holm, family-wise '
-                 f'{gap_cells["alpha_familywise"]:g})' if n_cells else '')
+                 f'{gap_cells["alpha_familywise"]:g})' if gap_cells and n_cells else '')
     if not good:
         if (gap and gap_excess < GAP_EXCESS and null_cells is not None
                 and int(null_cells['beyond']) == 0):
@@ -122,16 +126,17 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
                        f'{where_txt}) and no candidate explains it on the held-out runs',
                        partial=ranked[0].effect if ranked else None)
     best = good[0]
-    if best.holdout_shrink < SHRINK_MIN and not gap:
-        return Verdict('none', [], 0.5 + 0.5 * (1 - best.holdout_shrink / SHRINK_MIN),
+    shrink = best.hold_chi2.shrink
+    if shrink < SHRINK_MIN and not gap:
+        return Verdict('none', [], 0.5 + 0.5 * (1 - shrink / SHRINK_MIN),
                        f'residual within the floor (excess power {gap_excess:.3f} < '
                        f'{GAP_EXCESS}); the best candidate, {best.effect}, fits a systematic '
                        f'detail (z = {best.z_hold:.1f}) but removes only '
-                       f'{best.holdout_shrink:.2f} of it', partial=best.effect)
-    if best.holdout_shrink < SHRINK_MIN:
-        return Verdict('unexplained', [], 0.5 + 0.5 * (1 - best.holdout_shrink / SHRINK_MIN),
+                       f'{shrink:.2f} of it', partial=best.effect)
+    if shrink < SHRINK_MIN:
+        return Verdict('unexplained', [], 0.5 + 0.5 * (1 - shrink / SHRINK_MIN),
                        f'the best candidate, {best.effect}, removes only '
-                       f'{best.holdout_shrink:.2f} of the held-out residual beyond the '
+                       f'{shrink:.2f} of the held-out residual beyond the '
                        f'floor (< {SHRINK_MIN})', partial=best.effect)
     n_it = int(best.cells_with_it.get('beyond', 0)) if best.stochastic else 0
     n_null = int(null_cells['beyond']) if null_cells is not None else n_cells
@@ -147,32 +152,30 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit, blocks_hold,
     heterogeneous = best.homogeneity_p < HOMOGENEITY_P and best.heterogeneity > HETEROGENEITY
     form_txt = (f'; form warning: run-specific parameters would remove '
                 f'{best.heterogeneity:.2f} more (homogeneity p = {best.homogeneity_p:.1e}): '
-                f'the mechanism transfers, its law may differ from the library\'s'
+                "the mechanism transfers, its law may differ from the library's"
                 if heterogeneous else '')
-    if heterogeneous and best.holdout_shrink < SHRINK_TRANSFER:
+    if heterogeneous and shrink < SHRINK_TRANSFER:
         return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, -np.log10(
             max(best.homogeneity_p, 1e-300)) / 10),
             f'the best candidate, {best.effect}, needs a different parameter on every run '
             f'(homogeneity p = {best.homogeneity_p:.1e} < {HOMOGENEITY_P}; run-specific '
             f'parameters would remove {best.heterogeneity:.2f} more than the shared one, '
-            f'> {HETEROGENEITY}) and transfers only {best.holdout_shrink:.2f} to the '
+            f'> {HETEROGENEITY}) and transfers only {shrink:.2f} to the '
             f'held-out run (< {SHRINK_TRANSFER})', partial=best.effect)
-    chi_best = best.fit_chi2_after + best.hold_chi2_after
+    chi_best = best.fit_chi2.after + best.hold_chi2.after
     members = [best]
     zs = []
     for f in good[1:]:
         sd = distance_sd(best, f, blocks_fit, blocks_hold)
-        gap = (f.fit_chi2_after + f.hold_chi2_after) - chi_best
-        z = gap / max(sd, 1e-9)
+        z = ((f.fit_chi2.after + f.hold_chi2.after) - chi_best) / max(sd, 1e-9)
         zs.append(z)
-        if z < Z_SET and f.holdout_shrink >= SHRINK_MIN and len(members) < MAX_SET:
+        if z < Z_SET and f.hold_chi2.shrink >= SHRINK_MIN and len(members) < MAX_SET:
             members.append(f)
     z_runner = min(zs) if zs else np.inf
     if len(members) == 1:
-        conf = float(stats.norm.cdf(min(z_runner, 8.0) - 0.0)) * min(1.0, best.holdout_shrink
-                                                                    / SHRINK_MIN)
+        conf = float(stats.norm.cdf(min(z_runner, 8.0) - 0.0)) * min(1.0, shrink / SHRINK_MIN)
         return Verdict(best.effect, [], min(conf, 1.0),
-                       f'{best.effect} removes {best.holdout_shrink:.2f} of the held-out '
+                       f'{best.effect} removes {shrink:.2f} of the held-out '
                        f'residual beyond the floor (z = {best.z_hold:.1f}); the runner-up is '
                        f'{z_runner:.1f} sd worse{form_txt}')
     names = [m.effect for m in members]

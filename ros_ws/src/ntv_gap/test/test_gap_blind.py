@@ -15,4 +15,7 @@ def test_one_null_case_end_to_end(tmp_path):
     res = blind.summarize([blind.run_case(case, str(tmp_path))])
     assert res['cases'] == 1
     r = res['results'][0]
-    assert r['verdict'] in ('none', 'unexplained') or isinstance(r['verdict'], str)
+    # the truth has no effect: the diagnosis names none of the library (at worst a false
+    # alarm, 'unexplained'), and the score says so
+    assert r['verdict'] in ('none', 'unexplained') and r['set'] == [], r['reason']
+    assert not r['wrong_effect'] and r['hit'] == (r['verdict'] == 'none')

@@ -3,9 +3,9 @@ forms (no simulation)."""
 import numpy as np
 import pytest
 
-from ntv_sim.model import ipm
 from ntv_gap import blind
 from ntv_gap import residuals as rs
+from ntv_sim.model import ipm
 
 N, RATE = 1000, 100.0
 

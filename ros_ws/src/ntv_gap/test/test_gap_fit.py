@@ -1,8 +1,8 @@
 """A candidate fitted on noisy runs recovers the effect that made them (simulation)."""
-from ntv_sim import replay
-from ntv_sim.run import RunRequest, simulate_run
 from ntv_gap import blind
 from ntv_gap import diagnose as dg
+from ntv_sim import replay
+from ntv_sim.run import RunRequest, simulate_run
 
 LEAN_M = 0.08
 

@@ -1,11 +1,13 @@
 """The null model (nominal within its stated tolerance) and the materiality of the
 per-run parameter disagreement, on constructed data (no simulation)."""
+from dataclasses import replace
+
 import numpy as np
 
 from ntv_gap import null_model as nm
 from ntv_gap import residuals as rs
 from ntv_gap import verdict as vd
-from ntv_gap.candidates import Fit
+from ntv_gap.candidates import Chi2Change, Fit
 
 N, RATE, SIG = 1000, 100.0, 0.003
 
@@ -48,10 +50,12 @@ def test_localised_burst_survives_the_tolerance_refit():
 
 def make_fit(effect, delta, dnorm, homo=0.5, het=float('inf'), shrink=0.9):
     bins, before = 1000, 2000.0
-    after = bins * (1 + (before / bins - 1) * (1 - shrink) ** 2)
-    return Fit(effect, {'p': 1.0}, {'p': [0.5, 1.5]}, False, 1, before, after, before, after,
-               bins, bins, delta, delta / (2 * dnorm), dnorm, homo, False, 2,
-               hold_pred=[np.zeros((4, 10))], fit_pred=[], heterogeneity=het)
+    chi2 = Chi2Change(before, bins * (1 + (before / bins - 1) * (1 - shrink) ** 2), bins)
+    return Fit(effect=effect, params={'p': 1.0}, ci90={'p': [0.5, 1.5]}, stochastic=False,
+               k=1, fit_chi2=chi2, hold_chi2=chi2, delta_hold=delta,
+               z_hold=delta / (2 * dnorm), hold_d_norm=dnorm, homogeneity_p=homo,
+               heterogeneity=het, screened_out=False, sims=2, rms_by_signal={}, fit_pred=[],
+               hold_pred=[np.zeros((4, 10))])
 
 
 def test_verdict_none_when_tolerance_refit_removes_the_cells():
@@ -84,13 +88,12 @@ def test_material_disagreement_is_unexplained_unless_it_transfers():
 
 
 def test_random_candidate_must_explain_the_cells_where_they_are():
-    f = make_fit('road_roughness', delta=600.0, dnorm=20.0)
-    f.stochastic = True
+    f = replace(make_fit('road_roughness', delta=600.0, dnorm=20.0), stochastic=True)
     null = {'beyond': 6, 'alpha_familywise': 1e-3, 'gap': True}
     cell = {'band': '2-8_hz', 'phase': 'transition', 'signal': 'all', 'ratio': 3.0}
-    f.cells_with_it = {'beyond': 1, 'cells_beyond': [cell]}      # a stray cell: explained
+    f = replace(f, cells_with_it={'beyond': 1, 'cells_beyond': [cell]})  # a stray cell: explained
     assert vd.decide([f], 1.0, [], [], null_cells=null).effect == 'road_roughness'
-    f.cells_with_it = {'beyond': 5, 'cells_beyond': [cell]}      # a localised gap
+    f = replace(f, cells_with_it={'beyond': 5, 'cells_beyond': [cell]})  # a localised gap
     v = vd.decide([f], 1.0, [], [], null_cells=null)
     assert (v.effect, v.partial) == ('unexplained', 'road_roughness')
     assert 'transition' in v.reason

@@ -3,16 +3,18 @@ import numpy as np
 import pytest
 
 from ntv_gap import verdict as vd
-from ntv_gap.candidates import Fit, excess_shrink
+from ntv_gap.candidates import Chi2Change, Fit, excess_shrink
 
 
 def make_fit(effect, delta, dnorm, shrink_after_frac=0.1, homo=0.5, bins=1000,
              before=2000.0, pred=None):
-    after = bins * (1 + (before / bins - 1) * shrink_after_frac ** 2)
-    hold_pred = [pred if pred is not None else np.zeros((4, 10))]
-    return Fit(effect, {'p': 1.0}, {'p': [0.5, 1.5]}, False, 1, before, after, before, after,
-               bins, bins, delta, delta / (2 * dnorm), dnorm, homo, False, 2,
-               hold_pred=hold_pred, fit_pred=[])
+    # the same chi^2 before and after on the fit and the held-out runs
+    chi2 = Chi2Change(before, bins * (1 + (before / bins - 1) * shrink_after_frac ** 2), bins)
+    return Fit(effect=effect, params={'p': 1.0}, ci90={'p': [0.5, 1.5]}, stochastic=False,
+               k=1, fit_chi2=chi2, hold_chi2=chi2, delta_hold=delta,
+               z_hold=delta / (2 * dnorm), hold_d_norm=dnorm, homogeneity_p=homo,
+               heterogeneity=float('inf'), screened_out=False, sims=2, rms_by_signal={},
+               fit_pred=[], hold_pred=[pred if pred is not None else np.zeros((4, 10))])
 
 
 class _Blk:

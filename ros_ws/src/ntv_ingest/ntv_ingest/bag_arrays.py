@@ -8,13 +8,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from ntv_sim.sensors.models import ImuStream, SensorStreams
-from ntv_bag import bagio
 from ntv_bag.errors import BagReadError
+from ntv_bag.reader import load_topics
+from ntv_bag.stamps import header_ns
+from ntv_sim.sensors.models import ImuStream, SensorStreams
 
 Array = npt.NDArray[np.float64]
 IMU_TOPICS = {'/ntv/imu/chassis': 'chassis', '/ntv/imu/body': 'body'}
@@ -25,11 +27,11 @@ class BagRun:
     path: Path
     t0_ns: int
     streams: SensorStreams
-    truth: dict[str, Array] | None         # from /ntv/sim/truth, when the bag has it
+    truth: dict[str, Any] | None     # /ntv/sim/truth when the bag has it: arrays and name lists
 
 
 def _stamps(msgs: list) -> Array:
-    return np.array([bagio.stamp_ns(m) for _, m in msgs], dtype=np.int64)
+    return np.array([header_ns(m) for _, m in msgs], dtype=np.int64)
 
 
 def _imu(name: str, msgs: list) -> ImuStream:
@@ -55,7 +57,7 @@ def imu_rows(imu: ImuStream) -> Array:
 def load(path: str | Path) -> BagRun:
     """Read a bag's measured topics (and truth, when present) into arrays."""
     p = Path(path)
-    topics = bagio.load_topics(p)
+    topics = load_topics(p)
     imus = [(name, topics[t]) for t, name in IMU_TOPICS.items() if topics.get(t)]
     if not imus:
         raise BagReadError(f'{p}: no IMU messages (expected /ntv/imu/chassis or /ntv/imu/body)')

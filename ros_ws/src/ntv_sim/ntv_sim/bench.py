@@ -4,7 +4,7 @@ Figures (keys carry their unit):
 
 * ``sim_step_us``: one 1 ms RK4 step of :func:`ntv_sim.model.multibody.integrate`
   (4 solves of (3) + projection), warm, from a 20 s slalom at 8 m/s;
-* ``sim_slalom_20s_wall_s``: the whole run, ``IpmSimulator.__init__`` + ``run()`` (which
+* ``sim_slalom_20s_wall_s``: the whole run, ``ipm_sim.make_simulator`` + ``run()`` (which
   includes ``motion()``), and ``sim_real_time_factor`` = 20 s / that;
 * ``baseline_numpy_step_us``: the same step written plainly: the dense (3n + nc) system
   (3) assembled with numpy and solved by ``numpy.linalg.solve`` at every stage, the
@@ -18,8 +18,9 @@ runs taken back to back, since these machines are noisy.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 import time
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -41,50 +42,43 @@ def _times(fn: Callable[[], object], repeats: int) -> list[float]:
 
 
 def _slalom_inputs(model: ipm.IpmModel) -> tuple[ipm_sim.IpmSimulator, tuple[Any, ...], int]:
+    """The simulator of the benchmark's slalom, the arguments of its whole-run
+    :func:`~ntv_sim.model.multibody.integrate` call and its number of steps."""
     cfg = ipm_sim.RunConfig(SLALOM_SPEED_MPS, 'driver', duration_s=SLALOM_DURATION_S)
-    sim = ipm_sim.IpmSimulator(model, cfg)
+    sim = ipm_sim.make_simulator(model, cfg)
     n = cfg.steps_per_sample
     steps = cfg.n_samples * n
-    args = (sim.q, sim.qd, cfg.dt_s, steps, n, sim.theta, sim.road_y, sim.road_yd,
-            sim.lateral, sim.torque_half, sim.q_extra, sim.rows, sim.forces)
+    args = (sim.q, sim.qd, cfg.dt_s, steps, n, sim.tables, sim.q_extra, sim.rows, sim.forces)
     return sim, args, steps
 
 
 def _numpy_step(model: ipm.IpmModel, sim: ipm_sim.IpmSimulator) -> Callable[[Any, Any, int],
                                                                            tuple[Any, Any]]:
     """One RK4 + projection step, dense numpy (the plain way to write eq. (3))."""
-    rows, forces = sim.rows, sim.forces
+    rows, forces, tables = sim.rows, sim.forces, sim.tables
     minv = model.minv
     mass_matrix = np.diag(1.0 / minv)
     n3 = minv.size
     h = sim.config.dt_s
 
     def acc(g: int, q: Any, qd: Any) -> Any:
-        qf, _, _ = mb.forces(q, qd, *forces[:13], sim.road_y[g], sim.road_yd[g],
-                             float(sim.lateral[g]), forces[13], float(sim.torque_half[g]),
-                             sim.q_extra)
-        _, _, gam, _ = mb.constraints(q, qd, sim.theta[g], *rows[:7], True)
+        qf, _, _ = mb.forces(q, qd, forces, mb.Inputs(
+            tables.road_y[g], tables.road_yd[g], float(tables.lateral[g]),
+            float(tables.torque[g]), sim.q_extra))
+        _, _, gam, _ = mb.constraints(q, qd, tables.theta[g], rows, True)
         jac = ipm.jacobian(model, q)
         nr = jac.shape[0]
         big = np.block([[mass_matrix, jac.T], [jac, np.zeros((nr, nr))]])   # (3)
         return np.linalg.solve(big, np.concatenate([qf, gam]))[:n3]
 
     def step(q: Any, qd: Any, g: int) -> tuple[Any, Any]:
-        a1 = acc(g, q, qd)
-        q2, v2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
-        a2 = acc(g + 1, q2, v2)
-        q3, v3 = q + 0.5 * h * v2, qd + 0.5 * h * a2
-        a3 = acc(g + 1, q3, v3)
-        q4, v4 = q + h * v3, qd + h * a3
-        a4 = acc(g + 2, q4, v4)
-        q = q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4)
-        qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        q, qd = ipm_sim.rk4_step(acc, q, qd, g, h)
         # projection: one Newton step on Phi, then q' onto Phi_q q' + Phi_t = 0
-        phi, _, _, _ = mb.constraints(q, qd, sim.theta[g + 2], *rows[:7], False)
+        phi, _, _, _ = mb.constraints(q, qd, tables.theta[g + 2], rows, False)
         jac = ipm.jacobian(model, q)
         schur = jac @ (minv[:, None] * jac.T)
         q = q - minv * (jac.T @ np.linalg.solve(schur, phi))
-        _, _, _, phit = mb.constraints(q, qd, sim.theta[g + 2], *rows[:7], False)
+        _, _, _, phit = mb.constraints(q, qd, tables.theta[g + 2], rows, False)
         jac = ipm.jacobian(model, q)
         schur = jac @ (minv[:, None] * jac.T)
         qd = qd - minv * (jac.T @ np.linalg.solve(schur, jac @ qd + phit))
@@ -119,7 +113,7 @@ def mujoco_chain_xml(model: ipm.IpmModel, dt_s: float = 1e-3) -> str:
 def _mujoco_runner(model: ipm.IpmModel, steps: int) -> tuple[Callable[[], None] | None, str]:
     """A closure running ``steps`` mj_step calls, and the version (or why not)."""
     try:
-        import mujoco  # type: ignore[import-not-found]
+        import mujoco
     except ImportError as e:
         return None, f'mujoco not importable: {e}'
     mjm = mujoco.MjModel.from_xml_string(mujoco_chain_xml(model))
@@ -151,7 +145,7 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     cfg = ipm_sim.RunConfig(SLALOM_SPEED_MPS, 'driver', duration_s=SLALOM_DURATION_S)
 
     def whole() -> None:
-        ipm_sim.IpmSimulator(model, cfg).run()
+        ipm_sim.make_simulator(model, cfg).run()
     whole()
     mj_steps = 20000
     mj_run, mj_info = _mujoco_runner(model, mj_steps)

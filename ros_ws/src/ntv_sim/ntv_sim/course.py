@@ -115,7 +115,7 @@ class Slalom:
         y = y + after * np.sin(heading[-1])
         return x, sign * y, sign * h
 
-    def phase(self, s: Array) -> Array:
+    def phase(self, s: Array) -> npt.NDArray[np.intp]:
         """Manoeuvre phase index: 0 lead-in, 1 first arc, 2 second arc, 3 lead-out."""
         return np.searchsorted(np.array(self.phase_edges_m), np.asarray(s, float), side='right')
 
@@ -148,5 +148,5 @@ class SteadyTurn:
         sign = -1.0 if self.mirror else 1.0
         return x, sign * y, sign * u
 
-    def phase(self, s: Array) -> Array:
+    def phase(self, s: Array) -> npt.NDArray[np.intp]:
         return np.searchsorted(np.array(self.phase_edges_m), np.asarray(s, float), side='right')

@@ -5,9 +5,9 @@ magnitude) and a reference for its form, written once and used both by
 ``ntv sim --effects`` (to make a "reference vehicle") and by the gap diagnosis (as a
 candidate). Two kinds:
 
-* ``dynamics`` effects change what the roll-plane model computes; they act on an
-  :class:`~ntv_sim.ipm_sim.IpmSimulator` before it runs (model data, input arrays,
-  force elements);
+* ``dynamics`` effects change what the roll-plane model computes: each transforms the
+  :class:`~ntv_sim.ipm_sim.RunSetup` of a run (model data, input tables, force
+  elements) into another, before the simulator is made from it;
 * ``sensor`` effects change only what the sensors report; they act on the
   :class:`~ntv_sim.sensors.models.SensorStreams` and never re-run the dynamics.
 
@@ -15,14 +15,17 @@ Frames as everywhere: paper roll plane x lateral-left, y up; roll + leaning righ
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import Any, Callable, Mapping
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy import signal
+from scipy.spatial.transform import Rotation
 
-from ntv_sim.sensors.models import (ImuStream, SensorStreams, quaternion_rpy, rotation_rpy,
-                                    rpy_quaternion)
+from ntv_sim.ipm_sim import RunSetup, with_road
+from ntv_sim.sensors.models import RPY, ImuStream, SensorStreams, quaternion_rpy, rpy_quaternion
 
 Array = npt.NDArray[np.float64]
 
@@ -44,7 +47,8 @@ class Effect:
     params: tuple[Param, ...]
     reference: str
     doc: str
-    apply: Callable[..., Any]
+    apply: Callable[..., Any]    # dynamics: (RunSetup, params) -> RunSetup;
+                                 # sensor: (SensorStreams, params) -> SensorStreams
 
     def defaults(self) -> dict[str, float]:
         return {p.name: 0.0 for p in self.params}
@@ -75,72 +79,77 @@ class Effect:
 
 # ------------------------------------------------------------------ dynamics effects
 
-def _joint_friction(sim: Any, p: Mapping[str, float]) -> None:
+def _joint_friction(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
     # Coulomb friction in the suspension struts and links (S1-S3 and the parallel links
     # J7-J10 they move): F = -F_c tanh(v / v_eps), v the strut's extension rate.
-    sim.set_strut_friction(np.full(len(sim.model.spring_names), p['strut_coulomb_n']))
+    return replace(setup, strut_friction_n=np.full(len(setup.model.spring_names),
+                                                   p['strut_coulomb_n']))
 
 
-def _road_roughness(sim: Any, p: Mapping[str, float]) -> None:
+def _road_roughness(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
+    layout = setup.model.data['layout']
     profile = iso8608_profile(p['gd_n0_m3'], int(p.get('seed', 0)),
-                              float(sim.model.data['layout']['wheelbase_m']) +
-                              float(sim.model.data['layout']['l_c_m']),
+                              float(layout['wheelbase_m']) + float(layout['l_c_m']),
                               coherence=p['track_coherence'])
-    sim.set_road(profile)
+    return with_road(setup, profile)
 
 
-def _tire_lateral_compliance(sim: Any, p: Mapping[str, float]) -> None:
+def _tire_lateral_compliance(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
     # Relaxation length sigma: the lateral force builds up over sigma of travel, a first-order
     # lag with time constant sigma / v (Pacejka, Tire and Vehicle Dynamics, 3rd ed., 8.2).
-    v = sim.config.speed_mps
+    v = setup.config.speed_mps
     sigma = p['relaxation_length_m']
     if sigma <= 0 or v <= 0:
-        return
+        return setup
     tau = sigma / v
-    h = float(sim.t_half[1] - sim.t_half[0])
+    d = setup.drive
+    h = float(d.t[1] - d.t[0])
     a = np.exp(-h / tau)
-    out = np.empty_like(sim.lateral)
-    acc = 0.0
-    for k, f in enumerate(sim.lateral):       # exact ZOH discretisation of the lag
-        acc = a * acc + (1 - a) * f
-        out[k] = acc
-    sim.lateral = out
+    # exact ZOH discretisation of the lag: F_k = a F_k-1 + (1 - a) f_k
+    lateral = signal.lfilter([1 - a], [1.0, -a], d.lateral)
+    return replace(setup, drive=replace(d, lateral=lateral))
 
 
-def _driver_lean(sim: Any, p: Mapping[str, float]) -> None:
+def _driver_lean(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
     # The driver sits off the centre line: m_b2's mass centre moves sideways by dx in its
     # own frame. Rebuilding the body about its new mass centre is exact: every point of
     # m_b2 (joints, spring, IMU) moves by -dx in m_b2's frame.
-    sim.shift_mass_centre('m_b2', p['offset_m'])
+    return replace(setup, model=setup.model.with_mass_centre_shift('m_b2', p['offset_m']))
 
 
-def _mass_error(sim: Any, p: Mapping[str, float]) -> None:
+def _mass_error(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
     # The driver's mass differs from Table III's m_b2; inertia scales with it (same shape).
+    # The path's lateral force follows the total mass.
     f = 1.0 + p['m_b2_relative']
-    b = sim.model.body('m_b2')
-    sim.rebuild_model(sim.model.with_body('m_b2', mass_kg=float(sim.model.mass[b] * f),
-                                          inertia_kgm2=float(sim.model.inertia[b] * f)))
+    m = setup.model
+    b = m.body('m_b2')
+    new = m.with_body('m_b2', mass_kg=float(m.mass[b] * f), inertia_kgm2=float(m.inertia[b] * f))
+    d = setup.drive
+    return replace(setup, model=new,
+                   drive=replace(d, lateral=d.lateral * (new.total_mass / m.total_mass)))
 
 
-def _road_bank(sim: Any, p: Mapping[str, float]) -> None:
-    sim.set_bank(p['bank_rad'])
+def _road_bank(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
+    # A road cross-slope: gravity tilts in the road frame by the bank (+ the road falls to
+    # the right) and the tires hold the vehicle on it by friction.
+    bank = float(p['bank_rad'])
+    m = setup.model
+    d = setup.drive
+    return replace(setup, drive=replace(
+        d, bank_rad=bank, lateral=d.lateral + m.total_mass * m.gravity * np.sin(bank)))
 
 
 # -------------------------------------------------------------------- sensor effects
 
 def _rotate_imu(imu: ImuStream, droll: float) -> ImuStream:
     """An IMU mounted rolled by droll about its x axis relative to its body."""
-    c, s = np.cos(droll), np.sin(droll)
-    rx = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-    # readings in the misaligned frame: v' = Rx^T v
-    acc = imu.linear_acceleration @ rx
-    gyr = imu.angular_velocity @ rx
-    rot = rotation_rpy(rpy_quaternion(imu.orientation)) @ rx
-    rpy = np.column_stack([np.arctan2(rot[:, 2, 1], rot[:, 2, 2]),
-                           -np.arcsin(np.clip(rot[:, 2, 0], -1, 1)),
-                           np.arctan2(rot[:, 1, 0], rot[:, 0, 0])])
-    return replace(imu, orientation=quaternion_rpy(rpy), angular_velocity=gyr,
-                   linear_acceleration=acc)
+    mount = Rotation.from_euler('x', droll)
+    # readings in the misaligned frame: v' = Rx^T v; its orientation R Rx, written as the
+    # quaternion of its roll, pitch, yaw like every orientation stream
+    rpy = (Rotation.from_quat(imu.orientation) * mount).as_euler(RPY)
+    return replace(imu, orientation=quaternion_rpy(rpy),
+                   angular_velocity=mount.apply(imu.angular_velocity, inverse=True),
+                   linear_acceleration=mount.apply(imu.linear_acceleration, inverse=True))
 
 
 def _imu_misalignment(streams: SensorStreams, p: Mapping[str, float]) -> SensorStreams:
@@ -216,7 +225,7 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
                   '(class B: 64e-6)'),
             Param('track_coherence', '1', 0.0, 1.0, 0.5,
                   'left/right track coherence, constant over the band (the roll input '
-                  'is the tracks\' difference, of PSD 2 (1 - c) Gd)')),
+                  "is the tracks' difference, of PSD 2 (1 - c) Gd)")),
            'ISO 8608:2016 road profile, Gd(n) = Gd(n0) (n / n0)^-2, random phases; two '
            'parallel tracks of constant coherence (real roads: coherence falls with '
            'wavenumber x track width, Bogsch/Ammon; a constant is its one-number form)',
@@ -235,7 +244,7 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
             Param('body_y_mps2', 'm/s^2', -1.0, 1.0, 0.1, 'body IMU lateral bias'),
             Param('body_z_mps2', 'm/s^2', -1.0, 1.0, 0.1, 'body IMU vertical bias')),
            'constant accelerometer offset (3DM-GX1 data sheet: bias stability 0.01 g)',
-           'Constant accelerometer offsets; the sensor\'s gravity-referenced roll tilts '
+           "Constant accelerometer offsets; the sensor's gravity-referenced roll tilts "
            'with the lateral one.', _accel_bias),
     Effect('pot_offset', 'sensor',
            (Param('offset_rad', 'rad', -0.1, 0.1, 0.02, 'potentiometer zero offset'),
@@ -256,17 +265,17 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            'following the path at once (rigid lateral contact).', _tire_lateral_compliance),
     Effect('driver_lean', 'dynamics',
            (Param('offset_m', 'm', -0.1, 0.1, 0.02,
-                  'sideways shift of m_b2\'s mass centre in its own frame, + to the left'),),
+                  "sideways shift of m_b2's mass centre in its own frame, + to the left"),),
            'rigid-body mass-centre shift', 'The driver sitting off the centre line.',
            _driver_lean),
     Effect('mass_error', 'dynamics',
            (Param('m_b2_relative', '1', -0.4, 0.4, 0.1,
-                  'relative error of m_b2\'s mass (and inertia), e.g. a heavier driver'),),
-           'parameter error of Table III', 'A body\'s mass or inertia differs from the tables.',
+                  "relative error of m_b2's mass (and inertia), e.g. a heavier driver"),),
+           'parameter error of Table III', "A body's mass or inertia differs from the tables.",
            _mass_error),
     Effect('road_bank', 'dynamics',
            (Param('bank_rad', 'rad', -0.1, 0.1, 0.02,
-                  'road cross-slope, + when the road falls to the vehicle\'s right'),),
+                  "road cross-slope, + when the road falls to the vehicle's right"),),
            'constant cross-slope: gravity tilted in the road frame',
            'A road cross-slope (bank) instead of a level road.', _road_bank),
 )}
@@ -314,7 +323,8 @@ def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
 def split(effects: list[tuple[str, Mapping[str, Any]]]
           ) -> tuple[list[tuple[Effect, dict]], list[tuple[Effect, dict]]]:
     """Validate (name, params) pairs; return (dynamics, sensor) lists."""
-    dyn, sen = [], []
+    dyn: list[tuple[Effect, dict]] = []
+    sen: list[tuple[Effect, dict]] = []
     for name, params in effects:
         if name not in LIBRARY:
             raise ValueError(f'unknown effect {name!r} (known: {", ".join(EFFECT_NAMES)})')

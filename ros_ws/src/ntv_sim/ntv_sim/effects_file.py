@@ -15,10 +15,11 @@ YAML file.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import importlib.util
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import yaml
@@ -74,7 +75,8 @@ def load(path: str | Path, library: tuple[str, ...] = ()) -> EffectsSpec:
     except OSError as e:
         raise EffectsFileError(f'cannot read effects file {p}: {e.strerror}') from None
     except yaml.YAMLError as e:
-        raise EffectsFileError(f'effects file {p}: not valid YAML ({e.__class__.__name__})') from None
+        raise EffectsFileError(f'effects file {p}: not valid YAML '
+                               f'({e.__class__.__name__})') from None
     if not isinstance(data, dict):
         raise EffectsFileError(f'effects file {p}: expected a mapping at the top level')
     unknown = set(data) - set(KNOWN_KEYS)
@@ -82,16 +84,16 @@ def load(path: str | Path, library: tuple[str, ...] = ()) -> EffectsSpec:
         raise EffectsFileError(f'effects file {p}: unknown key {sorted(unknown)[0]!r} '
                                f'(expected {", ".join(KNOWN_KEYS)})')
     effects = []
-    for k, e in enumerate(data.get('effects') or []):
-        if not isinstance(e, dict) or 'name' not in e:
-            raise EffectsFileError(f'effects[{k}]: missing key \'name\'')
-        if e['name'] not in library:
-            raise EffectsFileError(f'effects[{k}].name: unknown effect {e["name"]!r} '
+    for k, entry in enumerate(data.get('effects') or []):
+        if not isinstance(entry, dict) or 'name' not in entry:
+            raise EffectsFileError(f"effects[{k}]: missing key 'name'")
+        if entry['name'] not in library:
+            raise EffectsFileError(f'effects[{k}].name: unknown effect {entry["name"]!r} '
                                    f'(known: {", ".join(library) or "none"})')
-        params = e.get('params', {}) or {}
+        params = entry.get('params', {}) or {}
         if not isinstance(params, dict):
             raise EffectsFileError(f'effects[{k}].params: expected a mapping')
-        effects.append((str(e['name']), dict(params)))
+        effects.append((str(entry['name']), dict(params)))
     plugins = []
     for k, entry in enumerate(data.get('plugins') or []):
         fn, params = _load_function(entry, f'plugins[{k}]', p.parent)

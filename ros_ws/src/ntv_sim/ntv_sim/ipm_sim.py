@@ -14,6 +14,15 @@ The roll-plane model of :mod:`ntv_sim.model.ipm` is driven by
                   between m_b1 and m_b2, commanded sample by sample (``advance``);
 * a road profile under each tire and user force plugins (CONTRACT.md ``--effects``).
 
+A run goes one way, and :func:`make_simulator` is the one place that takes it::
+
+    RunConfig -> scenario: DriveInputs (tilt, lateral force, road) -> RunSetup
+              -> dynamics effects: RunSetup -> RunSetup (ntv_sim.effects)
+              -> IpmSimulator (integrate) -> VehicleMotion -> sensors
+
+An effect changes the model or the inputs before the simulator exists; the simulator
+only reads its setup.
+
 The integration step is 1 ms by default (RK4 + projection, :mod:`.model.multibody`); the
 fastest mode of the model, a side wheel on its tire (k = 1.1e5 N/m on 8.6 kg plus the
 suspension), has omega ~ 125 rad/s, so omega h = 0.125: RK4 is accurate to ~1e-5 per
@@ -21,8 +30,9 @@ period there and far from its stability limit (2.8).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -37,6 +47,7 @@ Array = npt.NDArray[np.float64]
 TILT_MODES = ('none', 'driver', 'controller')
 PluginFn = Callable[[float, Array, Array], Array]     # (t, q, qd) -> generalised forces
 RoadFn = Callable[[Array, str], Array]                 # (s, tire) -> road height
+AccelFn = Callable[[int, Array, Array], Array]         # (grid row, q, qd) -> q''
 
 
 @dataclass(frozen=True)
@@ -67,6 +78,13 @@ class RunConfig:
             raise ValueError(f'the sample period 1/{self.sample_rate_hz} Hz must be a whole '
                              f'number of steps of {self.dt_s} s')
 
+    @classmethod
+    def for_record(cls, t: Array, speed_mps: float, dt_s: float = 1e-3) -> RunConfig:
+        """A run as long as a record sampled uniformly at ``t`` (from its first sample),
+        its tilt prescribed (the record's theta_d drives J_r,d)."""
+        return cls(speed_mps, 'driver', duration_s=float(t[-1] - t[0]), dt_s=dt_s,
+                   sample_rate_hz=1.0 / float(t[1] - t[0]))
+
     @property
     def steps_per_sample(self) -> int:
         return int(round(1.0 / (self.sample_rate_hz * self.dt_s)))
@@ -74,6 +92,12 @@ class RunConfig:
     @property
     def n_samples(self) -> int:
         return int(round(self.duration_s * self.sample_rate_hz))
+
+    @property
+    def t_half(self) -> Array:
+        """The half-step grid of the inputs, s: index 2k is the start of step k."""
+        n_half = 2 * self.n_samples * self.steps_per_sample + 1
+        return np.arange(n_half, dtype=np.float64) * (self.dt_s / 2)
 
 
 @dataclass(frozen=True)
@@ -111,7 +135,8 @@ class TiltMotor:
 DRIVER_GRID_S = 1e-4          # the driver model is solved on its own fine grid
 
 
-def driver_tilt(model: ipm_model.IpmModel, course: Slalom, speed: float, t: Array) -> Array:
+def driver_tilt(model: ipm_model.IpmModel, course: Slalom | SteadyTurn, speed: float,
+                t: Array) -> Array:
     """theta_d, theta_d', theta_d'' of the assumed driver at the (uniform) times ``t``.
 
     theta* = -atan(v^2 kappa(s + v t_p) / g), clipped at the tilt limiters, through a
@@ -155,6 +180,142 @@ def sampled_tilt(t: Array, theta: Array, t_half: Array) -> Array:
     return np.column_stack([spline(tt), spline(tt, 1), spline(tt, 2)])
 
 
+# ----------------------------------------------------------------- the run's setup
+
+@dataclass(frozen=True)
+class DriveInputs:
+    """What drives one run, on its half-step grid (:attr:`RunConfig.t_half`)."""
+
+    t: Array                 # (2n+1,) s
+    s: Array                 # (2n+1,) distance along the course, m
+    theta: Array             # (2n+1, 3) theta_d, theta_d', theta_d'' at J_r,d
+    lateral: Array           # (2n+1,) total lateral ground force, N
+    road_y: Array            # (2n+1, nt) road height under each tire, paper y, m
+    road_yd: Array           # (2n+1, nt) its rate, m/s
+    bank_rad: float = 0.0    # road cross-slope, + falling to the vehicle's right
+
+
+@dataclass(frozen=True)
+class RunSetup:
+    """Everything a simulator is made from; the dynamics effects transform it."""
+
+    model: ipm_model.IpmModel
+    config: RunConfig
+    course: Slalom | SteadyTurn
+    drive: DriveInputs
+    strut_friction_n: Array | None = None      # Coulomb friction of each suspension
+    plugins: tuple[PluginFn, ...] = ()         # Python force elements (CONTRACT.md)
+
+
+def slalom_course(model: ipm_model.IpmModel, mirror: bool = False) -> Slalom:
+    """The slalom of the vehicle data's ``course``."""
+    c = model.data['course']
+    return Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']), mirror,
+                  float(c['transition_m']))
+
+
+def scenario_drive(model: ipm_model.IpmModel, config: RunConfig, course: Slalom | SteadyTurn,
+                   inputs: Mapping[str, Array]) -> DriveInputs:
+    """The drive of the scenario on a flat, level road: theta_d by the tilt mode and the
+    path's lateral force m v^2 kappa(s), each unless ``inputs`` gives it (``theta``
+    (2n+1, 3), ``lateral`` (2n+1,): the tables of a measured run)."""
+    t = config.t_half
+    s = config.speed_mps * t
+    given: dict[str, Array] = {}
+    for key, value in inputs.items():
+        if key not in ('theta', 'lateral'):
+            raise ValueError(f'unknown input table {key!r}')
+        expect = (t.size, 3) if key == 'theta' else t.shape
+        value = np.asarray(value, float)
+        if value.shape != expect or not np.all(np.isfinite(value)):
+            raise ValueError(f'input {key}: expected finite values of shape {expect}, '
+                             f'got {value.shape}')
+        given[key] = value.copy()
+    theta = given.get('theta')
+    if theta is None:
+        theta = (driver_tilt(model, course, config.speed_mps, t) if config.tilt == 'driver'
+                 else np.zeros((t.size, 3)))
+    lateral = given.get('lateral')
+    if lateral is None:
+        lateral = model.total_mass * config.speed_mps ** 2 * course.curvature(s)
+    nt = len(model.tire_names)
+    return DriveInputs(t, s, theta, lateral, np.zeros((t.size, nt)), np.zeros((t.size, nt)))
+
+
+def with_road(setup: RunSetup, road: RoadFn) -> RunSetup:
+    """The setup on a road of heights ``road(s, tire)`` (m) under each tire; their rates
+    by central differences along s."""
+    eps = 1e-4
+    d = setup.drive
+    v = setup.config.speed_mps
+    road_y = np.zeros_like(d.road_y)
+    road_yd = np.zeros_like(d.road_yd)
+    for w, name in enumerate(setup.model.tire_names):
+        y = np.asarray(road(d.s, name), float)
+        dy = (np.asarray(road(d.s + eps, name), float)
+              - np.asarray(road(d.s - eps, name), float)) / (2 * eps)
+        if y.shape != d.s.shape or not np.all(np.isfinite(y)) or not np.all(np.isfinite(dy)):
+            raise ValueError(f'road profile for {name}: expected finite heights '
+                             f'of shape {d.s.shape}, got {y.shape}')
+        road_y[:, w] = y
+        road_yd[:, w] = dy * v
+    return replace(setup, drive=replace(d, road_y=road_y, road_yd=road_yd))
+
+
+def bank_forces(model: ipm_model.IpmModel, bank_rad: float) -> Array:
+    """Gravity on a banked road, less the kernel's vertical gravity: paper x gets
+    -m g sin(bank), y gets back m g (1 - cos(bank))."""
+    extra = np.zeros(model.q0.size)
+    if bank_rad:
+        g = model.gravity
+        extra[0::3] = -model.mass * g * np.sin(bank_rad)
+        extra[1::3] = model.mass * g * (1 - np.cos(bank_rad))
+    return extra
+
+
+def make_simulator(model: ipm_model.IpmModel, config: RunConfig, *,
+                   course: Slalom | SteadyTurn | None = None,
+                   inputs: Mapping[str, Array] | None = None, road: RoadFn | None = None,
+                   plugins: Sequence[PluginFn] = (),
+                   dynamics: Sequence[tuple[Any, Mapping[str, Any]]] = (),
+                   motor: TiltMotor | None = None,
+                   state: tuple[Array, Array] | None = None) -> IpmSimulator:
+    """The one factory of simulators: the scenario's drive (:func:`scenario_drive`; the
+    course defaults to the data's slalom), then the ``road`` profile (s, tire) -> height,
+    then each dynamics effect (Effect, params) of :mod:`ntv_sim.effects` transforms the
+    setup in turn; the simulator is made from the result. ``state``: (q, q') at t = 0
+    instead of the static equilibrium at rest."""
+    course = course or slalom_course(model, config.mirror)
+    setup = RunSetup(model, config, course, scenario_drive(model, config, course, inputs or {}),
+                     plugins=tuple(plugins))
+    if road is not None:
+        setup = with_road(setup, road)
+    for effect, params in dynamics:
+        setup = effect.apply(setup, params)
+    return IpmSimulator(setup, motor, state)
+
+
+def simulate(model: ipm_model.IpmModel, config: RunConfig, **kwargs: Any) -> VehicleMotion:
+    """One forward run with tilt ``none`` or ``driver`` (see :func:`make_simulator`)."""
+    return make_simulator(model, config, **kwargs).run()
+
+
+def rk4_step(acc: AccelFn, q: Array, qd: Array, g: int, h: float) -> tuple[Array, Array]:
+    """One classical RK4 step of q'' = acc(row, q, q') from row g of the half-step grid
+    (stages at rows g, g + 1, g + 1, g + 2)."""
+    a1 = acc(g, q, qd)
+    q2, v2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
+    a2 = acc(g + 1, q2, v2)
+    q3, v3 = q + 0.5 * h * v2, qd + 0.5 * h * a2
+    a3 = acc(g + 1, q3, v3)
+    q4, v4 = q + h * v3, qd + h * a3
+    a4 = acc(g + 2, q4, v4)
+    return (q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4),
+            qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4))
+
+
+# ----------------------------------------------------------------------- the simulator
+
 @dataclass
 class _Outputs:
     q: list[Array] = field(default_factory=list)
@@ -167,150 +328,57 @@ class _Outputs:
 
 
 class IpmSimulator:
-    """The IPM roll-plane model on the slalom, advanced one sensor sample at a time.
+    """The IPM roll-plane model on its course, advanced one sensor sample at a time.
 
-    ``run()`` integrates the whole run in one compiled call when nothing needs Python in
-    the loop (tilt ``none``/``driver`` without plugins); ``advance(torque_cmd)`` steps one
-    sensor period, for the ROS node and the closed tilt loop.
+    Made by :func:`make_simulator`. ``run()`` integrates the whole run in one compiled
+    call when nothing needs Python in the loop (tilt ``none``/``driver`` without
+    plugins); ``advance(torque_cmd)`` steps one sensor period, for the ROS node and the
+    closed tilt loop.
     """
 
-    def __init__(self, model: ipm_model.IpmModel, config: RunConfig,
-                 course: Slalom | SteadyTurn | None = None, plugins: Sequence[PluginFn] = (),
-                 road: RoadFn | None = None, motor: TiltMotor | None = None,
-                 dynamics: Sequence[tuple[Any, dict]] = (),
-                 inputs: dict[str, Array] | None = None) -> None:
-        """``dynamics``: (Effect, params) of :mod:`ntv_sim.effects` applied before the run.
-        ``inputs``: replace the scenario's input tables on the half-step grid, ``theta``
-        (2n+1, 3) and/or ``lateral`` (2n+1,) (the replay of a measured run)."""
-        self.model = model
-        self.config = config
-        course_data = model.data['course']
-        self.course = course or Slalom(float(course_data['radius_m']),
-                                       float(course_data['offset_m']),
-                                       float(course_data['lead_in_m']), config.mirror,
-                                       float(course_data['transition_m']))
-        self.plugins = tuple(plugins)
+    def __init__(self, setup: RunSetup, motor: TiltMotor | None = None,
+                 state: tuple[Array, Array] | None = None) -> None:
+        self.setup = setup
+        self.model = model = setup.model
+        self.config = config = setup.config
+        self.course = setup.course
+        self.plugins = setup.plugins
         self.motor = motor or TiltMotor()
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)
-        h = config.dt_s
-        n_half = 2 * config.n_samples * config.steps_per_sample + 1
-        self.t_half = np.arange(n_half) * (h / 2)
-        self.s_half = config.speed_mps * self.t_half
-        self.theta = (driver_tilt(model, self.course, config.speed_mps, self.t_half)
-                      if config.tilt == 'driver' else np.zeros((n_half, 3)))
-        self.lateral = (model.total_mass * config.speed_mps ** 2
-                        * self.course.curvature(self.s_half))
-        for key, value in (inputs or {}).items():
-            if key not in ('theta', 'lateral'):
-                raise ValueError(f'unknown input table {key!r}')
-            expect = self.theta.shape if key == 'theta' else self.lateral.shape
-            value = np.asarray(value, float)
-            if value.shape != expect or not np.all(np.isfinite(value)):
-                raise ValueError(f'input {key}: expected finite values of shape {expect}, '
-                                 f'got {value.shape}')
-            setattr(self, key, value.copy())
-        nt = len(model.tire_names)
-        self.road_y = np.zeros((n_half, nt))
-        self.road_yd = np.zeros((n_half, nt))
-        self.bank_rad = 0.0
-        self.strut_friction: Array | None = None
-        if road is not None:
-            self.set_road(road)
-        for effect, params in dynamics:
-            effect.apply(self, params)
         free = config.tilt == 'controller'
-        self.rows = self.model.rows(free_tilt=free)
-        self.forces = self.model.force_elements(undamped=config.undamped,
-                                                strut_friction_n=self.strut_friction,
-                                                tilt_stop=free)
-        self.q_extra = self._bank_forces()
+        self.rows = model.rows(free_tilt=free)
+        self.forces = model.force_elements(undamped=config.undamped,
+                                           strut_friction_n=setup.strut_friction_n,
+                                           tilt_stop=free)
+        d = setup.drive
+        self.q_extra = bank_forces(model, d.bank_rad)
+        # the torque table is the one the run writes: the tilt motor's, sample by sample
+        self.tables = mb.InputTables(d.theta, d.road_y, d.road_yd, d.lateral,
+                                     np.zeros(d.t.size))
         self.motor_state = np.zeros(2)                   # tau, tau'
-        self.torque_half = np.zeros(n_half)
-        eq = ipm_model.equilibrium(self.model, float(self.theta[0, 0]), 0.0, self.q_extra,
-                                   float(self.lateral[0]))
-        self.q, _, _ = mb.project(eq.q + self._road_offset(), np.zeros(self.model.q0.size),
-                                  self.theta[0], self.rows, 3)
-        self.qd = np.zeros(self.model.q0.size)
+        self.q, self.qd = state if state is not None else self._rest_state()
         self.k = 0                                        # samples taken so far
         self.max_violation = 0.0
         self._out = _Outputs()
-        self._record(2 * 0)
+        self._record(0)
 
-    # -- hooks of the dynamics effects (ntv_sim.effects) ----------------------------------
-    def set_road(self, road: RoadFn) -> None:
-        """Road heights under each tire from ``road(s, tire)`` (m), rates by central
-        differences along s."""
-        eps = 1e-4
-        s = self.s_half
-        v = self.config.speed_mps
-        for w, name in enumerate(self.model.tire_names):
-            y = np.asarray(road(s, name), float)
-            dy = (np.asarray(road(s + eps, name), float)
-                  - np.asarray(road(s - eps, name), float)) / (2 * eps)
-            if y.shape != s.shape or not np.all(np.isfinite(y)) or not np.all(np.isfinite(dy)):
-                raise ValueError(f'road profile for {name}: expected finite heights '
-                                 f'of shape {s.shape}, got {y.shape}')
-            self.road_y[:, w] = y
-            self.road_yd[:, w] = dy * v
-
-    def set_strut_friction(self, coulomb_n: Array) -> None:
-        self.strut_friction = np.asarray(coulomb_n, float)
-
-    def set_bank(self, bank_rad: float) -> None:
-        """A road cross-slope: gravity tilts in the road frame by ``bank_rad`` (+ the road
-        falls to the right) and the tires hold the vehicle on it by friction."""
-        self.bank_rad = float(bank_rad)
-        self.lateral = self.lateral + self.model.total_mass * self.model.gravity * np.sin(
-            self.bank_rad)
-
-    def rebuild_model(self, model: ipm_model.IpmModel) -> None:
-        """Swap in a model with other data; the path's lateral force follows its mass."""
-        self.lateral = self.lateral * (model.total_mass / self.model.total_mass)
-        self.model = model
-
-    def shift_mass_centre(self, body: str, dx_m: float) -> None:
-        """Move a body's mass centre by dx (its own frame, paper x) keeping every point of
-        the body where it is: the body-fixed offsets of its joints, springs, tires and IMUs
-        all change by -dx."""
-        import copy
-        data = copy.deepcopy(self.model.data)
-        for b in data['bodies']:
-            if b['name'] == body:
-                b['position'] = [b['position'][0] + dx_m, b['position'][1]]
-        for group, keys in (('joints', ('point_i', 'point_j')),
-                            ('suspensions', ('point_i', 'point_j'))):
-            for e in data[group]:
-                for side, key in zip(e['bodies'], keys):
-                    if side == body:
-                        e[key] = [e[key][0] - dx_m, e[key][1]]
-        for group in ('tires', 'imus'):
-            for e in data[group]:
-                key = 'point'
-                if e['body'] == body:
-                    e[key] = [e[key][0] - dx_m, e[key][1]]
-        self.model = ipm_model.build(data)
-
-    def _bank_forces(self) -> Array:
-        """Gravity on a banked road, less the kernel's vertical gravity: paper x gets
-        -m g sin(bank), y gets back m g (1 - cos(bank))."""
-        extra = np.zeros(self.model.q0.size)
-        if self.bank_rad:
-            g = self.model.gravity
-            extra[0::3] = -self.model.mass * g * np.sin(self.bank_rad)
-            extra[1::3] = self.model.mass * g * (1 - np.cos(self.bank_rad))
-        return extra
+    def _rest_state(self) -> tuple[Array, Array]:
+        """The static equilibrium under the inputs at t = 0, lifted by the mean road
+        height under the tires, at rest."""
+        d = self.setup.drive
+        n3 = self.model.q0.size
+        eq = ipm_model.equilibrium(self.model, float(d.theta[0, 0]), 0.0, self.q_extra,
+                                   float(d.lateral[0]))
+        lift = np.zeros(n3)
+        lift[1::3] = float(np.mean(d.road_y[0]))
+        q, _, _ = mb.project(eq.q + lift, np.zeros(n3), d.theta[0], self.rows, 3)
+        return q, np.zeros(n3)
 
     # -- stepping -------------------------------------------------------------------------
-    def _road_offset(self) -> Array:
-        """Lift the equilibrium by the road height at the start (mean under the tires)."""
-        off = np.zeros(self.model.q0.size)
-        off[1::3] = float(np.mean(self.road_y[0]))
-        return off
-
-    def _inputs(self, g: int, q: Array, qd: Array) -> tuple:
+    def _inputs(self, g: int, q: Array, qd: Array) -> mb.Inputs:
         extra = self.q_extra
         if self.plugins:
-            t = float(self.t_half[g])
+            t = float(self.setup.drive.t[g])
             extra = np.zeros_like(q)
             for fn in self.plugins:
                 f = np.asarray(fn(t, q, qd), float)
@@ -318,10 +386,11 @@ class IpmSimulator:
                     raise ValueError(f'force plugin returned {f.shape} values or a non-finite '
                                      f'one; expected {q.shape[0]} finite generalised forces')
                 extra = extra + f
-        return (self.road_y[g], self.road_yd[g], self.lateral[g], self.torque_half[g], extra)
+        tb = self.tables
+        return mb.Inputs(tb.road_y[g], tb.road_yd[g], tb.lateral[g], tb.torque[g], extra)
 
     def _record(self, g: int) -> None:
-        qdd, lam, fn, fl = mb.accelerations(self.q, self.qd, self.theta[g], self.rows,
+        qdd, lam, fn, fl = mb.accelerations(self.q, self.qd, self.tables.theta[g], self.rows,
                                             self.forces, self._inputs(g, self.q, self.qd))
         o = self._out
         o.q.append(self.q.copy())
@@ -330,14 +399,15 @@ class IpmSimulator:
         o.lam.append(lam)
         o.fn.append(fn)
         o.fl.append(fl)
-        o.torque.append(float(self.torque_half[g]))
+        o.torque.append(float(self.tables.torque[g]))
 
     def _set_motor(self, g0: int, n_half: int, torque_cmd: float) -> None:
         cmd = float(np.clip(torque_cmd, -self.motor.max_torque_nm, self.motor.max_torque_nm))
         x = self.motor_state
+        torque = self.tables.torque
         for g in range(g0 + 1, g0 + n_half + 1):
             x = self._ad @ x + self._bd * cmd
-            self.torque_half[g] = x[0]
+            torque[g] = x[0]
         self.motor_state = x
 
     def advance(self, torque_cmd: float = 0.0) -> None:
@@ -352,35 +422,26 @@ class IpmSimulator:
         if self.plugins:
             self._advance_python(g0, n)
         else:
-            sl = slice(g0, g0 + 2 * n + 1)
-            (self.q, self.qd, *_, worst) = mb.integrate(
-                self.q, self.qd, cfg.dt_s, n, n, self.theta[sl], self.road_y[sl],
-                self.road_yd[sl], self.lateral[sl], self.torque_half[sl], self.q_extra,
-                self.rows, self.forces)
-            self.max_violation = max(self.max_violation, worst)
+            run = mb.integrate(self.q, self.qd, cfg.dt_s, n, n,
+                               self.tables.window(slice(g0, g0 + 2 * n + 1)), self.q_extra,
+                               self.rows, self.forces)
+            self.q, self.qd = run.q, run.qd
+            self.max_violation = max(self.max_violation, run.max_violation)
         self.k += 1
         self._record(g0 + 2 * n)
 
     def _advance_python(self, g0: int, n: int) -> None:
         """RK4 + projection with Python force plugins evaluated at every stage."""
-        h = self.config.dt_s
+        theta = self.tables.theta
+
+        def acc(gi: int, qq: Array, vv: Array) -> Array:
+            return mb.accelerations(qq, vv, theta[gi], self.rows, self.forces,
+                                    self._inputs(gi, qq, vv))[0]
         q, qd = self.q, self.qd
         for step in range(n):
             g = g0 + 2 * step
-
-            def acc(gi: int, qq: Array, vv: Array) -> Array:
-                return mb.accelerations(qq, vv, self.theta[gi], self.rows, self.forces,
-                                        self._inputs(gi, qq, vv))[0]
-            a1 = acc(g, q, qd)
-            q2, v2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
-            a2 = acc(g + 1, q2, v2)
-            q3, v3 = q + 0.5 * h * v2, qd + 0.5 * h * a2
-            a3 = acc(g + 1, q3, v3)
-            q4, v4 = q + h * v3, qd + h * a3
-            a4 = acc(g + 2, q4, v4)
-            q = q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4)
-            qd = qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-            q, qd, viol = mb.project(q, qd, self.theta[g + 2], self.rows, 2)
+            q, qd = rk4_step(acc, q, qd, g, self.config.dt_s)
+            q, qd, viol = mb.project(q, qd, theta[g + 2], self.rows, 2)
             self.max_violation = max(self.max_violation, float(viol))
         self.q, self.qd = q, qd
 
@@ -397,16 +458,16 @@ class IpmSimulator:
         remaining = cfg.n_samples - self.k
         g0 = 2 * self.k * n
         sl = slice(g0, g0 + 2 * remaining * n + 1)
-        (self.q, self.qd, oq, oqd, oqdd, olam, ofn, ofl, worst) = mb.integrate(
-            self.q, self.qd, cfg.dt_s, remaining * n, n, self.theta[sl], self.road_y[sl],
-            self.road_yd[sl], self.lateral[sl], self.torque_half[sl], self.q_extra,
-            self.rows, self.forces)
-        self.max_violation = max(self.max_violation, worst)
+        run = mb.integrate(self.q, self.qd, cfg.dt_s, remaining * n, n, self.tables.window(sl),
+                           self.q_extra, self.rows, self.forces)
+        self.q, self.qd = run.q, run.qd
+        self.max_violation = max(self.max_violation, run.max_violation)
         o = self._out
-        for arrs, new in ((o.q, oq), (o.qd, oqd), (o.qdd, oqdd), (o.lam, olam), (o.fn, ofn),
-                          (o.fl, ofl)):
+        for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd), (o.qdd, run.sample_qdd),
+                          (o.lam, run.sample_lam), (o.fn, run.sample_fn),
+                          (o.fl, run.sample_fl)):
             arrs.extend(new[1:])
-        o.torque.extend(self.torque_half[sl][2 * n::2 * n])
+        o.torque.extend(self.tables.torque[sl][2 * n::2 * n])
         self.k = cfg.n_samples
         return self.motion()
 
@@ -429,6 +490,7 @@ class IpmSimulator:
         b1, b2 = m.tilt_bodies
         roll = q[:, [3 * b1 + 2, 3 * b2 + 2]]
         roll_rate = qd[:, [3 * b1 + 2, 3 * b2 + 2]]
+        bank = self.setup.drive.bank_rad
         imus = []
         for imu in m.data['imus']:
             b = m.body(imu['body'])
@@ -442,11 +504,11 @@ class IpmSimulator:
             ch, sh = np.cos(heading), np.sin(heading)
             # paper (x lateral-left, y up) = road frame (y, z); the road frame is rolled by
             # the bank about the forward axis, then turned by the heading
-            cb, sb = np.cos(self.bank_rad), np.sin(self.bank_rad)
+            cb, sb = np.cos(bank), np.sin(bank)
             lat, up = cb * ax - sb * ay, sb * ax + cb * ay
             acc = np.column_stack([-sh * lat, ch * lat, up])
             omega = np.column_stack([ch * w, sh * w, yaw_rate])
-            rpy = np.column_stack([psi + self.bank_rad, np.zeros(n), heading])
+            rpy = np.column_stack([psi + bank, np.zeros(n), heading])
             imus.append(BodyMotion(str(imu['name']), rpy, omega, acc))
         fn = np.array(o.fn[start:])
         tilt = roll[:, 1] - roll[:, 0]
@@ -466,16 +528,12 @@ class IpmSimulator:
             tilt_rate=roll_rate[:, 1] - roll_rate[:, 0], steering=self._steering(s),
             speed=np.full(n, v), position=np.column_stack([x, y]), yaw=heading,
             body_names=('m_b1', 'm_b2'), body_roll=roll, body_roll_rate=roll_rate,
-            tire_names=m.tire_names, tire_normal_force=fn, tire_lateral_force=np.array(o.fl[start:]),
-            tilt_torque=tilt_torque, lateral_acceleration=self.lateral[g] / m.total_mass,
+            tire_names=m.tire_names, tire_normal_force=fn,
+            tire_lateral_force=np.array(o.fl[start:]), tilt_torque=tilt_torque,
+            lateral_acceleration=self.tables.lateral[g] / m.total_mass,
             max_constraint_violation=float(self.max_violation), extra=extra)
 
     def _steering(self, s: Array) -> Array:
         """Front steering angle that tracks the path: kinematic delta = atan(L kappa)."""
         wheelbase = float(self.model.data['layout']['wheelbase_m'])
         return np.arctan(wheelbase * self.course.curvature(s))
-
-
-def simulate(model: ipm_model.IpmModel, config: RunConfig, **kwargs: object) -> VehicleMotion:
-    """One forward run with tilt ``none`` or ``driver`` (see :class:`IpmSimulator`)."""
-    return IpmSimulator(model, config, **kwargs).run()  # type: ignore[arg-type]

@@ -8,12 +8,13 @@ messages that ``ntv sim`` writes into a bag for the same request.
 """
 from __future__ import annotations
 
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
 from ntv_sim import topics
-from ntv_sim.run import RunRequest, simulate_run
+from ntv_sim.run import RunRequest, ipm_simulator, load_effects, noise_covariance, simulate_run
 from ntv_sim.sensors import models as sensors
 
 Message = tuple[str, float, dict[str, Any]]
@@ -29,24 +30,12 @@ class LiveRun:
         self.k = 0
         self._odom_every = max(1, int(round(req.sample_rate_hz / float(self.spec['odom_rate_hz']))))
         if req.model == 'ipm' and req.tilt == 'controller':
-            from ntv_sim import effects, ipm_sim
-            from ntv_sim.model import ipm
-            from ntv_sim.run import _load_effects
-            model = ipm.load()
-            duration = req.duration_s or float(model.data['course']['duration_s'])
-            cfg = ipm_sim.RunConfig(req.speed_mps, req.tilt, duration_s=duration,
-                                    sample_rate_hz=req.sample_rate_hz, mirror=req.mirror)
-            plugins, road, dynamics = (), None, []
-            if req.effects_path:
-                spec = _load_effects(req.effects_path)
-                plugins, road = spec.plugins, spec.road
-                dynamics, sensor_effects = effects.split(list(spec.effects))
-                if sensor_effects:
-                    raise ValueError('sensor effects need the whole run: not available with '
-                                     'tilt controller on the live graph')
-            self.sim: Any = ipm_sim.IpmSimulator(model, cfg, plugins=plugins, road=road,
-                                                 dynamics=dynamics)
-            self.n_samples = cfg.n_samples + 1
+            fx = load_effects(req)
+            if fx.sensor:
+                raise ValueError('sensor effects need the whole run: not available with '
+                                 'tilt controller on the live graph')
+            self.sim: Any = ipm_simulator(req, fx)
+            self.n_samples = self.sim.config.n_samples + 1
             self.result = None
         else:
             self.sim = None
@@ -56,10 +45,7 @@ class LiveRun:
         self.errors = (sensors.SensorErrors.draw(self.n_samples, 2, req.sample_rate_hz,
                                                  self.spec, np.random.default_rng(req.seed))
                        if req.noise and self.sim is not None else None)
-        self.covariance = {}
-        if req.noise:
-            from ntv_sim.run import _noise_covariance
-            self.covariance = _noise_covariance(req.sample_rate_hz, True)
+        self.covariance = noise_covariance(req.sample_rate_hz, req.noise)
 
     @property
     def done(self) -> bool:
@@ -83,7 +69,7 @@ class LiveRun:
                 odom_position=sub.position, odom_yaw=sub.yaw, odom_speed=sub.speed,
                 odom_yaw_rate=sub.imus[0].angular_velocity[:, 2])
             i = 0
-        else:
+        elif self.result is not None:
             sub, streams, i = self.result.motion, self.result.streams, self.k
         out = list(self._messages(sub, streams, i))
         self.k += 1

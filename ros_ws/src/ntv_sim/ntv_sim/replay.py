@@ -4,9 +4,10 @@ A measured run (a "real" bag: two IMUs, potentiometer, steering, odometry) is re
 through the roll-plane model the way seed 000 section VI drives its model with what the
 vehicle measured: theta_d from the potentiometer (smoothed by a zero-phase low-pass well
 above the driver's tilt bandwidth, so that its derivatives exist without adding lag; the
-paper's causal 3 Hz filter belongs to ``ntv compare``, not to this model), the lateral ground force from the odometry (m v r, speed times
-yaw rate), the speed from the odometry. The model's sensor readings (noise-free, same
-mounting points) are then the prediction the measurement is compared with.
+paper's causal 3 Hz filter belongs to ``ntv compare``, not to this model), the lateral
+ground force from the odometry (m v r, speed times yaw rate), the speed from the odometry.
+The model's sensor readings (noise-free, same mounting points) are then the prediction the
+measurement is compared with.
 
 Candidate effects act on this replay as on a simulation: dynamics effects change the
 model, IMU-side sensor effects change the predicted readings, and the potentiometer
@@ -14,8 +15,9 @@ effect changes the input (the model is driven by the true theta_d the reading im
 """
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -55,10 +57,6 @@ def zero_phase_lowpass(x: Array, rate_hz: float, cutoff_hz: float = INPUT_CUTOFF
     return signal.sosfiltfilt(sos, x, axis=0)
 
 
-def _half_grid(t: Array, x: Array, n_half: int, h: float) -> Array:
-    return np.interp(np.arange(n_half) * h / 2, t, x)
-
-
 def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]] = (),
             model: ipm.IpmModel | None = None, dt_s: float = 1e-3,
             input_cutoff_hz: float = INPUT_CUTOFF_HZ
@@ -69,21 +67,16 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
     dyn, sen = fx.split(list(candidate))
     s = run.streams
     rate = 1.0 / float(s.t[1] - s.t[0])
-    duration = float(s.t[-1] - s.t[0])
     tilt = s.tilt
     for e, p in sen:
         if e.name == 'pot_offset':      # the model is driven by the theta_d the reading implies
             tilt = (tilt - p['offset_rad']) / (1.0 + p['gain_error'])
     theta = zero_phase_lowpass(tilt, rate, input_cutoff_hz)
-    cfg = ipm_sim.RunConfig(run.speed_mps, 'driver', duration_s=duration, dt_s=dt_s,
-                            sample_rate_hz=rate)
-    n_half = 2 * cfg.n_samples * cfg.steps_per_sample + 1
-    h = cfg.dt_s
-    drive = ipm_sim.sampled_tilt(s.t, theta, np.arange(n_half) * h / 2)
-    lateral = model.total_mass * run.speed_mps * _half_grid(s.t, run.yaw_rate, n_half, h)
-    sim = ipm_sim.IpmSimulator(model, cfg, dynamics=dyn,
-                               inputs={'theta': drive, 'lateral': lateral})
-    motion = sim.run()
+    cfg = ipm_sim.RunConfig.for_record(s.t, run.speed_mps, dt_s)
+    t_half = cfg.t_half
+    inputs = {'theta': ipm_sim.sampled_tilt(s.t, theta, t_half),
+              'lateral': model.total_mass * run.speed_mps * np.interp(t_half, s.t, run.yaw_rate)}
+    motion = ipm_sim.make_simulator(model, cfg, inputs=inputs, dynamics=dyn).run()
     pred = sensors.measure(motion, noise=False)
     pred = fx.apply_sensor_effects(pred, sen)
     return pred, motion

@@ -1,7 +1,9 @@
 """One offline run of any seed vehicle: model + scenario + sensors, as ``ntv sim`` does it.
 
 Plain Python: ``ntv sim`` (bags), ``sim_node`` (topics), the estimator and the gap
-diagnosis all get their runs through :func:`simulate_run`.
+diagnosis all get their runs through :func:`simulate_run`; a run stepped sample by sample
+(the IPM with its tilt controller in the loop) gets its simulator from
+:func:`ipm_simulator`. Either reads and splits the effects file once (:func:`load_effects`).
 """
 from __future__ import annotations
 
@@ -10,7 +12,9 @@ import time
 
 import numpy as np
 
-from ntv_sim import effects_file
+from ntv_sim import effects_file, ipm_sim
+from ntv_sim.effects import EFFECT_NAMES, Effect, apply_sensor_effects, split
+from ntv_sim.model import ipm
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors import models as sensors
 
@@ -56,7 +60,9 @@ class RunResult:
     covariance: dict[str, float] = field(default_factory=dict)
 
 
-def _noise_covariance(rate_hz: float, noise: bool) -> dict[str, float]:
+def noise_covariance(rate_hz: float, noise: bool) -> dict[str, float]:
+    """Diagonal covariances of the IMU readings at ``rate_hz`` (REP 145; empty without
+    noise): white noise of the data sheet's densities, the orientation's accuracy."""
     if not noise:
         return {}
     s = sensors.load_spec()['imu']
@@ -65,12 +71,46 @@ def _noise_covariance(rate_hz: float, noise: bool) -> dict[str, float]:
             'orientation': float(s['orientation_accuracy_rad']) ** 2}
 
 
+@dataclass(frozen=True)
+class RequestEffects:
+    """A request's effects file, read and validated once."""
+
+    spec: effects_file.EffectsSpec | None = None
+    dynamics: list[tuple[Effect, dict]] = field(default_factory=list)
+    sensor: list[tuple[Effect, dict]] = field(default_factory=list)
+
+
+def load_effects(req: RunRequest) -> RequestEffects:
+    """The effects of ``req`` (none without an effects file), split by kind."""
+    if req.effects_path is None:
+        return RequestEffects()
+    spec = effects_file.load(req.effects_path, library=EFFECT_NAMES)
+    dynamics, sensor = split(list(spec.effects))
+    return RequestEffects(spec, dynamics, sensor)
+
+
+def ipm_simulator(req: RunRequest, fx: RequestEffects,
+                  ipm_data: str | None = None) -> ipm_sim.IpmSimulator:
+    """The IPM simulator of a request: the course's duration unless the request sets one,
+    the effects file's dynamics effects, force plugins and road profile."""
+    model = ipm.load(ipm_data)
+    duration = req.duration_s or float(model.data['course']['duration_s'])
+    cfg = ipm_sim.RunConfig(req.speed_mps, req.tilt, duration_s=duration,
+                            sample_rate_hz=req.sample_rate_hz, mirror=req.mirror)
+    spec = fx.spec
+    return ipm_sim.make_simulator(model, cfg, plugins=spec.plugins if spec else (),
+                                  road=spec.road if spec else None, dynamics=fx.dynamics)
+
+
 def simulate_run(req: RunRequest, ipm_data: str | None = None) -> RunResult:
     """Simulate, then measure with the sensor models (seeded by ``req.seed``)."""
     t0 = time.perf_counter()
-    spec = _load_effects(req.effects_path) if req.effects_path is not None else None
+    fx = load_effects(req)
     if req.model == 'ipm':
-        motion = _simulate_ipm(req, ipm_data, spec)
+        if req.tilt == 'controller':
+            raise ValueError('tilt controller: the controller closes the loop sample by '
+                             'sample (ntv_control.offline.closed_loop_messages, or sim_node)')
+        motion = ipm_simulator(req, fx, ipm_data).run()
     elif req.model == 'trike':
         from ntv_sim.model import trike
         motion = trike.simulate(trike.load_params(), req.scenario, req.speed_mps,
@@ -82,36 +122,6 @@ def simulate_run(req: RunRequest, ipm_data: str | None = None) -> RunResult:
                                duration_s=req.duration_s, sample_rate_hz=req.sample_rate_hz,
                                mirror=req.mirror)
     streams = sensors.measure(motion, rng=np.random.default_rng(req.seed), noise=req.noise)
-    if spec is not None:
-        from ntv_sim import effects
-        _, sensor_effects = effects.split(list(spec.effects))
-        streams = effects.apply_sensor_effects(streams, sensor_effects)
+    streams = apply_sensor_effects(streams, fx.sensor)
     return RunResult(req, motion, streams, time.perf_counter() - t0,
-                     _noise_covariance(req.sample_rate_hz, req.noise))
-
-
-def _load_effects(path: str) -> effects_file.EffectsSpec:
-    from ntv_sim.effects import EFFECT_NAMES
-    return effects_file.load(path, library=EFFECT_NAMES)
-
-
-def _simulate_ipm(req: RunRequest, ipm_data: str | None,
-                  spec: effects_file.EffectsSpec | None) -> VehicleMotion:
-    from ntv_sim import ipm_sim
-    from ntv_sim.model import ipm
-    model = ipm.load(ipm_data)
-    duration = req.duration_s or float(model.data['course']['duration_s'])
-    cfg = ipm_sim.RunConfig(req.speed_mps, req.tilt, duration_s=duration,
-                            sample_rate_hz=req.sample_rate_hz, mirror=req.mirror)
-    plugins: tuple = ()
-    road = None
-    dynamics: list = []
-    if spec is not None:
-        from ntv_sim import effects
-        plugins, road = spec.plugins, spec.road
-        dynamics, _ = effects.split(list(spec.effects))
-    if req.tilt == 'controller':
-        raise ValueError('tilt controller: the controller closes the loop sample by sample '
-                         '(ntv_control.offline.closed_loop_messages, or sim_node)')
-    return ipm_sim.IpmSimulator(model, cfg, plugins=plugins, road=road,
-                                dynamics=dynamics).run()
+                     noise_covariance(req.sample_rate_hz, req.noise))

@@ -3,9 +3,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ntv_bag.qos import default_qos_kind
+from ntv_bag.typestore import make, typestore
+from ntv_bag.writer import BagWriter
 from ntv_sim import topics
 from ntv_sim.run import RunResult
-from ntv_bag import bagio
 
 
 def write_run(path: str | Path, result: RunResult, truth: bool = True,
@@ -30,11 +32,11 @@ def write_run(path: str | Path, result: RunResult, truth: bool = True,
 def write_messages(path: str | Path, wanted: dict[str, str], messages, storage: str = 'mcap'
                    ) -> dict[str, int]:
     """Write (topic, t, fields) messages of the topics in ``wanted`` (topic -> type)."""
-    store = bagio.typestore()
-    with bagio.BagWriter(path, storage, compress=True) as bag:
+    store = typestore()
+    with BagWriter(path, storage, compress=True) as bag:
         for topic, msgtype in wanted.items():
-            bag.add_topic(topic, msgtype, qos=bagio.default_qos_kind(topic))
+            bag.add_topic(topic, msgtype, qos=default_qos_kind(topic))
         for topic, t, fields in messages:
             if topic in wanted:
-                bag.write(topic, int(round(t * 1e9)), bagio.make(wanted[topic], store, **fields))
+                bag.write(topic, int(round(t * 1e9)), make(wanted[topic], store, **fields))
     return dict(bag.counts)

@@ -27,22 +27,20 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
-from ntv_msgs.msg import TiltCommand, VehicleTruth
-import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 
+from ntv_bag.node_main import spin_node
+from ntv_bag.stamps import seconds_ns, stamp_ns
+from ntv_msgs.msg import TiltCommand, VehicleTruth
 from ntv_sim.live import LiveRun
 from ntv_sim.run import DEFAULT_SPEED, MODELS, RunRequest
 from ntv_sim.topics import stamp
 
-TYPES = {'sensor_msgs/msg/Imu': Imu, 'sensor_msgs/msg/JointState': JointState,
-         'nav_msgs/msg/Odometry': Odometry, 'ntv_msgs/msg/VehicleTruth': VehicleTruth}
 TOPIC_TYPES = {'/ntv/imu/chassis': Imu, '/ntv/imu/body': Imu,
                '/ntv/tilt/potentiometer': JointState, '/ntv/steering': JointState,
                '/ntv/odom': Odometry, '/ntv/sim/truth': VehicleTruth}
@@ -117,7 +115,7 @@ class SimNode(Node):
             return self.declare_parameter(name, default, d).value
         self.cfg = SimNodeConfig(
             model=param('model', 'ipm', 'vehicle model: ipm, trike, flue'),
-            scenario=param('scenario', '', 'scenario (default: the model\'s first)'),
+            scenario=param('scenario', '', "scenario (default: the model's first)"),
             speed_mps=param('speed_mps', -1.0, 'forward speed, m/s (-1: the model default)'),
             tilt=param('tilt', 'driver', 'ipm tilt at J_r,d: none, driver, controller'),
             duration_s=param('duration_s', 0.0, 'run length, s (0: the scenario default)'),
@@ -193,7 +191,7 @@ class SimNode(Node):
         self.torque = float(msg.torque)
         self.command_wall = time.monotonic()
         if self.lockstep:
-            ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            ns = stamp_ns(msg.header.stamp)
             if self.wait_stamp_ns is not None and ns == self.wait_stamp_ns:
                 self.lock_torque = float(msg.torque)
                 self.lockstep_tick()
@@ -251,14 +249,13 @@ class SimNode(Node):
             self.lock_torque = None
             self.wait_stamp_ns = None
             if messages and not self.run.done:
-                ns = int(round(messages[0][1] * 1e9))
-                self.wait_stamp_ns = ns
+                self.wait_stamp_ns = seconds_ns(messages[0][1])
                 self.wait_wall = time.monotonic()
             now = time.monotonic()
         self._finish()
 
     def _publish(self, messages: list) -> None:
-        for topic, t, fields in messages:
+        for topic, _, fields in messages:
             pub = self.pubs.get(topic)
             if pub is not None:
                 pub.publish(fill(TOPIC_TYPES[topic](), fields))
@@ -327,22 +324,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except ValueError as e:       # bad parameters: one line, non-zero exit
-        print(f'sim_node: error: {e}', file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return spin_node('sim_node', SimNode, args)
 
 
 if __name__ == '__main__':

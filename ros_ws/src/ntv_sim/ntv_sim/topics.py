@@ -8,10 +8,12 @@ carry identical content. Frames: the paper's roll-plane (x lateral-left, y up) i
 """
 from __future__ import annotations
 
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 import numpy as np
 
+from ntv_bag.stamps import ns_fields, seconds_ns
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors.models import SensorStreams, quaternion_rpy
 
@@ -26,17 +28,17 @@ MEASURED_TOPICS = {
     '/ntv/odom': 'nav_msgs/msg/Odometry',
 }
 TRUTH_TOPIC = ('/ntv/sim/truth', 'ntv_msgs/msg/VehicleTruth')
-# Covariances: diagonal of the sensor model's white noise at the sample rate (REP 145:
-# -1 in element 0 would mean "not provided"; we provide them).
-_UNKNOWN = [0.0] * 9
 
 
 def stamp(t_s: float) -> dict[str, int]:
-    ns = int(round(t_s * 1e9))
-    return {'sec': ns // 1_000_000_000, 'nanosec': ns % 1_000_000_000}
+    """The ``builtin_interfaces/Time`` fields of sim time ``t_s``."""
+    return ns_fields(seconds_ns(t_s))
 
 
 def _diag(v: float) -> list[float]:
+    """A diagonal 3x3 covariance, row-major. The IMU covariances are the sensor model's
+    white noise at the sample rate (REP 145: -1 in element 0 would mean "not provided";
+    we provide them)."""
     return [v, 0.0, 0.0, 0.0, v, 0.0, 0.0, 0.0, v]
 
 
@@ -92,7 +94,7 @@ def truth_message(motion: VehicleMotion, k: int) -> tuple[str, float, dict[str, 
     t = float(motion.t[k])
     fn = motion.tire_normal_force[k]
     j2 = motion.extra.get('j2_reaction_on_m_b1')
-    j2k = j2[k] if j2 is not None else np.zeros(2)
+    j2k = np.asarray(j2)[k] if j2 is not None else np.zeros(2)
     return TRUTH_TOPIC[0], t, {
         'header': {'stamp': stamp(t), 'frame_id': 'road'},
         'model': motion.model,
@@ -116,7 +118,8 @@ def truth_message(motion: VehicleMotion, k: int) -> tuple[str, float, dict[str, 
 def measured_topics(streams: SensorStreams) -> dict[str, str]:
     """The measured topics a run has (an IMU topic only where the vehicle has that IMU)."""
     present = {IMU_TOPICS[imu.name][0] for imu in streams.imus}
-    return {t: m for t, m in MEASURED_TOPICS.items() if not t.startswith('/ntv/imu/') or t in present}
+    return {t: m for t, m in MEASURED_TOPICS.items()
+            if not t.startswith('/ntv/imu/') or t in present}
 
 
 def all_messages(motion: VehicleMotion, streams: SensorStreams, truth: bool = True

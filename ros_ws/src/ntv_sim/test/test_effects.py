@@ -37,7 +37,7 @@ def roll(imu):
 
 
 def test_zero_sensor_effects_are_identity(streams):
-    for name, e in fx.LIBRARY.items():
+    for e in fx.LIBRARY.values():
         if e.kind == 'sensor':
             out = fx.apply_sensor_effects(streams, [(e, e.check({}))])
             for a, b in zip(out.imus, streams.imus):

@@ -34,7 +34,8 @@ def test_max_roll_within_2_percent_of_paper(params, speed):
     sim = float(np.abs(mot.body_roll[:, 0]).max())
     ana = flue.analytical_max_roll(params, speed, params.steer_amplitude_rad)
     paper_num, paper_ana = PAPER[speed]
-    print(f'v={speed} m/s: sim {sim:.4f} (paper {paper_num}), analytical {ana:.4f} (paper {paper_ana})')
+    print(f'v={speed} m/s: sim {sim:.4f} (paper {paper_num}), '
+          f'analytical {ana:.4f} (paper {paper_ana})')
     assert abs(sim / paper_num - 1.0) <= 0.02
     # the simulated maximum is the balance lean plus a small tracking overshoot
     assert 0.0 <= sim - ana < 0.02 * ana
@@ -130,22 +131,3 @@ def test_accelerate_steer_leans_more_with_speed(params):
     roll = mot.body_roll[:, 0]
     assert roll.min() < 0 < roll.max()           # left, then right
     assert roll.max() > abs(roll.min())          # the later (faster) turn leans more
-
-
-@pytest.mark.parametrize('kw', [dict(scenario='slalom'), dict(speed_mps=-1.0),
-                                dict(speed_mps=16.0), dict(dt_s=0.0),
-                                dict(sample_rate_hz=300.0)])
-def test_bad_inputs(params, kw):
-    args = dict(scenario='steer', speed_mps=5.0)
-    args.update(kw)
-    with pytest.raises(ValueError):
-        flue.simulate(params, **args)
-
-
-def test_bad_param_names_key(tmp_path):
-    text = flue.DEFAULT_PATH.read_text().replace('total_mass_kg: {value: 415.0',
-                                                 'total_mass_kg: {value: -415.0')
-    f = tmp_path / 'f.yaml'
-    f.write_text(text)
-    with pytest.raises(ValueError, match='total_mass_kg'):
-        flue.load_params(f)

@@ -87,11 +87,10 @@ def test_schur_solution_equals_dense_augmented_system(model, eq):
         qd = rng.normal(0, 0.1, n3)
         drive = np.array([0.05, 0.2, -0.3])
         q, qd, _ = mb.project(q, qd, drive, rows, 5)
-        inputs = (np.zeros(nt), np.zeros(nt), 300.0, 0.0, np.zeros(n3))
+        inputs = mb.Inputs(np.zeros(nt), np.zeros(nt), 300.0, 0.0, np.zeros(n3))
         qdd, lam, _, _ = mb.accelerations(q, qd, drive, rows, forces, inputs)
-        qf, _, _ = mb.forces(q, qd, *forces[:13], inputs[0], inputs[1], inputs[2],
-                             forces[13], 0.0, inputs[4])
-        _, _, gam, _ = mb.constraints(q, qd, drive, *rows[:7], True)
+        qf, _, _ = mb.forces(q, qd, forces, inputs)
+        _, _, gam, _ = mb.constraints(q, qd, drive, rows, True)
         jac = ipm.jacobian(model, q)
         big = np.block([[np.diag(1 / model.minv), jac.T],
                         [jac, np.zeros((jac.shape[0], jac.shape[0]))]])
@@ -107,7 +106,7 @@ def test_gamma_is_the_acceleration_term_of_the_constraints(model, eq):
     q = eq.q + rng.normal(0, 1e-3, eq.q.size)
     qd = rng.normal(0, 0.3, eq.q.size)
     drive = np.zeros(3)
-    _, _, gam, _ = mb.constraints(q, qd, drive, *rows[:7], True)
+    _, _, gam, _ = mb.constraints(q, qd, drive, rows, True)
     eps = 1e-6
     jp = ipm.jacobian(model, q + eps * qd) @ qd
     jm = ipm.jacobian(model, q - eps * qd) @ qd
@@ -122,7 +121,8 @@ def test_free_fall_without_contact(model, eq):
     q[1::3] += 0.5
     nt = len(model.tire_names)
     qdd, lam, fn, _ = mb.accelerations(q, np.zeros_like(q), np.zeros(3), rows, forces,
-                                       (np.zeros(nt), np.zeros(nt), 0.0, 0.0, np.zeros_like(q)))
+                                       mb.Inputs(np.zeros(nt), np.zeros(nt), 0.0, 0.0,
+                                                 np.zeros_like(q)))
     assert np.all(fn == 0)
     a_com = (qdd.reshape(-1, 3)[:, 1] * model.mass).sum() / model.total_mass
     assert a_com == pytest.approx(-model.gravity, rel=1e-12)
@@ -134,14 +134,12 @@ def test_tire_is_unilateral_and_its_damper_never_pulls(model, eq):
     q = eq.q.copy()
     up = np.zeros_like(q)
     up[1::3] = 0.3                      # all bodies moving up fast: dampers would pull
-    _, fn, _ = mb.forces(q, up, *forces[:13], np.zeros(nt), np.zeros(nt), 0.0, forces[13],
-                         0.0, np.zeros_like(q))
-    _, fn0, _ = mb.forces(q, np.zeros_like(q), *forces[:13], np.zeros(nt), np.zeros(nt), 0.0,
-                          forces[13], 0.0, np.zeros_like(q))
+    flat = mb.Inputs(np.zeros(nt), np.zeros(nt), 0.0, 0.0, np.zeros_like(q))
+    _, fn, _ = mb.forces(q, up, forces, flat)
+    _, fn0, _ = mb.forces(q, np.zeros_like(q), forces, flat)
     assert np.allclose(fn, fn0)         # spring part only: the damper term was dropped
     q[1::3] += 0.2
-    _, fn_air, _ = mb.forces(q, -up, *forces[:13], np.zeros(nt), np.zeros(nt), 0.0,
-                             forces[13], 0.0, np.zeros_like(q))
+    _, fn_air, _ = mb.forces(q, -up, forces, flat)
     assert np.all(fn_air == 0)          # spring force <= 0: no force at all (D3)
 
 
@@ -180,7 +178,7 @@ def test_constraint_drift_over_30_s(model, slalom_30s):
     q = slalom_30s.extra['q']
     for i in range(q.shape[0]):
         drive = np.array([slalom_30s.tilt_angle[i], 0.0, 0.0])
-        phi, _, _, _ = mb.constraints(q[i], np.zeros(q.shape[1]), drive, *rows[:7], False)
+        phi, _, _, _ = mb.constraints(q[i], np.zeros(q.shape[1]), drive, rows, False)
         worst = max(worst, np.abs(phi).max())
     assert worst < 1e-8
 
@@ -199,15 +197,13 @@ def test_total_lateral_force_is_m_v2_kappa(model, slalom_30s):
 def _perturbed_undamped(model, dt, duration):
     cfg = ipm_sim.RunConfig(0.0, 'none', duration_s=duration, dt_s=dt, undamped=True,
                             sample_rate_hz=40.0)
-    sim = ipm_sim.IpmSimulator(model, cfg)
-    q = sim.q.copy()
+    rest = ipm_sim.make_simulator(model, cfg)
+    q = rest.q.copy()
     q[1::3] += 0.002                    # drop from 2 mm: tires stay in contact (no kinks)
     qd = np.zeros_like(q)
     qd[2::3] = 0.05                     # and a roll rate
-    sim.q, sim.qd, _ = mb.project(q, qd, sim.theta[0], sim.rows, 5)
-    sim._out = ipm_sim._Outputs()
-    sim._record(0)
-    mo = sim.run()
+    q, qd, _ = mb.project(q, qd, rest.tables.theta[0], rest.rows, 5)
+    mo = ipm_sim.make_simulator(model, cfg, state=(q, qd)).run()
     e = np.array([ipm.energy(model, a, b) for a, b in zip(mo.extra['q'], mo.extra['qd'])])
     return mo, e
 
@@ -280,9 +276,8 @@ def test_steady_turn_specific_force(model):
     # At rest in a steady turn the chassis IMU, rotated back to the world, reads the
     # centripetal v^2 kappa horizontally and g vertically.
     v, radius = 6.0, 25.0
-    sim = ipm_sim.IpmSimulator(model, ipm_sim.RunConfig(v, 'driver', duration_s=12.0),
-                               course=SteadyTurn(radius, 15.0))
-    mo = sim.run()
+    mo = ipm_sim.simulate(model, ipm_sim.RunConfig(v, 'driver', duration_s=12.0),
+                          course=SteadyTurn(radius, 15.0))
     s = sensors.measure(mo, noise=False)
     late = mo.t > 10.0
     for imu in s.imus:

@@ -24,11 +24,10 @@ def test_accelerations_equal_dense_solve_of_eq_3(model, free_tilt):
         drive = np.array([0.05, 0.2, -0.3])
         q, qd, _ = mb.project(eq.q + rng.normal(0, 1e-3, n3), rng.normal(0, 0.1, n3),
                               drive, rows, 5)
-        inputs = (np.zeros(nt), np.zeros(nt), 300.0, 40.0, np.zeros(n3))
+        inputs = mb.Inputs(np.zeros(nt), np.zeros(nt), 300.0, 40.0, np.zeros(n3))
         qdd, lam, _, _ = mb.accelerations(q, qd, drive, rows, forces, inputs)
-        qf, _, _ = mb.forces(q, qd, *forces[:13], inputs[0], inputs[1], inputs[2],
-                             forces[13], inputs[3], inputs[4])
-        _, _, gam, _ = mb.constraints(q, qd, drive, *rows[:7], True)
+        qf, _, _ = mb.forces(q, qd, forces, inputs)
+        _, _, gam, _ = mb.constraints(q, qd, drive, rows, True)
         jac = ipm.jacobian(model, q, free_tilt)
         nr = jac.shape[0]
         big = np.block([[np.diag(1 / model.minv), jac.T], [jac, np.zeros((nr, nr))]])
@@ -40,17 +39,17 @@ def test_accelerations_equal_dense_solve_of_eq_3(model, free_tilt):
 def test_sparse_factor_equals_dense_cholesky(model):
     rows = model.rows()
     eq = ipm.equilibrium(model)
-    _, jac, _, _ = mb.constraints(eq.q, np.zeros_like(eq.q), np.zeros(3), *rows[:7], False)
-    sym = mb._symbolic(rows[1], rows[2], model.n_bodies)
+    _, jac, _, _ = mb.constraints(eq.q, np.zeros_like(eq.q), np.zeros(3), rows, False)
+    sym = mb._symbolic(rows)
     nr = jac.shape[0]
     a = np.zeros((nr, nr))
     dinv = np.zeros(nr)
-    mb._factor_into(jac, rows[7], sym, a, dinv)
+    mb._factor_into(jac, rows.minv, sym, a, dinv)
     b = np.random.default_rng(2).normal(size=nr)
     x = np.zeros(nr)
     mb._solve_factored(a, dinv, sym, b, np.zeros(nr), x)
     dense = ipm.jacobian(model, eq.q)
-    schur = dense @ (rows[7][:, None] * dense.T)
+    schur = dense @ (rows.minv[:, None] * dense.T)
     assert np.allclose(x, np.linalg.solve(schur, b), rtol=1e-10, atol=0)
 
 
@@ -58,15 +57,14 @@ def test_one_step_matches_full_newton_projection(model):
     # integrate's projection (Newton until |Phi| <= tol, factor reused for q') against
     # project() with full iterations, over a slalom stretch with an arc end in it.
     cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=4.0)
-    sim = ipm_sim.IpmSimulator(model, cfg)
+    sim = ipm_sim.make_simulator(model, cfg)
     q, qd = sim.q, sim.qd
     for k in range(0, 4000, 7):
-        sl = slice(2 * k, 2 * k + 3)
-        q1, qd1, *_, viol = mb.integrate(q, qd, cfg.dt_s, 1, 1, sim.theta[sl], sim.road_y[sl],
-                                         sim.road_yd[sl], sim.lateral[sl], sim.torque_half[sl],
-                                         sim.q_extra, sim.rows, sim.forces)
-        assert viol < 1e-13
-        q2, qd2, _ = mb.project(q1, qd1, sim.theta[2 * k + 2], sim.rows, 3)
+        step = mb.integrate(q, qd, cfg.dt_s, 1, 1, sim.tables.window(slice(2 * k, 2 * k + 3)),
+                            sim.q_extra, sim.rows, sim.forces)
+        q1, qd1 = step.q, step.qd
+        assert step.max_violation < 1e-13
+        q2, qd2, _ = mb.project(q1, qd1, sim.tables.theta[2 * k + 2], sim.rows, 3)
         assert np.abs(q2 - q1).max() < 1e-11          # |Phi| 1e-13 through the Schur inverse
         assert np.abs(qd2 - qd1).max() < 1e-9           # follows project()'s own q shift
         q, qd = q1, qd1

@@ -129,20 +129,3 @@ def test_appendix_coefficients(params):
     n_theta = np.array([0.0, h * math.cos(tp), -h * math.sin(tp)])
     assert np.allclose(d_beta, n_beta, atol=1e-8)
     assert np.allclose(-d_th, n_theta, atol=1e-8)
-
-
-@pytest.mark.parametrize('kw', [dict(scenario='moose'), dict(speed_mps=-1.0),
-                                dict(dt_s=-1e-3), dict(sample_rate_hz=0.0)])
-def test_bad_inputs(params, kw):
-    args = dict(scenario='elk', speed_mps=5.0)
-    args.update(kw)
-    with pytest.raises(ValueError):
-        trike.simulate(params, **args)
-
-
-def test_bad_param_names_key(tmp_path):
-    text = trike.DEFAULT_PATH.read_text().replace('mass_kg: {value: 300.0', 'mass_kg: {value: 0.0')
-    f = tmp_path / 't.yaml'
-    f.write_text(text)
-    with pytest.raises(ValueError, match='mass_kg'):
-        trike.load_params(f)

@@ -10,7 +10,8 @@ from ntv_gap import compare
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
-        'compare', help="the paper's verification: model roll from measured inputs vs measured roll",
+        'compare',
+        help="the paper's verification: model roll from measured inputs vs measured roll",
         description='Measured accelerations and theta_d -> 3 Hz low-pass -> (6)-(13), '
                     '(F1)-(F19) ground forces -> roll-plane model -> roll of m_b1 and m_b2, '
                     'against the roll the IMUs measured (seed 000 Figs. 19-26).')

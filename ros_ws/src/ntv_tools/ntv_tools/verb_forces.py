@@ -20,7 +20,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                    help="'paper': the 3 Hz low-pass as published; 'kalman' (default): the "
                         'Kalman estimator, less lag')
     p.add_argument('--zero-phase', action='store_true',
-                   help="paper method: filter forward and backward (no lag, offline only)")
+                   help='paper method: filter forward and backward (no lag, offline only)')
     p.add_argument('--json', default=None, help='write the result JSON here')
     p.set_defaults(func=run)
 

@@ -1,6 +1,6 @@
 """``ntv gap``: sim-to-real gap diagnosis (``diagnose``) and its blind validation (``blind``).
 
-Thin CLI over :mod:`ntv_tools.gap` (CONTRACT.md verbs and JSON keys).
+Thin CLI over :mod:`ntv_gap` (CONTRACT.md verbs and JSON keys).
 """
 from __future__ import annotations
 
@@ -36,7 +36,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     b.set_defaults(func=run_blind)
 
 
-def _pool(workers: int):
+def _pool(workers: int) -> ProcessPoolExecutor | None:
     if workers <= 1:
         return None
     return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context('fork'))
@@ -44,7 +44,9 @@ def _pool(workers: int):
 
 def run_diagnose(args: argparse.Namespace) -> int:
     from tqdm import tqdm
-    from ntv_gap import diagnose as dg, report
+
+    from ntv_gap import diagnose as dg
+    from ntv_gap import report
     from ntv_gap.runs import load_run
     for path in list(args.fit) + list(args.holdout):
         if not Path(path).exists():
@@ -53,7 +55,7 @@ def run_diagnose(args: argparse.Namespace) -> int:
         raise ValueError('a bag cannot be both a fit and a held-out run')
     fit = [load_run(p) for p in args.fit]
     hold = [load_run(p) for p in args.holdout]
-    total = dg.expected_sims(len(fit) + len(hold), len(fit))
+    total = dg.expected_sims(len(fit) + len(hold))
     pool = _pool(args.workers)
     try:
         with tqdm(total=total, desc='ntv gap', unit='sim', disable=None, file=sys.stderr) as bar:

@@ -1,7 +1,8 @@
 """`ntv record --out BAG [--topics T...] [--storage mcap|sqlite3]`: record from the graph.
 
-The same code as the ``bag_recorder`` node executable (bag_recorder_node.record); rclpy
-is imported only when the verb runs, so other verbs start without it.
+The same code as the ``bag_recorder`` node executable: bag_recorder_node.record returns
+the report, printed here as the node's main prints it. rclpy is imported only when the
+verb runs, so other verbs start without it.
 """
 import argparse
 
@@ -20,5 +21,7 @@ def add_parser(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Record; returns the exit code (bad input raises ValueError: exit 2 in the CLI)."""
-    from ntv_bag import bag_recorder_node
-    return bag_recorder_node.record(args)
+    from ntv_bag import bag_recorder_node, node_main
+    report = bag_recorder_node.record(record_options.RecordOptions.from_args(args))
+    node_main.print_report('ntv record', report, args.json)
+    return 0

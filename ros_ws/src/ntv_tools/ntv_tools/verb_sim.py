@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ntv_sim.run import DEFAULT_SPEED, MODELS, RunRequest, simulate_run
 from ntv_sim import sim_bag
+from ntv_sim.run import DEFAULT_SPEED, MODELS, RunRequest, simulate_run
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -8,10 +8,10 @@ spring/damper sets, one above each wheel (seed 002 §4, item 1)::
         chassis m2 (pitch theta about P_c)           \\ m2   lean phi about the
       ___________G______                               \\     ground line (+ right)
      |     k1,c1 |      | kf,cf                    ____\\____
-     O(rear)-----P_c-----(front axle, L)              O
+     diag(rear)-----P_c-----(front axle, L)              diag
 
 Generalized coordinates (17): q = (x, y, z, psi, phi, theta): world x, y of the rear
-contact point O, heave z of the chassis (from static equilibrium, along the leaned z
+contact point diag, heave z of the chassis (from static equilibrium, along the leaned z
 axis), yaw psi, roll phi (CONTRACT.md: + leaning right), pitch theta (+ nose down,
 rotation about +y left).
 
@@ -47,16 +47,17 @@ the resistances, saturating at the maximum torque 73 N m.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
+import math
 from pathlib import Path
 from typing import Any
 
 import numba
 import numpy as np
 import numpy.typing as npt
-import yaml
+from scipy.spatial.transform import Rotation
 
+from ntv_sim.model import lumped
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
 
 Array = npt.NDArray[np.float64]
@@ -107,27 +108,30 @@ class FlueParams:
             vals = value if isinstance(value, tuple) else (value,)
             for v in vals:
                 if not isinstance(v, (int, float)) or not math.isfinite(v):
-                    raise ValueError(f'flue parameter {f.name!r} must be finite numbers, got {value!r}')
+                    raise ValueError(f'flue parameter {f.name!r} must be finite numbers, '
+                                     f'got {value!r}')
             if isinstance(value, tuple):
                 if len(value) != 4 or any(b <= a for a, b in zip(value, value[1:])) or value[0] < 0:
-                    raise ValueError(f'flue parameter {f.name!r} must be 4 increasing times >= 0, got {value!r}')
+                    raise ValueError(f'flue parameter {f.name!r} must be 4 increasing times '
+                                     f'>= 0, got {value!r}')
             elif value < 0.0 or (value == 0.0 and f.name not in (
                     'rolling_resistance', 'drag_area_m2', 'suspension_damping_total_ns_per_m',
                     'roll_ki_nm_per_rads', 'governor_gain_nms', 'roll_kp_nm_per_rad',
                     'roll_kd_nms_per_rad')):
                 raise ValueError(f'flue parameter {f.name!r} must be > 0, got {value!r}')
         if not 0.0 < self.rear_mass_fraction < 1.0:
-            raise ValueError(f"flue parameter 'rear_mass_fraction' must be in (0, 1), got {self.rear_mass_fraction}")
+            raise ValueError(f"flue parameter 'rear_mass_fraction' must be in (0, 1), "
+                             f'got {self.rear_mass_fraction}')
         if self.chassis_mass_kg <= 0.0:
             raise ValueError("flue parameter 'total_mass_kg' must exceed the wheel masses")
         if not 0.0 < self.chassis_cog_x_m < self.wheelbase_m:
-            raise ValueError("flue parameter 'rear_mass_fraction' puts the chassis COG outside the wheelbase")
+            raise ValueError("flue parameter 'rear_mass_fraction' puts the chassis COG "
+                             'outside the wheelbase')
         if self.chassis_cog_height_m <= self.wheel_radius_m:
             raise ValueError("flue parameter 'chassis_cog_height_m' must exceed 'wheel_radius_m'")
-        i = (self.chassis_ixx_kgm2, self.chassis_iyy_kgm2, self.chassis_izz_kgm2)
-        for k, name in enumerate(('chassis_ixx_kgm2', 'chassis_iyy_kgm2', 'chassis_izz_kgm2')):
-            if i[k] > i[(k + 1) % 3] + i[(k + 2) % 3]:
-                raise ValueError(f'flue parameter {name!r} violates the triangle inequality of inertias')
+        lumped.check_inertias('flue', ('chassis_ixx_kgm2', 'chassis_iyy_kgm2', 'chassis_izz_kgm2'),
+                              (self.chassis_ixx_kgm2, self.chassis_iyy_kgm2,
+                               self.chassis_izz_kgm2))
 
     @property
     def chassis_mass_kg(self) -> float:
@@ -143,14 +147,6 @@ class FlueParams:
                 - 2.0 * self.front_wheel_mass_kg * self.wheelbase_m) / self.chassis_mass_kg
 
 
-def _read_yaml(path: Path) -> dict[str, Any]:
-    with open(path, encoding='utf-8') as fh:
-        raw = yaml.safe_load(fh)
-    if not isinstance(raw, dict) or not isinstance(raw.get('parameters'), dict):
-        raise ValueError(f"{path}: expected a mapping with key 'parameters'")
-    return raw['parameters']
-
-
 def load_params(path: str | Path | None = None) -> FlueParams:
     """Read Flue parameters from YAML (entries ``{value: x, provenance: '...'}``).
 
@@ -164,20 +160,11 @@ def load_params(path: str | Path | None = None) -> FlueParams:
     FlueParams
     """
     p = Path(path) if path is not None else DEFAULT_PATH
-    entries = _read_yaml(p)
-    kwargs: dict[str, Any] = {}
-    for f in fields(FlueParams):
-        if f.name not in entries:
-            raise ValueError(f'{p}: missing flue parameter {f.name!r}')
-        e = entries[f.name]
-        if not isinstance(e, dict) or 'value' not in e or 'provenance' not in e:
-            raise ValueError(f'{p}: flue parameter {f.name!r} needs value and provenance')
-        v = e['value']
-        kwargs[f.name] = tuple(float(x) for x in v) if isinstance(v, list) else float(v)
-    extra = set(entries) - set(kwargs)
-    if extra:
-        raise ValueError(f'{p}: unknown flue parameter {sorted(extra)[0]!r}')
-    return FlueParams(**kwargs)
+
+    def number(v: Any) -> Any:       # lists are the steering times
+        return tuple(float(x) for x in v) if isinstance(v, list) else float(v)
+    names = [f.name for f in fields(FlueParams)]
+    return FlueParams(**lumped.read_parameters(p, names, 'flue', number))
 
 
 def analytical_max_roll(params: FlueParams, speed_mps: float, delta_rad: float) -> float:
@@ -212,10 +199,8 @@ def _clusters(p: FlueParams) -> tuple[Array, Array, Array]:
     (L, y_base, r_w) for the front ones and (0, 0, r_w) for the rear one.
     """
     def six(m: float, ixx: float, iyy: float, izz: float) -> list[tuple[float, Array]]:
-        a = (0.5 * (iyy + izz - ixx), 0.5 * (ixx + izz - iyy), 0.5 * (ixx + iyy - izz))
         pts = []
-        for ax in range(3):
-            d = math.sqrt(3.0 * a[ax] / m)
+        for ax, d in enumerate(lumped.cluster_offsets(m, ixx, iyy, izz)):
             for sg in (1.0, -1.0):
                 v = np.zeros(3)
                 v[ax] = sg * d
@@ -285,12 +270,6 @@ def _steer(t: float, P: Array) -> tuple[float, float]:
     return d, dd
 
 
-@numba.njit(cache=True)
-def _cross(a: Array, b: Array) -> Array:
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
 @numba.njit(cache=True, inline='always')
 def _rx(c: float, s_: float, v0: float, v1: float, v2: float) -> tuple[float, float, float]:
     return v0, c * v1 - s_ * v2, s_ * v1 + c * v2
@@ -322,13 +301,13 @@ def _point(kind: int, off: Array, s: Array, P: Array, J: Array) -> tuple[Array, 
         k2 = P[_P_RW] + z - st * e0 + ct * e2
         t0, t1, t2 = ct * e2 - st * e0, 0.0, -st * e2 - ct * e0
         kb0, kb1, kb2 = -thd * thd * (ct * e0 + st * e2), 0.0, -thd * thd * (-st * e0 + ct * e2)
-        kd0, kd1, kd2 = thd * t0, thd * t1, zd + thd * t2
+        kd1, kd2 = thd * t1, zd + thd * t2     # k' (its x part is not needed)
         dz = _rx(cph, sph, 0.0, 0.0, 1.0)
         dth = _rx(cph, sph, t0, t1, t2)
         b0, b1 = 0.0, 0.0
     else:
         k0, k1, k2 = off[1], off[2], P[_P_RW] + off[3]
-        kd0, kd1, kd2 = 0.0, 0.0, 0.0
+        kd1, kd2 = 0.0, 0.0
         kb0, kb1, kb2 = 0.0, 0.0, 0.0
         dz = (0.0, 0.0, 0.0)
         dth = (0.0, 0.0, 0.0)
@@ -364,8 +343,8 @@ def _point(kind: int, off: Array, s: Array, P: Array, J: Array) -> tuple[Array, 
 
 
 @numba.njit(cache=True)
-def _eval(s: Array, t: float, P: Array, kinds: Array, masses: Array, offs: Array,
-          ds: Array, out: Array) -> None:
+def _eval(s: Array, t: float, ds: Array, out: Array, P: Array, kinds: Array, masses: Array,
+          offs: Array) -> None:
     """Right-hand side of (9) with the no-slip constraints; diagnostics into ``out``.
 
     out: 0 delta, 1 engine torque, 2 tilt torque, 3 rear lateral force, 4 front lateral
@@ -472,11 +451,8 @@ def _eval(s: Array, t: float, P: Array, kinds: Array, masses: Array, offs: Array
     out[0] = delta
     out[1] = tq
     out[2] = tau
-    out[3] = sol[6]
-    out[4] = sol[7]
-    out[5] = acc[0]
-    out[6] = acc[1]
-    out[7] = acc[2]
+    out[3:5] = sol[6:8]
+    out[5:8] = acc
     out[8] = -sp * sol[0] + cp * sol[1]          # inertial, includes u psi'
     out[9] = kin + pot
     out[10] = -f1
@@ -484,66 +460,46 @@ def _eval(s: Array, t: float, P: Array, kinds: Array, masses: Array, offs: Array
     out[12] = phi_ref
 
 
+_step = lumped.rk4_stepper(_eval)
+
+
 @numba.njit(cache=True)
 def _run(s0: Array, P: Array, kinds: Array, masses: Array, offs: Array, dt: float,
-         n_steps: int, n_sub: int):  # noqa: ANN202
+         n_steps: int, n_sub: int):
     """Fixed-step RK4 of (9); samples every ``n_sub`` steps."""
     n_samp = n_steps // n_sub + 1
     S = np.zeros((n_samp, 13))
-    O = np.zeros((n_samp, 13))
+    diag = np.zeros((n_samp, 13))
     D = np.zeros((n_samp, 13))
     s = s0.copy()
-    k1 = np.zeros(13)
-    k2 = np.zeros(13)
-    k3 = np.zeros(13)
-    k4 = np.zeros(13)
+    k = np.zeros((4, 13))
     out = np.zeros(13)
     j = 0
     for i in range(n_steps + 1):
         t = i * dt
         if i % n_sub == 0:
-            _eval(s, t, P, kinds, masses, offs, k1, out)
+            _eval(s, t, k[0], out, P, kinds, masses, offs)
             S[j] = s
-            O[j] = out
-            D[j] = k1
+            diag[j] = out
+            D[j] = k[0]
             j += 1
         if i == n_steps:
             break
-        _eval(s, t, P, kinds, masses, offs, k1, out)
-        _eval(s + 0.5 * dt * k1, t + 0.5 * dt, P, kinds, masses, offs, k2, out)
-        _eval(s + 0.5 * dt * k2, t + 0.5 * dt, P, kinds, masses, offs, k3, out)
-        _eval(s + dt * k3, t + dt, P, kinds, masses, offs, k4, out)
-        s = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    return S[:j], O[:j], D[:j]
-
-
-def _n_sub(dt_s: float, sample_rate_hz: float) -> int:
-    if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.01):
-        raise ValueError(f'dt_s must be in (0, 0.01] s, got {dt_s!r}')
-    if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0.0):
-        raise ValueError(f'sample_rate_hz must be > 0, got {sample_rate_hz!r}')
-    n_sub = round(1.0 / (sample_rate_hz * dt_s))
-    if n_sub < 1 or abs(n_sub * dt_s * sample_rate_hz - 1.0) > 1e-9:
-        raise ValueError(f'sample_rate_hz must divide 1/dt_s, got {sample_rate_hz} Hz with dt {dt_s} s')
-    return n_sub
+        s = _step(s, t, dt, k, out, P, kinds, masses, offs)
+    return S[:j], diag[:j], D[:j]
 
 
 def _rpy_omega(S: Array) -> tuple[Array, Array]:
     """ZYX roll/pitch/yaw of Rz(psi) Rx(phi) Ry(theta) and the world angular velocity."""
-    psi, phi, th = S[:, 3], S[:, 4], S[:, 5]
-    cps, sps, cph, sph, ct, st = np.cos(psi), np.sin(psi), np.cos(phi), np.sin(phi), np.cos(th), np.sin(th)
-    # R = Rz Rx Ry; rows 1, 2 and element (0, 0) needed for ZYX extraction
-    r20 = -cph * st
-    r21 = sph
-    r22 = cph * ct
-    r00 = cps * ct - sps * sph * st
-    r10 = sps * ct + cps * sph * st
-    rpy = np.column_stack([np.arctan2(r21, r22), -np.arcsin(np.clip(r20, -1, 1)), np.arctan2(r10, r00)])
+    yaw = Rotation.from_euler('z', S[:, 3:4])
+    lean = Rotation.from_euler('x', S[:, 4:5])
+    rpy = (yaw * lean * Rotation.from_euler('y', S[:, 5:6])).as_euler('xyz')
     # omega = psi' e_z + Rz (phi' e_x + theta' Rx e_y)
-    w_x = S[:, 10] * cps - S[:, 11] * cph * sps
-    w_y = S[:, 10] * sps + S[:, 11] * cph * cps
-    w_z = S[:, 9] + S[:, 11] * sph
-    return rpy, np.column_stack([w_x, w_y, w_z])
+    local = S[:, 11, None] * lean.apply([0.0, 1.0, 0.0])
+    local[:, 0] += S[:, 10]
+    omega = yaw.apply(local)
+    omega[:, 2] += S[:, 9]
+    return rpy, omega
 
 
 def simulate(params: FlueParams, scenario: str, speed_mps: float,
@@ -582,7 +538,7 @@ def simulate(params: FlueParams, scenario: str, speed_mps: float,
                       'accelerate_steer': params.accel_steer_duration_s}[scenario]
     if not (math.isfinite(duration_s) and duration_s > 0.0):
         raise ValueError(f'duration_s must be > 0, got {duration_s!r}')
-    n_sub = _n_sub(dt_s, sample_rate_hz)
+    n_sub = lumped.steps_per_sample(dt_s, sample_rate_hz)
     P = _pack(params, scenario, speed_mps, mirror)
     s0 = np.zeros(13)
     s0[6] = speed_mps if scenario == 'steer' else 0.0
@@ -592,30 +548,32 @@ def simulate(params: FlueParams, scenario: str, speed_mps: float,
 def _motion(params: FlueParams, P: Array, s0: Array, duration_s: float, dt_s: float,
             n_sub: int) -> VehicleMotion:
     kinds, masses, offs = _clusters(params)
-    S, O, D = _run(s0, P, kinds, masses, offs, dt_s, int(round(duration_s / dt_s)), n_sub)
-    t = np.arange(len(S)) * (n_sub * dt_s)
+    S, diag, D = _run(s0, P, kinds, masses, offs, dt_s, int(round(duration_s / dt_s)), n_sub)
+    t = np.arange(len(S), dtype=np.float64) * (n_sub * dt_s)
     rpy, omega = _rpy_omega(S)
     g = params.gravity_mps2
     speed = np.cos(S[:, 3]) * S[:, 6] + np.sin(S[:, 3]) * S[:, 7]
     # normal forces: wheel weight + spring/damper + static preload share; the front pair
     # splits by the tilt torque (the ground reacts the roll moment there), quasi-static
     m2, L, a2 = params.chassis_mass_kg, params.wheelbase_m, params.chassis_cog_x_m
-    n_rear = params.rear_wheel_mass_kg * g + m2 * g * (L - a2) / L + O[:, 10]
-    n_front = 2 * params.front_wheel_mass_kg * g + m2 * g * a2 / L + O[:, 11]
-    dn = O[:, 2] / params.front_half_track_m
-    normal = np.clip(np.column_stack([0.5 * (n_front + dn), 0.5 * (n_front - dn), n_rear]), 0.0, None)
-    cd = np.cos(O[:, 0])
-    lat = np.column_stack([0.5 * cd * O[:, 4], 0.5 * cd * O[:, 4], O[:, 3]])
+    n_rear = params.rear_wheel_mass_kg * g + m2 * g * (L - a2) / L + diag[:, 10]
+    n_front = 2 * params.front_wheel_mass_kg * g + m2 * g * a2 / L + diag[:, 11]
+    dn = diag[:, 2] / params.front_half_track_m
+    normal = np.clip(np.column_stack([0.5 * (n_front + dn), 0.5 * (n_front - dn), n_rear]),
+                     0.0, None)
+    cd = np.cos(diag[:, 0])
+    lat = np.column_stack([0.5 * cd * diag[:, 4], 0.5 * cd * diag[:, 4], diag[:, 3]])
     body = BodyMotion('body', orientation_rpy=rpy, angular_velocity=omega,
-                      acceleration=O[:, 5:8].copy())
+                      acceleration=diag[:, 5:8].copy())
     return VehicleMotion(
         model='flue', t=t, imus=(body,), tilt_angle=S[:, 4].copy(), tilt_rate=S[:, 10].copy(),
-        steering=O[:, 0].copy(), speed=speed, position=S[:, 0:2].copy(), yaw=S[:, 3].copy(),
+        steering=diag[:, 0].copy(), speed=speed, position=S[:, 0:2].copy(), yaw=S[:, 3].copy(),
         body_names=('body',), body_roll=S[:, 4:5].copy(), body_roll_rate=S[:, 10:11].copy(),
         tire_names=('front_left', 'front_right', 'rear'), tire_normal_force=normal,
-        tire_lateral_force=lat, tilt_torque=O[:, 2].copy(), lateral_acceleration=O[:, 8].copy(),
-        extra={'pitch': S[:, 5].copy(), 'heave': S[:, 2].copy(), 'engine_torque': O[:, 1].copy(),
-               'energy': O[:, 9].copy(), 'phi_ref': O[:, 12].copy(),
+        tire_lateral_force=lat, tilt_torque=diag[:, 2].copy(),
+        lateral_acceleration=diag[:, 8].copy(),
+        extra={'pitch': S[:, 5].copy(), 'heave': S[:, 2].copy(), 'engine_torque': diag[:, 1].copy(),
+               'energy': diag[:, 9].copy(), 'phi_ref': diag[:, 12].copy(),
                'longitudinal_acceleration': np.cos(S[:, 3]) * D[:, 6] + np.sin(S[:, 3]) * D[:, 7]},
     )
 

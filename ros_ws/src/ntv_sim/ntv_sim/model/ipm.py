@@ -21,6 +21,7 @@ shares with the simulator (one source of geometry).
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, replace
 import hashlib
 from pathlib import Path
@@ -28,8 +29,8 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import yaml
 from scipy import optimize
+import yaml
 
 from ntv_sim.model import multibody as mb
 
@@ -85,29 +86,32 @@ class IpmModel:
     q0: Array                         # Table III positions, zero angles
     joint_names: tuple[str, ...]
     joint_rows: tuple[tuple[int, ...], ...]  # rows of each joint (tilt drive last)
+    # constraint rows (multibody.ConstraintRows): type, bodies i and j, points on each
     row_type: npt.NDArray[np.int64]
     row_bi: npt.NDArray[np.int64]
     row_bj: npt.NDArray[np.int64]
-    row_si: Array
-    row_sj: Array
-    row_v: Array
+    row_si: Array                     # (nr, 2) m, body i's frame
+    row_sj: Array                     # (nr, 2) m, body j's frame
+    row_v: Array                      # (nr, 2) LINE normal, ANGLE offset or DIST length
     row_driven: npt.NDArray[np.bool_]
-    tilt_row: int
-    tilt_bodies: npt.NDArray[np.int64]
+    tilt_row: int                     # the row of J_r,d
+    tilt_bodies: npt.NDArray[np.int64]    # (2,) m_b1, m_b2: the bodies of J1
+    # suspensions S1-S3 (Tables V, VII)
     spring_names: tuple[str, ...]
-    sp_b: npt.NDArray[np.int64]
-    sp_si: Array
-    sp_sj: Array
-    sp_len: Array
-    sp_k: Array
-    sp_c: Array
+    sp_b: npt.NDArray[np.int64]       # (ns, 2) the two bodies of each
+    sp_si: Array                      # (ns, 2) m, attachment on the first body
+    sp_sj: Array                      # (ns, 2) m, attachment on the second body
+    sp_len: Array                     # (ns,) free length, m
+    sp_k: Array                       # (ns,) N/m
+    sp_c: Array                       # (ns,) N s/m
+    # tires W1-W3 (Table VIII)
     tire_names: tuple[str, ...]
-    tr_b: npt.NDArray[np.int64]
-    tr_s: Array
-    tr_len: Array
-    tr_k: Array
-    tr_c: Array
-    gravity: float
+    tr_b: npt.NDArray[np.int64]       # (nt,) the body of each
+    tr_s: Array                       # (nt, 2) rim point P, m
+    tr_len: Array                     # (nt,) section height l_o, m
+    tr_k: Array                       # (nt,) N/m
+    tr_c: Array                       # (nt,) N s/m
+    gravity: float                    # m/s^2
 
     @property
     def n_bodies(self) -> int:
@@ -124,18 +128,18 @@ class IpmModel:
     def body(self, name: str) -> int:
         return self.body_names.index(name)
 
-    def rows(self, free_tilt: bool = False) -> tuple[Any, ...]:
-        """The constraint-row tuple for the kernels; ``free_tilt`` drops J_r,d."""
+    def rows(self, free_tilt: bool = False) -> mb.ConstraintRows:
+        """The constraint rows for the kernels; ``free_tilt`` drops J_r,d."""
         keep = np.ones(len(self.row_type), bool)
         if free_tilt:
             keep[self.tilt_row] = False
-        return (self.row_type[keep], self.row_bi[keep], self.row_bj[keep],
-                self.row_si[keep], self.row_sj[keep], self.row_v[keep],
-                self.row_driven[keep], self.minv)
+        return mb.ConstraintRows(self.row_type[keep], self.row_bi[keep], self.row_bj[keep],
+                                 self.row_si[keep], self.row_sj[keep], self.row_v[keep],
+                                 self.row_driven[keep], self.minv)
 
     def force_elements(self, undamped: bool = False, strut_friction_n: Array | None = None,
-                       tilt_stop: bool = False) -> tuple[Any, ...]:
-        """The force-element tuple of the kernels.
+                       tilt_stop: bool = False) -> mb.ForceElements:
+        """The force elements for the kernels.
 
         ``strut_friction_n``: Coulomb friction of each suspension (the joint_friction
         effect). ``tilt_stop``: the tilt limiters as end stops (free J_r,d only).
@@ -145,16 +149,19 @@ class IpmModel:
                     else np.asarray(strut_friction_n, float))
         stop = (np.array([self.tilt_limit_rad, TILT_STOP_STIFFNESS_NMPRAD,
                           TILT_STOP_DAMPING_NMSPRAD]) if tilt_stop else np.zeros(3))
-        return (self.mass, self.gravity, self.sp_b, self.sp_si, self.sp_sj, self.sp_len,
-                self.sp_k, self.sp_c * z, self.tr_b, self.tr_s, self.tr_len, self.tr_k,
-                self.tr_c * z, self.tilt_bodies, friction, stop)
+        return mb.ForceElements(
+            self.mass, self.gravity,
+            mb.Springs(self.sp_b, self.sp_si, self.sp_sj, self.sp_len, self.sp_k,
+                       self.sp_c * z, friction),
+            mb.Tires(self.tr_b, self.tr_s, self.tr_len, self.tr_k, self.tr_c * z),
+            self.tilt_bodies, stop)
 
     @property
     def tilt_limit_rad(self) -> float:
         return float(self.data['tilt_limit_rad'])
 
     def with_body(self, name: str, mass_kg: float | None = None,
-                  inertia_kgm2: float | None = None) -> 'IpmModel':
+                  inertia_kgm2: float | None = None) -> IpmModel:
         """A copy with one body's mass or inertia changed (effects, sensitivity)."""
         data = yaml.safe_load(yaml.safe_dump(self.data))
         for b in data['bodies']:
@@ -166,6 +173,25 @@ class IpmModel:
                 break
         else:
             raise ModelDataError(f'no body named {name!r}')
+        return build(data)
+
+    def with_mass_centre_shift(self, body: str, dx_m: float) -> IpmModel:
+        """A copy with a body's mass centre moved by dx (its own frame, paper x), every
+        point of the body staying where it is: the body-fixed offsets of its joints,
+        springs, tires and IMUs all change by -dx (the driver_lean effect)."""
+        data = copy.deepcopy(self.data)
+        for b in data['bodies']:
+            if b['name'] == body:
+                b['position'] = [b['position'][0] + dx_m, b['position'][1]]
+        for group in ('joints', 'suspensions'):
+            for e in data[group]:
+                for side, key in zip(e['bodies'], ('point_i', 'point_j')):
+                    if side == body:
+                        e[key] = [e[key][0] - dx_m, e[key][1]]
+        for group in ('tires', 'imus'):
+            for e in data[group]:
+                if e['body'] == body:
+                    e['point'] = [e['point'][0] - dx_m, e['point'][1]]
         return build(data)
 
 
@@ -229,7 +255,8 @@ def build(data: dict[str, Any]) -> IpmModel:
         start = len(rows)
         zero = np.zeros(2)
         if typ == 'revolute':
-            rows += [(mb.POINT_X, i, j, si, sj, zero, False), (mb.POINT_Y, i, j, si, sj, zero, False)]
+            rows += [(mb.POINT_X, i, j, si, sj, zero, False),
+                     (mb.POINT_Y, i, j, si, sj, zero, False)]
         elif typ in ('translational', 'revolute_translational'):
             axis = _vec2(jd, 'axis_i', where)
             norm = np.hypot(*axis)
@@ -296,7 +323,7 @@ def build(data: dict[str, Any]) -> IpmModel:
 def joint_gaps(model: IpmModel, q: Array | None = None) -> dict[str, float]:
     """Residual of each joint's equations at q (default: Table III/IV at t = 0), in m/rad."""
     q = model.q0 if q is None else q
-    phi, _, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), *model.rows()[:7], False)
+    phi, _, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), model.rows(), False)
     return {name: float(np.abs(phi[list(r)]).max()) for name, r in
             zip(model.joint_names, model.joint_rows)}
 
@@ -304,11 +331,11 @@ def joint_gaps(model: IpmModel, q: Array | None = None) -> dict[str, float]:
 def jacobian(model: IpmModel, q: Array, free_tilt: bool = False) -> Array:
     """Dense Phi_q (rows x 3n), for rank checks and tests."""
     rows = model.rows(free_tilt)
-    _, jc, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), *rows[:7], False)
+    _, jc, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), rows, False)
     dense = np.zeros((jc.shape[0], q.size))
     for k in range(jc.shape[0]):
-        dense[k, 3 * rows[1][k]:3 * rows[1][k] + 3] += jc[k, 0]
-        dense[k, 3 * rows[2][k]:3 * rows[2][k] + 3] += jc[k, 1]
+        dense[k, 3 * rows.body_i[k]:3 * rows.body_i[k] + 3] += jc[k, 0]
+        dense[k, 3 * rows.body_j[k]:3 * rows.body_j[k] + 3] += jc[k, 1]
     return dense
 
 
@@ -434,10 +461,10 @@ def _relax(model: IpmModel, theta_d: float, road_height_m: float, q_extra: Array
     theta = np.column_stack([theta_d * w, theta_d * wd, theta_d * wdd])
     nt = len(model.tr_b)
     road = np.full((t.size, nt), float(road_height_m))
-    q, _, *_ = mb.integrate(base.q, np.zeros(model.q0.size), h, n, n, theta, road,
-                            np.zeros((t.size, nt)), lateral_n * w, np.zeros(t.size),
-                            np.ascontiguousarray(q_extra), model.rows(), model.force_elements())
-    return q
+    tables = mb.InputTables(theta, road, np.zeros((t.size, nt)), lateral_n * w,
+                            np.zeros(t.size))
+    return mb.integrate(base.q, np.zeros(model.q0.size), h, n, n, tables,
+                        np.ascontiguousarray(q_extra), model.rows(), model.force_elements()).q
 
 
 def _solve_equilibrium(model: IpmModel, theta_d: float, road_height_m: float,
@@ -456,7 +483,7 @@ def _solve_equilibrium(model: IpmModel, theta_d: float, road_height_m: float,
     n3 = model.q0.size
     nt = len(model.tr_b)
     drive = np.array([theta_d, 0.0, 0.0])
-    inputs = (np.full(nt, float(road_height_m)), np.zeros(nt), lateral_n, 0.0, q_extra)
+    inputs = mb.Inputs(np.full(nt, float(road_height_m)), np.zeros(nt), lateral_n, 0.0, q_extra)
     if theta_d == 0.0 and lateral_n == 0.0 and not np.any(q_extra):
         x0 = model.q0.copy()
         x0[1::3] += road_height_m
@@ -466,21 +493,19 @@ def _solve_equilibrium(model: IpmModel, theta_d: float, road_height_m: float,
 
     def residual(z: Array) -> Array:
         q, lam = z[:n3], z[n3:]
-        qf, _, _ = mb.forces(q, zero_v, *forces[:13], inputs[0], inputs[1], inputs[2],
-                             forces[13], 0.0, inputs[4])
-        phi, jc, _, _ = mb.constraints(q, zero_v, drive, *rows[:7], False)
-        jtl = mb._jt_times(jc, rows[1], rows[2], lam, n3)
+        qf, _, _ = mb.forces(q, zero_v, forces, inputs)
+        phi, jc, _, _ = mb.constraints(q, zero_v, drive, rows, False)
+        jtl = mb._jt_times(jc, rows.body_i, rows.body_j, lam, n3)
         scale = model.total_mass * model.gravity
         return np.concatenate([(qf - jtl) / scale, phi, [q[0] - 0.0]])
 
-    z0 = np.concatenate([x0, np.zeros(len(rows[0]))])
+    z0 = np.concatenate([x0, np.zeros(len(rows.kind))])
     sol = optimize.least_squares(residual, z0, xtol=1e-15, ftol=1e-15, gtol=1e-15,
                                  method='lm', max_nfev=20000)
     q, lam = sol.x[:n3], sol.x[n3:]
     q, _, viol = mb.project(q, zero_v, drive, rows, 3)
     res = residual(np.concatenate([q, lam]))
-    _, fn, _ = mb.forces(q, zero_v, *forces[:13], inputs[0], inputs[1], inputs[2],
-                         forces[13], 0.0, inputs[4])
+    _, fn, _ = mb.forces(q, zero_v, forces, inputs)
     spring = {}
     qb = q.reshape(-1, 3)
     for e, name in enumerate(model.spring_names):
@@ -502,12 +527,12 @@ def reaction(model: IpmModel, q: Array, lam: Array, joint: str, body: str) -> Ar
     k = model.joint_names.index(joint)
     b = model.body(body)
     rows = model.rows()
-    _, jc, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), *rows[:7], False)
+    _, jc, _, _ = mb.constraints(q, np.zeros_like(q), np.zeros(3), rows, False)
     out = np.zeros(3)
     for r in model.joint_rows[k]:
-        if rows[1][r] == b:
+        if rows.body_i[r] == b:
             out -= jc[r, 0] * lam[r]
-        if rows[2][r] == b:
+        if rows.body_j[r] == b:
             out -= jc[r, 1] * lam[r]
     return out
 
@@ -529,4 +554,4 @@ def reaction_history(model: IpmModel, q: Array, lam: Array, joint: str, body: st
     if lam.shape[0] != q.shape[0] or (sel.size and lam.shape[1] <= sel.max()):
         raise ValueError(f'reaction_history: expected lam of shape ({q.shape[0]}, '
                          f'>{sel.max()}), got {lam.shape}')
-    return mb.joint_reactions(q, lam, *rows[:7], sel, b)
+    return mb.joint_reactions(q, lam, rows, sel, b)

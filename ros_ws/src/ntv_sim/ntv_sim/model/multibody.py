@@ -35,11 +35,25 @@ sparse Cholesky whose pattern and fill-reducing (minimum-degree) order are compu
 once per call of :func:`integrate` (:func:`_symbolic`): A_km is non-zero only when rows
 k and m share a body, and with the order that eliminates the parallel links and the
 fork slider first the factor needs ~230 multiply-adds instead of ~970 dense.
+
+Arguments: the kernels take named records (NamedTuples, which numba passes as structs):
+:class:`ConstraintRows` and :class:`ForceElements` describe the model,
+:class:`InputTables` the inputs of a run on its half-step grid and :class:`Inputs` those
+at one instant. Each kernel takes its records apart once; the inner functions that run
+several times per step (:func:`_constraints_into`, :func:`_forces_into`) get the arrays one
+by one, since handing them the records costs 2 % of a step (numba 0.68, measured).
 """
 from __future__ import annotations
 
-import numpy as np
+from typing import NamedTuple
+
 from numba import njit
+import numpy as np
+import numpy.typing as npt
+
+Array = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
 
 POINT_X, POINT_Y, LINE, ANGLE, DIST = 0, 1, 2, 3, 4
 FRICTION_V_EPS = 0.01        # m/s: Coulomb friction reaches 76 % of F_c at 1 cm/s
@@ -48,11 +62,119 @@ FRICTION_V_EPS = 0.01        # m/s: Coulomb friction reaches 76 % of F_c at 1 cm
 PROJECTION_TOL_M = 1e-13
 
 
-@njit(cache=True, inline='always', error_model='numpy')
-def _rot(psi, v0, v1):
-    c = np.cos(psi)
-    s = np.sin(psi)
-    return c * v0 - s * v1, s * v0 + c * v1
+class ConstraintRows(NamedTuple):
+    """The scalar constraint rows of a model, one entry per row (types: module docstring)."""
+
+    kind: IntArray           # POINT_X, POINT_Y, LINE, ANGLE or DIST
+    body_i: IntArray
+    body_j: IntArray
+    point_i: Array           # (nr, 2) s'_i of P_i in body i's frame, m
+    point_j: Array           # (nr, 2) s'_j of P_j in body j's frame, m
+    value: Array             # (nr, 2) LINE: normal n'_i; ANGLE: [offset rad, 0]; DIST: [L m, 0]
+    driven: BoolArray        # the ANGLE row that theta_d drives (J_r,d)
+    minv: Array              # (3n,) diagonal of M^-1: every solve of (3) takes it with the rows
+
+
+class Springs(NamedTuple):
+    """Point-to-point spring-dampers between two bodies (the suspensions, Tables V, VII)."""
+
+    bodies: IntArray         # (ns, 2) bodies i, j
+    point_i: Array           # (ns, 2) attachment on body i, its frame, m
+    point_j: Array           # (ns, 2) attachment on body j, its frame, m
+    length: Array            # (ns,) free length, m
+    stiffness: Array         # (ns,) N/m
+    damping: Array           # (ns,) N s/m
+    friction: Array          # (ns,) Coulomb friction force F_c, N (the joint_friction effect)
+
+
+class Tires(NamedTuple):
+    """Vertical tire spring-dampers between a rim point and the road (D1)-(D3)."""
+
+    body: IntArray           # (nt,) the body each tire sits on
+    point: Array             # (nt, 2) rim point P, body frame, m
+    section_height: Array    # (nt,) l_o, m
+    stiffness: Array         # (nt,) N/m
+    damping: Array           # (nt,) N s/m
+
+
+class ForceElements(NamedTuple):
+    """What makes the generalised forces Q of a model, besides its inputs."""
+
+    mass: Array              # (n,) kg
+    gravity: float           # m/s^2
+    springs: Springs
+    tires: Tires
+    tilt_bodies: IntArray    # (2,) the bodies J1 joins (m_b1, m_b2): tilt torque, limiters
+    tilt_stop: Array         # (3,) limiter angle rad, stiffness N m/rad, damping N m s/rad
+
+
+class Inputs(NamedTuple):
+    """The inputs at one instant (:func:`accelerations`, :func:`forces`)."""
+
+    road_y: Array            # (nt,) road height under each tire, paper y, m
+    road_yd: Array           # (nt,) its rate, m/s
+    lateral: float           # total lateral ground force (the path's m v^2 kappa), N
+    tilt_torque: float       # tilt motor torque at J1, N m
+    q_extra: Array           # (3n,) generalised forces added (e.g. on a banked road)
+
+
+class InputTables(NamedTuple):
+    """The time-varying inputs of :func:`integrate` on the half-step grid (row 2k: t0 + k h)."""
+
+    theta: Array             # (2n+1, 3) theta_d, theta_d', theta_d'' of the driven row
+    road_y: Array            # (2n+1, nt) m
+    road_yd: Array           # (2n+1, nt) m/s
+    lateral: Array           # (2n+1,) total lateral ground force, N
+    torque: Array            # (2n+1,) tilt motor torque at J1, N m
+
+    def window(self, rows: slice) -> InputTables:
+        """The same tables over the rows ``rows`` of the grid."""
+        return InputTables(*(table[rows] for table in self))
+
+
+class Trajectory(NamedTuple):
+    """What :func:`integrate` returns: the final state, the samples, the worst residual."""
+
+    q: Array                 # (3n,) final state
+    qd: Array
+    sample_q: Array          # (ns, 3n) every ``sample_every`` steps, and at the start
+    sample_qd: Array
+    sample_qdd: Array
+    sample_lam: Array        # (ns, nr) multipliers
+    sample_fn: Array         # (ns, nt) tire normal forces, N
+    sample_fl: Array         # (ns, nt) tire lateral forces, N
+    max_violation: float     # largest max|Phi| after a projection
+
+
+class _Pattern(NamedTuple):
+    """Sparsity of the Schur complement and its factor (see :func:`_symbolic`)."""
+
+    inv: IntArray
+    con: IntArray
+    lptr: IntArray
+    lcol: IntArray
+    uptr: IntArray
+    urow: IntArray
+    ucol: IntArray
+    ustart: IntArray
+
+
+class _Work(NamedTuple):
+    """Work arrays of one evaluation, allocated once per kernel call."""
+
+    cs: Array                # (n, 2) cos, sin of each body's angle
+    phi: Array               # (nr,)
+    jac: Array               # (nr, 2, 3) compact Phi_q
+    gam: Array               # (nr,)
+    phit: Array              # (nr,)
+    a: Array                 # (nr, nr) Schur complement and its factor
+    y: Array                 # (nr,) solve work, permuted
+    z: Array                 # (nr,)
+    qf: Array                # (3n,) Q
+    fn: Array                # (nt,)
+    fl: Array                # (nt,)
+    v: Array                 # (3n,)
+    dinv: Array              # (nr,) 1 / L_kk
 
 
 @njit(cache=True, error_model='numpy')
@@ -68,6 +190,7 @@ def _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, ro
                       row_v, row_driven, want_gamma, phi, jac, gam, phit):
     """Phi, compact Jacobian (nr, 2, 3), gamma and Phi_t into the given arrays.
 
+    The rows come as the arrays of a :class:`ConstraintRows` (module docstring: why).
     ``drive`` is the (N, 3) drive table and ``gd`` the row to use: indexing the table
     here, not slicing a row view in the caller, keeps reference counting out of the loop.
     """
@@ -165,19 +288,19 @@ def _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, ro
 
 
 @njit(cache=True, error_model='numpy')
-def constraints(q, qd, drive, row_type, row_bi, row_bj, row_si, row_sj,
-                row_v, row_driven, want_gamma):
+def constraints(q, qd, drive, rows, want_gamma):
     """Phi (nr), compact Jacobian (nr, 2, 3) over bodies (i, j), gamma (nr), Phi_t (nr).
 
     ``drive`` = [theta_d, theta_d', theta_d''] for the driven ANGLE row (J_r,d).
     """
-    nr = row_type.shape[0]
+    nr = rows.kind.shape[0]
     cs = np.empty((q.shape[0] // 3, 2))
     _trig(q, cs)
     phi = np.zeros(nr)
     jac = np.zeros((nr, 2, 3))
     gam = np.zeros(nr)
     phit = np.zeros(nr)
+    row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, _ = rows
     _constraints_into(q, qd, cs, np.ascontiguousarray(drive).reshape(1, 3), 0, row_type,
                       row_bi, row_bj, row_si, row_sj, row_v, row_driven, want_gamma,
                       phi, jac, gam, phit)
@@ -187,15 +310,18 @@ def constraints(q, qd, drive, row_type, row_bi, row_bj, row_si, row_sj,
 # ------------------------------------------------------------------ sparse Schur complement
 
 @njit(cache=True, error_model='numpy')
-def _symbolic(row_bi, row_bj, n):
+def _symbolic(rows):
     """Pattern, minimum-degree order and elimination lists of A = Phi_q M^-1 Phi_q^T.
 
     Returns int arrays: ``inv`` (row -> position in the order), ``con`` (contributions
     [r1, s1, r2, s2, body, p1, p2] with p1 >= p2: A[p1, p2] += J[r1, s1] M_b^-1 J[r2, s2]),
     the row lists of L (``lptr``/``lcol``: columns p < k with L[k, p] != 0, ascending) and
     the update lists (``uptr``/``urow``/``ucol``/``ustart``: for the sub-diagonal L[m, k],
-    the columns p < k where both L[m, p] and L[k, p] are non-zero).
+    the columns p < k where both L[m, p] and L[k, p] are non-zero). Each list is filled
+    in one pass into a buffer of its largest possible size, then cut to length.
     """
+    row_bi = rows.body_i
+    row_bj = rows.body_j
     nr = row_bi.shape[0]
     touch = np.zeros((nr, nr), np.bool_)
     for k in range(nr):
@@ -228,17 +354,8 @@ def _symbolic(row_bi, row_bj, n):
     inv = np.empty(nr, np.int64)
     for p in range(nr):
         inv[order[p]] = p
-    # contributions in permuted lower-triangle coordinates
-    ncon = 0
-    for k in range(nr):
-        for m in range(k + 1):
-            for ak in range(2):
-                bk = row_bi[k] if ak == 0 else row_bj[k]
-                for am in range(2):
-                    bm = row_bi[m] if am == 0 else row_bj[m]
-                    if bk == bm:
-                        ncon += 1
-    con = np.empty((ncon, 7), np.int64)
+    # contributions in permuted lower-triangle coordinates: at most 4 body pairs per (k, m)
+    con = np.empty((2 * nr * (nr + 1), 7), np.int64)
     c = 0
     for k in range(nr):
         for m in range(k + 1):
@@ -267,33 +384,19 @@ def _symbolic(row_bi, row_bj, n):
                     if lpat[r, k]:
                         lpat[r, m] = True
     lptr = np.zeros(nr + 1, np.int64)
+    lcol = np.empty(nr * nr, np.int64)
+    n_l = 0
     for k in range(nr):
-        cnt = 0
         for p in range(k):
             if lpat[k, p]:
-                cnt += 1
-        lptr[k + 1] = lptr[k] + cnt
-    lcol = np.empty(lptr[nr], np.int64)
-    for k in range(nr):
-        c = lptr[k]
-        for p in range(k):
-            if lpat[k, p]:
-                lcol[c] = p
-                c += 1
-    nsub = 0
-    nup = 0
-    for k in range(nr):
-        for m in range(k + 1, nr):
-            if lpat[m, k]:
-                nsub += 1
-                for p in range(k):
-                    if lpat[m, p] and lpat[k, p]:
-                        nup += 1
+                lcol[n_l] = p
+                n_l += 1
+        lptr[k + 1] = n_l
     # per column k: entries (m, k) with m > k, in ascending m; uptr indexes them by k
     uptr = np.zeros(nr + 1, np.int64)
-    urow = np.empty(nsub, np.int64)
-    ustart = np.zeros(nsub + 1, np.int64)
-    ucol = np.empty(nup, np.int64)
+    urow = np.empty(nr * nr, np.int64)
+    ustart = np.zeros(nr * nr + 1, np.int64)
+    ucol = np.empty(nr * nr * nr, np.int64)
     e = 0
     u = 0
     for k in range(nr):
@@ -307,7 +410,8 @@ def _symbolic(row_bi, row_bj, n):
                 e += 1
                 ustart[e] = u
         uptr[k + 1] = e
-    return inv, con, lptr, lcol, uptr, urow, ucol, ustart
+    return _Pattern(inv, con[:c].copy(), lptr, lcol[:n_l].copy(), uptr, urow[:e].copy(),
+                    ucol[:u].copy(), ustart[:e + 1].copy())
 
 
 @njit(cache=True, error_model='numpy')
@@ -412,7 +516,8 @@ def _forces_into(q, qd, cs, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_
                  tilt_b, tilt_torque, q_extra, qf, fn, fl, sp_f, stop):
     """Generalised forces into qf, tire forces into fn/fl (see forces); road row ``gr``.
 
-    ``sp_f``: Coulomb friction force of each suspension, N, smoothed as
+    The force elements come as the arrays of a :class:`ForceElements` (module docstring:
+    why). ``sp_f``: Coulomb friction force of each suspension, N, smoothed as
     F_c tanh(l' / FRICTION_V_EPS) (an effect; zero in the paper's model). ``stop``:
     [limit, stiffness, damping] of the tilt limiters, a one-sided rotational spring-damper
     beyond +/- limit at J1 (acts only when J_r,d is free; stiffness 0 disables it).
@@ -488,27 +593,29 @@ def _forces_into(q, qd, cs, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_
 
 
 @njit(cache=True, error_model='numpy')
-def forces(q, qd, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
-           tr_b, tr_s, tr_len, tr_k, tr_c, road_y, road_yd, lateral_total,
-           tilt_b, tilt_torque, q_extra, sp_f=None, stop=None):
+def forces(q, qd, elements, inputs):
     """Generalised forces Q (gravity, suspensions, tires (D1)-(D7), tilt torque, extra).
 
-    Returns Q, tire normal forces (N) and tire lateral forces (N). The lateral ground
-    force ``lateral_total`` (the path's m v^2 kappa) is shared among the tires in
-    proportion to their normal forces, the friction assumption of (F12)-(F19).
+    ``inputs``: an :class:`Inputs` (or a plain tuple in its order). Returns Q, tire
+    normal forces (N) and tire lateral forces (N). The lateral ground force (the path's
+    m v^2 kappa) is shared among the tires in proportion to their normal forces, the
+    friction assumption of (F12)-(F19).
     """
-    cs = np.empty((mass.shape[0], 2))
+    road_y, road_yd, lateral_total, tilt_torque, q_extra = inputs
+    cs = np.empty((elements.mass.shape[0], 2))
     _trig(q, cs)
     qf = np.empty(q.shape[0])
-    nt = tr_b.shape[0]
+    nt = elements.tires.body.shape[0]
     fn = np.zeros(nt)
     fl = np.zeros(nt)
-    friction = np.zeros(sp_b.shape[0]) if sp_f is None else sp_f
-    limiter = np.zeros(3) if stop is None else stop
-    _forces_into(q, qd, cs, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
-                 tr_b, tr_s, tr_len, tr_k, tr_c, np.ascontiguousarray(road_y).reshape(1, nt),
+    sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c, sp_f = elements.springs
+    tr_b, tr_s, tr_len, tr_k, tr_c = elements.tires
+    _forces_into(q, qd, cs, elements.mass, elements.gravity, sp_b, sp_si, sp_sj, sp_len, sp_k,
+                 sp_c, tr_b, tr_s, tr_len, tr_k, tr_c,
+                 np.ascontiguousarray(road_y).reshape(1, nt),
                  np.ascontiguousarray(road_yd).reshape(1, nt), 0, lateral_total,
-                 tilt_b, tilt_torque, q_extra, qf, fn, fl, friction, limiter)
+                 elements.tilt_bodies, tilt_torque, q_extra, qf, fn, fl, sp_f,
+                 elements.tilt_stop)
     return qf, fn, fl
 
 
@@ -516,29 +623,28 @@ def forces(q, qd, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
 
 @njit(cache=True, error_model='numpy')
 def _workspace(n3, nr, nt):
-    """Work arrays: cs, phi, jac, gam, phit, a (factor), y, z, qf, fn, fl, v, dinv."""
-    return (np.zeros((n3 // 3, 2)), np.zeros(nr), np.zeros((nr, 2, 3)), np.zeros(nr),
-            np.zeros(nr), np.zeros((nr, nr)), np.zeros(nr), np.zeros(nr), np.zeros(n3),
-            np.zeros(nt), np.zeros(nt), np.zeros(n3), np.ones(nr))
+    return _Work(np.zeros((n3 // 3, 2)), np.zeros(nr), np.zeros((nr, 2, 3)), np.zeros(nr),
+                 np.zeros(nr), np.zeros((nr, nr)), np.zeros(nr), np.zeros(nr), np.zeros(n3),
+                 np.zeros(nt), np.zeros(nt), np.zeros(n3), np.ones(nr))
 
 
 @njit(cache=True, error_model='numpy')
-def _accel_into(q, qd, g, theta, road_y, road_yd, lateral, torque, q_extra,
-                model_rows, model_forces, sym, ws, qdd, lam):
+def _accel_into(q, qd, g, tables, q_extra, rows, elements, sym, ws, qdd, lam):
     """Solve (3) at one state, inputs from row g of the tables, into qdd and lam.
 
     Tire forces are left in ws.
     """
-    (row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv) = model_rows
-    (mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
-     tr_b, tr_s, tr_len, tr_k, tr_c, tilt_b, sp_f, stop) = model_forces
+    row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv = rows
     cs, phi, jac, gam, phit, a, y, z, qf, fn, fl, v, dinv = ws
     n3 = q.shape[0]
     _trig(q, cs)
-    _forces_into(q, qd, cs, mass, gravity, sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c,
-                 tr_b, tr_s, tr_len, tr_k, tr_c, road_y, road_yd, g, lateral[g],
-                 tilt_b, torque[g], q_extra, qf, fn, fl, sp_f, stop)
-    _constraints_into(q, qd, cs, theta, g, row_type, row_bi, row_bj, row_si, row_sj,
+    sp_b, sp_si, sp_sj, sp_len, sp_k, sp_c, sp_f = elements.springs
+    tr_b, tr_s, tr_len, tr_k, tr_c = elements.tires
+    _forces_into(q, qd, cs, elements.mass, elements.gravity, sp_b, sp_si, sp_sj, sp_len, sp_k,
+                 sp_c, tr_b, tr_s, tr_len, tr_k, tr_c, tables.road_y, tables.road_yd, g,
+                 tables.lateral[g], elements.tilt_bodies, tables.torque[g], q_extra, qf, fn, fl,
+                 sp_f, elements.tilt_stop)
+    _constraints_into(q, qd, cs, tables.theta, g, row_type, row_bi, row_bj, row_si, row_sj,
                       row_v, row_driven, True, phi, jac, gam, phit)
     _factor_into(jac, minv, sym, a, dinv)
     # (Phi_q M^-1 Phi_q^T) lam = Phi_q M^-1 Q - gamma
@@ -555,26 +661,39 @@ def _accel_into(q, qd, g, theta, road_y, road_yd, lateral, torque, q_extra,
 
 
 @njit(cache=True, error_model='numpy')
-def accelerations(q, qd, drive, model_rows, model_forces, inputs):
-    """Solve (3) for q'' and lambda at one state."""
-    (road_y, road_yd, lateral_total, tilt_torque, q_extra) = inputs
+def accelerations(q, qd, drive, rows, elements, inputs):
+    """Solve (3) for q'' and lambda at one state; ``inputs`` as for :func:`forces`.
+
+    Returns q'', lambda and the tire normal and lateral forces.
+    """
+    road_y, road_yd, lateral_total, tilt_torque, q_extra = inputs
     n3 = q.shape[0]
-    nr = model_rows[0].shape[0]
-    sym = _symbolic(model_rows[1], model_rows[2], n3 // 3)
-    ws = _workspace(n3, nr, model_forces[8].shape[0])
+    nr = rows.kind.shape[0]
+    nt = elements.tires.body.shape[0]
+    sym = _symbolic(rows)
+    ws = _workspace(n3, nr, nt)
     qdd = np.zeros(n3)
     lam = np.zeros(nr)
-    nt = model_forces[8].shape[0]
-    _accel_into(q, qd, 0, np.ascontiguousarray(drive).reshape(1, 3),
-                np.ascontiguousarray(road_y).reshape(1, nt),
-                np.ascontiguousarray(road_yd).reshape(1, nt),
-                np.full(1, lateral_total), np.full(1, tilt_torque), q_extra,
-                model_rows, model_forces, sym, ws, qdd, lam)
-    return qdd, lam, ws[9].copy(), ws[10].copy()
+    tables = InputTables(np.ascontiguousarray(drive).reshape(1, 3),
+                         np.ascontiguousarray(road_y).reshape(1, nt),
+                         np.ascontiguousarray(road_yd).reshape(1, nt),
+                         np.full(1, lateral_total), np.full(1, tilt_torque))
+    _accel_into(q, qd, 0, tables, q_extra, rows, elements, sym, ws, qdd, lam)
+    return qdd, lam, ws.fn.copy(), ws.fl.copy()
 
 
 @njit(cache=True, error_model='numpy')
-def _project_step(q, qd, drive, gd, model_rows, sym, ws):
+def _correct(x, b, jac, row_bi, row_bj, minv, sym, a, dinv, y, z, v):
+    """x -= M^-1 Phi_q^T A^-1 b with the factor of A (a, dinv); y, z, v are work (b may
+    be z)."""
+    _solve_factored(a, dinv, sym, b, y, z)
+    _jt_times_into(jac, row_bi, row_bj, z, v)
+    for c in range(x.shape[0]):
+        x[c] -= minv[c] * v[c]
+
+
+@njit(cache=True, error_model='numpy')
+def _project_step(q, qd, drive, gd, rows, sym, ws):
     """Newton onto Phi = 0, then q' onto Phi_q q' + Phi_t = 0 (in place).
 
     One Newton iteration is enough after a smooth RK4 step (residual ~1e-14 -> round-off);
@@ -584,16 +703,19 @@ def _project_step(q, qd, drive, gd, model_rows, sym, ws):
     with the Jacobian at the projected q; the factor is then slightly off, so the
     velocity residual is checked (one product) and the step repeated while it exceeds
     PROJECTION_TOL_M (m/s), at most 3 times. Returns max|Phi| at the projected q.
+
+    The corrections are written out here rather than calling :func:`_correct`: the call
+    (twelve arrays) costs a fifth of the step's projection.
     """
-    (row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv) = model_rows
+    row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv = rows
     cs, phi, jac, gam, phit, a, y, z, qf, fn, fl, v, dinv = ws
     n3 = q.shape[0]
-    nr = row_type.shape[0]
+    nr = row_bi.shape[0]
     _trig(q, cs)
-    _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj,
-                      row_v, row_driven, False, phi, jac, gam, phit)
+    _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj, row_v,
+                      row_driven, False, phi, jac, gam, phit)
     viol = 0.0
-    for it in range(4):
+    for _ in range(4):
         _factor_into(jac, minv, sym, a, dinv)
         _solve_factored(a, dinv, sym, phi, y, z)
         _jt_times_into(jac, row_bi, row_bj, z, v)
@@ -625,64 +747,55 @@ def _project_step(q, qd, drive, gd, model_rows, sym, ws):
 
 
 @njit(cache=True, error_model='numpy')
-def project(q, qd, drive, model_rows, iterations):
+def project(q, qd, drive, rows, iterations):
     """Mass-weighted projection onto Phi(q, t) = 0 and Phi_q q' + Phi_t = 0.
 
     ``iterations`` full Newton steps on the positions, then the exact velocity
     projection at the final q (for set-up; :func:`integrate` uses :func:`_project_step`).
     Returns new arrays and max|Phi| at the final q.
     """
-    (row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv) = model_rows
+    row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv = rows
     n3 = q.shape[0]
-    nr = row_type.shape[0]
-    sym = _symbolic(row_bi, row_bj, n3 // 3)
+    nr = row_bi.shape[0]
+    sym = _symbolic(rows)
     cs, phi, jac, gam, phit, a, y, z, qf, fn, fl, v, dinv = _workspace(n3, nr, 0)
-    drive = np.ascontiguousarray(drive).reshape(1, 3)
-    gd = 0
+    table = np.ascontiguousarray(drive).reshape(1, 3)
     q = q.copy()
     qd = qd.copy()
     for _ in range(iterations):
         _trig(q, cs)
-        _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj,
+        _constraints_into(q, qd, cs, table, 0, row_type, row_bi, row_bj, row_si, row_sj,
                           row_v, row_driven, False, phi, jac, gam, phit)
         _factor_into(jac, minv, sym, a, dinv)
-        _solve_factored(a, dinv, sym, phi, y, z)
-        _jt_times_into(jac, row_bi, row_bj, z, v)
-        for c in range(n3):
-            q[c] -= minv[c] * v[c]
+        _correct(q, phi, jac, row_bi, row_bj, minv, sym, a, dinv, y, z, v)
     _trig(q, cs)
-    _constraints_into(q, qd, cs, drive, gd, row_type, row_bi, row_bj, row_si, row_sj,
-                      row_v, row_driven, False, phi, jac, gam, phit)
+    _constraints_into(q, qd, cs, table, 0, row_type, row_bi, row_bj, row_si, row_sj, row_v,
+                      row_driven, False, phi, jac, gam, phit)
     _factor_into(jac, minv, sym, a, dinv)
     _j_times_into(jac, row_bi, row_bj, qd, z)
     for k in range(nr):
         z[k] += phit[k]
-    _solve_factored(a, dinv, sym, z, y, z)
-    _jt_times_into(jac, row_bi, row_bj, z, v)
-    for c in range(n3):
-        qd[c] -= minv[c] * v[c]
+    _correct(qd, z, jac, row_bi, row_bj, minv, sym, a, dinv, y, z, v)
     return q, qd, np.abs(phi).max()
 
 
 @njit(cache=True, error_model='numpy')
-def integrate(q, qd, h, n_steps, sample_every, theta, road_y, road_yd, lateral, torque,
-              q_extra, model_rows, model_forces):
-    """Classical RK4 with projection, n_steps of size h.
+def integrate(q, qd, h, n_steps, sample_every, tables, q_extra, rows, elements):
+    """Classical RK4 with projection, n_steps of size h; returns a :class:`Trajectory`.
 
-    Time-varying inputs are given on the half-step grid (index 2k is t0 + k h):
-    ``theta`` (2n+1, 3) = theta_d, theta_d', theta_d''; ``road_y``/``road_yd`` (2n+1, nt);
-    ``lateral`` (2n+1,) total lateral ground force; ``torque`` (2n+1,) tilt torque.
-    Returns the final state and, every ``sample_every`` steps (and at the start), the
-    state, accelerations, multipliers and tire forces, plus the largest position residual.
+    ``tables``: the :class:`InputTables` of the steps (2 n_steps + 1 rows); ``q_extra``
+    (3n,) constant generalised forces. The trajectory holds the final state and, every
+    ``sample_every`` steps (and at the start), the state, accelerations, multipliers and
+    tire forces, plus the largest position residual.
     """
-    nt = road_y.shape[1]
+    nt = tables.road_y.shape[1]
     n3 = q.shape[0]
     ns = n_steps // sample_every + 1
-    nr = model_rows[0].shape[0]
-    sym = _symbolic(model_rows[1], model_rows[2], n3 // 3)
-    ws = _workspace(n3, nr, model_forces[8].shape[0])
-    fn = ws[9]
-    fl = ws[10]
+    nr = rows.kind.shape[0]
+    sym = _symbolic(rows)
+    ws = _workspace(n3, nr, elements.tires.body.shape[0])
+    fn = ws.fn
+    fl = ws.fl
     out_q = np.zeros((ns, n3))
     out_qd = np.zeros((ns, n3))
     out_qdd = np.zeros((ns, n3))
@@ -708,8 +821,7 @@ def integrate(q, qd, h, n_steps, sample_every, theta, road_y, road_yd, lateral, 
     for k in range(n_steps + 1):
         g = 2 * k
         # stage 1 is also the sample at the step's start (same state, same inputs)
-        _accel_into(q, qd, g, theta, road_y, road_yd, lateral, torque, q_extra,
-                    model_rows, model_forces, sym, ws, a1, lam)
+        _accel_into(q, qd, g, tables, q_extra, rows, elements, sym, ws, a1, lam)
         if k % sample_every == 0:
             s = k // sample_every
             out_q[s] = q
@@ -723,34 +835,31 @@ def integrate(q, qd, h, n_steps, sample_every, theta, road_y, road_yd, lateral, 
         for c in range(n3):
             q2[c] = q[c] + hh * qd[c]
             v2[c] = qd[c] + hh * a1[c]
-        _accel_into(q2, v2, g + 1, theta, road_y, road_yd, lateral, torque, q_extra,
-                    model_rows, model_forces, sym, ws, a2, lam)
+        _accel_into(q2, v2, g + 1, tables, q_extra, rows, elements, sym, ws, a2, lam)
         for c in range(n3):
             q3[c] = q[c] + hh * v2[c]
             v3[c] = qd[c] + hh * a2[c]
-        _accel_into(q3, v3, g + 1, theta, road_y, road_yd, lateral, torque, q_extra,
-                    model_rows, model_forces, sym, ws, a3, lam)
+        _accel_into(q3, v3, g + 1, tables, q_extra, rows, elements, sym, ws, a3, lam)
         for c in range(n3):
             q4[c] = q[c] + h * v3[c]
             v4[c] = qd[c] + h * a3[c]
-        _accel_into(q4, v4, g + 2, theta, road_y, road_yd, lateral, torque, q_extra,
-                    model_rows, model_forces, sym, ws, a4, lam)
+        _accel_into(q4, v4, g + 2, tables, q_extra, rows, elements, sym, ws, a4, lam)
         for c in range(n3):
             q[c] = q[c] + h6 * (qd[c] + 2.0 * v2[c] + 2.0 * v3[c] + v4[c])
             qd[c] = qd[c] + h6 * (a1[c] + 2.0 * a2[c] + 2.0 * a3[c] + a4[c])
-        viol = _project_step(q, qd, theta, g + 2, model_rows, sym, ws)
+        viol = _project_step(q, qd, tables.theta, g + 2, rows, sym, ws)
         if viol > worst:
             worst = viol
-    return q, qd, out_q, out_qd, out_qdd, out_lam, out_fn, out_fl, worst
+    return Trajectory(q, qd, out_q, out_qd, out_qdd, out_lam, out_fn, out_fl, worst)
 
 
 @njit(cache=True, error_model='numpy')
-def joint_reactions(q, lam, row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven,
-                    joint_rows, body):
+def joint_reactions(q, lam, rows, joint_rows, body):
     """-Phi_q^T lam of the rows ``joint_rows`` on ``body`` (4)-(5), at every sample.
 
     ``q`` (N, 3n), ``lam`` (N, >= max(joint_rows) + 1); returns (N, 3) [F_x, F_y, N].
     """
+    row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, _ = rows
     ns = q.shape[0]
     nr = row_type.shape[0]
     out = np.zeros((ns, 3))
@@ -763,8 +872,8 @@ def joint_reactions(q, lam, row_type, row_bi, row_bj, row_si, row_sj, row_v, row
     drive = np.zeros((1, 3))
     for s in range(ns):
         _trig(q[s], cs)
-        _constraints_into(q[s], zero, cs, drive, 0, row_type, row_bi, row_bj, row_si,
-                          row_sj, row_v, row_driven, False, phi, jac, gam, phit)
+        _constraints_into(q[s], zero, cs, drive, 0, row_type, row_bi, row_bj, row_si, row_sj,
+                          row_v, row_driven, False, phi, jac, gam, phit)
         for t in range(joint_rows.shape[0]):
             r = joint_rows[t]
             for c in range(3):

@@ -80,16 +80,17 @@ the static axle load (tanh). The paper gives no tire model; see data/trike.yaml.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields
+import math
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numba
 import numpy as np
 import numpy.typing as npt
-import yaml
+from scipy.spatial.transform import Rotation
 
+from ntv_sim.model import lumped
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
 
 Array = npt.NDArray[np.float64]
@@ -138,19 +139,19 @@ class TrikeParams:
         for f in fields(self):
             value = getattr(self, f.name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f'trike parameter {f.name!r} must be a finite number, got {value!r}')
+                raise ValueError(f'trike parameter {f.name!r} must be a finite number, '
+                                 f'got {value!r}')
             if f.name not in ('elk_change1_center_m', 'elk_change2_center_m',
                               'turn_start_s') and value <= 0.0:
                 raise ValueError(f'trike parameter {f.name!r} must be > 0, got {value!r}')
         if self.tilt_max_rad >= math.pi / 2:
-            raise ValueError(f"trike parameter 'tilt_max_rad' must be < pi/2, got {self.tilt_max_rad}")
+            raise ValueError(f"trike parameter 'tilt_max_rad' must be < pi/2, "
+                             f'got {self.tilt_max_rad}')
         if self.fall_angle_rad >= math.pi / 2:
-            raise ValueError(f"trike parameter 'fall_angle_rad' must be < pi/2, got {self.fall_angle_rad}")
-        # A point-mass cluster needs the triangle inequality of the principal inertias.
-        i = (self.ixx_kgm2, self.iyy_kgm2, self.izz_kgm2)
-        for k, name in enumerate(('ixx_kgm2', 'iyy_kgm2', 'izz_kgm2')):
-            if i[k] > i[(k + 1) % 3] + i[(k + 2) % 3]:
-                raise ValueError(f'trike parameter {name!r} violates the triangle inequality of inertias')
+            raise ValueError(f"trike parameter 'fall_angle_rad' must be < pi/2, "
+                             f'got {self.fall_angle_rad}')
+        lumped.check_inertias('trike', ('ixx_kgm2', 'iyy_kgm2', 'izz_kgm2'),
+                              (self.ixx_kgm2, self.iyy_kgm2, self.izz_kgm2))
 
     @property
     def wheelbase_m(self) -> float:
@@ -171,23 +172,8 @@ def load_params(path: str | Path | None = None) -> TrikeParams:
     TrikeParams
     """
     p = Path(path) if path is not None else DEFAULT_PATH
-    with open(p, encoding='utf-8') as fh:
-        raw = yaml.safe_load(fh)
-    if not isinstance(raw, dict) or not isinstance(raw.get('parameters'), dict):
-        raise ValueError(f"{p}: expected a mapping with key 'parameters'")
-    entries = raw['parameters']
-    kwargs: dict[str, Any] = {}
-    for f in fields(TrikeParams):
-        if f.name not in entries:
-            raise ValueError(f'{p}: missing trike parameter {f.name!r}')
-        e = entries[f.name]
-        if not isinstance(e, dict) or 'value' not in e or 'provenance' not in e:
-            raise ValueError(f'{p}: trike parameter {f.name!r} needs value and provenance')
-        kwargs[f.name] = float(e['value'])
-    extra = set(entries) - set(kwargs)
-    if extra:
-        raise ValueError(f'{p}: unknown trike parameter {sorted(extra)[0]!r}')
-    return TrikeParams(**kwargs)
+    names = [f.name for f in fields(TrikeParams)]
+    return TrikeParams(**lumped.read_parameters(p, names, 'trike', float))
 
 
 # ---------------------------------------------------------------- packed parameters
@@ -197,21 +183,16 @@ _I_M, _I_H, _I_LF, _I_LR, _I_B, _I_CF, _I_CR, _I_MU, _I_G, _I_TMAX, _I_TAU, _I_R
 
 
 def _pack(p: TrikeParams, scenario: str, speed: float, mirror: bool) -> Array:
-    m = p.mass_kg
-    # six-point cluster: 2 (m/6) d_x^2 = (Iyy + Izz - Ixx) / 2, etc.
-    ax = 0.5 * (p.iyy_kgm2 + p.izz_kgm2 - p.ixx_kgm2)
-    ay = 0.5 * (p.ixx_kgm2 + p.izz_kgm2 - p.iyy_kgm2)
-    az = 0.5 * (p.ixx_kgm2 + p.iyy_kgm2 - p.izz_kgm2)
+    dx, dy, dz = lumped.cluster_offsets(p.mass_kg, p.ixx_kgm2, p.iyy_kgm2, p.izz_kgm2)
     return np.array([
-        m, p.cog_height_m, p.l_f_m, p.l_r_m, p.track_m,
+        p.mass_kg, p.cog_height_m, p.l_f_m, p.l_r_m, p.track_m,
         p.cornering_stiffness_front_n_per_rad, p.cornering_stiffness_rear_n_per_rad,
         p.friction_coefficient, p.gravity_mps2, p.tilt_max_rad, p.tilt_motor_tau_s,
         p.tilt_rate_max_radps, p.tilt_kp_per_s, p.tilt_ki_per_s2, p.fall_angle_rad,
         speed, float(SCENARIOS.index(scenario)), 1.0 if mirror else 0.0,
         p.elk_lane_offset_m, p.elk_change1_center_m, p.elk_change1_width_m,
         p.elk_change2_center_m, p.elk_change2_width_m,
-        p.turn_start_s, p.turn_rise_s, p.turn_steer_rad,
-        math.sqrt(3.0 * ax / m), math.sqrt(3.0 * ay / m), math.sqrt(3.0 * az / m),
+        p.turn_start_s, p.turn_rise_s, p.turn_steer_rad, dx, dy, dz,
     ])
 
 
@@ -265,7 +246,8 @@ def _cross(a: Array, b: Array) -> Array:
 
 
 @numba.njit(cache=True, inline='always')
-def _cr(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float) -> tuple[float, float, float]:
+def _cr(a0: float, a1: float, a2: float, b0: float, b1: float, b2: float
+        ) -> tuple[float, float, float]:
     return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
@@ -289,7 +271,7 @@ def _edge(mode: int, P: Array) -> Array:
 
 
 @numba.njit(cache=True)
-def _eval(s: Array, t: float, P: Array, mode: int, ds: Array, out: Array) -> None:
+def _eval(s: Array, t: float, ds: Array, out: Array, P: Array, mode: int) -> None:
     """Right-hand side of the switching model in state ``mode`` (1..3).
 
     State s = (X, Y, psi, beta, theta, X', Y', psi', beta', theta', int e).
@@ -430,16 +412,8 @@ def _eval(s: Array, t: float, P: Array, mode: int, ds: Array, out: Array) -> Non
     qdd[4] = thdd
     drive = sol[nf]
 
-    ds[0] = Xd
-    ds[1] = Yd
-    ds[2] = psid
-    ds[3] = betad
-    ds[4] = thd
-    ds[5] = qdd[0]
-    ds[6] = qdd[1]
-    ds[7] = qdd[2]
-    ds[8] = qdd[3]
-    ds[9] = thdd
+    ds[:5] = s[5:10]
+    ds[5:10] = qdd                   # qdd[4] is theta''
     ds[10] = err
 
     # ---- diagnostics: tilt torque (theta row), ground reaction, normal forces (P2)
@@ -476,27 +450,26 @@ def _eval(s: Array, t: float, P: Array, mode: int, ds: Array, out: Array) -> Non
         N[i2] = n2[1]
         resid = abs(ys[0] * N[0] + ys[i2] * N[i2] - Mb[0])
     out[0] = tau
-    out[1] = N[0]
-    out[2] = N[1]
-    out[3] = N[2]
+    out[1:4] = N
     out[4] = Ff
     out[5] = Fr
     out[6] = delta
     out[7] = th_ref
-    out[8] = acc_g[0]
-    out[9] = acc_g[1]
-    out[10] = acc_g[2]
+    out[8:11] = acc_g
     out[11] = resid
     out[12] = -sp * qdd[0] + cp * qdd[1]
     out[13] = drive
 
 
+_step = lumped.rk4_stepper(_eval)
+
+
 @numba.njit(cache=True)
-def _run(P: Array, dt: float, n_steps: int, n_sub: int):  # noqa: ANN202
+def _run(P: Array, dt: float, n_steps: int, n_sub: int):
     """Fixed-step RK4 with state switching after every step (Fig. 9)."""
     n_samp = n_steps // n_sub + 1
     S = np.zeros((n_samp, 11))
-    O = np.zeros((n_samp, 14))
+    diag = np.zeros((n_samp, 14))
     D = np.zeros((n_samp, 11))
     modes = np.zeros(n_samp, dtype=np.int64)
     ev_t = np.zeros(_MAX_EVENTS)
@@ -507,10 +480,7 @@ def _run(P: Array, dt: float, n_steps: int, n_sub: int):  # noqa: ANN202
     s[6] = 0.0
     s[5] = P[_I_V]                  # heading 0: X' = v
     mode = 2
-    k1 = np.zeros(11)
-    k2 = np.zeros(11)
-    k3 = np.zeros(11)
-    k4 = np.zeros(11)
+    k = np.zeros((4, 11))
     out = np.zeros(14)
     frozen_out = np.zeros(14)
     j = 0
@@ -518,11 +488,11 @@ def _run(P: Array, dt: float, n_steps: int, n_sub: int):  # noqa: ANN202
         t = i * dt
         if i % n_sub == 0:
             if mode != 4:
-                _eval(s, t, P, mode, k1, out)
-                D[j] = k1
-                O[j] = out
+                _eval(s, t, k[0], out, P, mode)
+                D[j] = k[0]
+                diag[j] = out
             else:
-                O[j] = frozen_out
+                diag[j] = frozen_out
             S[j] = s
             modes[j] = mode
             j += 1
@@ -530,15 +500,11 @@ def _run(P: Array, dt: float, n_steps: int, n_sub: int):  # noqa: ANN202
             break
         if mode == 4:
             continue
-        _eval(s, t, P, mode, k1, out)
-        _eval(s + 0.5 * dt * k1, t + 0.5 * dt, P, mode, k2, out)
-        _eval(s + 0.5 * dt * k2, t + 0.5 * dt, P, mode, k3, out)
-        _eval(s + dt * k3, t + dt, P, mode, k4, out)
-        s = s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        s = _step(s, t, dt, k, out, P, mode)
         tn = t + dt
         new = mode
         if mode == 2:
-            _eval(s, tn, P, 2, k1, out)
+            _eval(s, tn, k[0], out, P, 2)
             if out[3] < 0.0:
                 new = 3
             elif out[2] < 0.0:
@@ -561,13 +527,7 @@ def _run(P: Array, dt: float, n_steps: int, n_sub: int):  # noqa: ANN202
                 ev_to[n_ev] = new
                 n_ev += 1
             mode = new
-    return S[:j], O[:j], D[:j], modes[:j], ev_t[:n_ev], ev_from[:n_ev], ev_to[:n_ev]
-
-
-def _rpy(R: Array) -> tuple[float, float, float]:
-    """ZYX roll, pitch, yaw of a rotation matrix."""
-    return (math.atan2(R[2, 1], R[2, 2]), -math.asin(max(-1.0, min(1.0, R[2, 0]))),
-            math.atan2(R[1, 0], R[0, 0]))
+    return S[:j], diag[:j], D[:j], modes[:j], ev_t[:n_ev], ev_from[:n_ev], ev_to[:n_ev]
 
 
 def _check_inputs(scenario: str, speed_mps: float, duration_s: float | None, dt_s: float,
@@ -578,14 +538,7 @@ def _check_inputs(scenario: str, speed_mps: float, duration_s: float | None, dt_
         raise ValueError(f'speed_mps must be a finite number > 0, got {speed_mps!r}')
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0.0):
         raise ValueError(f'duration_s must be > 0, got {duration_s!r}')
-    if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.01):
-        raise ValueError(f'dt_s must be in (0, 0.01] s, got {dt_s!r}')
-    if not (math.isfinite(sample_rate_hz) and sample_rate_hz > 0.0):
-        raise ValueError(f'sample_rate_hz must be > 0, got {sample_rate_hz!r}')
-    n_sub = round(1.0 / (sample_rate_hz * dt_s))
-    if n_sub < 1 or abs(n_sub * dt_s * sample_rate_hz - 1.0) > 1e-9:
-        raise ValueError(f'sample_rate_hz must divide 1/dt_s, got {sample_rate_hz} Hz with dt {dt_s} s')
-    return n_sub
+    return lumped.steps_per_sample(dt_s, sample_rate_hz)
 
 
 def simulate(params: TrikeParams, scenario: str, speed_mps: float,
@@ -622,56 +575,52 @@ def simulate(params: TrikeParams, scenario: str, speed_mps: float,
                       if scenario == 'elk' else params.turn_duration_s)
     n_steps = int(round(duration_s / dt_s))
     P = _pack(params, scenario, speed_mps, mirror)
-    S, O, D, modes, ev_t, ev_f, ev_to = _run(P, dt_s, n_steps, n_sub)
-    t = np.arange(len(S)) * (n_sub * dt_s)
-    n = len(t)
-    rpy = np.zeros((n, 3))
-    omega = np.zeros((n, 3))
-    roll_rate = np.zeros(n)
-    ex = np.array([1.0, 0.0, 0.0])
-    for i in range(n):
-        mode = int(modes[i])
-        ea = _edge(mode if mode != 4 else int(ev_f[-1]) if len(ev_f) else 2, P)
-        psi, beta, th = S[i, 2], S[i, 3], S[i, 4]
-        cp, sp = math.cos(psi), math.sin(psi)
-        Rz = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
-        Ra = _rodrigues(ea, beta)
-        R = Rz @ Ra @ _rodrigues(ex, th)
-        rpy[i] = _rpy(R)
-        w = np.array([0.0, 0.0, S[i, 7]]) + Rz @ (S[i, 8] * ea + S[i, 9] * (Ra @ ex))
-        omega[i] = w
-        wb = R.T @ w
-        r, p = rpy[i, 0], rpy[i, 1]
-        roll_rate[i] = wb[0] + math.tan(p) * (math.sin(r) * wb[1] + math.cos(r) * wb[2])
-    cd = np.cos(O[:, 6])
+    S, diag, D, modes, ev_t, ev_f, ev_to = _run(P, dt_s, n_steps, n_sub)
+    t = np.arange(len(S), dtype=np.float64) * (n_sub * dt_s)
+    # the pivot edge of each sample's state (fallen: the edge it fell over)
+    edge_mode = np.where(modes == 4, int(ev_f[-1]) if len(ev_f) else 2, modes)
+    ea = np.array([_edge(m, P) for m in (1, 2, 3)])[edge_mode - 1]
+    # body orientation Rz(psi) R_edge(beta) Rx(theta) of frames {1} -> {2} -> {3}
+    yaw = Rotation.from_euler('z', S[:, 2:3])
+    lift = Rotation.from_rotvec(S[:, 3, None] * ea)
+    body_rot = yaw * lift * Rotation.from_euler('x', S[:, 4:5])
+    rpy = body_rot.as_euler('xyz')                  # ZYX roll, pitch, yaw
+    # omega = psi' e_z + Rz (beta' e_a + theta' R_edge e_x), world frame
+    omega = yaw.apply(S[:, 8, None] * ea + S[:, 9, None] * lift.apply([1.0, 0.0, 0.0]))
+    omega[:, 2] += S[:, 7]
+    wb = body_rot.apply(omega, inverse=True)
+    r, p = rpy[:, 0], rpy[:, 1]
+    roll_rate = wb[:, 0] + np.tan(p) * (np.sin(r) * wb[:, 1] + np.cos(r) * wb[:, 2])
+    cd = np.cos(diag[:, 6])
     fallen = modes == 4
-    lat = np.zeros((n, 3))
-    lat[:, 0] = cd * O[:, 4]
-    rear = O[:, 5]
+    lat = np.zeros((len(t), 3))
+    lat[:, 0] = cd * diag[:, 4]
+    rear = diag[:, 5]
     lat[:, 1] = np.where(modes == 2, 0.5 * rear, np.where(modes == 1, 0.0, rear))
     lat[:, 2] = np.where(modes == 2, 0.5 * rear, np.where(modes == 3, 0.0, rear))
     lat[fallen] = 0.0
-    normal = np.clip(O[:, 1:4], 0.0, None)
+    normal = np.clip(diag[:, 1:4], 0.0, None)
     speed = np.cos(S[:, 2]) * S[:, 5] + np.sin(S[:, 2]) * S[:, 6]
     body = BodyMotion('body', orientation_rpy=rpy, angular_velocity=omega,
-                      acceleration=O[:, 8:11].copy())
+                      acceleration=diag[:, 8:11].copy())
     names = np.array([STATE_NAMES[int(k) - 1] for k in modes])
     transitions = [{'t': float(tt), 'from': STATE_NAMES[int(a) - 1], 'to': STATE_NAMES[int(b) - 1]}
                    for tt, a, b in zip(ev_t, ev_f, ev_to)]
-    zmp_y = np.where(np.abs(O[:, 1:4].sum(axis=1)) > 0,
-                     (O[:, 2] - O[:, 3]) * 0.5 * params.track_m
-                     / np.maximum(O[:, 1:4].sum(axis=1), 1e-9), 0.0)
+    zmp_y = np.where(np.abs(diag[:, 1:4].sum(axis=1)) > 0,
+                     (diag[:, 2] - diag[:, 3]) * 0.5 * params.track_m
+                     / np.maximum(diag[:, 1:4].sum(axis=1), 1e-9), 0.0)
     return VehicleMotion(
         model='trike', t=t, imus=(body,), tilt_angle=S[:, 4].copy(), tilt_rate=S[:, 9].copy(),
-        steering=O[:, 6].copy(), speed=speed, position=S[:, 0:2].copy(), yaw=S[:, 2].copy(),
+        steering=diag[:, 6].copy(), speed=speed, position=S[:, 0:2].copy(), yaw=S[:, 2].copy(),
         body_names=('body',), body_roll=rpy[:, 0:1].copy(), body_roll_rate=roll_rate[:, None],
         tire_names=('front', 'rear_left', 'rear_right'), tire_normal_force=normal,
-        tire_lateral_force=lat, tilt_torque=O[:, 0].copy(), lateral_acceleration=O[:, 12].copy(),
-        max_constraint_violation=float(O[:, 11].max() / (params.mass_kg * params.gravity_mps2
+        tire_lateral_force=lat, tilt_torque=diag[:, 0].copy(),
+        lateral_acceleration=diag[:, 12].copy(),
+        max_constraint_violation=float(diag[:, 11].max() / (params.mass_kg * params.gravity_mps2
                                                          * params.wheelbase_m)),
         extra={'transitions': transitions, 'state': names, 'beta': S[:, 3].copy(),
-               'theta_ref': O[:, 7].copy(), 'zmp_lateral_m': zmp_y,
-               'drive_force_n': O[:, 13].copy()},
+               'theta_ref': diag[:, 7].copy(), 'zmp_lateral_m': zmp_y,
+               'drive_force_n': diag[:, 13].copy()},
     )
 
 
@@ -693,7 +642,7 @@ def elk_failure_speed(params: TrikeParams, speeds_mps: Any) -> float | None:
     if not speeds:
         raise ValueError('speeds_mps must hold at least one speed')
     for v in speeds:
-        mot = simulate(params, 'elk', v)
-        if any(tr['to'] == 'T4' for tr in mot.extra['transitions']):  # type: ignore[union-attr]
+        transitions = cast(list[dict[str, Any]], simulate(params, 'elk', v).extra['transitions'])
+        if any(tr['to'] == 'T4' for tr in transitions):
             return v
     return None

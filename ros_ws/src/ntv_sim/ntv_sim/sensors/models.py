@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy import signal
+from scipy.spatial.transform import Rotation
 import yaml
 
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
@@ -32,31 +34,24 @@ def load_spec(path: str | Path | None = None) -> dict[str, Any]:
     return spec
 
 
+# Roll, pitch, yaw (N, 3) are the ZYX angles: R = Rz(yaw) Ry(pitch) Rx(roll), which is
+# scipy's extrinsic 'xyz' sequence with the angles in the order [roll, pitch, yaw].
+RPY = 'xyz'
+
+
 def rotation_rpy(rpy: Array) -> Array:
     """R = Rz(yaw) Ry(pitch) Rx(roll), (N, 3, 3): sensor frame -> world frame."""
-    r, p, y = rpy[:, 0], rpy[:, 1], rpy[:, 2]
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-        np.stack([-sp, cp * sr, cp * cr], -1)], -2)
+    return Rotation.from_euler(RPY, rpy).as_matrix()
 
 
 def quaternion_rpy(rpy: Array) -> Array:
     """Quaternion [x, y, z, w] of the ZYX roll-pitch-yaw angles, (N, 4)."""
-    hr, hp, hy = rpy[:, 0] / 2, rpy[:, 1] / 2, rpy[:, 2] / 2
-    cr, sr, cp, sp, cy, sy = np.cos(hr), np.sin(hr), np.cos(hp), np.sin(hp), np.cos(hy), np.sin(hy)
-    return np.column_stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-                            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy])
+    return Rotation.from_euler(RPY, rpy).as_quat()
 
 
 def rpy_quaternion(quat: Array) -> Array:
     """Inverse of :func:`quaternion_rpy` (ZYX), (N, 3)."""
-    x, y, z, w = quat[:, 0], quat[:, 1], quat[:, 2], quat[:, 3]
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1, 1))
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    return np.column_stack([roll, pitch, yaw])
+    return Rotation.from_quat(quat).as_euler(RPY)
 
 
 @dataclass(frozen=True)
@@ -84,11 +79,11 @@ class SensorStreams:
 
 def ideal_imu(body: BodyMotion) -> ImuStream:
     """Exact sensor-frame readings of a mounting point."""
-    rot = rotation_rpy(body.orientation_rpy)
+    to_world = Rotation.from_euler(RPY, body.orientation_rpy)
     f_world = body.acceleration + np.array([0.0, 0.0, GRAVITY])
-    f = np.einsum('nji,nj->ni', rot, f_world)              # R^T f
-    w = np.einsum('nji,nj->ni', rot, body.angular_velocity)
-    return ImuStream(body.name, quaternion_rpy(body.orientation_rpy), w, f)
+    return ImuStream(body.name, to_world.as_quat(),
+                     to_world.apply(body.angular_velocity, inverse=True),   # R^T w
+                     to_world.apply(f_world, inverse=True))                 # R^T f
 
 
 def _quantise(x: Array, lsb: float, limit: float | None = None) -> Array:
@@ -98,12 +93,13 @@ def _quantise(x: Array, lsb: float, limit: float | None = None) -> Array:
 
 def _gauss_markov(rng: np.random.Generator, n: int, dims: int, sigma: float, tau: float,
                   dt: float) -> Array:
+    """A first-order Gauss-Markov process of standard deviation sigma and correlation
+    time tau, sampled every dt from its stationary distribution: e_k = a e_k-1 + w_k."""
     a = np.exp(-dt / tau)
     e = np.zeros((n, dims))
     e[0] = rng.normal(0, sigma, dims)
     drive = rng.normal(0, sigma * np.sqrt(1 - a * a), (n, dims))
-    for k in range(1, n):
-        e[k] = a * e[k - 1] + drive[k]
+    e[1:] = signal.lfilter([1.0], [1.0, -a], drive[1:], axis=0, zi=a * e[:1])[0]
     return e
 
 
@@ -122,7 +118,7 @@ class SensorErrors:
 
     @classmethod
     def draw(cls, n: int, n_imu: int, rate_hz: float, spec: dict[str, Any],
-             rng: np.random.Generator) -> 'SensorErrors':
+             rng: np.random.Generator) -> SensorErrors:
         si = spec['imu']
         acc_sd = float(si['accel_noise_density_mps2_rthz']) * np.sqrt(rate_hz / 2)
         gyr_sd = float(si['gyro_noise_density_radps_rthz']) * np.sqrt(rate_hz / 2)

@@ -1,0 +1,208 @@
+"""The estimator node's core, without ROS: parameters, input checks, pairing, counting.
+
+``estimator_node`` feeds it from DDS and the offline closed loop (ntv_control.offline)
+from the simulator's messages, so both estimate the same samples.
+
+Pairing: the two IMU streams are matched by header stamp; a stamp is estimated as soon
+as both IMUs have it, or, when one stream skipped it (its next stamp is already newer),
+with that stream's latest earlier sample. theta_d is the latest potentiometer sample at
+or before the stamp. One estimate per estimated stamp, carrying that stamp.
+
+Rejected inputs are counted by reason: non-finite values, absurd magnitudes, stamps that
+go backwards or repeat (per stream), a partner stream that is stale (its newest sample
+older than ``stale_timeout_s`` before the stamp), and samples that arrive after their
+stamp was already estimated.
+"""
+from __future__ import annotations
+
+from collections import Counter, deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+import math
+import operator
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ntv_bag.stamps import seconds_ns
+from ntv_estimation.errors import ConfigError
+from ntv_estimation.params import check_ranges, param
+from ntv_estimation.pipeline import EstimatorConfig, OnlineEstimator, OnlineSample
+
+Array = npt.NDArray[np.float64]
+Ready = list[tuple[int, OnlineSample]]      # (stamp ns, estimate) of the stamps now done
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    """The estimator's parameters, one ROS parameter each (validated on construction)."""
+
+    method: str = param('kalman', "estimator: 'kalman' (default) or 'paper' (3 Hz low-pass)")
+    geometry: str = param(
+        'exact', "lever arms: 'exact' (simulator geometry) or 'paper' (as printed)")
+    mass_centre: str = param('exact', "(10)-(11): 'exact' or 'paper' two-mass approximation")
+    side_lever: str = param(
+        'l_ob', "side-wheel pitch lever in (F7), (F8), (F11): 'l_ob' or 'l_c'")
+    frame_id: str = param('base_link', 'frame_id of the published GroundForces')
+    vehicle_data: str = param('', 'vehicle YAML file; empty: ntv_sim data/ipm.yaml')
+    cutoff_hz: float = param(
+        3.0, 'Hz, low-pass cutoff of the paper method (seed 000: 3 Hz)', 0.1, 20.0)
+    rate_hz: float = param(100.0, 'Hz, nominal IMU rate (filter design)', 1.0, 2000.0)
+    a_y_min_mps2: float = param(
+        0.5, 'm/s^2, vertical specific force below which all forces are zero', 0.01, 9.0)
+    stale_timeout_s: float = param(
+        0.2, 's, a partner stream older than this rejects the sample', 0.01, 10.0)
+    max_accel_mps2: float = param(
+        150.0, 'm/s^2, larger specific-force magnitudes are rejected', 10.0, 1000.0)
+    max_rate_radps: float = param(20.0, 'rad/s, larger angular rates are rejected', 1.0, 100.0)
+    max_tilt_rad: float = param(1.0, 'rad, larger |theta_d| readings are rejected', 0.1, 1.5)
+
+    def __post_init__(self) -> None:
+        check_ranges(self, ConfigError)
+        if not self.frame_id:
+            raise ConfigError('frame_id must not be empty')
+        self.estimator_config()                  # validates method, geometry, ...
+
+    def estimator_config(self) -> EstimatorConfig:
+        return EstimatorConfig(method=self.method, geometry=self.geometry,
+                               mass_centre=self.mass_centre, side_lever=self.side_lever,
+                               cutoff_hz=self.cutoff_hz, rate_hz=self.rate_hz,
+                               a_y_min_mps2=self.a_y_min_mps2)
+
+
+_IMU_FIELDS = (('orientation', 'xyzw'), ('angular_velocity', 'xyz'),
+               ('linear_acceleration', 'xyz'))
+
+
+def imu_row(msg: Any) -> Array:
+    """A sensor_msgs/Imu (the message, or its fields as a mapping) as the estimator's
+    (10,) row [qx, qy, qz, qw, wx, wy, wz, fx, fy, fz]."""
+    get: Any = operator.getitem if isinstance(msg, Mapping) else getattr
+    return np.array([get(get(msg, name), c) for name, axes in _IMU_FIELDS for c in axes],
+                    dtype=float)
+
+
+def check_imu(row: Array, p: NodeParams) -> str | None:
+    """Reason to reject an IMU sample, or None."""
+    if not np.all(np.isfinite(row)):
+        return 'non_finite'
+    qn = float(np.linalg.norm(row[:4]))
+    if not 0.5 < qn < 1.5:
+        return 'bad_quaternion'
+    if np.linalg.norm(row[4:7]) > p.max_rate_radps:
+        return 'absurd_rate'
+    if np.linalg.norm(row[7:10]) > p.max_accel_mps2:
+        return 'absurd_accel'
+    return None
+
+
+class EstimatorCore:
+    """Pairing, validation and counting of the input streams (stamps in ns)."""
+
+    def __init__(self, params: NodeParams) -> None:
+        self.params = params
+        self.estimator = OnlineEstimator(params.estimator_config(), params.vehicle_data or None)
+        self.rejected: Counter[str] = Counter()
+        self.status_counts: Counter[int] = Counter()
+        self.published = 0
+        self._stale_ns = seconds_ns(params.stale_timeout_s)
+        self._last_stamp = {'chassis': -1, 'body': -1, 'tilt': -1}
+        self._hist: dict[str, deque[tuple[int, Array]]] = {
+            'chassis': deque(maxlen=64), 'body': deque(maxlen=64)}
+        self._tilt: deque[tuple[int, float]] = deque(maxlen=64)
+        self._pending: dict[int, dict[str, Array]] = {}
+        self._done = -1
+
+    def _stamp_ok(self, stream: str, stamp: int) -> bool:
+        if stamp <= self._last_stamp[stream]:
+            self.rejected[f'{stream}_stamp_not_increasing'] += 1
+            return False
+        return True
+
+    def add_tilt(self, stamp: int, names: list[str], positions: list[float]) -> Ready:
+        """Store one potentiometer sample; returns the estimates now ready (IMU samples
+        that were waiting for the theta_d of their own stamp)."""
+        if len(positions) < 1:
+            self.rejected['tilt_empty'] += 1
+            return []
+        k = names.index('tilt_joint') if 'tilt_joint' in names else 0
+        if k >= len(positions):
+            self.rejected['tilt_empty'] += 1
+            return []
+        v = float(positions[k])
+        if not math.isfinite(v):
+            self.rejected['tilt_non_finite'] += 1
+            return []
+        if abs(v) > self.params.max_tilt_rad:
+            self.rejected['tilt_absurd'] += 1
+            return []
+        if not self._stamp_ok('tilt', stamp):
+            return []
+        self._last_stamp['tilt'] = stamp
+        self._tilt.append((stamp, v))
+        return self._flush()
+
+    def add_imu(self, stream: str, stamp: int, row: Array) -> Ready:
+        """Store one IMU sample; returns the estimates now ready."""
+        reason = check_imu(row, self.params)
+        if reason is not None:
+            self.rejected[f'{stream}_{reason}'] += 1
+            return []
+        if not self._stamp_ok(stream, stamp):
+            return []
+        self._last_stamp[stream] = stamp
+        if stamp <= self._done:
+            self.rejected[f'{stream}_late'] += 1
+            return []
+        self._hist[stream].append((stamp, row))
+        self._pending.setdefault(stamp, {})[stream] = row
+        return self._flush()
+
+    def _latest_before(self, stream: str, stamp: int) -> tuple[int, Array] | None:
+        best = None
+        for s, r in self._hist[stream]:
+            if s <= stamp:
+                best = (s, r)
+        return best
+
+    def _flush(self) -> Ready:
+        out = []
+        for stamp in sorted(self._pending):
+            have = self._pending[stamp]
+            if len(have) < 2:
+                other = 'body' if 'chassis' in have else 'chassis'
+                if self._last_stamp[other] < stamp:
+                    # the partner may still bring this stamp: wait, until this stream is
+                    # stale_timeout_s ahead of it (then the partner is stale, or dead)
+                    mine = 'chassis' if other == 'body' else 'body'
+                    if self._last_stamp[mine] - stamp <= self._stale_ns:
+                        break
+                held = self._latest_before(other, stamp)
+                if held is None or stamp - held[0] > self._stale_ns:
+                    del self._pending[stamp]
+                    self._done = max(self._done, stamp)
+                    self.rejected[f'stale_{other}'] += 1
+                    continue
+                have = dict(have)
+                have[other] = held[1]
+            if self._last_stamp['tilt'] < stamp:
+                # pair by stamp: theta_d of this very sample may still be on its way; wait
+                # for it until the IMUs are stale_timeout_s ahead (then use the latest)
+                newest = max(self._last_stamp['chassis'], self._last_stamp['body'])
+                if newest - stamp <= self._stale_ns:
+                    break
+            del self._pending[stamp]
+            self._done = max(self._done, stamp)
+            tilt = None
+            for s, v in self._tilt:
+                if s <= stamp:
+                    tilt = (s, v)
+            if tilt is None and self._tilt:
+                tilt = self._tilt[0]
+            if tilt is None or abs(stamp - tilt[0]) > self._stale_ns:
+                self.rejected['stale_tilt'] += 1
+                continue
+            sample = self.estimator.step(stamp * 1e-9, have['chassis'], have['body'], tilt[1])
+            out.append((stamp, sample))
+        return out
