@@ -11,7 +11,10 @@
   <exec_depend>ntv_sim</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
+  <test_depend>ntv_estimation</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -1,0 +1,199 @@
+"""Messages -> arrays, with the bad samples rejected and counted as the online node does.
+
+A sample is rejected, with one reason (the first that applies), when
+- ``non_finite``: a value used is NaN or Inf;
+- ``bad_quaternion``: an orientation quaternion is off unit norm by more than
+  ``QUATERNION_NORM_TOL`` (an all-zero quaternion too: REP 145's "no orientation");
+- ``absurd_rate``, ``absurd_accel``, ``absurd_tilt``: a magnitude beyond the online
+  estimator node's limits (its parameters ``max_rate_radps``, ``max_accel_mps2``,
+  ``max_tilt_rad`` at their defaults);
+- ``joint_missing``: a JointState without the joint (or without its position);
+- ``duplicate_stamp``, ``stamp_out_of_order``: in arrival order, the samples kept are the
+  longest run of strictly increasing stamps (so one stamp far in the future costs one
+  sample, not every sample until time catches up); each other sample is a duplicate
+  when a kept sample has its stamp, else out of order.
+
+Stamps are integer nanoseconds: the header stamp when the topic sets them (any nonzero
+header stamp), else the bag's log time.
+"""
+from __future__ import annotations
+
+from bisect import bisect_left
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ntv_bag.stamps import header_ns
+from ntv_ingest import topics
+from ntv_ingest.errors import TopicError
+
+Array = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+Message = tuple[int, Any]               # (log time ns, message), as load_topics gives
+
+QUATERNION_NORM_TOL = 0.01              # |q| in [0.99, 1.01]; the 3DM-GX1 gives 1 +- 1e-4
+MAX_RATE_RADPS = 20.0                   # estimator_node defaults
+MAX_ACCEL_MPS2 = 150.0
+MAX_TILT_RAD = 1.0
+
+# Column layout of each kind of stream.
+IMU_COLUMNS = ('qx', 'qy', 'qz', 'qw', 'wx', 'wy', 'wz', 'fx', 'fy', 'fz')
+ODOM_COLUMNS = ('x', 'y', 'qx', 'qy', 'qz', 'qw', 'speed', 'yaw_rate')
+
+
+@dataclass(frozen=True)
+class Samples:
+    """The kept samples of one contract topic, in increasing stamp order."""
+
+    topic: str                       # contract topic
+    source: str                      # bag topic it was read from
+    count: int                       # messages on the bag topic
+    stamp_ns: IntArray               # (M,) kept samples
+    values: Array                    # (M, columns)
+    rejected: dict[str, int]         # reason -> samples
+    stamp_source: str                # 'header' or 'log_time'
+    stamp_minus_log_time_ns: float | None   # median over the messages (header stamps only)
+
+
+def _imu_rows(msgs: list[Message]) -> Array:
+    return np.array([[m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w,
+                      m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
+                      m.linear_acceleration.x, m.linear_acceleration.y,
+                      m.linear_acceleration.z] for _, m in msgs], dtype=float).reshape(-1, 10)
+
+
+def _odom_rows(msgs: list[Message]) -> Array:
+    return np.array([[m.pose.pose.position.x, m.pose.pose.position.y,
+                      m.pose.pose.orientation.x, m.pose.pose.orientation.y,
+                      m.pose.pose.orientation.z, m.pose.pose.orientation.w,
+                      m.twist.twist.linear.x, m.twist.twist.angular.z]
+                     for _, m in msgs], dtype=float).reshape(-1, 8)
+
+
+def _non_finite(rows: Array) -> npt.NDArray[np.bool_]:
+    return np.asarray(~np.isfinite(rows).all(axis=1), bool)
+
+
+def _bad_quaternion(q: Array) -> npt.NDArray[np.bool_]:
+    return np.abs(np.linalg.norm(q, axis=1) - 1.0) > QUATERNION_NORM_TOL
+
+
+def _first_reason(n: int, tests: list[tuple[str, npt.NDArray[np.bool_]]]) -> list[str]:
+    reasons = [''] * n
+    for name, bad in tests:
+        for i in np.flatnonzero(bad):
+            reasons[i] = reasons[i] or name
+    return reasons
+
+
+def check_imu(rows: Array) -> list[str]:
+    """Reason to reject each IMU row [q xyzw, rate, specific force] ('' to keep)."""
+    with np.errstate(invalid='ignore'):
+        return _first_reason(rows.shape[0], [
+            ('non_finite', _non_finite(rows)),
+            ('bad_quaternion', _bad_quaternion(rows[:, :4])),
+            ('absurd_rate', np.linalg.norm(rows[:, 4:7], axis=1) > MAX_RATE_RADPS),
+            ('absurd_accel', np.linalg.norm(rows[:, 7:10], axis=1) > MAX_ACCEL_MPS2)])
+
+
+def check_odom(rows: Array) -> list[str]:
+    """Reason to reject each odometry row (``ODOM_COLUMNS``)."""
+    with np.errstate(invalid='ignore'):
+        return _first_reason(rows.shape[0], [
+            ('non_finite', _non_finite(rows)),
+            ('bad_quaternion', _bad_quaternion(rows[:, 2:6]))])
+
+
+def choose_joint(topic: str, source: str, msgs: list[Message], asked: str | None) -> str | None:
+    """The joint name a JointState topic is read by (None: the messages name no joint
+    and hold one position each, which is then the reading)."""
+    names = sorted({n for _, m in msgs for n in m.name})
+    if asked is not None:
+        if asked not in names:
+            raise TopicError(f'{source} (read as {topic}): no joint {asked!r} in its messages '
+                             f'(joints: {", ".join(names) or "none"})')
+        return asked
+    default = topics.DEFAULT_JOINTS[topic]
+    if default in names or len(names) == 1:
+        return default if default in names else names[0]
+    if not names:
+        return None
+    option = '--tilt-joint' if topic == topics.POT else '--steering-joint'
+    raise TopicError(f'{source} (read as {topic}) holds joints {", ".join(names)}: name the '
+                     f'one to read with {option} NAME')
+
+
+def joint_rows(msgs: list[Message], joint: str | None, limit: float | None
+               ) -> tuple[Array, list[str]]:
+    """(N, 1) positions of ``joint`` and the reason to reject each."""
+    x = np.full(len(msgs), np.nan)
+    missing = np.zeros(len(msgs), bool)
+    for i, (_, m) in enumerate(msgs):
+        names = list(m.name)
+        k = names.index(joint) if joint in names else (0 if joint is None and not names else -1)
+        if 0 <= k < len(m.position):
+            x[i] = float(m.position[k])
+        else:
+            missing[i] = True
+    with np.errstate(invalid='ignore'):
+        tests = [('joint_missing', missing), ('non_finite', ~missing & ~np.isfinite(x))]
+        if limit is not None:
+            tests.append(('absurd_tilt', np.abs(x) > limit))
+    return x[:, None], _first_reason(x.size, tests)
+
+
+def increasing(stamps: IntArray) -> npt.NDArray[np.bool_]:
+    """The longest strictly increasing subsequence of ``stamps`` (patience sorting)."""
+    n = stamps.size
+    keep = np.zeros(n, bool)
+    if n == 0 or np.all(np.diff(stamps) > 0):
+        keep[:] = True
+        return keep
+    tail_val: list[int] = []
+    tail_idx: list[int] = []
+    prev = np.full(n, -1)
+    for i, s in enumerate(stamps.tolist()):
+        j = bisect_left(tail_val, s)
+        if j == len(tail_val):
+            tail_val.append(s)
+            tail_idx.append(i)
+        else:
+            tail_val[j], tail_idx[j] = s, i
+        prev[i] = tail_idx[j - 1] if j else -1
+    i = tail_idx[-1]
+    while i >= 0:
+        keep[i] = True
+        i = prev[i]
+    return keep
+
+
+def read_samples(topic: str, source: str, msgs: list[Message],
+                 joint: str | None = None) -> Samples:
+    """The messages of one topic (arrival order) -> its kept samples and rejections."""
+    log = np.array([t for t, _ in msgs], dtype=np.int64)
+    head = np.array([header_ns(m) for _, m in msgs], dtype=np.int64)
+    use_header = bool(np.any(head != 0))
+    stamps = head if use_header else log
+    rows: Array
+    if topic in topics.IMU_NAMES:
+        rows = _imu_rows(msgs)
+        reasons = check_imu(rows)
+    elif topic == topics.ODOM:
+        rows = _odom_rows(msgs)
+        reasons = check_odom(rows)
+    else:
+        rows, reasons = joint_rows(msgs, joint, MAX_TILT_RAD if topic == topics.POT else None)
+    ok = np.array([not r for r in reasons], bool)
+    valid = np.flatnonzero(ok)
+    order_ok = increasing(stamps[valid])
+    kept_stamps = set(stamps[valid[order_ok]].tolist())
+    for i in valid[~order_ok]:
+        reasons[i] = 'duplicate_stamp' if int(stamps[i]) in kept_stamps else 'stamp_out_of_order'
+    keep = valid[order_ok]
+    offset = float(np.median(head - log)) if use_header and msgs else None
+    return Samples(topic, source, len(msgs), stamps[keep], rows[keep],
+                   dict(Counter(r for r in reasons if r)),
+                   'header' if use_header else 'log_time', offset)
