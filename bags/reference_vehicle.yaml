@@ -1,6 +1,6 @@
 # The "reference vehicle" of the slalom test set: the nominal IPM model of seed 000 plus
 # two effects that the model leaves out (the suspects the paper names first, section VI),
-# measured through the full sensor chain of data/sensors.yaml (noise, bias, quantisation,
+# measured through the full sensor chain of data/ipm.yaml `sensors` (noise, bias, quantisation,
 # orientation error). Effect names, units and ranges: ntv_sim/effects.py.
 effects:
   - name: road_roughness          # an ISO 8608 class B road (Gd(n0) = 64e-6 m^3), the same

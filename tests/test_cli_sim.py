@@ -93,20 +93,23 @@ def test_sim_bad_arguments(ws_env, tmp_path, args, word):
 
 
 def _tables():
-    from ntv_sim.model import ipm
-    return yaml.safe_load(ipm.DEFAULT_DATA.read_text())
+    from ntv_sim import vehicle
+    return yaml.safe_load(vehicle.DEFAULT_FILE.read_text())
 
 
 @pytest.mark.parametrize('edit, word', [
     (lambda d: d['bodies'][0].__setitem__('mass_kg', -73.7), 'mass_kg'),
     (lambda d: d['tires'][1].pop('stiffness_npm'), 'stiffness_npm'),
+    (lambda d: d['sensors']['imu'].pop('gyro_bits'), 'sensors.imu.gyro_bits'),
+    (lambda d: d.clear() or d.update(base='ipm', imus=[{'name': 'body', 'positon_m': [0, 0, 0]}]),
+     'imus[body].positon_m'),
 ])
-def test_sim_bad_vehicle_data(ws_env, tmp_path, edit, word):
+def test_sim_bad_vehicle_file(ws_env, tmp_path, edit, word):
     data = _tables()
     edit(data)
     f = tmp_path / 'bad.yaml'
     f.write_text(yaml.safe_dump(data))
-    p = ntv(ws_env, 'sim', '--model', 'ipm', '--data', f, '--duration', '1',
+    p = ntv(ws_env, 'sim', '--model', 'ipm', '--vehicle', f, '--duration', '1',
             '--out', tmp_path / 'b', check=False)
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()

@@ -16,10 +16,10 @@ rclpy = pytest.importorskip('rclpy')
 
 
 def _sim_samples(n, speed=8.0, seed=5):
+    from ntv_sim import vehicle
     from ntv_sim.ipm_sim import RunConfig, simulate
-    from ntv_sim.model import ipm
     from ntv_sim.sensors.models import measure
-    motion = simulate(ipm.load(), RunConfig(speed, 'driver', duration_s=n / 100.0))
+    motion = simulate(vehicle.load().model, RunConfig(speed, 'driver', duration_s=n / 100.0))
     return measure(motion, noise=True, rng=np.random.default_rng(seed))
 
 

@@ -17,7 +17,6 @@
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <exec_depend>python3-yaml</exec_depend>
   <!-- pip only, no rosdep key: filterpy (Kalman filter);
        installed by requirements/venv.txt here and by the pip step of docker/Dockerfile. -->
 

@@ -59,9 +59,10 @@ def default_motor() -> MotorParams:
 @lru_cache(maxsize=4)
 def plant(data_path: str | None = None, eps: float = 1e-6) -> tuple[Array, Array, Array]:
     """(A, B, C) of torque at J1 -> theta_d, linearised from the simulator's model."""
+    from ntv_sim import vehicle
     from ntv_sim.model import ipm
     from ntv_sim.model import multibody as mb
-    m = ipm.load(data_path)
+    m = vehicle.load(data_path).model
     eq = ipm.equilibrium(m, 0.0)
     rows = m.rows(free_tilt=True)
     forces = m.force_elements()

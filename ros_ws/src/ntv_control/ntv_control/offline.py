@@ -40,8 +40,9 @@ Array = npt.NDArray[np.float64]
 def default_config(law: str = 'steering', data_path: str | None = None,
                    **kw: Any) -> ControllerConfig:
     """Controller config with the vehicle numbers of ipm.yaml."""
+    from ntv_sim import vehicle
     from ntv_sim.model import ipm
-    m = ipm.load(data_path)
+    m = vehicle.load(data_path).model
     lay = m.data['layout']
     eq = ipm.equilibrium(m, 0.0)
     return ControllerConfig(law=law, wheelbase_m=float(lay['wheelbase_m']),

@@ -49,8 +49,8 @@ class RolloverGeometry:
 
 
 def geometry_from_model(data_path: str | None = None) -> RolloverGeometry:
-    from ntv_sim.model import ipm
-    m = ipm.load(data_path)
+    from ntv_sim import vehicle
+    m = vehicle.load(data_path).model
     bodies = {b['name']: b for b in m.data['bodies']}
     j1 = next(j for j in m.data['joints'] if j['name'] == 'J1')
     b1 = bodies[j1['bodies'][0]]

@@ -39,9 +39,8 @@ def _tau(tau: np.ndarray) -> tuple[float, float]:
 
 def row(speed_mps: float) -> dict[str, Any]:
     """Metrics of the three tilt modes at one speed."""
-    from ntv_sim import ipm_sim
-    from ntv_sim.model import ipm
-    m = ipm.load()
+    from ntv_sim import ipm_sim, vehicle
+    m = vehicle.load().model
     cfg = offline.default_config('steering')
     limit = TiltGains().angle_limit_rad
     duration = float(m.data['course']['duration_s'])

@@ -45,11 +45,10 @@ def _linear_step(g: TiltGains, n: int, amp: float) -> np.ndarray:
 def test_nonlinear_closed_loop_meets_linear_numbers():
     """A small step of the target on the full simulator (at rest, no rate limit active)
     follows the linear model, settles, and its rise time matches the bandwidth."""
-    from ntv_sim import ipm_sim
-    from ntv_sim.model import ipm
+    from ntv_sim import ipm_sim, vehicle
     g = TiltGains(max_rate_radps=20.0)
     amp, n = 0.02, 300
-    sim = ipm_sim.make_simulator(ipm.load(),
+    sim = ipm_sim.make_simulator(vehicle.load().model,
                                  ipm_sim.RunConfig(0.0, 'controller', duration_s=3.0))
     pi = TiltPI(g)
     pi.reset(0.0)

@@ -7,9 +7,8 @@ ntv_estimator:
     mass_centre: exact      # (10)-(11): 'exact' or 'paper' (two-mass approximation)
     side_lever: l_ob        # side-wheel pitch lever of (F7), (F8), (F11): 'l_ob' (reading) or 'l_c' (print)
     frame_id: base_link
-    vehicle_data: ''        # empty: ntv_sim data/ipm.yaml
+    vehicle_file: ''        # vehicle file (ntv_sim/vehicle.py): geometry, IMU mounting, pot calibration, IMU rate; empty: the paper's tables
     cutoff_hz: 3.0          # Hz, paper method
-    rate_hz: 100.0          # Hz, nominal IMU rate
     a_y_min_mps2: 0.5       # m/s^2, below: STATUS_NO_LOAD, all forces zero
     stale_timeout_s: 0.2    # s
     max_accel_mps2: 150.0   # m/s^2, 3DM-GX1 range is 49 m/s^2

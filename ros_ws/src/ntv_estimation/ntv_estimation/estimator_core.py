@@ -29,6 +29,8 @@ from ntv_bag.stamps import seconds_ns
 from ntv_estimation.errors import ConfigError
 from ntv_estimation.params import check_ranges, param
 from ntv_estimation.pipeline import EstimatorConfig, OnlineEstimator, OnlineSample
+from ntv_sim.vehicle import Vehicle
+from ntv_sim.vehicle import load as load_vehicle
 
 Array = npt.NDArray[np.float64]
 Ready = list[tuple[int, OnlineSample]]      # (stamp ns, estimate) of the stamps now done
@@ -45,10 +47,10 @@ class NodeParams:
     side_lever: str = param(
         'l_ob', "side-wheel pitch lever in (F7), (F8), (F11): 'l_ob' or 'l_c'")
     frame_id: str = param('base_link', 'frame_id of the published GroundForces')
-    vehicle_data: str = param('', 'vehicle YAML file; empty: ntv_sim data/ipm.yaml')
+    vehicle_file: str = param('', "vehicle file (geometry, IMU mounting, potentiometer "
+                                  "calibration, IMU rate); empty: the paper's IPM tables")
     cutoff_hz: float = param(
         3.0, 'Hz, low-pass cutoff of the paper method (seed 000: 3 Hz)', 0.1, 20.0)
-    rate_hz: float = param(100.0, 'Hz, nominal IMU rate (filter design)', 1.0, 2000.0)
     a_y_min_mps2: float = param(
         0.5, 'm/s^2, vertical specific force below which all forces are zero', 0.01, 9.0)
     stale_timeout_s: float = param(
@@ -62,12 +64,20 @@ class NodeParams:
         check_ranges(self, ConfigError)
         if not self.frame_id:
             raise ConfigError('frame_id must not be empty')
-        self.estimator_config()                  # validates method, geometry, ...
+        self.estimator_config(self.load_vehicle())    # validates method, geometry, the file
 
-    def estimator_config(self) -> EstimatorConfig:
+    def load_vehicle(self) -> Vehicle:
+        try:
+            return load_vehicle(self.vehicle_file or None)
+        except ValueError as exc:
+            raise ConfigError(f'vehicle_file: {exc}') from None
+
+    def estimator_config(self, vehicle: Vehicle) -> EstimatorConfig:
+        """The estimator's configuration; its filters are designed for the IMU rate of
+        the vehicle file."""
         return EstimatorConfig(method=self.method, geometry=self.geometry,
                                mass_centre=self.mass_centre, side_lever=self.side_lever,
-                               cutoff_hz=self.cutoff_hz, rate_hz=self.rate_hz,
+                               cutoff_hz=self.cutoff_hz, rate_hz=vehicle.rate_hz,
                                a_y_min_mps2=self.a_y_min_mps2)
 
 
@@ -102,7 +112,8 @@ class EstimatorCore:
 
     def __init__(self, params: NodeParams) -> None:
         self.params = params
-        self.estimator = OnlineEstimator(params.estimator_config(), params.vehicle_data or None)
+        vehicle = params.load_vehicle()
+        self.estimator = OnlineEstimator(params.estimator_config(vehicle), vehicle)
         self.rejected: Counter[str] = Counter()
         self.status_counts: Counter[int] = Counter()
         self.published = 0

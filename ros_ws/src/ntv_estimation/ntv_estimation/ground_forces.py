@@ -50,12 +50,10 @@ as NaN for the caller to hold the last valid solution.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-import yaml
 
 from ntv_estimation.errors import ConfigError, InputError
 from ntv_estimation.kinematics import Kinematics
@@ -131,18 +129,6 @@ def params_from_model_data(data: dict[str, Any], side_lever: str = 'l_ob') -> Ve
             side_lever=side_lever)
     except (KeyError, TypeError) as e:
         raise ConfigError(f'vehicle data: missing or malformed entry {e}') from None
-
-
-def load_params(path: str | Path | None = None, side_lever: str = 'l_ob') -> VehicleParams:
-    """Read the simulator's vehicle file (default ntv_sim/data/ipm.yaml)."""
-    if path is None:
-        from ntv_sim.model.ipm import DEFAULT_DATA
-        path = DEFAULT_DATA
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as e:
-        raise ConfigError(f'cannot read {path}: {e.strerror}') from None
-    return params_from_model_data(data, side_lever)
 
 
 def equivalent_springs(p: VehicleParams, kin: Kinematics) -> tuple[Array, Array, Array, Array]:

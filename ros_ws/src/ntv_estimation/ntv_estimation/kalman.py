@@ -31,7 +31,7 @@ Array = npt.NDArray[np.float64]
 
 @dataclass(frozen=True)
 class KalmanConfig:
-    """Noise model; defaults from data/sensors.yaml (3DM-GX1) and the manoeuvre."""
+    """Noise model; defaults from the paper's sensors (3DM-GX1, data/ipm.yaml) and the slalom."""
 
     accel_bandwidth_hz: float = 3.0      # steady-state bandwidth of each accel channel
     accel_noise_mps2: float = 0.05       # white part seen by the filter (noise + vibration)

@@ -13,8 +13,8 @@ r"""Six-link kinematics of seed 000 section IV, (6)-(13), from the simulator's g
 
 The mechanism has one degree of freedom (section IV), so theta_b, phi, theta_sl and
 theta_sr are functions of theta_d, (6)-(9). The paper gives no formula for them; their
-only source here is the simulator's own model (``ntv_sim/data/ipm.yaml`` through
-:mod:`ntv_sim.model.ipm`): the roll-plane multibody model is driven quasi-statically
+only source here is the simulator's own model of the vehicle file (default
+``ntv_sim/data/ipm.yaml``, :mod:`ntv_sim.vehicle`): the roll-plane model is driven quasi-statically
 through theta_d in [-0.5, 0.5] rad at zero speed (a slow sine, 80 s per period, so that
 velocities are ~1e-2 rad/s and the damper forces negligible), the up- and down-going
 branches are averaged (the damper lag has opposite signs on them) and tabulated on a
@@ -38,8 +38,6 @@ a division by zero.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -142,12 +140,10 @@ def configuration_columns(m: IpmModel, q: Array) -> dict[str, Array]:
     }
 
 
-def build_table(data_path: str | Path | None = None, period_s: float = 80.0) -> SixLinkTable:
+def build_table(model: IpmModel, period_s: float = 80.0) -> SixLinkTable:
     """Drive the simulator's model slowly through theta_d and tabulate (6)-(13)."""
     from ntv_sim.ipm_sim import RunConfig, make_simulator
-    from ntv_sim.model import ipm as ipm_model
 
-    model = ipm_model.load(data_path)
     amp = THETA_TABLE_LIMIT_RAD * 1.02
     cfg = RunConfig(0.0, 'driver', duration_s=period_s)
     tt = cfg.t_half
@@ -191,7 +187,14 @@ def build_table(data_path: str | Path | None = None, period_s: float = 80.0) -> 
                         max_branch_gap_rad=gap)
 
 
-@lru_cache(maxsize=4)
-def default_table(data_path: str | None = None) -> SixLinkTable:
-    """The table of the default (or given) vehicle data file, built once per process."""
-    return build_table(data_path)
+_TABLES: dict[bytes, SixLinkTable] = {}
+
+
+def table_for(model: IpmModel) -> SixLinkTable:
+    """The table of a vehicle's model, built once per process and model."""
+    from ntv_sim.model import ipm as ipm_model
+
+    key = ipm_model.model_key(model)
+    if key not in _TABLES:
+        _TABLES[key] = build_table(model)
+    return _TABLES[key]

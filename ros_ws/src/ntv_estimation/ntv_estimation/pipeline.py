@@ -7,9 +7,12 @@ Inputs are plain arrays, so the bag reader (``ntv forces``) and the node share t
   any object with ``orientation``, ``angular_velocity``, ``linear_acceleration`` arrays;
 * theta_d (N,) from the potentiometer.
 
-Steps: each IMU's specific force is rotated into the road frame (the IMU orientation with
-its yaw removed: x forward, y left, z up); the mass-centre specific force is the
-mass-weighted mean (m_b1 at the chassis IMU, the rest of the vehicle at the body IMU);
+Steps: each IMU's readings are turned into its body's axes and moved to its reference
+point by the vehicle file's mounting (:mod:`.mounting`), and the potentiometer's reading
+into theta_d by its calibration; each IMU's specific force is rotated into the road frame
+(the body's orientation with its yaw removed: x forward, y left, z up); the mass-centre
+specific force is the mass-weighted mean (m_b1 at the chassis IMU, the rest of the
+vehicle at the body IMU);
 paper (a_x, a_y, a_z) = road (y, z, x). Then ``method='paper'``: the 3 Hz Butterworth on
 [a_x, a_y, a_z, theta_d]; ``method='kalman'``: :class:`~.kalman.SignalKalman` (also fed
 the roll-gyro difference). Then (6)-(13) and (F1)-(F19) (:mod:`.ground_forces`).
@@ -26,9 +29,11 @@ from scipy.spatial.transform import Rotation
 
 from ntv_estimation import ground_forces as gf
 from ntv_estimation import kinematics as kn
+from ntv_estimation import mounting
 from ntv_estimation.errors import ConfigError, InputError
 from ntv_estimation.kalman import KalmanConfig, SignalKalman
 from ntv_estimation.lowpass import LowPass, filter_offline
+from ntv_sim import vehicle as vh
 
 Array = npt.NDArray[np.float64]
 METHODS = ('paper', 'kalman')
@@ -114,12 +119,6 @@ def mass_centre_signals(chassis: Array, body: Array, chassis_mass_kg: float,
     return paper, rate
 
 
-def _hold_on_time(t_src: Array, v: Array, t: Array) -> Array:
-    """Latest source sample at or before each t (causal pairing, as the node does)."""
-    k = np.searchsorted(t_src, t, side='right') - 1
-    return v[np.clip(k, 0, len(t_src) - 1)]
-
-
 # ----------------------------------------------------------------------------- result
 
 @dataclass(frozen=True)
@@ -191,13 +190,22 @@ def hold_last_valid(est: ForceEstimate) -> ForceEstimate:
 # ----------------------------------------------------------------------------- offline
 
 class Estimator:
-    """Vehicle data, kinematics table and configuration, built once."""
+    """Vehicle file, kinematics table and configuration, built once."""
 
     def __init__(self, config: EstimatorConfig | None = None,
-                 data_path: str | None = None) -> None:
+                 vehicle: vh.Vehicle | None = None) -> None:
         self.config = config or EstimatorConfig()
-        self.table = kn.default_table(data_path)
-        self.params = gf.load_params(data_path, self.config.side_lever)
+        self.vehicle = vehicle or vh.load()
+        self.table = kn.table_for(self.vehicle.model)
+        self.params = gf.params_from_model_data(self.vehicle.data, self.config.side_lever)
+        self.frames = mounting.frames(self.vehicle)
+        self.potentiometer = self.vehicle.potentiometer
+
+    def reference_rows(self, name: str, rows: Array, t: Array) -> Array:
+        """One IMU's (N, 10) rows at its reference point in its body's axes."""
+        f = self.frames[name]
+        b = f.body_rows(rows)
+        return f.at_reference(b, mounting.angular_acceleration(b[:, 4:7], t))
 
     def solve(self, acc: Array, theta: Array) -> tuple[gf.Solution, kn.Kinematics]:
         kin = self.table.evaluate(theta, self.config.mass_centre)
@@ -216,7 +224,6 @@ class Estimator:
         return y[:, :3], y[:, 3]
 
     def estimate(self, t: Array, imu_chassis: Any, imu_body: Any, tilt: Array,
-                 t_body: Array | None = None, t_tilt: Array | None = None,
                  zero_phase: bool = False) -> ForceEstimate:
         t = np.asarray(t, dtype=float)
         ch = imu_array(imu_chassis)
@@ -227,11 +234,12 @@ class Estimator:
                              f't {t.shape}, chassis {ch.shape}')
         if not np.all(np.diff(t) > 0):
             raise InputError('t must increase strictly')
-        bd = _hold_on_time(np.asarray(t_body, float), bd, t) if t_body is not None else bd
-        th = _hold_on_time(np.asarray(t_tilt, float), th, t) if t_tilt is not None else th
         if bd.shape[0] != t.size or th.size != t.size:
-            raise InputError(f'body IMU and tilt must have N = {t.size} samples or their own '
-                             f'times; got {bd.shape[0]} and {th.size}')
+            raise InputError(f'body IMU and tilt must have N = {t.size} samples (one grid); '
+                             f'got {bd.shape[0]} and {th.size}')
+        ch = self.reference_rows('chassis', ch, t)
+        bd = self.reference_rows('body', bd, t)
+        th = self.potentiometer.theta_d(th)
         acc, rate = mass_centre_signals(ch, bd, self.table.chassis_mass_kg,
                                         self.table.total_mass_kg)
         dt = float(np.median(np.diff(t)))
@@ -243,32 +251,33 @@ class Estimator:
 _ESTIMATORS: dict[tuple[Any, ...], Estimator] = {}
 
 
-def _estimator(config: EstimatorConfig, data_path: str | None) -> Estimator:
-    key = (config, data_path)
+def _estimator(config: EstimatorConfig, vehicle: vh.Vehicle | None) -> Estimator:
+    v = vehicle or vh.load()
+    key = (config, v.key)
     if key not in _ESTIMATORS:
-        _ESTIMATORS[key] = Estimator(config, data_path)
+        _ESTIMATORS[key] = Estimator(config, v)
     return _ESTIMATORS[key]
 
 
 def estimate_bag_arrays(t: Array, imu_chassis: Any, imu_body: Any, tilt: Array,
-                        method: str = 'kalman', *, t_body: Array | None = None,
-                        t_tilt: Array | None = None, zero_phase: bool = False,
+                        method: str = 'kalman', *, zero_phase: bool = False,
                         config: EstimatorConfig | None = None,
-                        data_path: str | None = None) -> ForceEstimate:
+                        vehicle: vh.Vehicle | None = None) -> ForceEstimate:
     """The offline estimator over whole arrays (``ntv forces``).
 
-    ``t`` (N,) s: the chassis IMU stamps (one estimate per chassis IMU sample);
-    ``imu_chassis``, ``imu_body``: (N, 10) or (M, 10) with ``t_body``; ``tilt`` (N,) or
-    with ``t_tilt``. Other streams are paired to ``t`` by the latest sample at or before.
-    ``method`` 'paper' (the paper as printed: 3 Hz low-pass, (10)-(11), (F10) arms) or
-    'kalman' (default: Kalman signals, exact geometry); ``config`` overrides all.
+    ``t`` (N,) s: the times of one uniform grid (:func:`ntv_ingest.read_recording`
+    puts a recording on it); ``imu_chassis``, ``imu_body``: (N, 10) as the IMUs read;
+    ``tilt`` (N,) the potentiometer's reading. One estimate per sample. ``method``
+    'paper' (the paper as printed: 3 Hz low-pass, (10)-(11), (F10) arms) or 'kalman'
+    (default: Kalman signals, exact geometry); ``config`` overrides all.
+    ``vehicle``: the vehicle file (default the paper's): geometry, IMU mounting,
+    potentiometer calibration.
     """
     if config is None:
         if method not in METHODS:
             raise ConfigError(f'method must be one of {METHODS}, got {method!r}')
         config = paper_config() if method == 'paper' else EstimatorConfig()
-    return _estimator(config, data_path).estimate(t, imu_chassis, imu_body, tilt, t_body,
-                                                  t_tilt, zero_phase)
+    return _estimator(config, vehicle).estimate(t, imu_chassis, imu_body, tilt, zero_phase)
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -338,25 +347,39 @@ class OnlineEstimator:
     """The node's core: one paired sample in, one estimate out; state carried inside."""
 
     def __init__(self, config: EstimatorConfig | None = None,
-                 data_path: str | None = None) -> None:
-        self.core = Estimator(config, data_path)
+                 vehicle: vh.Vehicle | None = None) -> None:
+        self.core = Estimator(config, vehicle)
         c = self.core.config
         self.lowpass = LowPass(4, c.cutoff_hz, c.rate_hz, c.filter_order)
         self.kalman = SignalKalman(c.kalman, c.rate_hz)
         self._t_last: float | None = None
         self._last_valid: OnlineSample | None = None
+        self._gyro: dict[str, tuple[float, Array]] = {}     # IMU -> (t, body-axes gyro)
+
+    def _reference_row(self, name: str, t: float, row: Array) -> Array:
+        """One IMU sample at its reference point; alpha by the backward difference."""
+        f = self.core.frames[name]
+        b = f.body_rows(np.asarray(row, float).reshape(1, 10))
+        prev = self._gyro.get(name)
+        alpha = (np.zeros((1, 3)) if prev is None or not t > prev[0]
+                 else (b[:, 4:7] - prev[1]) / (t - prev[0]))
+        if np.all(np.isfinite(b[:, 4:7])):
+            self._gyro[name] = (t, b[:, 4:7])
+        return f.at_reference(b, alpha)
 
     @property
     def config(self) -> EstimatorConfig:
         return self.core.config
 
     def step(self, t: float, chassis: Array, body: Array, theta_d: float) -> OnlineSample:
-        """``chassis``, ``body``: (10,) IMU rows; ``theta_d`` rad; t s (increasing)."""
-        ch = np.asarray(chassis, float).reshape(1, 10)
-        bd = np.asarray(body, float).reshape(1, 10)
+        """``chassis``, ``body``: (10,) IMU rows as the sensors give them; ``theta_d``: the
+        potentiometer's reading, rad; t s (increasing)."""
+        ch = self._reference_row('chassis', t, chassis)
+        bd = self._reference_row('body', t, body)
         acc, rate = mass_centre_signals(ch, bd, self.core.table.chassis_mass_kg,
                                         self.core.table.total_mass_kg)
-        z = np.array([acc[0, 0], acc[0, 1], acc[0, 2], float(theta_d), rate[0]])
+        theta = float(self.core.potentiometer.theta_d(np.array([theta_d]))[0])
+        z = np.array([acc[0, 0], acc[0, 1], acc[0, 2], theta, rate[0]])
         dt = 1.0 / self.config.rate_hz if self._t_last is None else max(t - self._t_last, 1e-6)
         self._t_last = t
         if self.config.method == 'paper':

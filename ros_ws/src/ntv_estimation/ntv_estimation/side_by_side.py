@@ -2,22 +2,21 @@
 
 ``python -m ntv_estimation.side_by_side`` prints, per speed and method, the RMS error
 (N) and the lag (ms, + = late) of each tire's normal force against the simulator's truth
-(driver tilt, 20 s, t >= 1 s), noise-free and with the sensor noise of data/sensors.yaml.
+(driver tilt, 20 s, t >= 1 s), noise-free and with the sensor noise of data/ipm.yaml.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ntv_estimation import pipeline
-from ntv_sim import ipm_sim
-from ntv_sim.model import ipm
+from ntv_sim import ipm_sim, vehicle
 from ntv_sim.sensors.models import measure
 
 SPEEDS = (4.7, 5.5, 6.9, 8.0)
 
 
 def table(noise: bool, seed: int = 7) -> list[tuple[float, str, dict]]:
-    model = ipm.load()
+    model = vehicle.load().model
     rows = []
     for v in SPEEDS:
         motion = ipm_sim.simulate(model, ipm_sim.RunConfig(v, 'driver'))

@@ -13,19 +13,19 @@ from ntv_estimation.errors import ConfigError, InputError
 
 
 @pytest.fixture(scope='module')
-def table():
-    return kn.default_table()
-
-
-@pytest.fixture(scope='module')
-def params():
-    return gf.load_params()
-
-
-@pytest.fixture(scope='module')
 def model():
-    from ntv_sim.model import ipm
-    return ipm.load()
+    from ntv_sim import vehicle
+    return vehicle.load().model
+
+
+@pytest.fixture(scope='module')
+def table(model):
+    return kn.table_for(model)
+
+
+@pytest.fixture(scope='module')
+def params(model):
+    return gf.params_from_model_data(model.data)
 
 
 @pytest.fixture(scope='module')
@@ -213,7 +213,7 @@ def test_paper_pipeline_slalom_8mps(model, slalom8, table):
     th_used = np.abs(est.theta_d).max()
     grid = table.grid[np.abs(table.grid) <= th_used + 0.01]
     kin_g = table.evaluate(grid, 'paper')
-    params = gf.load_params()
+    params = gf.params_from_model_data(model.data)
     static = gf.solve(np.tile([0.0, model.gravity, 0.0], (grid.size, 1)), kin_g, params, 'paper')
     sim_static = {w: np.interp(grid, table.grid, table.columns[f'normal_{w}'])
                   for w in ('W1', 'W2', 'W3')}

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from ntv_sim import effects as fx
-from ntv_sim import ipm_sim, sim_bag
+from ntv_sim import ipm_sim, sim_bag, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, RunResult, noise_covariance
 from ntv_sim.sensors import models as sensors
@@ -117,7 +117,7 @@ def truth_params(effect: str, level: str, rng: np.random.Generator) -> dict[str,
 
 
 def perturbed_model(rng: np.random.Generator, asym_tire: float = 0.0) -> ipm.IpmModel:
-    data = copy.deepcopy(ipm.load().data)
+    data = copy.deepcopy(vehicle.load().data)
     for b in data['bodies']:
         s = 0.01 if b['name'] == 'm_b2' else 0.02
         b['mass_kg'] = float(b['mass_kg']) * (1 + rng.uniform(-s, s))

@@ -39,7 +39,7 @@ import numpy.typing as npt
 from scipy import optimize, stats
 
 from ntv_sim import effects as fx
-from ntv_sim import replay
+from ntv_sim import replay, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, simulate_run
 from ntv_sim.sensors import models as sensors
@@ -77,7 +77,7 @@ def calibrated_model(cal: Mapping[str, float] | None) -> ipm.IpmModel | None:
     """The nominal model with calibration factors (relative changes) applied."""
     if not cal:
         return None
-    data = copy.deepcopy(ipm.load().data)
+    data = copy.deepcopy(vehicle.load().data)
     for b in data['bodies']:
         if b['name'] == 'm_b1':
             f = 1.0 + cal.get('m_b1_scale', 0.0)

@@ -19,8 +19,7 @@ import numpy.typing as npt
 
 from ntv_estimation import pipeline
 from ntv_ingest import bag_arrays
-from ntv_sim import ipm_sim
-from ntv_sim.model import ipm
+from ntv_sim import ipm_sim, vehicle
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors.models import rpy_quaternion
 
@@ -69,7 +68,7 @@ def compare(path: str | Path, zero_phase: bool = False) -> Comparison:
     est = pipeline.estimate_bag_arrays(s.t, bag_arrays.imu_rows(imus['chassis']),
                                        bag_arrays.imu_rows(imus['body']), s.tilt,
                                        method='paper', zero_phase=zero_phase)
-    model = ipm.load()
+    model = vehicle.load().model
     speed = float(np.mean(s.odom_speed))
     cfg = ipm_sim.RunConfig.for_record(s.t, speed)
     t_half = cfg.t_half

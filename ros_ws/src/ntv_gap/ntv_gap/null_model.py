@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ntv_sim.sensors import models as sensors
+from ntv_sim import vehicle
 
 from . import residuals as rs
 
@@ -46,7 +46,7 @@ DRIFT_DEGREES = (1, 2)
 
 
 def _sheet() -> tuple[float, float]:
-    d = sensors.load_spec()['imu']
+    d = vehicle.load().sensors['imu']
     return float(d['accel_bias_mps2']), float(d['gyro_bias_radps'])
 
 

@@ -5,7 +5,7 @@ model driven by the measured theta_d and odometry). It is judged against a *floo
 power spectral density of what the residual would be with a perfect model:
 
 * the sensor chain, by Monte Carlo: the nominal prediction is measured again with the
-  sensor error model of data/sensors.yaml (white noise, per-run bias, the slow
+  sensor error model of the vehicle file's ``sensors`` (white noise, per-run bias, the slow
   Gauss-Markov orientation error, quantisation), replayed, and differenced; its
   periodogram, smoothed over log-spaced frequency bands and pooled over runs, is the
   floor of every bin except DC;
@@ -32,8 +32,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
+from ntv_sim import vehicle
 from ntv_sim.course import Slalom
-from ntv_sim.model import ipm
 from ntv_sim.replay import MeasuredRun
 from ntv_sim.sensors import models as sensors
 
@@ -72,7 +72,7 @@ def trim_slice(t: Array) -> slice:
 
 
 def course() -> Slalom:
-    c = ipm.load().data['course']
+    c = vehicle.load().data['course']
     return Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']))
 
 
@@ -129,7 +129,7 @@ def expand(bands: Array, f: Array, edges: Array) -> Array:
 
 def dc_variance(n: int, rate_hz: float) -> Array:
     """Variance of the normalised DC bin from the per-run sensor errors (data sheet)."""
-    si = sensors.load_spec()['imu']
+    si = vehicle.load().sensors['imu']
     a = np.exp(-1.0 / (rate_hz * float(si['orientation_error_tau_s'])))
     s_or = float(si['orientation_accuracy_rad']) ** 2 * (1 + a) / (1 - a)
     s_or = min(s_or, n * float(si['orientation_accuracy_rad']) ** 2)

@@ -5,7 +5,7 @@ import pytest
 
 from ntv_gap import blind
 from ntv_gap import residuals as rs
-from ntv_sim.model import ipm
+from ntv_sim import vehicle
 
 N, RATE = 1000, 100.0
 
@@ -62,7 +62,7 @@ def test_two_track_road_level_and_coherence():
 
 
 def test_stribeck_plugin_opposes_strut_motion():
-    model = ipm.load()
+    model = vehicle.load().model
     f = blind.stribeck_plugin(model, 100.0)
     q = model.q0.copy()
     assert np.allclose(f(0.0, q, np.zeros(q.size)), 0.0)

@@ -10,7 +10,8 @@ sim_node:
     seed: 0                    # seed of the sensor errors
     noise: true                # sensor noise, bias, quantisation
     effects_file: ""           # effects YAML (CONTRACT.md), "" = the nominal vehicle
-    sample_rate_hz: 100.0      # sensor rate
+    vehicle_file: ""           # vehicle file (ntv_sim/vehicle.py), "" = the paper's IPM tables
+    sample_rate_hz: 0.0        # sensor rate, 0 = the vehicle file's (100 Hz)
     real_time_factor: 1.0      # sim seconds per wall second
     publish_clock: false       # drive /clock from sim time
     publish_truth: true        # /ntv/sim/truth

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from ntv_sim import ipm_sim
+from ntv_sim import ipm_sim, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.model import multibody as mb
 
@@ -130,7 +130,7 @@ def _mujoco_runner(model: ipm.IpmModel, steps: int) -> tuple[Callable[[], None] 
 
 def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     """All figures, measured back to back in this process (see the module docstring)."""
-    model = ipm.load()
+    model = vehicle.load().model
     sim, args, steps = _slalom_inputs(model)
     mb.integrate(*args)                                    # warm (and compile if cold)
     step = _numpy_step(model, sim)

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from scipy import signal
+from scipy.spatial.transform import Rotation
 
 from ntv_sim.course import Slalom, SteadyTurn
 from ntv_sim.model import ipm as ipm_model
@@ -314,6 +315,54 @@ def rk4_step(acc: AccelFn, q: Array, qd: Array, g: int, h: float) -> tuple[Array
             qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4))
 
 
+def _curvature_rate(course: Slalom | SteadyTurn, s: Array, eps_m: float = 1e-3) -> Array:
+    """d kappa / ds (1/m^2) by a central difference: exact on the piecewise-linear
+    curvature of the clothoids except within ``eps_m`` of their knots."""
+    return (course.curvature(s + eps_m) - course.curvature(s - eps_m)) / (2 * eps_m)
+
+
+def _nearest_branch(angle: Array, near: Array) -> Array:
+    """``angle`` plus the multiple of 2 pi that brings it nearest ``near``."""
+    return angle + 2 * np.pi * np.round((near - angle) / (2 * np.pi))
+
+
+def imu_motion(mount: ipm_model.ImuMount, q_body: Array, w: Array, qdd_body: Array,
+               heading: Array, yaw_rate: Array, yaw_acc: Array, bank_rad: float = 0.0
+               ) -> BodyMotion:
+    """Kinematics of an IMU mounted on a body of the roll-plane model, in the world frame.
+
+    The body's frame R = Rz(heading) Rx(bank + psi) (REP 103 axes, roll psi of the body
+    about the path's forward axis e_f, + leaning right); its angular velocity
+    omega = psi' e_f + r z and acceleration alpha = psi'' e_f + psi' r (z x e_f) + r' z
+    (r the path's yaw rate v kappa, r' = v^2 dkappa/ds). The body's mass centre moves as
+    the model says (paper x lateral, y up, in the road frame rolled by the bank; nothing
+    along the path at constant speed); the mounting point s = R p (``position_m``) moves
+    with the rigid body: a = a_c + alpha x s + omega x (omega x s). The sensor's frame is
+    R R_mount (``orientation_xyzw``). ``q_body``, ``qdd_body``: (N, 3) x, y, psi and their
+    second derivatives; ``w``: (N,) psi'.
+    """
+    n = q_body.shape[0]
+    psi, al = q_body[:, 2], qdd_body[:, 2]
+    ch, sh = np.cos(heading), np.sin(heading)
+    zeros, ones = np.zeros(n), np.ones(n)
+    e_f = np.column_stack([ch, sh, zeros])
+    e_z = np.column_stack([zeros, zeros, ones])
+    omega = w[:, None] * e_f + yaw_rate[:, None] * e_z
+    alpha = (al[:, None] * e_f + (w * yaw_rate)[:, None] * np.column_stack([-sh, ch, zeros])
+             + yaw_acc[:, None] * e_z)
+    body = Rotation.from_euler('xyz', np.column_stack([psi + bank_rad, zeros, heading]))
+    s = body.apply(mount.position_m)
+    cb, sb = np.cos(bank_rad), np.sin(bank_rad)
+    lat = cb * qdd_body[:, 0] - sb * qdd_body[:, 1]
+    up = sb * qdd_body[:, 0] + cb * qdd_body[:, 1]
+    acc = (np.column_stack([-sh * lat, ch * lat, up]) + np.cross(alpha, s)
+           + np.cross(omega, np.cross(omega, s)))
+    rpy = (body * mount.rotation).as_euler('xyz')
+    rpy[:, 0] = _nearest_branch(rpy[:, 0], psi + bank_rad)
+    rpy[:, 2] = _nearest_branch(rpy[:, 2], heading)
+    return BodyMotion(mount.name, rpy, omega, acc)
+
+
 # ----------------------------------------------------------------------- the simulator
 
 @dataclass
@@ -490,26 +539,13 @@ class IpmSimulator:
         b1, b2 = m.tilt_bodies
         roll = q[:, [3 * b1 + 2, 3 * b2 + 2]]
         roll_rate = qd[:, [3 * b1 + 2, 3 * b2 + 2]]
+        yaw_acc = v * v * _curvature_rate(self.course, s)
         bank = self.setup.drive.bank_rad
         imus = []
-        for imu in m.data['imus']:
-            b = m.body(imu['body'])
-            p = np.asarray(imu['point'], float)
-            psi, w, al = q[:, 3 * b + 2], qd[:, 3 * b + 2], qdd[:, 3 * b + 2]
-            c, sn = np.cos(psi), np.sin(psi)
-            sx, sy = c * p[0] - sn * p[1], sn * p[0] + c * p[1]
-            # paper-frame acceleration of the mounting point: r'' + alpha x s - w^2 s
-            ax = qdd[:, 3 * b] - al * sy - w * w * sx
-            ay = qdd[:, 3 * b + 1] + al * sx - w * w * sy
-            ch, sh = np.cos(heading), np.sin(heading)
-            # paper (x lateral-left, y up) = road frame (y, z); the road frame is rolled by
-            # the bank about the forward axis, then turned by the heading
-            cb, sb = np.cos(bank), np.sin(bank)
-            lat, up = cb * ax - sb * ay, sb * ax + cb * ay
-            acc = np.column_stack([-sh * lat, ch * lat, up])
-            omega = np.column_stack([ch * w, sh * w, yaw_rate])
-            rpy = np.column_stack([psi + bank, np.zeros(n), heading])
-            imus.append(BodyMotion(str(imu['name']), rpy, omega, acc))
+        for mount in m.imus:
+            k = slice(3 * m.body(mount.body), 3 * m.body(mount.body) + 3)
+            imus.append(imu_motion(mount, q[:, k], qd[:, k][:, 2], qdd[:, k], heading,
+                                   yaw_rate, yaw_acc, bank))
         fn = np.array(o.fn[start:])
         tilt = roll[:, 1] - roll[:, 0]
         # (4)-(5) at every sample in one compiled call each (reaction() per sample)

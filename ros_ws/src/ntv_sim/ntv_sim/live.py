@@ -26,9 +26,11 @@ class LiveRun:
     def __init__(self, req: RunRequest, truth: bool = True) -> None:
         self.req = req
         self.truth = truth
-        self.spec = sensors.load_spec()
+        v = req.load_vehicle()
+        self.spec = v.sensors
+        self.rate_hz = rate = req.rate_hz(v)
         self.k = 0
-        self._odom_every = max(1, int(round(req.sample_rate_hz / float(self.spec['odom_rate_hz']))))
+        self._odom_every = max(1, int(round(rate / float(self.spec['odom']['rate_hz']))))
         if req.model == 'ipm' and req.tilt == 'controller':
             fx = load_effects(req)
             if fx.sensor:
@@ -42,10 +44,10 @@ class LiveRun:
             self.result = simulate_run(req)
             self.n_samples = self.result.motion.t.size
         # streamed runs carry their readings already; online runs draw the errors up front
-        self.errors = (sensors.SensorErrors.draw(self.n_samples, 2, req.sample_rate_hz,
-                                                 self.spec, np.random.default_rng(req.seed))
+        self.errors = (sensors.SensorErrors.draw(self.n_samples, 2, rate, self.spec,
+                                                 np.random.default_rng(req.seed))
                        if req.noise and self.sim is not None else None)
-        self.covariance = noise_covariance(req.sample_rate_hz, req.noise)
+        self.covariance = noise_covariance(rate, req.noise, self.spec)
 
     @property
     def done(self) -> bool:

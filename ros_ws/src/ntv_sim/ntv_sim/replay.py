@@ -24,7 +24,7 @@ import numpy.typing as npt
 from scipy import signal
 
 from ntv_sim import effects as fx
-from ntv_sim import ipm_sim
+from ntv_sim import ipm_sim, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors import models as sensors
@@ -63,7 +63,7 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
             ) -> tuple[sensors.SensorStreams, VehicleMotion]:
     """The model's noise-free readings for ``run`` with the candidate effects added
     (``input_cutoff_hz``: of the zero-phase low-pass on the potentiometer)."""
-    model = model or ipm.load()
+    model = model or vehicle.load().model
     dyn, sen = fx.split(list(candidate))
     s = run.streams
     rate = 1.0 / float(s.t[1] - s.t[0])

@@ -12,9 +12,8 @@ import time
 
 import numpy as np
 
-from ntv_sim import effects_file, ipm_sim
+from ntv_sim import effects_file, ipm_sim, vehicle
 from ntv_sim.effects import EFFECT_NAMES, Effect, apply_sensor_effects, split
-from ntv_sim.model import ipm
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors import models as sensors
 
@@ -34,7 +33,8 @@ class RunRequest:
     noise: bool = True
     effects_path: str | None = None
     mirror: bool = False
-    sample_rate_hz: float = 100.0
+    sample_rate_hz: float | None = None    # None: the vehicle file's sensor rate
+    vehicle_path: str | None = None        # None: the paper's IPM tables
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -49,6 +49,27 @@ class RunRequest:
             raise ValueError(f'duration must be > 0 s, got {self.duration_s}')
         if self.model != 'ipm' and self.effects_path is not None:
             raise ValueError('--effects applies to the ipm roll-plane model only')
+        if self.model != 'ipm' and self.vehicle_path is not None:
+            raise ValueError('--vehicle applies to the ipm vehicle only')
+        if self.sample_rate_hz is not None and not self.sample_rate_hz > 0:
+            raise ValueError(f'sample rate must be > 0 Hz, got {self.sample_rate_hz}')
+
+    def load_vehicle(self) -> vehicle.Vehicle:
+        """The vehicle file of the request, read and checked."""
+        return vehicle.load(self.vehicle_path)
+
+    def rate_hz(self, v: vehicle.Vehicle) -> float:
+        """The sample rate: the request's, else the vehicle's, whose IMUs, potentiometer
+        and steering the simulator samples on one clock."""
+        if self.sample_rate_hz is not None:
+            return self.sample_rate_hz
+        rates = {k: float(v.sensors[k]['rate_hz']) for k in ('imu', 'potentiometer',
+                                                              'steering')}
+        if len(set(rates.values())) > 1:
+            raise ValueError(f'{v.source}: the simulator samples the IMUs, potentiometer and '
+                             f'steering on one clock; sensors rates differ: '
+                             + ', '.join(f'{k} {r:g} Hz' for k, r in rates.items()))
+        return rates['imu']
 
 
 @dataclass(frozen=True)
@@ -60,12 +81,14 @@ class RunResult:
     covariance: dict[str, float] = field(default_factory=dict)
 
 
-def noise_covariance(rate_hz: float, noise: bool) -> dict[str, float]:
+def noise_covariance(rate_hz: float, noise: bool, spec: dict | None = None
+                     ) -> dict[str, float]:
     """Diagonal covariances of the IMU readings at ``rate_hz`` (REP 145; empty without
-    noise): white noise of the data sheet's densities, the orientation's accuracy."""
+    noise): white noise of the data sheet's densities, the orientation's accuracy;
+    ``spec``: a vehicle file's ``sensors`` (default the paper's)."""
     if not noise:
         return {}
-    s = sensors.load_spec()['imu']
+    s = (spec or vehicle.load().sensors)['imu']
     return {'accel': float(s['accel_noise_density_mps2_rthz']) ** 2 * rate_hz / 2,
             'gyro': float(s['gyro_noise_density_radps_rthz']) ** 2 * rate_hz / 2,
             'orientation': float(s['orientation_accuracy_rad']) ** 2}
@@ -89,39 +112,44 @@ def load_effects(req: RunRequest) -> RequestEffects:
     return RequestEffects(spec, dynamics, sensor)
 
 
-def ipm_simulator(req: RunRequest, fx: RequestEffects,
-                  ipm_data: str | None = None) -> ipm_sim.IpmSimulator:
-    """The IPM simulator of a request: the course's duration unless the request sets one,
-    the effects file's dynamics effects, force plugins and road profile."""
-    model = ipm.load(ipm_data)
+def ipm_simulator(req: RunRequest, fx: RequestEffects) -> ipm_sim.IpmSimulator:
+    """The IPM simulator of a request: its vehicle file, the course's duration unless the
+    request sets one, the effects file's dynamics effects, force plugins and road
+    profile."""
+    v = req.load_vehicle()
+    model = v.model
     duration = req.duration_s or float(model.data['course']['duration_s'])
     cfg = ipm_sim.RunConfig(req.speed_mps, req.tilt, duration_s=duration,
-                            sample_rate_hz=req.sample_rate_hz, mirror=req.mirror)
+                            sample_rate_hz=req.rate_hz(v), mirror=req.mirror)
     spec = fx.spec
     return ipm_sim.make_simulator(model, cfg, plugins=spec.plugins if spec else (),
                                   road=spec.road if spec else None, dynamics=fx.dynamics)
 
 
-def simulate_run(req: RunRequest, ipm_data: str | None = None) -> RunResult:
-    """Simulate, then measure with the sensor models (seeded by ``req.seed``)."""
+def simulate_run(req: RunRequest) -> RunResult:
+    """Simulate, then measure with the sensor models of the request's vehicle file
+    (seeded by ``req.seed``)."""
     t0 = time.perf_counter()
     fx = load_effects(req)
+    v = req.load_vehicle()
+    rate = req.rate_hz(v)
     if req.model == 'ipm':
         if req.tilt == 'controller':
             raise ValueError('tilt controller: the controller closes the loop sample by '
                              'sample (ntv_control.offline.closed_loop_messages, or sim_node)')
-        motion = ipm_simulator(req, fx, ipm_data).run()
+        motion = ipm_simulator(req, fx).run()
     elif req.model == 'trike':
         from ntv_sim.model import trike
         motion = trike.simulate(trike.load_params(), req.scenario, req.speed_mps,
-                                duration_s=req.duration_s, sample_rate_hz=req.sample_rate_hz,
+                                duration_s=req.duration_s, sample_rate_hz=rate,
                                 mirror=req.mirror)
     else:
         from ntv_sim.model import flue
         motion = flue.simulate(flue.load_params(), req.scenario, req.speed_mps,
-                               duration_s=req.duration_s, sample_rate_hz=req.sample_rate_hz,
+                               duration_s=req.duration_s, sample_rate_hz=rate,
                                mirror=req.mirror)
-    streams = sensors.measure(motion, rng=np.random.default_rng(req.seed), noise=req.noise)
+    streams = sensors.measure(motion, v.sensors, rng=np.random.default_rng(req.seed),
+                              noise=req.noise)
     streams = apply_sensor_effects(streams, fx.sensor)
     return RunResult(req, motion, streams, time.perf_counter() - t0,
-                     noise_covariance(req.sample_rate_hz, req.noise))
+                     noise_covariance(rate, req.noise, v.sensors))

@@ -70,7 +70,7 @@ class SimNodeConfig:
     seed: int
     noise: bool
     effects_file: str
-    sample_rate_hz: float
+    sample_rate_hz: float             # 0: the vehicle file's sensor rate
     real_time_factor: float
     publish_clock: bool
     publish_truth: bool
@@ -81,6 +81,7 @@ class SimNodeConfig:
     lockstep_timeout_s: float = 2.0
     lockstep_start_timeout_s: float = 30.0
     lockstep_settle_s: float = 0.5
+    vehicle_file: str = ''             # '': the paper's IPM tables
 
     def __post_init__(self) -> None:
         for name in ('lockstep_timeout_s', 'lockstep_start_timeout_s'):
@@ -100,7 +101,8 @@ class SimNodeConfig:
                                      else DEFAULT_SPEED.get(self.model, 8.0)),
                           tilt=self.tilt, duration_s=self.duration_s or None, seed=self.seed,
                           noise=self.noise, effects_path=self.effects_file or None,
-                          sample_rate_hz=self.sample_rate_hz)
+                          sample_rate_hz=self.sample_rate_hz or None,
+                          vehicle_path=self.vehicle_file or None)
 
 
 class SimNode(Node):
@@ -122,7 +124,8 @@ class SimNode(Node):
             seed=param('seed', 0, 'seed of the sensor errors'),
             noise=param('noise', True, 'sensor noise, bias and quantisation on'),
             effects_file=param('effects_file', '', 'effects YAML (CONTRACT.md), or empty'),
-            sample_rate_hz=param('sample_rate_hz', 100.0, 'sensor rate, Hz', 1.0, 1000.0),
+            sample_rate_hz=param('sample_rate_hz', 0.0, "sensor rate, Hz (0: the vehicle "
+                                 "file's)", 0.0, 1000.0),
             real_time_factor=param('real_time_factor', 1.0, 'sim seconds per wall second',
                                    0.01, 1000.0),
             publish_clock=param('publish_clock', False, 'publish /clock from sim time'),
@@ -141,7 +144,9 @@ class SimNode(Node):
                                            'lockstep: wall wait for the controller at '
                                            'start, s', 0.001, 600.0),
             lockstep_settle_s=param('lockstep_settle_s', 0.5, 'lockstep: wall wait after '
-                                    'the controller is matched, s', 0.0, 60.0))
+                                    'the controller is matched, s', 0.0, 60.0),
+            vehicle_file=param('vehicle_file', '', "vehicle file (YAML; '': the paper's "
+                               "IPM tables)"))
         self.run = LiveRun(self.cfg.request(), truth=self.cfg.publish_truth)
         self.pubs = {}
         for topic, typ in TOPIC_TYPES.items():
@@ -169,7 +174,7 @@ class SimNode(Node):
         self.end_wall: float | None = None        # when the run ended (exit_at_end)
         self.wall_start = time.monotonic()
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        period = 1.0 / (self.cfg.sample_rate_hz * self.cfg.real_time_factor)
+        period = 1.0 / (self.run.rate_hz * self.cfg.real_time_factor)
         self.next_deadline = time.monotonic()
         self.period = period
         # lockstep steps from on_command; the timer only keeps deadlines and timeouts
@@ -179,7 +184,7 @@ class SimNode(Node):
         self.get_logger().info(
             f'{self.run.req.model} {self.run.req.scenario} at {self.run.req.speed_mps:g} m/s, '
             f'tilt {self.run.req.tilt}, {self.run.n_samples} samples at '
-            f'{self.cfg.sample_rate_hz:g} Hz, x{self.cfg.real_time_factor:g} real time')
+            f'{self.run.rate_hz:g} Hz, x{self.cfg.real_time_factor:g} real time')
 
     def on_command(self, msg: TiltCommand) -> None:
         if not math.isfinite(msg.torque):

@@ -5,7 +5,7 @@ Each tolerance says where it comes from; none is tuned to what the code happens 
 import numpy as np
 import pytest
 
-from ntv_sim import ipm_sim
+from ntv_sim import ipm_sim, vehicle
 from ntv_sim.course import SteadyTurn
 from ntv_sim.model import ipm
 from ntv_sim.model import multibody as mb
@@ -14,7 +14,7 @@ from ntv_sim.sensors import models as sensors
 
 @pytest.fixture(scope='module')
 def model():
-    return ipm.load()
+    return vehicle.load().model
 
 
 @pytest.fixture(scope='module')

@@ -2,14 +2,14 @@
 import numpy as np
 import pytest
 
-from ntv_sim import ipm_sim
+from ntv_sim import ipm_sim, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.model import multibody as mb
 
 
 @pytest.fixture(scope='module')
 def model():
-    return ipm.load()
+    return vehicle.load().model
 
 
 @pytest.mark.parametrize('free_tilt', [False, True])

@@ -5,6 +5,7 @@ import argparse
 import json
 from pathlib import Path
 
+from ntv_sim import vehicle
 from ntv_sim.model import ipm
 
 TABLE_II_MODEL_COM = (0.0, 0.5488)     # seed 000 Table II, "the model"
@@ -20,13 +21,14 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--theta-d', type=float, default=0.0, help='tilt at J_r,d, rad (+ right)')
     p.add_argument('--road-height', type=float, default=0.0,
                    help='flat road level in the paper frame, m (the tables do not print it)')
-    p.add_argument('--data', default=None, help='vehicle data YAML (default: the paper tables)')
+    p.add_argument('--vehicle', default=None, metavar='FILE',
+                   help="vehicle file (default: the paper's tables)")
     p.add_argument('--json', default=None, help='write the result JSON here')
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    model = ipm.load(args.data)
+    model = vehicle.load(args.vehicle).model
     e = ipm.equilibrium(model, args.theta_d, args.road_height)
     gaps = ipm.joint_gaps(model)
     out = {

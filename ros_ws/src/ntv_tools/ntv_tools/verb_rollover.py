@@ -14,19 +14,20 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     'theta_d (default: the tilt limiter angle of the vehicle data).')
     p.add_argument('--model', default='ipm', choices=('ipm',))
     p.add_argument('--theta-d', type=float, default=None,
-                   help='lean angle, rad (default: tilt_limit_rad of ipm.yaml)')
-    p.add_argument('--data', default=None, help='ipm vehicle data YAML (default: the tables)')
+                   help='lean angle, rad (default: tilt_limit_rad of the vehicle file)')
+    p.add_argument('--vehicle', default=None, metavar='FILE',
+                   help="vehicle file (default: the paper's tables)")
     p.add_argument('--json', default=None, help='write the JSON here')
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ntv_control import rollover
-    from ntv_sim.model import ipm
+    from ntv_sim import vehicle
     theta = args.theta_d
     if theta is None:
-        theta = float(ipm.load(args.data).data['tilt_limit_rad'])
-    geo = rollover.geometry_from_model(args.data)
+        theta = float(vehicle.load(args.vehicle).data['tilt_limit_rad'])
+    geo = rollover.geometry_from_model(args.vehicle)
     out = rollover.thresholds(theta, geo)
     summary = {**out, 'theta_d_rad': theta, 'model': args.model,
                'ordering_a11_holds': bool(out['whole_car_tilt'] > out['half_car_tilt']

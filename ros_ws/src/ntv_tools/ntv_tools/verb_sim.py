@@ -28,8 +28,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--noise', default='on', choices=('on', 'off'))
     p.add_argument('--effects', default=None, help='effects YAML (CONTRACT.md)')
     p.add_argument('--mirror', action='store_true', help='mirror the course (right first)')
-    p.add_argument('--data', default=None,
-                   help='ipm vehicle data YAML (default: the paper tables, data/ipm.yaml)')
+    p.add_argument('--vehicle', default=None, metavar='FILE',
+                   help="ipm vehicle file (default: the paper's tables, ntv_sim/data/ipm.yaml)")
     p.add_argument('--no-truth', action='store_true', help='leave /ntv/sim/truth out')
     p.add_argument('--storage', default='mcap', choices=('mcap', 'sqlite3'))
     p.add_argument('--out', required=True, help='bag directory to create')
@@ -43,10 +43,11 @@ def run(args: argparse.Namespace) -> int:
     req = RunRequest(model=args.model, scenario=args.scenario or MODELS[args.model][0],
                      speed_mps=DEFAULT_SPEED[args.model] if args.speed is None else args.speed,
                      tilt=args.tilt, duration_s=args.duration, seed=args.seed,
-                     noise=args.noise == 'on', effects_path=args.effects, mirror=args.mirror)
+                     noise=args.noise == 'on', effects_path=args.effects, mirror=args.mirror,
+                     vehicle_path=args.vehicle)
     if req.model == 'ipm' and req.tilt == 'controller':
         return _closed_loop(args, req)
-    result = simulate_run(req, ipm_data=args.data)
+    result = simulate_run(req)
     counts = sim_bag.write_run(args.out, result, truth=not args.no_truth, storage=args.storage)
     m = result.motion
     summary = {
@@ -69,8 +70,8 @@ def run(args: argparse.Namespace) -> int:
 def _closed_loop(args: argparse.Namespace, req: RunRequest) -> int:
     """The IPM with the tilt controller (seed 001 eq. 7 law) in the loop, in one process."""
     import time
-    if args.effects or args.data:
-        raise ValueError('--tilt controller runs the nominal vehicle: no --effects or --data')
+    if args.effects or args.vehicle:
+        raise ValueError('--tilt controller runs the nominal vehicle: no --effects or --vehicle')
     try:
         from ntv_control.offline import closed_loop_messages
     except ImportError:

@@ -1,13 +1,30 @@
-# IPM diamond narrow tilting vehicle: planar roll-plane multibody model of seed 000
-# (Chiou & Chen, IEEE/ASME Trans. Mechatronics 13(6), 2008), Fig. 7, Tables I, III-VIII.
+# IPM diamond narrow tilting vehicle: the vehicle file of the paper's IPM vehicle, the
+# default of every verb and node that takes one (--vehicle FILE, node parameter
+# vehicle_file). Planar roll-plane multibody model of seed 000 (Chiou & Chen, IEEE/ASME
+# Trans. Mechatronics 13(6), 2008), Fig. 7, Tables I, III-VIII; the sensors of its section
+# VI and where they sit.
 #
-# Frame: the paper's roll-plane frame, x lateral (to the vehicle's LEFT: Table III puts the
-# right link m_b4 at x < 0), y vertical (up), origin on the ground below the vehicle's
-# centre plane. Angles psi about the longitudinal axis, counter-clockwise from x to y,
-# which is a lean to the right (CONTRACT.md: paper (x, y, z) = REP 103 (y, z, x)).
-# "The initial orientation angles of body-fixed coordinates with respect to global
-# coordinates were set at zero" (section VI), so the body-fixed offsets of Tables IV,
-# VII and VIII are also global offsets at t = 0.
+# A vehicle file of your own: either a full file with every key below, or
+#   base: ipm                       # these tables...
+#   imus:                           # ...and only what differs (lists of named entries
+#     - {name: body, position_m: [0.12, 0.0, -0.05]}   # are merged by name)
+#   sensors: {potentiometer: {offset_rad: 0.012, gain: 0.98}}
+# A key that is not in this file, or a value of the wrong kind, is a one-line error
+# naming the key (ntv_sim/vehicle.py). Keys `reading`, `what`, `source`, `note` are
+# comments and are allowed anywhere.
+#
+# Frames and units (SI, radians):
+# - the multibody data (bodies ... layout) are in the paper's roll-plane frame: x lateral
+#   (to the vehicle's LEFT: Table III puts the right link m_b4 at x < 0), y vertical (up),
+#   origin on the ground below the vehicle's centre plane. Angles psi about the
+#   longitudinal axis, counter-clockwise from x to y, which is a lean to the right
+#   (CONTRACT.md: paper (x, y, z) = REP 103 (y, z, x)). "The initial orientation angles of
+#   body-fixed coordinates with respect to global coordinates were set at zero"
+#   (section VI), so the body-fixed offsets of Tables IV, VII and VIII are also global
+#   offsets at t = 0;
+# - the IMU mountings (imus) are in REP 103 terms, as one measures them on the vehicle:
+#   the body frame has x forward, y left, z up, its origin at the body's mass centre
+#   (Table III), and turns with the body (roll about x).
 #
 # Every number below is copied from the table named in its `source`; interpretations of
 # the OCR'd text are written beside the entry (`reading:`).
@@ -95,18 +112,28 @@ tires:
   - {name: W3, body: m_b7, point: [0.0365, -0.1285], section_height_m: 0.102,
      stiffness_npm: 1.11730e+5, damping_nspm: 6.30e+2, what: "left side tire"}
 
-# Sensors (section VI): two MicroStrain 3DM-GX1, one at the mass centre of m_b1 and one
-# "at the approximated mass center of the other bodies", carried by m_b2 (CONTRACT.md).
+# The IMUs (section VI): two MicroStrain 3DM-GX1, one at the mass centre of m_b1 and one
+# "at the approximated mass center of the other bodies", carried by m_b2 (CONTRACT.md:
+# /ntv/imu/chassis and /ntv/imu/body). Each entry: the body it is fixed to; position_m,
+# the sensor's origin in that body's frame (REP 103: x forward, y left, z up, from the
+# body's mass centre, m): the roll-plane offsets (y, z) and the longitudinal offset x,
+# which the yaw rate and yaw acceleration act on; orientation_xyzw, the sensor frame
+# relative to the body frame (quaternion x, y, z, w: a vector v in the sensor frame is
+# R(q) v in the body frame). A real IMU is never exactly axis-aligned: give its mounting.
 imus:
-  - {name: chassis, topic: /ntv/imu/chassis, frame_id: imu_chassis, body: m_b1, point: [0.0, 0.0]}
+  - {name: chassis, body: m_b1, position_m: [0.0, 0.0, 0.0],
+     orientation_xyzw: [0.0, 0.0, 0.0, 1.0],
+     reading: "section VI: at the mass centre of m_b1; axis-aligned (the paper gives no mounting)"}
   - name: body
-    topic: /ntv/imu/body
-    frame_id: imu_body
     body: m_b2
-    point: [0.0, -0.1605]
+    position_m: [0.0, 0.0, -0.1605]
+    orientation_xyzw: [0.0, 0.0, 0.0, 1.0]
     reading: >-
-      assumed: the mass centre of bodies m_b2..m_b8 at t = 0 is y = 0.6303 m (Table III);
-      the IMU sits on m_b2's centre line at that height (0.6303 - 0.7908 = -0.1605 m).
+      assumed: "the approximated mass center of the other bodies" read as the mass centre
+      of bodies m_b2..m_b8 at t = 0, y = 0.6300 m (Table III); the IMU sits on m_b2's
+      centre line at about that height, 0.1605 m below m_b2's mass centre (0.7908 m; the
+      number is kept from an earlier rounding, 0.3 mm above the computed centre);
+      axis-aligned. The paper prints no position: this is an assumption.
 
 # Slalom course, section V, (14)-(16): two tangent arcs of radius R, lateral offset d.
 course:
@@ -140,3 +167,36 @@ layout:
   h_o_m: 0.1647               # derived: the cross lies at the height of J1 (Appendix F); J1 at t = 0 from Tables III/IV (0.3799 - 0.2152)
   psi_f_rad: 0.44             # assumed: front suspension (fork) rake, 25 deg, typical of scooter forks
   psi_r_rad: 0.0              # assumed: rear castor suspension vertical
+
+# The sensors' rates and error models (seed 000 section VI: two MicroStrain 3DM-GX1 and a
+# potentiometer on theta_d). 3DM-GX1 numbers: MicroStrain 3DM-GX1 product data sheet
+# (orientation, accelerometer and gyro specifications); the sheet's "noise" entries are
+# read as white-noise densities. Where the sheet gives no number the entry says "assumed".
+# The simulator samples the IMUs, the potentiometer and the steering on one clock (their
+# rates must then be equal); the estimator node designs its filters for the IMU rate.
+sensors:
+  imu:                                # both IMUs
+    rate_hz: 100.0                    # CONTRACT.md (the 3DM-GX1 can give up to 350 Hz)
+    accel_range_mps2: 49.03           # data sheet: +/-5 g
+    accel_bias_mps2: 0.0981           # data sheet: accelerometer bias stability +/-0.010 g (1 sigma, per axis, constant per run)
+    accel_noise_density_mps2_rthz: 0.0039  # data sheet: 0.4 mg/sqrt(Hz)
+    accel_bits: 16                    # data sheet: 16-bit A/D over the range
+    gyro_range_radps: 5.236           # data sheet: +/-300 deg/s
+    gyro_bias_radps: 0.01222          # data sheet: gyro bias stability +/-0.7 deg/s
+    gyro_noise_density_radps_rthz: 0.00061  # data sheet: 0.035 deg/s/sqrt(Hz)
+    gyro_bits: 16
+    orientation_accuracy_rad: 0.00873 # data sheet: +/-0.5 deg static accuracy, modelled as a slow error (Gauss-Markov)
+    orientation_error_tau_s: 5.0      # assumed: correlation time of the orientation error (the drift-correction time constant of the sensor's own filter)
+    orientation_resolution_rad: 0.001745  # data sheet: 0.1 deg
+  potentiometer:
+    rate_hz: 100.0                    # CONTRACT.md
+    offset_rad: 0.0                   # calibration: reading = offset_rad + gain * theta_d (assumed exact for the paper's vehicle)
+    gain: 1.0
+    noise_rad: 0.00087                # assumed: 0.05 deg rms, a conductive-plastic pot read by a 12-bit ADC
+    resolution_rad: 0.000384          # assumed: 12-bit ADC over 90 deg of travel
+  steering:
+    rate_hz: 100.0                    # CONTRACT.md
+    noise_rad: 0.00087                # assumed: as the tilt potentiometer
+    resolution_rad: 0.000384
+  odom:
+    rate_hz: 50.0                     # CONTRACT.md

@@ -13,7 +13,8 @@ r"""The IPM diamond vehicle of seed 000 as a planar multibody system (Fig. 7).
      m_b5 (W2)   m_b8 (W1)   m_b7 (W3)
        right   front+rear     left
 
-The data (Tables I, III-VIII) live in ``data/ipm.yaml``; this module turns them into the
+The data (Tables I, III-VIII) live in the vehicle file (``data/ipm.yaml``, read by
+:mod:`ntv_sim.vehicle`); this module turns them into the
 arrays of :mod:`ntv_sim.model.multibody` and offers the checks the paper's model needs:
 the initial configuration, the rank-based degrees of freedom, static equilibrium
 (Table II), energy, and the six-link kinematics (6)-(13) that the ground-force estimator
@@ -24,19 +25,17 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, replace
 import hashlib
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from scipy import optimize
+from scipy.spatial.transform import Rotation
 import yaml
 
 from ntv_sim.model import multibody as mb
 
 Array = npt.NDArray[np.float64]
-DATA_DIR = Path(__file__).resolve().parents[1] / 'data'
-DEFAULT_DATA = DATA_DIR / 'ipm.yaml'
 # Tilt limiters as end stops (assumed: a rubber stop that gives 1 deg under ~350 N m, and
 # damping near critical for the ~65 kg m^2 tilting body).
 TILT_STOP_STIFFNESS_NMPRAD = 2.0e4
@@ -73,6 +72,58 @@ def _positive(d: dict[str, Any], key: str, where: str, allow_zero: bool = False)
     if not np.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
         raise ModelDataError(f'{where}.{key}: must be {">=" if allow_zero else ">"} 0, got {x}')
     return x
+
+
+def _vector(d: dict[str, Any], key: str, where: str, n: int) -> Array:
+    v = _get(d, key, where)
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ModelDataError(f'{where}.{key}: expected {n} numbers, got {v!r}') from None
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ModelDataError(f'{where}.{key}: expected {n} finite numbers, got {v!r}')
+    return a
+
+
+QUATERNION_TOL = 1e-3       # |q| of a mounting within 1 +- 1e-3 (rounded numbers), then normalised
+
+
+@dataclass(frozen=True)
+class ImuMount:
+    """Where an IMU sits on its body and how it is turned (vehicle file ``imus``).
+
+    ``position_m``: the sensor's origin in the body frame, REP 103 (x forward, y left,
+    z up) from the body's mass centre; ``orientation_xyzw``: the sensor frame relative to
+    the body frame (a vector v in sensor axes is R(q) v in body axes), unit norm.
+    """
+
+    name: str
+    body: str
+    position_m: Array             # (3,) m
+    orientation_xyzw: Array       # (4,)
+
+    @property
+    def rotation(self) -> Rotation:
+        """Sensor frame -> body frame."""
+        return Rotation.from_quat(self.orientation_xyzw)
+
+    @property
+    def paper_point(self) -> Array:
+        """The roll-plane offset from the mass centre, paper frame [x left, y up]."""
+        return self.position_m[1:]
+
+
+def _imu_mount(d: Any, where: str, bodies: list[str]) -> ImuMount:
+    name = str(_get(d, 'name', where))
+    body = _get(d, 'body', where)
+    if body not in bodies:
+        raise ModelDataError(f'{where}.body: unknown body {body!r}')
+    q = _vector(d, 'orientation_xyzw', where, 4)
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUATERNION_TOL:
+        raise ModelDataError(f'{where}.orientation_xyzw: expected a unit quaternion '
+                             f'[x, y, z, w], got norm {norm:.6g}')
+    return ImuMount(name, str(body), _vector(d, 'position_m', where, 3), q / norm)
 
 
 @dataclass(frozen=True)
@@ -112,6 +163,7 @@ class IpmModel:
     tr_k: Array                       # (nt,) N/m
     tr_c: Array                       # (nt,) N s/m
     gravity: float                    # m/s^2
+    imus: tuple[ImuMount, ...]        # the IMU mountings (vehicle file ``imus``)
 
     @property
     def n_bodies(self) -> int:
@@ -127,6 +179,12 @@ class IpmModel:
 
     def body(self, name: str) -> int:
         return self.body_names.index(name)
+
+    def imu(self, name: str) -> ImuMount:
+        for m in self.imus:
+            if m.name == name:
+                return m
+        raise ModelDataError(f'no IMU named {name!r} (vehicle file imus)')
 
     def rows(self, free_tilt: bool = False) -> mb.ConstraintRows:
         """The constraint rows for the kernels; ``free_tilt`` drops J_r,d."""
@@ -188,23 +246,14 @@ class IpmModel:
                 for side, key in zip(e['bodies'], ('point_i', 'point_j')):
                     if side == body:
                         e[key] = [e[key][0] - dx_m, e[key][1]]
-        for group in ('tires', 'imus'):
-            for e in data[group]:
-                if e['body'] == body:
-                    e['point'] = [e['point'][0] - dx_m, e['point'][1]]
+        for e in data['tires']:
+            if e['body'] == body:
+                e['point'] = [e['point'][0] - dx_m, e['point'][1]]
+        for e in data['imus']:                  # REP 103 y is paper x
+            if e['body'] == body:
+                e['position_m'] = [e['position_m'][0], e['position_m'][1] - dx_m,
+                                   e['position_m'][2]]
         return build(data)
-
-
-def load(path: str | Path | None = None) -> IpmModel:
-    """Read and validate a vehicle data file (default: the paper's tables)."""
-    p = Path(path) if path is not None else DEFAULT_DATA
-    try:
-        data = yaml.safe_load(p.read_text())
-    except OSError as e:
-        raise ModelDataError(f'cannot read {p}: {e.strerror}') from None
-    except yaml.YAMLError as e:
-        raise ModelDataError(f'{p}: not valid YAML ({e.__class__.__name__})') from None
-    return build(data)
 
 
 def build(data: dict[str, Any]) -> IpmModel:
@@ -297,6 +346,10 @@ def build(data: dict[str, Any]) -> IpmModel:
                    _vec2(t, 'point', where), _positive(t, 'section_height_m', where),
                    _positive(t, 'stiffness_npm', where),
                    _positive(t, 'damping_nspm', where, allow_zero=True)))
+    imus = tuple(_imu_mount(d, f'imus[{k}]', names)
+                 for k, d in enumerate(_get(data, 'imus', 'vehicle data')))
+    if len({m.name for m in imus}) != len(imus):
+        raise ModelDataError('imus: names must be unique')
 
     return IpmModel(
         data=data, body_names=tuple(names), mass=np.array(mass), inertia=np.array(inertia),
@@ -315,7 +368,7 @@ def build(data: dict[str, Any]) -> IpmModel:
         tire_names=tuple(t[0] for t in tr), tr_b=np.array([t[1] for t in tr], np.int64),
         tr_s=np.array([t[2] for t in tr]), tr_len=np.array([t[3] for t in tr]),
         tr_k=np.array([t[4] for t in tr]), tr_c=np.array([t[5] for t in tr]),
-        gravity=gravity)
+        gravity=gravity, imus=imus)
 
 
 # ----------------------------------------------------------------------------- checks
@@ -398,8 +451,9 @@ _EQUILIBRIUM_CACHE: dict[tuple, Equilibrium] = {}
 _EQUILIBRIUM_CACHE_SIZE = 256
 
 
-def _model_key(model: IpmModel) -> bytes:
-    """A digest of every array and number the equilibrium depends on."""
+def model_key(model: IpmModel) -> bytes:
+    """A digest of every array and number of the multibody model (what the equilibrium
+    and the estimator's kinematics table depend on)."""
     h = hashlib.blake2b(digest_size=20)
     for a in (model.mass, model.inertia, model.q0, model.row_type, model.row_bi,
               model.row_bj, model.row_si, model.row_sj, model.row_v, model.row_driven,
@@ -428,7 +482,7 @@ def equilibrium(model: IpmModel, theta_d: float = 0.0, road_height_m: float = 0.
     ask for the same equilibrium hundreds of times. Each call returns its own copies.
     """
     extra = np.zeros(model.q0.size) if q_extra is None else np.asarray(q_extra, float)
-    key = (_model_key(model), float(theta_d), float(road_height_m), extra.tobytes(),
+    key = (model_key(model), float(theta_d), float(road_height_m), extra.tobytes(),
            float(lateral_n))
     hit = _EQUILIBRIUM_CACHE.get(key)
     if hit is None:

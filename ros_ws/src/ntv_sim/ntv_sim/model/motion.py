@@ -21,8 +21,9 @@ Array = npt.NDArray[np.float64]
 class BodyMotion:
     """Kinematics of one IMU mounting point, sampled at the times ``t`` of the motion.
 
-    ``orientation_rpy`` is roll, pitch, yaw (rad) of the body relative to the
-    gravity-aligned world frame (yaw measured from the world x axis, ZYX convention).
+    ``orientation_rpy`` is roll, pitch, yaw (rad) of the sensor frame (the body's frame
+    turned by the IMU's mounting) relative to the gravity-aligned world frame (yaw
+    measured from the world x axis, ZYX convention).
     ``angular_velocity`` (rad/s) and ``acceleration`` (m/s^2, inertial acceleration of the
     mounting point, gravity NOT included) are expressed in the world frame; the IMU model
     rotates them into the sensor frame and adds gravity to form specific force.

@@ -4,34 +4,26 @@ The IMU quantities follow REP 145: ``linear_acceleration`` is specific force (re
 +9.81 m/s^2 on z when level at rest), ``angular_velocity`` is in the sensor frame, and
 ``orientation`` is the sensor frame relative to the gravity-aligned world frame. The
 vehicle models hand over world-frame kinematics (:class:`~ntv_sim.model.motion.BodyMotion`);
-this module rotates them into each sensor and adds the sensor's errors (data/sensors.yaml).
-With ``noise=False`` the outputs are the exact kinematics: no noise, bias or quantisation.
+this module rotates them into each sensor and adds the sensor's errors (the ``sensors``
+section of the vehicle file, :mod:`ntv_sim.vehicle`; default the paper's 3DM-GX1 and
+potentiometer). The potentiometer reads its calibration's offset + gain theta_d. With
+``noise=False`` the outputs are the exact readings: no noise, bias or quantisation.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from scipy import signal
 from scipy.spatial.transform import Rotation
-import yaml
 
+from ntv_sim import vehicle
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
 
 Array = npt.NDArray[np.float64]
-DEFAULT_SPEC = Path(__file__).resolve().parents[1] / 'data' / 'sensors.yaml'
 GRAVITY = 9.81
-
-
-def load_spec(path: str | Path | None = None) -> dict[str, Any]:
-    spec = yaml.safe_load(Path(path or DEFAULT_SPEC).read_text())
-    for key in ('imu', 'potentiometer', 'steering', 'odom_rate_hz'):
-        if key not in spec:
-            raise ValueError(f'sensor spec: missing key {key!r}')
-    return spec
 
 
 # Roll, pitch, yaw (N, 3) are the ZYX angles: R = Rz(yaw) Ry(pitch) Rx(roll), which is
@@ -142,6 +134,8 @@ def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[
     n = motion.t.size
     sel = slice(start, start + n)
     si = spec['imu']
+    pot = spec['potentiometer']
+    reading = float(pot['offset_rad']) + float(pot['gain']) * motion.tilt_angle
     imus = []
     for i, body in enumerate(motion.imus):
         ideal = ideal_imu(body)
@@ -157,9 +151,8 @@ def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[
                         float(si['orientation_resolution_rad']))
         imus.append(ImuStream(body.name, quaternion_rpy(rpy), gyr, acc))
     if errors is None:
-        return tuple(imus), motion.tilt_angle.copy(), motion.steering.copy()
-    tilt = _quantise(motion.tilt_angle + errors.tilt_white[sel],
-                     float(spec['potentiometer']['resolution_rad']))
+        return tuple(imus), reading, motion.steering.copy()
+    tilt = _quantise(reading + errors.tilt_white[sel], float(pot['resolution_rad']))
     steer = _quantise(motion.steering + errors.steering_white[sel],
                       float(spec['steering']['resolution_rad']))
     return tuple(imus), tilt, steer
@@ -167,15 +160,16 @@ def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[
 
 def measure(motion: VehicleMotion, spec: dict[str, Any] | None = None,
             rng: np.random.Generator | None = None, noise: bool = True) -> SensorStreams:
-    """Sensor readings of a whole motion; ``rng`` seeds every error."""
-    spec = spec or load_spec()
+    """Sensor readings of a whole motion; ``rng`` seeds every error; ``spec``: a vehicle
+    file's ``sensors`` section (default: the paper's vehicle)."""
+    spec = spec or vehicle.load().sensors
     rng = rng if rng is not None else np.random.default_rng(0)
     t = motion.t
     n = t.size
     rate = 1.0 / float(t[1] - t[0]) if n > 1 else 100.0
     errors = SensorErrors.draw(n, len(motion.imus), rate, spec, rng) if noise else None
     imus, tilt, steer = apply_errors(motion, errors, spec)
-    every = max(1, int(round(rate / float(spec['odom_rate_hz']))))
+    every = max(1, int(round(rate / float(spec['odom']['rate_hz']))))
     sel = slice(None, None, every)
     yaw_rate = motion.imus[0].angular_velocity[:, 2]      # world z: the path's yaw rate
     return SensorStreams(t=t, imus=imus, tilt=tilt, steering=steer,
