@@ -94,9 +94,9 @@ def test_bag_into_estimator_node_matches_ntv_forces(ws_env, tmp_path):
     assert len(live) >= 0.95 * 601, len(live)
 
     from ntv_estimation import pipeline
-    from ntv_ingest import bag_arrays
-    run = bag_arrays.load(bag)
-    imus = {i.name: bag_arrays.imu_rows(i) for i in run.streams.imus}
+    from ntv_ingest.recording import read_recording
+    run = read_recording(bag)
+    imus = {i.name: i for i in run.streams.imus}
     ref = pipeline.estimate_bag_arrays(run.streams.t, imus['chassis'], imus['body'],
                                        run.streams.tilt)
     t_ref = np.round(run.t0_ns * 1e-9 + ref.t, 6)

@@ -25,15 +25,15 @@ def test_nominal_bag_error_is_the_filter_delay(ws_env, tmp_path):
     # roll-off above the delay); filtering forward and backward removes the delay and
     # leaves less than a fifth of it.
     from ntv_gap import compare
-    from ntv_ingest import bag_arrays
+    from ntv_ingest.recording import read_recording
     bag = _nominal(ws_env, tmp_path, 8.0, 'driver')
-    truth = bag_arrays.load(bag).truth
-    rate = np.gradient(truth['body_roll'], 0.01, axis=0)
+    rec = read_recording(bag)
+    rate = np.gradient(rec.truth['body_roll'], 0.01, axis=0)
     delay_error = TAU_S * np.sqrt(np.mean(rate ** 2, axis=0))
-    causal = compare.compare(bag)
+    causal = compare.compare(rec)
     rms = np.sqrt(np.mean(causal.error ** 2, axis=0))
     assert np.all(rms <= 1.1 * delay_error), (rms, delay_error)
-    zero = compare.compare(bag, zero_phase=True)
+    zero = compare.compare(rec, zero_phase=True)
     rms0 = np.sqrt(np.mean(zero.error ** 2, axis=0))
     assert np.all(rms0 <= 0.2 * delay_error), (rms0, delay_error)
 

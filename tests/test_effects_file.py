@@ -31,8 +31,8 @@ def test_plugin_and_road_profile_change_the_run(ws_env, tmp_path):
                             *extra], env=ws_env, capture_output=True, text=True, timeout=300)
         assert p.returncode == 0, p.stderr
         out[name] = json.loads(j.read_text())
-    from ntv_ingest import bag_arrays
-    truth = {name: bag_arrays.load(tmp_path / name).truth for name in out}
+    from ntv_ingest.recording import read_recording
+    truth = {name: read_recording(tmp_path / name).truth for name in out}
     lead_in = (truth['nominal']['t'] > 1.0) & (truth['nominal']['t'] < 2.5)   # straight
     # a steady +30 N m roll torque on m_b2 leans the straight-running vehicle to the right
     shift = (truth['effects']['body_roll'][lead_in].mean(0)

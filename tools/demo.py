@@ -76,8 +76,8 @@ def closed_loop(out: Path) -> None:
     print(f'recorded {sum(counts.values())} messages into {bag}:')
     for t, n in sorted(counts.items()):
         print(f'  {t:28s} {n}')
-    from ntv_ingest import bag_arrays
-    run = bag_arrays.load(bag)
+    from ntv_ingest.recording import read_recording
+    run = read_recording(bag, require=())
     if run.truth is not None:
         import numpy as np
         roll = np.abs(run.truth['body_roll']).max(0)

@@ -7,7 +7,6 @@
   <maintainer email="maintainers@ntv-stack.org">NTV stack maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>ntv_bag</exec_depend>
   <exec_depend>ntv_estimation</exec_depend>
   <exec_depend>ntv_ingest</exec_depend>
   <exec_depend>ntv_sim</exec_depend>

@@ -8,13 +8,13 @@
   <license>Apache-2.0</license>
 
   <exec_depend>ntv_bag</exec_depend>
+  <exec_depend>ntv_estimation</exec_depend>
   <exec_depend>ntv_sim</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
-  <test_depend>ntv_estimation</test_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

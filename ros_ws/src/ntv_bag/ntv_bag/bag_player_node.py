@@ -101,14 +101,16 @@ def schedule(messages, clock_hz: float | None):
 
 
 class BagPlayer(Node):
-    """Publishers for a bag's topics (and /clock); :meth:`play` does the timing."""
+    """Publishers for a bag's topics (and /clock); :meth:`play` does the timing.
+    ``names``: the names each bag topic is published under (remapped)."""
 
-    def __init__(self, connections: dict, clock: bool):
+    def __init__(self, connections: dict, clock: bool, names: dict[str, list[str]]):
         super().__init__('ntv_bag_player')
         self.pubs = {}
         for topic, (msgtype, offered) in connections.items():
-            self.pubs[topic] = self.create_publisher(
-                message_class(msgtype), topic, publisher_qos(topic, offered))
+            self.pubs[topic] = [self.create_publisher(message_class(msgtype), name,
+                                                      publisher_qos(name, offered))
+                                for name in names[topic]]
         self.clock_pub = None
         if clock:
             from rosgraph_msgs.msg import Clock  # only needed with --clock
@@ -120,7 +122,8 @@ class BagPlayer(Node):
         """Wait until every publisher has ``count`` matched subscriptions."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            if all(p.get_subscription_count() >= count for p in self.pubs.values()):
+            if all(p.get_subscription_count() >= count
+                   for pubs in self.pubs.values() for p in pubs):
                 return True
             time.sleep(0.02)
         return False
@@ -158,7 +161,8 @@ class BagPlayer(Node):
                     self.publish_clock(t_ns)
                     clock_count += 1
                 else:
-                    self.pubs[topic].publish(data)
+                    for pub in self.pubs[topic]:
+                        pub.publish(data)
                     counts[topic] += 1
             loops += 1
             if not loop:
@@ -196,7 +200,8 @@ def replay(options: ReplayOptions, ros_args: list[str] | None = None) -> dict[st
     events = schedule(messages, options.clock_rate_hz if options.clock else None)
 
     with node_main.rclpy_until_signal(ros_args) as stop:
-        node = BagPlayer(connections, options.clock)
+        node = BagPlayer(connections, options.clock,
+                         {t: options.published(t) for t in connections})
         try:
             if options.wait_subscribers > 0 and not node.wait_for_subscribers(
                     options.wait_subscribers, options.wait_timeout_s):
@@ -212,6 +217,8 @@ def replay(options: ReplayOptions, ros_args: list[str] | None = None) -> dict[st
         finally:
             node.destroy_node()
     report['bag'] = str(options.bag)
+    if options.remap:
+        report['remap'] = [f'{src}:={dst}' for src, dst in options.remap]
     return report
 
 

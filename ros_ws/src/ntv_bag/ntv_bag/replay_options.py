@@ -35,7 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 @dataclass(frozen=True)
 class ReplayOptions:
-    """What to play and how (``--json`` is the caller's: the node returns its report)."""
+    """What to play and how (``--json`` is the caller's: the node returns its report).
+
+    ``remap``: (bag topic, published topic) pairs, as ``ros2 bag play --remap``; a bag
+    topic may be published under several names (``ntv replay --remap``; the node
+    executable takes ROS's own ``--ros-args -r FROM:=TO``).
+    """
 
     bag: Path
     rate: float = 1.0
@@ -47,6 +52,7 @@ class ReplayOptions:
     wait_subscribers: int = 0
     wait_timeout_s: float = 10.0
     delay_s: float = 0.0
+    remap: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.rate > 0:
@@ -55,6 +61,13 @@ class ReplayOptions:
             raise ValueError(f'--start-offset must be >= 0 s, got {self.start_offset_s}')
         if self.clock and not self.clock_rate_hz > 0:
             raise ValueError(f'--clock-rate must be > 0 Hz, got {self.clock_rate_hz}')
+        for src, dst in self.remap:
+            if not (src.startswith('/') and dst.startswith('/')):
+                raise ValueError(f'remap {src}:={dst}: topic names must be absolute')
+
+    def published(self, topic: str) -> list[str]:
+        """The names a bag topic is published under."""
+        return [dst for src, dst in self.remap if src == topic] or [topic]
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> ReplayOptions:

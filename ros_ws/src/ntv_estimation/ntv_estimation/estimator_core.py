@@ -11,7 +11,8 @@ or before the stamp. One estimate per estimated stamp, carrying that stamp.
 Rejected inputs are counted by reason: non-finite values, absurd magnitudes, stamps that
 go backwards or repeat (per stream), a partner stream that is stale (its newest sample
 older than ``stale_timeout_s`` before the stamp), and samples that arrive after their
-stamp was already estimated.
+stamp was already estimated. The sample checks (:func:`imu_reasons` and the limits at
+their defaults) are also those of a recording read offline (``ntv_ingest.samples``).
 """
 from __future__ import annotations
 
@@ -35,6 +36,14 @@ from ntv_sim.vehicle import load as load_vehicle
 Array = npt.NDArray[np.float64]
 Ready = list[tuple[int, OnlineSample]]      # (stamp ns, estimate) of the stamps now done
 
+# Input limits (the parameters' defaults; offline input is checked against the same).
+MAX_ACCEL_MPS2 = 150.0       # the 3DM-GX1 range is 49 m/s^2
+MAX_RATE_RADPS = 20.0        # the 3DM-GX1 range is 5.2 rad/s
+MAX_TILT_RAD = 1.0           # the tilt limiters stop at 0.35 rad
+# |q| outside this range is no orientation (a zero quaternion: REP 145's "none"); within
+# it the orientation is used normalised (rounding, a fusion filter's drift).
+QUATERNION_NORM = (0.5, 1.5)
+
 
 @dataclass(frozen=True)
 class NodeParams:
@@ -56,9 +65,11 @@ class NodeParams:
     stale_timeout_s: float = param(
         0.2, 's, a partner stream older than this rejects the sample', 0.01, 10.0)
     max_accel_mps2: float = param(
-        150.0, 'm/s^2, larger specific-force magnitudes are rejected', 10.0, 1000.0)
-    max_rate_radps: float = param(20.0, 'rad/s, larger angular rates are rejected', 1.0, 100.0)
-    max_tilt_rad: float = param(1.0, 'rad, larger |theta_d| readings are rejected', 0.1, 1.5)
+        MAX_ACCEL_MPS2, 'm/s^2, larger specific-force magnitudes are rejected', 10.0, 1000.0)
+    max_rate_radps: float = param(
+        MAX_RATE_RADPS, 'rad/s, larger angular rates are rejected', 1.0, 100.0)
+    max_tilt_rad: float = param(
+        MAX_TILT_RAD, 'rad, larger |theta_d| readings are rejected', 0.1, 1.5)
 
     def __post_init__(self) -> None:
         check_ranges(self, ConfigError)
@@ -93,18 +104,43 @@ def imu_row(msg: Any) -> Array:
                     dtype=float)
 
 
+def first_reasons(n: int, tests: list[tuple[str, npt.NDArray[np.bool_]]]) -> list[str]:
+    """Per sample the name of the first test that fails it ('' when none does)."""
+    reasons = [''] * n
+    for name, bad in tests:
+        for i in np.flatnonzero(bad):
+            reasons[i] = reasons[i] or name
+    return reasons
+
+
+def non_finite(rows: Array) -> npt.NDArray[np.bool_]:
+    """Rows with a NaN or an Inf."""
+    return np.asarray(~np.isfinite(rows).all(axis=1), bool)
+
+
+def bad_quaternion(q: Array) -> npt.NDArray[np.bool_]:
+    """(N, 4) quaternions that are no orientation (``QUATERNION_NORM``)."""
+    with np.errstate(invalid='ignore'):
+        qn = np.linalg.norm(q, axis=1)
+        return np.asarray(~((qn > QUATERNION_NORM[0]) & (qn < QUATERNION_NORM[1])), bool)
+
+
+def imu_reasons(rows: Array, max_rate_radps: float = MAX_RATE_RADPS,
+                max_accel_mps2: float = MAX_ACCEL_MPS2) -> list[str]:
+    """The reason to reject each (N, 10) IMU row, the first that applies ('' to keep):
+    ``non_finite``, ``bad_quaternion``, ``absurd_rate``, ``absurd_accel``."""
+    rows = np.asarray(rows, dtype=float).reshape(-1, 10)
+    with np.errstate(invalid='ignore'):
+        return first_reasons(rows.shape[0], [
+            ('non_finite', non_finite(rows)),
+            ('bad_quaternion', bad_quaternion(rows[:, :4])),
+            ('absurd_rate', np.linalg.norm(rows[:, 4:7], axis=1) > max_rate_radps),
+            ('absurd_accel', np.linalg.norm(rows[:, 7:10], axis=1) > max_accel_mps2)])
+
+
 def check_imu(row: Array, p: NodeParams) -> str | None:
     """Reason to reject an IMU sample, or None."""
-    if not np.all(np.isfinite(row)):
-        return 'non_finite'
-    qn = float(np.linalg.norm(row[:4]))
-    if not 0.5 < qn < 1.5:
-        return 'bad_quaternion'
-    if np.linalg.norm(row[4:7]) > p.max_rate_radps:
-        return 'absurd_rate'
-    if np.linalg.norm(row[7:10]) > p.max_accel_mps2:
-        return 'absurd_accel'
-    return None
+    return imu_reasons(row, p.max_rate_radps, p.max_accel_mps2)[0] or None
 
 
 class EstimatorCore:

@@ -30,6 +30,25 @@ from ntv_sim.vehicle import Vehicle
 Array = npt.NDArray[np.float64]
 
 
+def quaternion_product(a: Array, b: Array) -> Array:
+    """Hamilton product a b of (N, 4) and (4,) quaternions [x, y, z, w]: the rotation
+    R(a) R(b); the norm of ``a`` is kept (a zero quaternion stays zero)."""
+    ax, ay, az, aw = a[:, 0], a[:, 1], a[:, 2], a[:, 3]
+    bx, by, bz, bw = b
+    return np.column_stack([aw * bx + ax * bw + ay * bz - az * by,
+                            aw * by - ax * bz + ay * bw + az * bx,
+                            aw * bz + ax * by - ay * bx + az * bw,
+                            aw * bw - ax * bx - ay * by - az * bz])
+
+
+def _cross(a: Array, b: Array) -> Array:
+    """Row-wise a x b of (N, 3) arrays (np.cross costs ~30 us a call on one row: the node
+    calls this per sample)."""
+    return np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
+
+
 @dataclass(frozen=True)
 class ImuFrame:
     """How one IMU's readings are turned and moved (see the module docstring)."""
@@ -41,12 +60,12 @@ class ImuFrame:
     def body_rows(self, rows: Array) -> Array:
         """(N, 10) rows in the body's axes (orientation: the body's)."""
         out = np.array(rows, dtype=float)
-        out[:, 4:7] = self.mount.apply(out[:, 4:7])
-        out[:, 7:10] = self.mount.apply(out[:, 7:10])
-        q = out[:, :4]
-        ok = np.all(np.isfinite(q), axis=1) & np.any(q != 0.0, axis=1)
-        if ok.any():
-            out[ok, :4] = (Rotation.from_quat(q[ok]) * self.mount.inv()).as_quat()
+        if self.mount.magnitude() == 0.0:
+            return out
+        m = self.mount.as_matrix()
+        out[:, 4:7] = out[:, 4:7] @ m.T
+        out[:, 7:10] = out[:, 7:10] @ m.T
+        out[:, :4] = quaternion_product(out[:, :4], self.mount.inv().as_quat())
         return out
 
     def at_reference(self, rows: Array, alpha: Array) -> Array:
@@ -57,7 +76,7 @@ class ImuFrame:
         out = np.array(rows, dtype=float)
         w = out[:, 4:7]
         d = np.broadcast_to(self.lever_m, w.shape)
-        out[:, 7:10] -= np.cross(alpha, d) + np.cross(w, np.cross(w, d))
+        out[:, 7:10] -= _cross(alpha, d) + _cross(w, _cross(w, d))
         return out
 
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from ntv_estimation import ground_forces as gf
@@ -303,24 +304,29 @@ def lag_s(est: Array, truth: Array, dt: float, max_lag_s: float = 0.5) -> float:
 
 def compare_truth(est: ForceEstimate, truth_t: Array, tire_names: tuple[str, ...] | list[str],
                   normal: Array, lateral: Array, settle_s: float = 1.0) -> dict[str, Any]:
-    """RMS error (N) and lag (s) per tire and axis against /ntv/sim/truth-like arrays."""
+    """RMS error (N) and lag (s) per tire and axis against /ntv/sim/truth-like arrays.
+
+    The truth is read at the estimate's times through a cubic spline of its samples
+    (their own times: a recording's truth need not fall on its grid; where the times
+    coincide it is the truth sample itself), over the truth's span after ``settle_s``.
+    """
     tt = np.asarray(truth_t, float)
-    k = np.searchsorted(tt, est.t)
-    k = np.clip(k, 0, tt.size - 1)
-    close = np.abs(tt[k] - est.t) < 1e-6
-    use = close & (est.t >= est.t[0] + settle_s)
+    use = (est.t >= est.t[0] + settle_s) & (est.t >= tt[0]) & (est.t <= tt[-1])
+    t = est.t[use]
     dt = float(np.median(np.diff(est.t)))
     rms: dict[str, dict[str, float]] = {}
     lag: dict[str, dict[str, float]] = {}
     en, el = est.tire_normal(), est.tire_lateral()
+    tn_all = CubicSpline(tt, np.asarray(normal, float), axis=0)(t)
+    tl_all = CubicSpline(tt, np.asarray(lateral, float), axis=0)(t)
     for j, name in enumerate(tire_names):
         if name not in en:
             continue
-        tn, tl = np.asarray(normal)[k, j], np.asarray(lateral)[k, j]
-        rms[name] = {'normal': float(np.sqrt(np.mean((en[name] - tn)[use] ** 2))),
-                     'lateral': float(np.sqrt(np.mean((el[name] - tl)[use] ** 2)))}
-        lag[name] = {'normal': lag_s(en[name][use], tn[use], dt),
-                     'lateral': lag_s(el[name][use], tl[use], dt)}
+        tn, tl = tn_all[:, j], tl_all[:, j]
+        rms[name] = {'normal': float(np.sqrt(np.mean((en[name][use] - tn) ** 2))),
+                     'lateral': float(np.sqrt(np.mean((el[name][use] - tl) ** 2)))}
+        lag[name] = {'normal': lag_s(en[name][use], tn, dt),
+                     'lateral': lag_s(el[name][use], tl, dt)}
     return {'samples': int(use.sum()), 'rms_error_N': rms, 'lag_s': lag}
 
 

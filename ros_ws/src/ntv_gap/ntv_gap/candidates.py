@@ -39,10 +39,11 @@ import numpy.typing as npt
 from scipy import optimize, stats
 
 from ntv_sim import effects as fx
-from ntv_sim import replay, vehicle
+from ntv_sim import replay
 from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, simulate_run
 from ntv_sim.sensors import models as sensors
+from ntv_sim.vehicle import Vehicle
 
 from . import null_model as nm
 from . import residuals as rs
@@ -73,11 +74,12 @@ SENSITIVITY_CUTOFF_HZ = 3.0
 
 # ----------------------------------------------------------------- simulation tasks
 
-def calibrated_model(cal: Mapping[str, float] | None) -> ipm.IpmModel | None:
-    """The nominal model with calibration factors (relative changes) applied."""
+def calibrated_model(cal: Mapping[str, float] | None, v: Vehicle) -> ipm.IpmModel | None:
+    """The nominal model of the vehicle ``v`` with calibration factors (relative changes)
+    applied (None: no factors, the vehicle's own model)."""
     if not cal:
         return None
-    data = copy.deepcopy(vehicle.load().data)
+    data = copy.deepcopy(v.data)
     for b in data['bodies']:
         if b['name'] == 'm_b1':
             f = 1.0 + cal.get('m_b1_scale', 0.0)
@@ -94,7 +96,7 @@ def simulate_signals(task: SimTask) -> Array:
     """(run, candidate list, calibration) -> signals of the denoised replay (full length,
     picklable)."""
     run, candidate, cal = task
-    pred, _ = replay.predict(run, candidate, model=calibrated_model(cal),
+    pred, _ = replay.predict(run, candidate, model=calibrated_model(cal, run.vehicle),
                              input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
     return rs.signals(pred)
 
@@ -149,9 +151,9 @@ def _nominal_task(task: tuple[replay.MeasuredRun, int]
     rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
     req = RunRequest(speed_mps=float(run.speed_mps), tilt='driver' if run.tilted else 'none',
                      duration_s=float(run.streams.t[-1] + 1.0 / rate), seed=seed, noise=True,
-                     sample_rate_hz=rate)
+                     sample_rate_hz=rate, vehicle_path=run.vehicle.path_text)
     sim = simulate_run(req)
-    mc_run = replay.from_streams(run.name + '_mc', sim.streams)
+    mc_run = replay.from_streams(run.name + '_mc', sim.streams, run.vehicle)
     mc_pred, _ = replay.predict(mc_run)
     return pred, rs.signals(sim.streams) - rs.signals(mc_pred), denoised
 
@@ -161,6 +163,9 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
     """The data set of a diagnosis: per run the nominal prediction, the floor from the
     Monte Carlo residuals (pooled over runs) and the whitened block (4 simulations a run)."""
     runs = fit_runs + hold_runs
+    if len({r.vehicle.key for r in runs}) > 1:
+        raise ValueError('the runs of a diagnosis are runs of one vehicle: they were read '
+                         'with different vehicle files')
     tasks = [(r, MC_SEED + k) for k, r in enumerate(runs)]
     if pool is None:
         outs = [_nominal_task(t) for t in tasks]
@@ -170,7 +175,7 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
         progress(4 * len(runs))
     rate = 1.0 / float(runs[0].streams.t[1] - runs[0].streams.t[0])
     mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res, _) in zip(runs, outs)]
-    floor = rs.Floor.from_residuals(mc, rate)
+    floor = rs.Floor.from_residuals(mc, rate, runs[0].vehicle.sensors['imu'])
     blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _, _), m in zip(runs, outs, mc)]
     denoised = {r.name: dn for r, (_, _, dn) in zip(runs, outs)}
     nf = len(fit_runs)

@@ -7,7 +7,10 @@ the torque at J_r,d (Figs. 23-24) and the reactions at J2 (Figs. 25-26).
 
 The roll model takes theta_d (filtered) at J_r,d and the lateral ground forces of the
 estimator at the tires ((D3): F_j,x = F_cj,x); the vertical tire forces come from its own
-tire model (D1)-(D2), as in the paper.
+tire model (D1)-(D2), as in the paper. The recording comes in through the ingestion layer
+(one grid, bad samples out); the vehicle file gives the model, the IMU mountings (the
+measured roll is the roll of each IMU's body, its mounting turned back,
+:mod:`ntv_estimation.mounting`) and the potentiometer's calibration.
 """
 from __future__ import annotations
 
@@ -17,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from ntv_estimation import pipeline
-from ntv_ingest import bag_arrays
+from ntv_estimation import mounting, pipeline
+from ntv_ingest.recording import Recording
 from ntv_sim import ipm_sim, vehicle
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors.models import rpy_quaternion
@@ -59,26 +62,30 @@ class Comparison:
         }
 
 
-def compare(path: str | Path, zero_phase: bool = False) -> Comparison:
-    run = bag_arrays.load(path)
-    s = run.streams
+def compare(rec: Recording, v: vehicle.Vehicle | None = None, zero_phase: bool = False
+            ) -> Comparison:
+    """The verification of one recording with the vehicle ``v`` (default the paper's)."""
+    v = v or vehicle.load()
+    s = rec.streams
     imus = {i.name: i for i in s.imus}
     if set(imus) != {'chassis', 'body'}:
-        raise ValueError(f'{path}: the IPM verification needs both IMUs, found {sorted(imus)}')
-    est = pipeline.estimate_bag_arrays(s.t, bag_arrays.imu_rows(imus['chassis']),
-                                       bag_arrays.imu_rows(imus['body']), s.tilt,
-                                       method='paper', zero_phase=zero_phase)
-    model = vehicle.load().model
+        raise ValueError(f'{rec.path}: the IPM verification needs both IMUs, found '
+                         f'{sorted(imus)}')
+    est = pipeline.estimate_bag_arrays(s.t, imus['chassis'], imus['body'], s.tilt,
+                                       method='paper', zero_phase=zero_phase, vehicle=v)
     speed = float(np.mean(s.odom_speed))
     cfg = ipm_sim.RunConfig.for_record(s.t, speed)
     t_half = cfg.t_half
     lateral = np.interp(t_half, s.t, est.force[:, :, 1].sum(1))
-    motion = ipm_sim.make_simulator(model, cfg, inputs={
+    motion = ipm_sim.make_simulator(v.model, cfg, inputs={
         'theta': ipm_sim.sampled_tilt(s.t, est.theta_d, t_half), 'lateral': lateral}).run()
-    measured = np.column_stack([rpy_quaternion(imus[k].orientation)[:, 0]
-                                for k in ('chassis', 'body')])
-    return Comparison(Path(path).name, s.t, measured, motion.body_roll[:measured.shape[0]],
-                      est.theta_d, speed, bool(np.abs(s.tilt).max() > 0.03), motion)
+    frames = mounting.frames(v)
+    measured = np.column_stack([
+        rpy_quaternion(frames[k].body_rows(pipeline.imu_array(imus[k]))[:, :4])[:, 0]
+        for k in ('chassis', 'body')])
+    theta = v.potentiometer.theta_d(s.tilt)
+    return Comparison(Path(rec.path).name, s.t, measured, motion.body_roll[:measured.shape[0]],
+                      est.theta_d, speed, bool(np.abs(theta).max() > 0.03), motion)
 
 
 def plot(c: Comparison, out_dir: str | Path) -> list[Path]:

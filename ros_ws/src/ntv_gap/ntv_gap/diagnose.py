@@ -62,10 +62,8 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     names = [r.name for r in list(fit_runs) + list(hold_runs)]
     if len(set(names)) != len(names):
         # names key the nominal predictions: make them unique
-        fit_runs = [replay.MeasuredRun(f'{r.name}#{k}', r.streams, r.speed_mps, r.yaw_rate)
-                    for k, r in enumerate(fit_runs)]
-        hold_runs = [replay.MeasuredRun(f'{r.name}#h{k}', r.streams, r.speed_mps, r.yaw_rate)
-                     for k, r in enumerate(hold_runs)]
+        fit_runs = [replace(r, name=f'{r.name}#{k}') for k, r in enumerate(fit_runs)]
+        hold_runs = [replace(r, name=f'{r.name}#h{k}') for k, r in enumerate(hold_runs)]
     fit_info = list(fit_info or [run_info(r.name, r.name, r) for r in fit_runs])
     hold_info = list(hold_info or [run_info(r.name, r.name, r) for r in hold_runs])
     t0 = time.perf_counter()

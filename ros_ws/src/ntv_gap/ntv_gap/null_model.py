@@ -31,8 +31,6 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ntv_sim import vehicle
-
 from . import residuals as rs
 
 Array = npt.NDArray[np.float64]
@@ -45,15 +43,15 @@ DRIFT_FRACTION = 0.25
 DRIFT_DEGREES = (1, 2)
 
 
-def _sheet() -> tuple[float, float]:
-    d = vehicle.load().sensors['imu']
+def _sheet(blocks: Sequence[rs.Block]) -> tuple[float, float]:
+    d = blocks[0].imu_spec
     return float(d['accel_bias_mps2']), float(d['gyro_bias_radps'])
 
 
 def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | None
             ) -> list[Column]:
     """Raw (unwhitened) nuisance columns: list of (prior_sd, {block index: (N, S) array})."""
-    acc_b, gyr_b = _sheet()
+    acc_b, gyr_b = _sheet(blocks)
     cols: list[Column] = []
     if cal_raw:
         for per_block in cal_raw:

@@ -25,7 +25,7 @@ left out (replay filter edges); DFTs are ``rfft(x) / sqrt(N)``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -71,8 +71,8 @@ def trim_slice(t: Array) -> slice:
     return slice(k, t.size - k)
 
 
-def course() -> Slalom:
-    c = vehicle.load().data['course']
+def course(v: vehicle.Vehicle) -> Slalom:
+    c = v.data['course']
     return Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']))
 
 
@@ -82,7 +82,7 @@ def phase_labels(run: MeasuredRun) -> Array:
     dist = np.concatenate([[0.0], np.cumsum(0.5 * (s_t.odom_speed[1:] + s_t.odom_speed[:-1])
                                             * np.diff(s_t.odom_t))])
     s = np.interp(s_t.t, s_t.odom_t, dist)
-    s1, s2, s3 = course().phase_edges_m
+    s1, s2, s3 = course(run.vehicle).phase_edges_m
     lab = np.searchsorted(np.array([s1, s2, s3]), s, side='right')   # 0 1 2 3
     out = np.where(lab >= 2, lab + 1, lab)                           # 0 1 3 4
     out[np.abs(s - s2) < TRANSITION_M] = 2
@@ -127,9 +127,9 @@ def expand(bands: Array, f: Array, edges: Array) -> Array:
     return out
 
 
-def dc_variance(n: int, rate_hz: float) -> Array:
-    """Variance of the normalised DC bin from the per-run sensor errors (data sheet)."""
-    si = vehicle.load().sensors['imu']
+def dc_variance(n: int, rate_hz: float, si: dict[str, Any]) -> Array:
+    """Variance of the normalised DC bin from the per-run sensor errors (data sheet; ``si``
+    the vehicle file's ``sensors.imu``)."""
     a = np.exp(-1.0 / (rate_hz * float(si['orientation_error_tau_s'])))
     s_or = float(si['orientation_accuracy_rad']) ** 2 * (1 + a) / (1 - a)
     s_or = min(s_or, n * float(si['orientation_accuracy_rad']) ** 2)
@@ -151,9 +151,11 @@ class Floor:
     edges: Array           # smoothing band edges, Hz
     psd: Array             # (bands, S): mean |z|^2 per bin of the Monte Carlo residual
     rate_hz: float
+    imu_spec: dict[str, Any]   # the vehicle file's sensors.imu (the DC bin's variance)
 
     @classmethod
-    def from_residuals(cls, residuals: Sequence[Array], rate_hz: float) -> Floor:
+    def from_residuals(cls, residuals: Sequence[Array], rate_hz: float,
+                       imu_spec: dict[str, Any]) -> Floor:
         edges = smooth_edges(rate_hz)
         acc = []
         for r in residuals:
@@ -163,13 +165,13 @@ class Floor:
         ok = np.isfinite(arr).any(0)
         psd = np.full(arr.shape[1:], np.nan)
         psd[ok] = np.nanmean(arr[:, ok], 0)
-        return cls(edges, psd, rate_hz)
+        return cls(edges, psd, rate_hz, imu_spec)
 
     def per_bin(self, n: int, predicted: Array | None = None) -> Array:
         """Variance of every DFT bin of an n-sample residual, (F, S)."""
         f = freqs(n, self.rate_hz)
         s = expand(self.psd, f, self.edges)
-        s[0] = dc_variance(n, self.rate_hz)
+        s[0] = dc_variance(n, self.rate_hz, self.imu_spec)
         if predicted is not None:
             p = predicted - predicted.mean(0)
             model = band_mean(np.abs(dft(p)) ** 2, f, self.edges)
@@ -195,6 +197,7 @@ class Block:
     theta: Array           # (N,) potentiometer
     rate_hz: float
     mc: Array | None = None   # (N, S) the Monte Carlo residual of this run (the floor's draw)
+    imu_spec: dict[str, Any] = field(default_factory=lambda: vehicle.load().sensors['imu'])
 
     @property
     def n(self) -> int:
@@ -217,7 +220,7 @@ def make_block(run: MeasuredRun, measured_streams: sensors.SensorStreams,
            * run.yaw_rate)[sl]
     rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
     return Block(run.name, y, p, floor.per_bin(y.shape[0], p), phase_labels(run)[sl],
-                 lat, run.streams.tilt[sl], rate, mc)
+                 lat, run.theta_d[sl], rate, mc, run.vehicle.sensors['imu'])
 
 
 # ----------------------------------------------------------------------- statistics

@@ -1,5 +1,7 @@
 """``ntv check``: can ``forces``, ``compare``, ``gap diagnose`` use a recording, and if
 not, the one reason; the findings (:class:`CheckResult`) apart from their rendering.
+The verbs read through :func:`read_for`, so they refuse a recording for the reason
+``ntv check`` gives.
 
 What each verb needs (``NEEDS``), read off the consumers:
 - ``forces`` (ntv_tools/verb_forces.py, ntv_estimation.pipeline): both IMUs and the
@@ -9,8 +11,8 @@ What each verb needs (``NEEDS``), read off the consumers:
   low-pass (its transition band must lie in what the sensor measured).
 - ``compare`` (ntv_gap/compare.py): the same and the odometry (its mean speed drives the
   roll model); at least 2 s.
-- ``gap`` (ntv_gap/runs.py): all five measured topics; at least 4 s (runs.MIN_SAMPLES,
-  200 samples = 2 s, left after residuals.TRIM_S, 1 s, is cut at each end); every
+- ``gap`` (ntv_gap/runs.py): all five measured topics; at least 4 s (2 s left after
+  residuals.TRIM_S, 1 s, is cut at each end: its spectra need 200 samples); every
   gridded sensor at 32 Hz or more (four times the 8 Hz zero-phase low-pass on the
   potentiometer, replay.INPUT_CUTOFF_HZ, and the top of the 2-8 Hz band the diagnosis
   reads); a mean odometry speed above 0.5 m/s (the diagnosis replays a slalom run).
@@ -24,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ntv_ingest import topics
-from ntv_ingest.errors import IngestError
+from ntv_ingest.errors import IngestError, UnusableError
 from ntv_ingest.options import IngestOptions
 from ntv_ingest.recording import (
     BagTopics,
@@ -33,6 +35,7 @@ from ntv_ingest.recording import (
     condition,
     missing_reason,
     open_bag,
+    read_recording,
     stream_problem,
     topic_report,
 )
@@ -92,18 +95,10 @@ class CheckResult:
         }
 
 
-def _reason(verb: str, bag: BagTopics, rec: Recording | None, failure: str | None,
-            max_bridge_s: float) -> str | None:
+def recording_reason(verb: str, rec: Recording) -> str | None:
+    """Why ``verb`` cannot use a conditioned recording that has its topics (too short,
+    a rate too low, not moving), or None."""
     need = NEEDS[verb]
-    for t in need.topics:
-        if t not in bag.streams:
-            return missing_reason(bag, t)
-    for t in need.topics:
-        problem = stream_problem(bag.streams[t], bag.ref_ns, max_bridge_s)
-        if problem:
-            return problem
-    if rec is None:
-        return failure
     duration = rec.report.duration_s
     if duration < need.min_duration_s:
         return (f'too short: {duration:.2f} s of data on every sensor, {verb} needs at least '
@@ -119,6 +114,31 @@ def _reason(verb: str, bag: BagTopics, rec: Recording | None, failure: str | Non
             return (f'mean odometry speed {speed:.2f} m/s: the diagnosis needs a moving run '
                     f'(> {need.min_speed_mps:g} m/s)')
     return None
+
+
+def _reason(verb: str, bag: BagTopics, rec: Recording | None, failure: str | None,
+            max_bridge_s: float) -> str | None:
+    need = NEEDS[verb]
+    for t in need.topics:
+        if t not in bag.streams:
+            return missing_reason(bag, t)
+    for t in need.topics:
+        problem = stream_problem(bag.streams[t], bag.ref_ns, max_bridge_s)
+        if problem:
+            return problem
+    if rec is None:
+        return failure
+    return recording_reason(verb, rec)
+
+
+def read_for(verb: str, path: str | Path, options: IngestOptions | None = None) -> Recording:
+    """The recording at ``path`` as ``verb`` reads it: its topics required, and refused
+    (:class:`UnusableError`) for the reason ``ntv check`` would give."""
+    rec = read_recording(path, options, require=NEEDS[verb].topics)
+    why = recording_reason(verb, rec)
+    if why:
+        raise UnusableError(f'{path}: {why}')
+    return rec
 
 
 def check(path: str | Path, options: IngestOptions | None = None) -> CheckResult:

@@ -21,3 +21,7 @@ class DropoutError(IngestError):
 
 class TooShortError(IngestError):
     """Streams that overlap for too short a time to put on a common grid."""
+
+
+class UnusableError(IngestError):
+    """A recording that a verb cannot use (too short, a rate too low, not moving)."""

@@ -2,8 +2,9 @@
 
 A sample is rejected, with one reason (the first that applies), when
 - ``non_finite``: a value used is NaN or Inf;
-- ``bad_quaternion``: an orientation quaternion is off unit norm by more than
-  ``QUATERNION_NORM_TOL`` (an all-zero quaternion too: REP 145's "no orientation");
+- ``bad_quaternion``: an orientation quaternion's norm is outside
+  ``estimator_core.QUATERNION_NORM`` (0.5, 1.5) (an all-zero quaternion too: REP 145's
+  "no orientation");
 - ``absurd_rate``, ``absurd_accel``, ``absurd_tilt``: a magnitude beyond the online
   estimator node's limits (its parameters ``max_rate_radps``, ``max_accel_mps2``,
   ``max_tilt_rad`` at their defaults);
@@ -12,6 +13,13 @@ A sample is rejected, with one reason (the first that applies), when
   longest run of strictly increasing stamps (so one stamp far in the future costs one
   sample, not every sample until time catches up); each other sample is a duplicate
   when a kept sample has its stamp, else out of order.
+
+The IMU and potentiometer tests are the estimator node's own
+(:func:`ntv_estimation.estimator_core.imu_reasons`, its limits): offline and online reject
+the same samples. Where the two differ: the node sees one sample at a time, so a stamp
+that is not newer than the stream's last is dropped (a stamp far in the future costs it
+every sample until time catches up), and it reads a JointState's ``tilt_joint``, else
+its first joint (here: ``--tilt-joint``, else ``tilt_joint``, else the only joint).
 
 Stamps are integer nanoseconds: the header stamp when the topic sets them (any nonzero
 header stamp), else the bag's log time.
@@ -27,17 +35,19 @@ import numpy as np
 import numpy.typing as npt
 
 from ntv_bag.stamps import header_ns
+from ntv_estimation.estimator_core import (
+    MAX_TILT_RAD,
+    bad_quaternion,
+    first_reasons,
+    imu_reasons,
+    non_finite,
+)
 from ntv_ingest import topics
 from ntv_ingest.errors import TopicError
 
 Array = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 Message = tuple[int, Any]               # (log time ns, message), as load_topics gives
-
-QUATERNION_NORM_TOL = 0.01              # |q| in [0.99, 1.01]; the 3DM-GX1 gives 1 +- 1e-4
-MAX_RATE_RADPS = 20.0                   # estimator_node defaults
-MAX_ACCEL_MPS2 = 150.0
-MAX_TILT_RAD = 1.0
 
 # Column layout of each kind of stream.
 IMU_COLUMNS = ('qx', 'qy', 'qz', 'qw', 'wx', 'wy', 'wz', 'fx', 'fy', 'fz')
@@ -73,38 +83,12 @@ def _odom_rows(msgs: list[Message]) -> Array:
                      for _, m in msgs], dtype=float).reshape(-1, 8)
 
 
-def _non_finite(rows: Array) -> npt.NDArray[np.bool_]:
-    return np.asarray(~np.isfinite(rows).all(axis=1), bool)
-
-
-def _bad_quaternion(q: Array) -> npt.NDArray[np.bool_]:
-    return np.abs(np.linalg.norm(q, axis=1) - 1.0) > QUATERNION_NORM_TOL
-
-
-def _first_reason(n: int, tests: list[tuple[str, npt.NDArray[np.bool_]]]) -> list[str]:
-    reasons = [''] * n
-    for name, bad in tests:
-        for i in np.flatnonzero(bad):
-            reasons[i] = reasons[i] or name
-    return reasons
-
-
-def check_imu(rows: Array) -> list[str]:
-    """Reason to reject each IMU row [q xyzw, rate, specific force] ('' to keep)."""
-    with np.errstate(invalid='ignore'):
-        return _first_reason(rows.shape[0], [
-            ('non_finite', _non_finite(rows)),
-            ('bad_quaternion', _bad_quaternion(rows[:, :4])),
-            ('absurd_rate', np.linalg.norm(rows[:, 4:7], axis=1) > MAX_RATE_RADPS),
-            ('absurd_accel', np.linalg.norm(rows[:, 7:10], axis=1) > MAX_ACCEL_MPS2)])
-
-
 def check_odom(rows: Array) -> list[str]:
     """Reason to reject each odometry row (``ODOM_COLUMNS``)."""
     with np.errstate(invalid='ignore'):
-        return _first_reason(rows.shape[0], [
-            ('non_finite', _non_finite(rows)),
-            ('bad_quaternion', _bad_quaternion(rows[:, 2:6]))])
+        return first_reasons(rows.shape[0], [
+            ('non_finite', non_finite(rows)),
+            ('bad_quaternion', bad_quaternion(rows[:, 2:6]))])
 
 
 def choose_joint(topic: str, source: str, msgs: list[Message], asked: str | None) -> str | None:
@@ -142,7 +126,7 @@ def joint_rows(msgs: list[Message], joint: str | None, limit: float | None
         tests = [('joint_missing', missing), ('non_finite', ~missing & ~np.isfinite(x))]
         if limit is not None:
             tests.append(('absurd_tilt', np.abs(x) > limit))
-    return x[:, None], _first_reason(x.size, tests)
+    return x[:, None], first_reasons(x.size, tests)
 
 
 def increasing(stamps: IntArray) -> npt.NDArray[np.bool_]:
@@ -180,7 +164,7 @@ def read_samples(topic: str, source: str, msgs: list[Message],
     rows: Array
     if topic in topics.IMU_NAMES:
         rows = _imu_rows(msgs)
-        reasons = check_imu(rows)
+        reasons = imu_reasons(rows)
     elif topic == topics.ODOM:
         rows = _odom_rows(msgs)
         reasons = check_odom(rows)

@@ -7,7 +7,9 @@ above the driver's tilt bandwidth, so that its derivatives exist without adding 
 paper's causal 3 Hz filter belongs to ``ntv compare``, not to this model), the lateral
 ground force from the odometry (m v r, speed times yaw rate), the speed from the odometry.
 The model's sensor readings (noise-free, same mounting points) are then the prediction the
-measurement is compared with.
+measurement is compared with. The model is the run's vehicle file (:mod:`ntv_sim.vehicle`):
+its multibody data, its IMUs where and as they are mounted, and its potentiometer
+calibration, through which the reading is turned into theta_d.
 
 Candidate effects act on this replay as on a simulation: dynamics effects change the
 model, IMU-side sensor effects change the predicted readings, and the potentiometer
@@ -28,6 +30,7 @@ from ntv_sim import ipm_sim, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors import models as sensors
+from ntv_sim.vehicle import Vehicle
 
 Array = npt.NDArray[np.float64]
 INPUT_CUTOFF_HZ = 8.0        # zero phase; the driver tilts below ~1.5 Hz
@@ -35,21 +38,30 @@ INPUT_CUTOFF_HZ = 8.0        # zero phase; the driver tilts below ~1.5 Hz
 
 @dataclass(frozen=True)
 class MeasuredRun:
-    """What a real vehicle measured on one run, on the IMU sample grid."""
+    """What a real vehicle measured on one run, on one uniform grid, and the vehicle."""
 
     name: str
     streams: sensors.SensorStreams       # t starts at 0
     speed_mps: float                     # mean odometry speed
     yaw_rate: Array                      # (N,) rad/s, odometry, on streams.t
+    vehicle: Vehicle
+
+    @property
+    def theta_d(self) -> Array:
+        """theta_d (rad) the potentiometer's reading implies (the vehicle's calibration)."""
+        return self.vehicle.potentiometer.theta_d(self.streams.tilt)
 
     @property
     def tilted(self) -> bool:
-        return bool(np.abs(self.streams.tilt).max() > 0.03)
+        return bool(np.abs(self.theta_d).max() > 0.03)
 
 
-def from_streams(name: str, streams: sensors.SensorStreams) -> MeasuredRun:
+def from_streams(name: str, streams: sensors.SensorStreams,
+                 v: Vehicle | None = None) -> MeasuredRun:
+    """A run of the vehicle ``v`` (default: the paper's)."""
     yaw_rate = np.interp(streams.t, streams.odom_t, streams.odom_yaw_rate)
-    return MeasuredRun(name, streams, float(np.mean(streams.odom_speed)), yaw_rate)
+    return MeasuredRun(name, streams, float(np.mean(streams.odom_speed)), yaw_rate,
+                       v or vehicle.load())
 
 
 def zero_phase_lowpass(x: Array, rate_hz: float, cutoff_hz: float = INPUT_CUTOFF_HZ) -> Array:
@@ -62,8 +74,9 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
             input_cutoff_hz: float = INPUT_CUTOFF_HZ
             ) -> tuple[sensors.SensorStreams, VehicleMotion]:
     """The model's noise-free readings for ``run`` with the candidate effects added
-    (``input_cutoff_hz``: of the zero-phase low-pass on the potentiometer)."""
-    model = model or vehicle.load().model
+    (``model``: default the run's vehicle's; ``input_cutoff_hz``: of the zero-phase
+    low-pass on the potentiometer)."""
+    model = model or run.vehicle.model
     dyn, sen = fx.split(list(candidate))
     s = run.streams
     rate = 1.0 / float(s.t[1] - s.t[0])
@@ -71,12 +84,13 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
     for e, p in sen:
         if e.name == 'pot_offset':      # the model is driven by the theta_d the reading implies
             tilt = (tilt - p['offset_rad']) / (1.0 + p['gain_error'])
+    tilt = run.vehicle.potentiometer.theta_d(tilt)     # the effect acts on the reading
     theta = zero_phase_lowpass(tilt, rate, input_cutoff_hz)
     cfg = ipm_sim.RunConfig.for_record(s.t, run.speed_mps, dt_s)
     t_half = cfg.t_half
     inputs = {'theta': ipm_sim.sampled_tilt(s.t, theta, t_half),
               'lateral': model.total_mass * run.speed_mps * np.interp(t_half, s.t, run.yaw_rate)}
     motion = ipm_sim.make_simulator(model, cfg, inputs=inputs, dynamics=dyn).run()
-    pred = sensors.measure(motion, noise=False)
+    pred = sensors.measure(motion, run.vehicle.sensors, noise=False)
     pred = fx.apply_sensor_effects(pred, sen)
     return pred, motion

@@ -97,6 +97,9 @@ class Vehicle:
     @property
     def path_text(self) -> str | None:
         """The file as a string for requests and node parameters (None: the default)."""
+        if self.path is None and self.key != _default().key:
+            raise VehicleFileError(f'{self.source}: not read from a file; a simulation request '
+                                   f'names its vehicle by file')
         return None if self.path is None else str(self.path)
 
     @cached_property

@@ -6,6 +6,9 @@ import json
 from pathlib import Path
 
 from ntv_gap import compare
+from ntv_ingest import options
+from ntv_sim import vehicle
+from ntv_tools import reading
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -19,13 +22,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--zero-phase', action='store_true',
                    help='filter forward and backward instead of the causal 3 Hz filter')
     p.add_argument('--figures', default=None, help='directory for the PNG figures')
+    options.add_arguments(p)
     p.add_argument('--json', default=None, help='write the result JSON here')
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    c = compare.compare(args.bag, zero_phase=args.zero_phase)
-    out = c.summary()
+    opts = options.from_args(args)
+    v = vehicle.load(opts.vehicle)
+    rec = reading.read(args.bag, opts, 'compare')
+    c = compare.compare(rec, v, zero_phase=args.zero_phase)
+    out = {**c.summary(), 'vehicle': v.source, 'conditioned': rec.report.lines()}
     if args.figures:
         out['figures'] = [str(p) for p in compare.plot(c, args.figures)]
     if args.json:

@@ -6,7 +6,10 @@ import json
 from pathlib import Path
 
 from ntv_estimation import pipeline
-from ntv_ingest import bag_arrays
+from ntv_ingest import options
+from ntv_ingest.recording import Recording
+from ntv_sim import vehicle
+from ntv_tools import reading
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -14,34 +17,37 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         'forces', help='estimate the ground forces on each tire over a bag',
         description='Two IMUs and the theta_d potentiometer -> low-pass -> (6)-(13) and '
                     '(F1)-(F19) -> forces from the ground on the front, rear, left and right '
-                    'tires, every IMU sample; compared with /ntv/sim/truth when the bag has it.')
+                    'tires, every sample of the recording put on the 100 Hz grid; compared '
+                    'with /ntv/sim/truth when the bag has it.')
     p.add_argument('bag')
     p.add_argument('--method', default='kalman', choices=pipeline.METHODS,
                    help="'paper': the 3 Hz low-pass as published; 'kalman' (default): the "
                         'Kalman estimator, less lag')
     p.add_argument('--zero-phase', action='store_true',
                    help='paper method: filter forward and backward (no lag, offline only)')
+    options.add_arguments(p)
     p.add_argument('--json', default=None, help='write the result JSON here')
     p.set_defaults(func=run)
 
 
-def estimate(run: bag_arrays.BagRun, method: str, zero_phase: bool = False
+def estimate(rec: Recording, method: str, v: vehicle.Vehicle, zero_phase: bool = False
              ) -> pipeline.ForceEstimate:
-    imus = {i.name: bag_arrays.imu_rows(i) for i in run.streams.imus}
-    if set(imus) != {'chassis', 'body'}:
-        raise ValueError(f'{run.path}: the estimator needs both IPM IMUs, found {sorted(imus)}')
-    return pipeline.estimate_bag_arrays(run.streams.t, imus['chassis'], imus['body'],
-                                        run.streams.tilt, method=method, zero_phase=zero_phase)
+    imus = {i.name: i for i in rec.streams.imus}
+    return pipeline.estimate_bag_arrays(rec.streams.t, imus['chassis'], imus['body'],
+                                        rec.streams.tilt, method=method, zero_phase=zero_phase,
+                                        vehicle=v)
 
 
 def run(args: argparse.Namespace) -> int:
-    bag = bag_arrays.load(args.bag)
-    est = estimate(bag, args.method, args.zero_phase)
-    out = {'bag': str(args.bag), 'method': args.method, 'samples': int(est.t.size)}
-    if bag.truth is not None:
-        tr = bag.truth
-        names = tr['tire_names']
-        cmp = pipeline.compare_truth(est, tr['t'], names, tr['tire_normal_force'],
+    opts = options.from_args(args)
+    v = vehicle.load(opts.vehicle)
+    rec = reading.read(args.bag, opts, 'forces')
+    est = estimate(rec, args.method, v, args.zero_phase)
+    out = {'bag': str(args.bag), 'method': args.method, 'samples': int(est.t.size),
+           'vehicle': v.source, 'conditioned': rec.report.lines()}
+    if rec.truth is not None:
+        tr = rec.truth
+        cmp = pipeline.compare_truth(est, tr['t'], tr['tire_names'], tr['tire_normal_force'],
                                      tr['tire_lateral_force'])
         out['rms_error_N'] = cmp['rms_error_N']
         out['lag_s'] = cmp.get('lag_s')

@@ -11,6 +11,8 @@ import multiprocessing as mp
 from pathlib import Path
 import sys
 
+from ntv_ingest import options
+
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser('gap', help='sim-to-real gap diagnosis',
@@ -25,6 +27,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument('--json', default=None, help='write the contract JSON here')
     d.add_argument('--report', default=None, metavar='DIR', help='write an HTML report here')
     d.add_argument('--workers', type=int, default=2, help='simulation processes (default 2)')
+    options.add_arguments(d)
     d.set_defaults(func=run_diagnose)
     b = sub.add_parser('blind', help='blind validation suite (hidden truths)')
     b.add_argument('--cases', type=int, default=60)
@@ -47,14 +50,18 @@ def run_diagnose(args: argparse.Namespace) -> int:
 
     from ntv_gap import diagnose as dg
     from ntv_gap import report
-    from ntv_gap.runs import load_run
+    from ntv_gap.runs import from_recording
+    from ntv_sim import vehicle
+    from ntv_tools import reading
     for path in list(args.fit) + list(args.holdout):
         if not Path(path).exists():
             raise ValueError(f'bag {path} does not exist')
     if set(args.fit) & set(args.holdout):
         raise ValueError('a bag cannot be both a fit and a held-out run')
-    fit = [load_run(p) for p in args.fit]
-    hold = [load_run(p) for p in args.holdout]
+    opts = options.from_args(args)
+    v = vehicle.load(opts.vehicle)
+    fit = [from_recording(reading.read(p, opts, 'gap'), v) for p in args.fit]
+    hold = [from_recording(reading.read(p, opts, 'gap'), v) for p in args.holdout]
     total = dg.expected_sims(len(fit) + len(hold))
     pool = _pool(args.workers)
     try:
@@ -64,7 +71,7 @@ def run_diagnose(args: argparse.Namespace) -> int:
     finally:
         if pool is not None:
             pool.shutdown()
-    out = report.to_json(d)
+    out = {**report.to_json(d), 'vehicle': v.source}
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + '\n')
     if args.report:
