@@ -243,8 +243,7 @@ def _grid(clocks: Iterable[SampleClock], period_ns: int) -> Array:
 def _resampling(c: SampleClock, grid: Array, grid_rate_hz: float) -> str:
     if resample.on_grid_from(c, grid) is not None:
         return 'on the grid'
-    how = ('anti-aliased and decimated'
-           if c.rate_hz > resample.DECIMATE_ABOVE * grid_rate_hz else 'interpolated')
+    how = 'anti-aliased and decimated' if c.rate_hz > grid_rate_hz else 'interpolated'
     return f'{how} from {c.rate_hz:.7g} Hz'
 
 

@@ -25,8 +25,9 @@ def tone_error(rate_hz: float, f_hz: float, jitter_ns: float = 0.0) -> float:
 @pytest.mark.parametrize('rate_hz, bound', [(76.0, 1.5e-3), (100.3, 5e-4), (102.0, 5e-4),
                                             (350.0, 1e-5)])
 def test_the_top_of_the_slalom_band_survives_resampling(rate_hz, bound):
-    # 10 Hz, the top of the band the estimator and the diagnosis read (measured: 9.4e-4,
-    # 3.0e-4, 2.7e-4, 2.0e-6); at 2 Hz the errors are below 2e-6
+    # 10 Hz, the top of the band the estimator and the diagnosis read (measured with the
+    # windowed sinc: 8e-9, 2e-8, 2e-8, 3e-9; the bounds are the cubic spline's, which it
+    # replaced: 9.4e-4, 3.0e-4, 2.7e-4, 2.0e-6); at 2 Hz the errors are below 2e-6
     assert tone_error(rate_hz, 10.0) < bound
     assert tone_error(rate_hz, 2.0) < 2e-6
 

@@ -51,6 +51,12 @@ RoadFn = Callable[[Array, str], Array]                 # (s, tire) -> road heigh
 AccelFn = Callable[[int, Array, Array], Array]         # (grid row, q, qd) -> q''
 
 
+def step_for(sample_rate_hz: float, nominal_s: float = 1e-3) -> float:
+    """The integration step nearest ``nominal_s`` that divides the sample period into a
+    whole number of steps (1 ms at 100 Hz; 1.005 ms for a sensor 0.5 % slow, 99.5 Hz)."""
+    return 1.0 / (sample_rate_hz * max(1, round(1.0 / (sample_rate_hz * nominal_s))))
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """One forward run; validated on construction."""

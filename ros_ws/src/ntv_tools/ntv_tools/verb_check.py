@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from ntv_ingest import check, options
+from ntv_sim import vehicle
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -23,7 +24,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    res = check.check(args.bag, options.from_args(args))
+    opts = options.from_args(args)
+    vehicle.load(opts.vehicle)            # a bad vehicle file: its one-line error, exit 2
+    res = check.check(args.bag, opts)
     if args.json:
         Path(args.json).write_text(json.dumps(res.to_json(), indent=2) + '\n')
     print(check.format_text(res))
