@@ -14,7 +14,8 @@ PING = str(REPO / 'tools' / 'groundforces_ping.py')
 # Every verb the contract names (shared/CONTRACT.md, "Command line"); `gap` carries
 # `diagnose` and `blind` as its own subcommands.
 CONTRACT_VERBS = {
-    'equilibrium', 'sim', 'forces', 'compare', 'gap', 'replay', 'record', 'rollover', 'bench',
+    'equilibrium', 'sim', 'forces', 'compare', 'gap', 'sweep', 'replay', 'record', 'rollover',
+    'bench', 'check',
 }
 
 
