@@ -73,9 +73,9 @@ def _qos_time(duration: Any) -> QosTime:
 
 
 def to_bag_qos(profile: Any) -> Qos:
-    """An rclpy QoSProfile as rosbags' Qos (what rosbag2 stores as offered_qos_profiles).
+    """A ROS QoSProfile as rosbags' Qos (what rosbag2 stores as offered_qos_profiles).
 
-    The profile is read by attribute, so this module needs no rclpy (the recorder node
+    The profile is read by attribute, so this module needs no ROS client library (the recorder node
     passes what its publishers offer).
     """
     return Qos(QosHistory(int(profile.history)), int(profile.depth),

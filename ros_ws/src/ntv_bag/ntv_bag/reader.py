@@ -1,6 +1,6 @@
 """Reading bags: rosbag2 directories (MCAP or sqlite3 storage) or bare storage files.
 
-Plain Python (no rclpy): the player and the offline tools read through it. The storage
+Plain Python (no ROS client library): the player and the offline tools read through it. The storage
 files are read by :mod:`ntv_bag.recovery`, as far as they are intact; here the files of a
 bag are found (from ``metadata.yaml``, or from the directory when it is missing or
 unusable), merged, and decoded with the project's typestore.

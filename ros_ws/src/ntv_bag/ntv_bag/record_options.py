@@ -1,6 +1,6 @@
 """Options of the bag recorder: shared by ``ntv record`` and the ``bag_recorder`` node.
 
-Plain argparse, no rclpy: the verb and the node both import this module and not
+Plain argparse, no ROS client library: the verb and the node both import this module and not
 each other. The arguments are read once into :class:`RecordOptions`, which checks them.
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Options of the bag player: shared by ``ntv replay`` and the ``bag_player`` node.
 
-Plain argparse, no rclpy: the verb and the node both import this module and not
+Plain argparse, no ROS client library: the verb and the node both import this module and not
 each other. The arguments are read once into :class:`ReplayOptions`, which checks them.
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """The project's message types: rosbags' ROS 2 Jazzy typestore plus the ``ntv_msgs`` types.
 
-Plain Python (no rclpy): the simulator builds messages with :func:`make` offline, the
+Plain Python (no ROS client library): the simulator builds messages with :func:`make` offline, the
 writer serializes them and the reader decodes into the same classes.
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Writing bags: rosbag2 directories with MCAP (the Jazzy default) or sqlite3 storage.
 
-Plain Python (no rclpy): the simulator writes bags with it offline, the recorder node
+Plain Python (no ROS client library): the simulator writes bags with it offline, the recorder node
 writes through it.
 
 Layout (CONTRACT.md, "Bags"): a rosbag2 directory with ``metadata.yaml`` and one storage

@@ -11,5 +11,5 @@
 * :mod:`.report`          JSON (CONTRACT.md), text summary, HTML with figures
 * :mod:`.blind`           the blind validation suite and the calibration-only baseline
 
-Plain Python, no rclpy (STYLE.md).
+Plain Python, no ROS client library (STYLE.md).
 """

@@ -1,4 +1,4 @@
-"""A run advanced one sensor sample at a time, for ``sim_node`` (plain Python, no rclpy).
+"""A run advanced one sensor sample at a time, for ``sim_node`` (plain Python: no ROS graph).
 
 With the IPM in ``tilt: controller`` mode the model is stepped online, so a tilt
 controller closes the loop through ``/ntv/tilt/command``; every other run is computed at

@@ -2,7 +2,7 @@
 
 This is the one place where the models' outputs become ROS messages. Each function
 returns plain dicts shaped like the message (nested dicts for sub-messages), which the
-bag writer turns into rosbags messages and ``sim_node`` into rclpy messages, so both
+bag writer turns into rosbags messages and ``sim_node`` into ROS messages, so both
 carry identical content. Frames: the paper's roll-plane (x lateral-left, y up) is REP 103
 (y, z) of the road frame; roll is + leaning right.
 """
