@@ -13,13 +13,14 @@
    the grid rate without holes whose samples fall on the grid (within 1 ns) is not
    resampled: its samples are the output.
 
-Why not a cubic spline (the first version): its response falls off well below Nyquist.
-On the logger-form slalom (bags/logger, 99.5 Hz sensors onto the 100 Hz grid) it kept
-0.91 of the vertical specific force's power at 25-35 Hz, 0.73 at 35-45 Hz, 0.53 at
-45-50 Hz, and the gap diagnosis read a road 11 % smoother than on the same run's clean
-bag (Gd 7.9e-5 [7.4, 8.5] against 8.9e-5 [8.4, 9.5] m^3, intervals apart); with this
-kernel 1.00 / 1.03 / 0.34 and Gd 8.57e-5 [8.0, 9.2], each estimate inside the other's
-interval. A degree-9 spline came out alike (8.58e-5).
+Why not a cubic spline (the first version): its response falls off well below Nyquist
+(a tone from 99.5 Hz onto the 100 Hz grid: 2.0 % off at 25 Hz, 12 % at 35 Hz, 42 % at
+44 Hz; this kernel: 2e-8, 1e-8, 7e-8), and the gap diagnosis reads the vertical specific
+force up to 50 Hz (a rough road's power). On the logger-form slalom (bags/logger, sensors
+at 99.5 Hz) the spline made the road 7.5 % smoother than this kernel (Gd 7.95e-5 [7.5,
+8.5] against 8.6e-5 [8.1, 9.2] m^3); on a first version of that set, against clean bags
+on the grid, the spline's Gd (7.9e-5 [7.4, 8.5]) and the clean one (8.9e-5 [8.4, 9.5])
+lay outside each other's intervals, this kernel's (8.57e-5 [8.0, 9.2]) inside.
 
 Quaternions are made sign-continuous (q and -q are one rotation) before and normalised
 after, which for the small rotation between samples is a close approximation of slerp.

@@ -32,6 +32,15 @@ def test_the_top_of_the_slalom_band_survives_resampling(rate_hz, bound):
     assert tone_error(rate_hz, 2.0) < 2e-6
 
 
+@pytest.mark.parametrize('f_hz', [25.0, 35.0, 44.0])
+def test_the_band_the_diagnosis_reads_survives_resampling(f_hz):
+    # The gap diagnosis reads the vertical specific force up to the grid's Nyquist
+    # frequency (a rough road's power lies at 2-50 Hz). From a 99.5 Hz sensor (0.5 % slow)
+    # a tone comes out right to 1e-4 up to 90 % of Nyquist (measured: 25 Hz 2e-8, 35 Hz
+    # 1e-8, 44 Hz 7e-8); the cubic spline it replaced was off by 2.0 %, 12 % and 42 %.
+    assert tone_error(99.5, f_hz) < 1e-4
+
+
 def test_jitter_is_removed_before_resampling():
     # 1.2 ms rms stamp jitter (p99 about 3 ms) on a 102 Hz sensor: taken as sample times
     # the stamps would err by 2 pi 10 Hz x 1.2 ms = 7.5 % at 10 Hz
