@@ -20,14 +20,16 @@ RUN apt-get update \
 
 # pip-only dependencies (no rosdep keys): rosbags, mcap, mcap-ros2-support (bag I/O,
 # ntv_tools), filterpy (ntv_estimation "kalman"), numba (ntv_sim), control
-# (python-control, ntv_control). Same versions as requirements/constraints.txt. numpy and
+# (python-control, ntv_control), dask and distributed (the fan-out engine, ntv_sim.fanout).
+# Same versions as requirements/constraints.txt. numpy and
 # scipy stay Ubuntu's (held as constraints): the ROS message modules are compiled
 # against that numpy. --break-system-packages: Ubuntu 24.04 marks its Python
 # externally managed (PEP 668).
 COPY requirements/constraints.txt /tmp/constraints.txt
 RUN python3 -c 'import numpy, scipy; print(f"numpy=={numpy.__version__}"); print(f"scipy=={scipy.__version__}")' \
         > /tmp/system-pins.txt \
- && grep -E '^(rosbags|mcap|mcap-ros2-support|filterpy|numba|control)==' /tmp/constraints.txt \
+ && grep -E '^(rosbags|mcap|mcap-ros2-support|filterpy|numba|control|dask|distributed)==' \
+        /tmp/constraints.txt \
         > /tmp/pip-only.txt \
  && pip3 install --break-system-packages --no-cache-dir \
         -c /tmp/system-pins.txt -r /tmp/pip-only.txt

@@ -18,7 +18,9 @@
   <exec_depend>sensor_msgs</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <!-- pip only, no rosdep key: control (python-control, loop analysis);
        installed by requirements/venv.txt here and by the pip step of docker/Dockerfile. -->
 

@@ -19,7 +19,8 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- pip only, no rosdep key: mujoco (optional: the bench baseline), numba (numerics of the multibody model);
+  <!-- pip only, no rosdep key: mujoco (optional: the bench baseline), numba (numerics of the multibody model),
+       distributed (Dask distributed, the fan-out engine of ntv_sim.fanout);
        installed by requirements/venv.txt here and by the pip step of docker/Dockerfile. -->
 
   <test_depend>python3-pytest</test_depend>

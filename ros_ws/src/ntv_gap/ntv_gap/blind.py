@@ -21,10 +21,8 @@ run at 8.0 m/s (driver).
 """
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor
 import copy
 import json
-import multiprocessing as mp
 from pathlib import Path
 import sys
 import tempfile
@@ -33,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ntv_sim import effects as fx
-from ntv_sim import ipm_sim, sim_bag, vehicle
+from ntv_sim import fanout, ipm_sim, sim_bag, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, RunResult, noise_covariance
 from ntv_sim.sensors import models as sensors
@@ -80,8 +78,9 @@ def measure_thresholds(seed: int = 100) -> dict[str, Any]:
     return identifiability.signatures(runs, threshold_runs=[runs[-1].name])
 
 
-def case_plan(n: int, seed: int) -> list[dict[str, Any]]:
-    """40:10:10 in-library : null : out-of-library for n = 60 (proportional otherwise)."""
+def case_plan(n: int, seed: int, duration_s: float = DURATION_S) -> list[dict[str, Any]]:
+    """40:10:10 in-library : null : out-of-library for n = 60 (proportional otherwise);
+    ``duration_s``: the length of every run (the thresholds hold for DURATION_S)."""
     rng = np.random.default_rng(seed)
     n_null = max(1, round(n / 6)) if n >= 3 else 0
     n_out = max(1, round(n / 6)) if n >= 3 else 0
@@ -97,6 +96,7 @@ def case_plan(n: int, seed: int) -> list[dict[str, Any]]:
     for k, c in enumerate(cases):
         c['seed'] = int(rng.integers(1 << 30))
         c['id'] = k
+        c['duration_s'] = float(duration_s)
     return cases
 
 
@@ -256,14 +256,14 @@ def simulate_truth(case: dict, speed: float, tilt: str, seed: int) -> RunResult:
                               float(lay['wheelbase_m']) + float(lay['l_c_m']),
                               coherence_corner=case['truth_params']['coherence_corner'])
     dyn, sen = fx.split(effects)
-    cfg = ipm_sim.RunConfig(speed, tilt, duration_s=DURATION_S, dt_s=TRUTH_DT_S)
+    cfg = ipm_sim.RunConfig(speed, tilt, duration_s=case['duration_s'], dt_s=TRUTH_DT_S)
     motion = ipm_sim.make_simulator(model, cfg, dynamics=dyn, road=road,
                                     plugins=_plugins(case, model, speed, rng)).run()
     srng = np.random.default_rng(seed)
     streams = sensors.measure(motion, rng=srng, noise=True)
     streams = _sensor_chain_extras(streams, srng)
     streams = fx.apply_sensor_effects(streams, sen)
-    req = RunRequest(speed_mps=speed, tilt=tilt, duration_s=DURATION_S, seed=seed)
+    req = RunRequest(speed_mps=speed, tilt=tilt, duration_s=case['duration_s'], seed=seed)
     return RunResult(req, motion, streams, 0.0, noise_covariance(100.0, True))
 
 
@@ -343,32 +343,26 @@ def _score(c: dict) -> dict:
 
 
 def _run_case_star(a):
-    return run_case(*a)
+    case, out_dir = a
+    if out_dir is not None:
+        return run_case(case, out_dir)
+    # a temp dir on the worker that runs the case: no shared file system needed
+    with tempfile.TemporaryDirectory(prefix='ntv_gap_blind_') as tmp:
+        return run_case(case, tmp)
 
 
-def run_suite(n: int, seed: int, workers: int = 2, out_dir: str | None = None) -> dict:
+def run_suite(n: int, seed: int, workers: int | None = 2, out_dir: str | None = None,
+              scheduler: str | None = None, duration_s: float = DURATION_S) -> dict:
+    """``out_dir`` (kept bags and results) must be on a file system every worker sees."""
     from tqdm import tqdm
-    cases = case_plan(n, seed)
-    tmp = None
-    if out_dir is None:
-        tmp = tempfile.TemporaryDirectory(prefix='ntv_gap_blind_')
-        out_dir = tmp.name
+    cases = case_plan(n, seed, duration_s)
     results = []
-    try:
-        with tqdm(total=len(cases), desc='ntv gap blind', unit='case', disable=None,
-                  file=sys.stderr) as bar:
-            if workers > 1:
-                with ProcessPoolExecutor(workers, mp_context=mp.get_context('fork')) as pool:
-                    for r in pool.map(_run_case_star, [(c, out_dir) for c in cases]):
-                        results.append(r)
-                        bar.update(1)
-            else:
-                for c in cases:
-                    results.append(run_case(c, out_dir))
-                    bar.update(1)
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
+    with tqdm(total=len(cases), desc='ntv gap blind', unit='case', disable=None,
+              file=sys.stderr) as bar, fanout.executor(workers, scheduler) as pool:
+        tasks = [(c, out_dir) for c in cases]
+        for r in map(_run_case_star, tasks) if pool is None else pool.map(_run_case_star, tasks):
+            results.append(r)
+            bar.update(1)
     return summarize(results)
 
 

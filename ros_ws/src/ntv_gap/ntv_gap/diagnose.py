@@ -1,22 +1,21 @@
 r"""The diagnosis pipeline: runs -> where -> candidate fits -> verdict (data only).
 
 ``diagnose(fit_runs, holdout_runs)`` returns a :class:`Diagnosis`; :mod:`.report` turns it
-into JSON, text and HTML. Simulations go through ``pool`` (a process pool, 2 workers by
-default from the CLI) and advance ``progress`` by one per simulation.
+into JSON, text and HTML. Simulations go through ``pool`` (an Executor of
+:mod:`ntv_sim.fanout`, or None: in process) and advance ``progress`` by one per simulation.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from dataclasses import dataclass, field, replace
-import multiprocessing as mp
 from pathlib import Path
 import tempfile
 import time
 from typing import Any
 
 from ntv_sim import effects as fx
-from ntv_sim import replay, sim_bag
+from ntv_sim import fanout, replay, sim_bag
 from ntv_sim.run import RunRequest, simulate_run
 
 from . import candidates as cd
@@ -150,16 +149,11 @@ def bench_diagnosis(workers: int = 2, duration_s: float = 20.0,
             paths.append(p)
         t1 = time.perf_counter()
         loaded = [load_run(p) for p in paths]
-        pool = (ProcessPoolExecutor(workers, mp_context=mp.get_context('fork'))
-                if workers > 1 else None)
-        try:
+        with fanout.executor(workers) as pool:
             t2 = time.perf_counter()
             d = diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
                          [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], pool=pool)
             t3 = time.perf_counter()
-        finally:
-            if pool is not None:
-                pool.shutdown()
     return {'gap_diagnosis_3fit_1holdout_wall_s': t3 - t2,
             'gap_diagnosis_load_bags_wall_s': t2 - t1,
             'gap_diagnosis_make_bags_wall_s': t1 - t0,

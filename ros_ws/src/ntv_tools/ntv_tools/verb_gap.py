@@ -5,13 +5,12 @@ Thin CLI over :mod:`ntv_gap` (CONTRACT.md verbs and JSON keys).
 from __future__ import annotations
 
 import argparse
-from concurrent.futures import ProcessPoolExecutor
 import json
-import multiprocessing as mp
 from pathlib import Path
 import sys
 
 from ntv_ingest import options
+from ntv_sim import fanout
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -21,28 +20,48 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                                           'far it shrinks on held-out runs.')
     sub = p.add_subparsers(dest='gap_verb', required=True, parser_class=type(p))
     d = sub.add_parser('diagnose', help='diagnose recorded bags against the nominal model')
-    d.add_argument('--fit', nargs='+', required=True, metavar='BAG', help='runs to fit on')
+    d.add_argument('--fit', nargs='+', required=True, metavar='BAG',
+                   help='runs to fit on (bags, or directories: every bag under them)')
     d.add_argument('--holdout', nargs='+', required=True, metavar='BAG',
-                   help='runs to score on (never fitted)')
+                   help='runs to score on (never fitted; bags or directories)')
     d.add_argument('--json', default=None, help='write the contract JSON here')
     d.add_argument('--report', default=None, metavar='DIR', help='write an HTML report here')
-    d.add_argument('--workers', type=int, default=2, help='simulation processes (default 2)')
+    fanout.add_arguments(d)
     options.add_arguments(d)
     d.set_defaults(func=run_diagnose)
     b = sub.add_parser('blind', help='blind validation suite (hidden truths)')
     b.add_argument('--cases', type=int, default=60)
     b.add_argument('--seed', type=int, default=0)
+    b.add_argument('--duration', type=float, default=None, metavar='S',
+                   help='length of every run (default 12 s, the layout the detection '
+                        'thresholds were measured on; shorter: a quick check)')
     b.add_argument('--json', default=None)
-    b.add_argument('--workers', type=int, default=2)
+    fanout.add_arguments(b)
     b.add_argument('--out', default=None, metavar='DIR',
                    help='keep the bags and per-case results here (default: a temp dir)')
     b.set_defaults(func=run_blind)
 
 
-def _pool(workers: int) -> ProcessPoolExecutor | None:
-    if workers <= 1:
-        return None
-    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context('fork'))
+def _is_bag(p: Path) -> bool:
+    return p.is_file() or (p / 'metadata.yaml').is_file() or any(
+        q.suffix in ('.mcap', '.db3') for q in p.iterdir())
+
+
+def _bags(paths: list[str]) -> list[str]:
+    """The bags of ``paths``: a bag itself, or every bag under a directory (sorted)."""
+    out = []
+    for path in map(Path, paths):
+        if not path.exists():
+            raise ValueError(f'bag {path} does not exist')
+        if _is_bag(path):
+            out.append(str(path))
+            continue
+        found = sorted(str(d) for d in path.rglob('*') if d.is_dir() and _is_bag(d)
+                       and not any(_is_bag(a) for a in d.parents if path in a.parents))
+        if not found:
+            raise ValueError(f'{path}: no bag under this directory')
+        out += found
+    return out
 
 
 def run_diagnose(args: argparse.Namespace) -> int:
@@ -53,9 +72,7 @@ def run_diagnose(args: argparse.Namespace) -> int:
     from ntv_gap.runs import from_recording
     from ntv_sim import vehicle
     from ntv_tools import reading
-    for path in list(args.fit) + list(args.holdout):
-        if not Path(path).exists():
-            raise ValueError(f'bag {path} does not exist')
+    args.fit, args.holdout = _bags(args.fit), _bags(args.holdout)
     if set(args.fit) & set(args.holdout):
         raise ValueError('a bag cannot be both a fit and a held-out run')
     opts = options.from_args(args)
@@ -63,14 +80,10 @@ def run_diagnose(args: argparse.Namespace) -> int:
     fit = [from_recording(reading.read(p, opts, 'gap'), v) for p in args.fit]
     hold = [from_recording(reading.read(p, opts, 'gap'), v) for p in args.holdout]
     total = dg.expected_sims(len(fit) + len(hold))
-    pool = _pool(args.workers)
-    try:
-        with tqdm(total=total, desc='ntv gap', unit='sim', disable=None, file=sys.stderr) as bar:
-            d = dg.diagnose([r for r, _ in fit], [r for r, _ in hold], [i for _, i in fit],
-                            [i for _, i in hold], pool=pool, progress=bar.update)
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    with fanout.executor(args.workers, args.scheduler) as pool, \
+            tqdm(total=total, desc='ntv gap', unit='sim', disable=None, file=sys.stderr) as bar:
+        d = dg.diagnose([r for r, _ in fit], [r for r, _ in hold], [i for _, i in fit],
+                        [i for _, i in hold], pool=pool, progress=bar.update)
     out = {**report.to_json(d), 'vehicle': v.source}
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + '\n')
@@ -85,7 +98,10 @@ def run_blind(args: argparse.Namespace) -> int:
     from ntv_gap import blind
     if args.cases < 1:
         raise ValueError(f'--cases must be >= 1, got {args.cases}')
-    res = blind.run_suite(args.cases, args.seed, workers=args.workers, out_dir=args.out)
+    if args.duration is not None and not args.duration > 0:
+        raise ValueError(f'--duration must be > 0 s, got {args.duration}')
+    res = blind.run_suite(args.cases, args.seed, workers=args.workers, out_dir=args.out,
+                          scheduler=args.scheduler, duration_s=args.duration or blind.DURATION_S)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + '\n')
     print(blind.summary(res))
