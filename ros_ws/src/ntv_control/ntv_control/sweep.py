@@ -288,12 +288,8 @@ def _done(stream: Path, key: str) -> dict[int, Any]:
     return out
 
 
-def run_sweep(model: str, scenario: str, metric: str, points: list[dict[str, Any]],
-              out_dir: str | Path, pool: Executor | None,
-              progress: Callable[[int], object] | None = None) -> list[dict[str, Any]]:
-    """Every point's metric, in plan order. Each result is appended to
-    ``out_dir/runs.jsonl`` as it comes; points already there (an interrupted sweep) are not
-    run again."""
+def check(model: str, scenario: str, metric: str, points: list[dict[str, Any]]) -> None:
+    """A sweep's settings, refused before any task starts."""
     from ntv_sim.run import MODELS
     if metric not in METRICS:
         raise SweepError(f'unknown metric {metric!r}: expected one of {", ".join(METRICS)}')
@@ -302,6 +298,15 @@ def run_sweep(model: str, scenario: str, metric: str, points: list[dict[str, Any
     if model != 'ipm' and (metric in IPM_ONLY or any(
             a.startswith(('vehicle.', 'effect.')) for p in points for a in p)):
         raise SweepError(f'{metric} and vehicle/effect axes apply to the ipm model only')
+
+
+def run_sweep(model: str, scenario: str, metric: str, points: list[dict[str, Any]],
+              out_dir: str | Path, pool: Executor | None,
+              progress: Callable[[int], object] | None = None) -> list[dict[str, Any]]:
+    """Every point's metric, in plan order. Each result is appended to
+    ``out_dir/runs.jsonl`` as it comes; points already there (an interrupted sweep) are not
+    run again."""
+    check(model, scenario, metric, points)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stream = out / 'runs.jsonl'

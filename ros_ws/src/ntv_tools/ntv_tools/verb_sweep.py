@@ -42,6 +42,7 @@ def run(args: argparse.Namespace) -> int:
     from ntv_control import sweep
     scenario = args.scenario or MODELS[args.model][0]
     points = sweep.load_plan(args.grid)
+    sweep.check(args.model, scenario, args.metric, points)
     axes = args.plot_axes or sweep.swept_axes(points)[:2]
     for a in axes:
         if a not in points[0]:
