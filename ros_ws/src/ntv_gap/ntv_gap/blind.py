@@ -2,27 +2,37 @@ r"""The blind validation suite: hidden truths -> bags -> diagnosis -> score.
 
 Each case draws a truth the diagnosis never sees: one library effect at a low or high
 magnitude, nothing (null), or an effect outside the library (force plugin or changed
-vehicle data). The truth runs differ from the diagnosis model beyond the effect (against
-the inverse crime): integration step 0.5 ms (the replay uses 1 ms), perturbed nominal
-parameters (masses and inertias +-2 %, m_b2 +-1 %, spring and tire stiffness +-3 %), the
-full sensor chain with a per-case seed, and the bag round trip (written, read back).
-Truth forms differ from the candidates' where it is cheap: joint friction is a
-Stribeck law (static peak 1.6 F_c, Stribeck speed 15 mm/s, 5 mm/s smoothing) through the
-force-plugin API, not the library's tanh Coulomb law (scored against its breakaway
-level, ``STRIBECK`` below); the road is a two-track profile from
-another generator (FFT-shaped white noise on a 5 cm grid, left/right coherence falling
-with spatial frequency, another seed), not the library's sum of cosines with a constant
-coherence; the sensor chain adds an IMU latency of
-0-1.5 ms and a random-walk bias drift (accelerometers 0.01 m/s^2, gyros 1e-3 rad/s RMS at
-the end of the run) that the floor does not model.
+vehicle data). The truth shares none of the diagnosis's shortcuts (:mod:`.blind_truth`):
+its own course (lead-in, radius, offset), per run its own driver (speed varying along
+the run, a path that deviates from the course, its own tilt law), its IMU mounting
+(given to the diagnosis as a vehicle file gives it), its sensor noise off the data sheet
+by factors drawn per case, odometry noise, and sensor readings computed in another form
+(numerical differentiation of the body trajectories, checked channel by channel against
+the simulator's kinematics). Beyond that (against the inverse crime): integration step
+0.5 ms (the replay uses 1 ms), perturbed nominal parameters (masses and inertias +-2 %,
+m_b2 +-1 %, spring and tire stiffness +-3 %), an IMU latency of 0-1.5 ms and a random-walk
+bias drift that the floor does not model, and the bag round trip (written, read back).
+Truth forms differ from the candidates' where it is cheap: joint friction is a Stribeck
+law (static peak 1.6 F_c, Stribeck speed 15 mm/s, 5 mm/s smoothing) through the
+force-plugin API, not the library's tanh Coulomb law (scored against its breakaway level,
+``STRIBECK`` below); the road is a two-track profile from another generator (FFT-shaped
+white noise on a 5 cm grid, left/right coherence falling with spatial frequency, another
+seed), not the library's sum of cosines with a constant coherence.
+
+Magnitudes: low = 2x, high = 5x the detection threshold measured on the nominal layout
+with the data sheet's noise, times the case's noise scale (the geometric mean of its IMU
+noise factors; squared for the road, whose parameter scales the power): a threshold is
+proportional to the noise's sd.
 
 Run layout per case: fit runs at 4.7 (driver), 5.5 (none), 6.9 (driver) m/s, held-out
-run at 8.0 m/s (driver).
+run at 8.0 m/s (driver), the nominal speeds of each run's speed profile.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 import copy
+from dataclasses import dataclass
 import json
 import multiprocessing as mp
 from pathlib import Path
@@ -33,11 +43,14 @@ from typing import Any
 import numpy as np
 
 from ntv_sim import effects as fx
-from ntv_sim import ipm_sim, sim_bag
+from ntv_sim import sim_bag
+from ntv_sim.course import Slalom
 from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, RunResult, noise_covariance
 from ntv_sim.sensors import models as sensors
 
+from . import blind_truth as bt
+from . import candidates as cd
 from . import diagnose as dg
 from .runs import load_run
 
@@ -56,7 +69,6 @@ THRESHOLDS_TYPICALS = {
 LOW, HIGH = 2.0, 5.0          # x the detection threshold (clipped to the plausible range)
 OUT_OF_LIBRARY = ('aero_roll_moment', 'asymmetric_tire_stiffness', 'chassis_torsion_mode',
                   'gyroscopic_roll_moment')
-TRUTH_DT_S = 5e-4
 STRIBECK = (1.6, 0.015, 0.005)          # static / Coulomb, Stribeck speed, smoothing (m/s)
 # A Coulomb fit of the Stribeck truth is scored against its static (breakaway) level
 # F_s = 1.6 F_c, not its sliding level F_c: on this layout the struts mostly stick (the
@@ -100,9 +112,13 @@ def case_plan(n: int, seed: int) -> list[dict[str, Any]]:
     return cases
 
 
-def truth_params(effect: str, level: str, rng: np.random.Generator) -> dict[str, float]:
+def truth_params(effect: str, level: str, rng: np.random.Generator, noise_scale: float = 1.0
+                 ) -> dict[str, float]:
+    """The truth's parameters at ``level`` (x the detection threshold x ``noise_scale``,
+    squared for the road)."""
     e = fx.LIBRARY[effect]
-    m = (LOW if level == 'low' else HIGH) * THRESHOLDS_TYPICALS[effect]
+    m = ((LOW if level == 'low' else HIGH) * THRESHOLDS_TYPICALS[effect]
+         * noise_scale ** (2 if effect == 'road_roughness' else 1))
     out = {}
     for p in e.params:
         sign = 1.0 if p.low >= 0 else rng.choice([-1.0, 1.0])
@@ -197,102 +213,109 @@ def two_track_road(gd_n0_m3: float, seed: int, wheel_gap_m: float, length_m: flo
     return profile
 
 
-def _plugins(case: dict, model: ipm.IpmModel, speed: float, rng: np.random.Generator) -> list:
+def _plugins(case: dict, model: ipm.IpmModel, course: Slalom, rng: np.random.Generator
+             ) -> Callable[[bt.Path], list]:
+    """The truth's force plugins on a run's path (Stribeck friction, out-of-library)."""
     if case['kind'] == 'in' and case['effect'] == 'joint_friction':
-        return [stribeck_plugin(model, case['truth_params']['strut_coulomb_n'])]
+        friction = stribeck_plugin(model, case['truth_params']['strut_coulomb_n'])
+        return lambda p: [friction]
+    sign = float(rng.choice([-1, 1]))
+    b1, b2 = model.body('m_b1'), model.body('m_b2')
     if case['effect'] == 'gyroscopic_roll_moment':
-        # wheel-spin gyroscopic roll moment on the chassis: M = (I_spin / r_w) a_lat,
-        # a_lat = v^2 kappa(v t) from the course (not in the library)
-        from ntv_sim.course import Slalom
-        c = model.data['course']
-        course = Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']),
-                        False, float(c['transition_m']))
-        k = 2.5 * rng.choice([-1, 1])                      # N m per m/s^2
-        b1 = model.body('m_b1')
-
-        def gyro(t, q, qd, _i=3 * b1 + 2):
-            f = np.zeros(q.size)
-            f[_i] = k * speed ** 2 * float(course.curvature(np.array([speed * t]))[0])
-            return f
-        return [gyro]
+        # wheel-spin gyroscopic roll moment on the chassis: M = (I_spin / r_w) a_lat, the
+        # run's own lateral acceleration
+        def gyro(p: bt.Path):
+            def f_(t, q, qd, _k=2.5 * sign, _i=3 * b1 + 2):     # N m per m/s^2
+                f = np.zeros(q.size)
+                f[_i] = _k * float(np.interp(t, p.t, p.speed * p.yaw_rate))
+                return f
+            return [f_]
+        return gyro
     if case['effect'] == 'aero_roll_moment':
-        k = 0.6 * rng.choice([-1, 1])                   # N m per (m/s)^2 on m_b2
-        b2 = model.body('m_b2')
-
-        def aero(t, q, qd, _k=k * speed ** 2, _i=3 * b2 + 2):
-            f = np.zeros(q.size)
-            f[_i] = _k
-            return f
-        return [aero]
+        def aero(p: bt.Path):
+            def f_(t, q, qd, _k=0.6 * sign, _i=3 * b2 + 2):     # N m per (m/s)^2 on m_b2
+                f = np.zeros(q.size)
+                f[_i] = _k * float(np.interp(t, p.t, p.speed)) ** 2
+                return f
+            return [f_]
+        return aero
     if case['effect'] == 'chassis_torsion_mode':
-        b1 = model.body('m_b1')
-        c = model.data['course']
-        from ntv_sim.course import Slalom
-        edges = np.array(Slalom(float(c['radius_m']), float(c['offset_m']),
-                                float(c['lead_in_m'])).phase_edges_m) / speed
         amp, w, zeta = 60.0, 2 * np.pi * 4.0, 0.08
 
-        def torsion(t, q, qd, _e=edges, _i=3 * b1 + 2):
-            f = np.zeros(q.size)
-            for k, te in enumerate(_e):
-                if t >= te:
-                    tau = t - te
-                    f[_i] += (-1) ** k * amp * np.exp(-zeta * w * tau) * np.sin(w * tau)
-            return f
-        return [torsion]
-    return []
+        def torsion(p: bt.Path):
+            # a transient at each arc switch, when the run passes it
+            edges = np.interp(np.array(course.phase_edges_m), p.s, p.t)
+
+            def f_(t, q, qd, _e=edges, _i=3 * b1 + 2):
+                f = np.zeros(q.size)
+                for k, te in enumerate(_e):
+                    if t >= te:
+                        tau = t - te
+                        f[_i] += (-1) ** k * amp * np.exp(-zeta * w * tau) * np.sin(w * tau)
+                return f
+            return [f_]
+        return torsion
+    return lambda p: []
 
 
-def simulate_truth(case: dict, speed: float, tilt: str, seed: int) -> RunResult:
+@dataclass(frozen=True)
+class CaseTruth:
+    """What a case's runs share: the truth's model (perturbed tables, its IMU mounting),
+    its course, mounting and sensor chain, the vehicle the diagnosis is told of."""
+
+    model: ipm.IpmModel
+    draw: bt.CaseDraw
+    vehicle: cd.Vehicle
+
+
+def case_truth(case: dict[str, Any]) -> CaseTruth:
     rng = np.random.default_rng(case['seed'])
     model = perturbed_model(rng, 0.25 if case['effect'] == 'asymmetric_tire_stiffness' else 0.0)
-    effects = []
+    draw = bt.draw_case(rng, model)
+    vehicle = cd.Vehicle(bt.with_mounts(ipm.load(), draw.mounts), sensors.load_spec())
+    return CaseTruth(bt.with_mounts(model, draw.mounts), draw, vehicle)
+
+
+def simulate_truth(case: dict, truth: CaseTruth, speed: float, tilt: str, run: int
+                   ) -> RunResult:
+    """One run of the case's truth, measured by its own sensor chain."""
+    seed = case['seed'] + 10 + run
+    dyn, sen = fx.split([(case['effect'], case['truth_params'])]
+                        if case['kind'] == 'in' and case['effect'] not in
+                        ('joint_friction', 'road_roughness') else [])
     road = None
-    if case['kind'] == 'in' and case['effect'] not in ('joint_friction', 'road_roughness'):
-        effects = [(case['effect'], case['truth_params'])]
     if case['kind'] == 'in' and case['effect'] == 'road_roughness':
-        lay = model.data['layout']
+        lay = truth.model.data['layout']
         road = two_track_road(case['truth_params']['gd_n0_m3'], case['truth_params']['seed'],
                               float(lay['wheelbase_m']) + float(lay['l_c_m']),
                               coherence_corner=case['truth_params']['coherence_corner'])
-    dyn, sen = fx.split(effects)
-    cfg = ipm_sim.RunConfig(speed, tilt, duration_s=DURATION_S, dt_s=TRUTH_DT_S)
-    motion = ipm_sim.make_simulator(model, cfg, dynamics=dyn, road=road,
-                                    plugins=_plugins(case, model, speed, rng)).run()
+    plugins = _plugins(case, truth.model, truth.draw.course,
+                       np.random.default_rng(case['seed'] + 2))
+    driver = bt.draw_driver(np.random.default_rng(case['seed'] + 20 + run))
+    motion, p, model, bank = bt.simulate(truth.model, truth.draw, driver, speed, tilt,
+                                         DURATION_S, dyn, road, plugins)
     srng = np.random.default_rng(seed)
-    streams = sensors.measure(motion, rng=srng, noise=True)
-    streams = _sensor_chain_extras(streams, srng)
+    streams = bt.measure(motion, p, model, bank, truth.draw, sensors.load_spec(), srng)
+    streams = bt.sensor_chain_extras(streams, srng)
     streams = fx.apply_sensor_effects(streams, sen)
     req = RunRequest(speed_mps=speed, tilt=tilt, duration_s=DURATION_S, seed=seed)
-    return RunResult(req, motion, streams, 0.0, noise_covariance(100.0, True))
-
-
-def _sensor_chain_extras(streams: sensors.SensorStreams, rng: np.random.Generator
-                         ) -> sensors.SensorStreams:
-    """What the floor's sensor model lacks: IMU latency (0-1.5 ms against the
-    potentiometer) and random-walk bias drift."""
-    from dataclasses import replace
-    n = streams.t.size
-    imus = []
-    lat = float(rng.uniform(0.0, 1.5e-3))
-    for imu in streams.imus:
-        walk_a = np.cumsum(rng.normal(size=(n, 3)), 0) * (0.01 / np.sqrt(n))
-        walk_g = np.cumsum(rng.normal(size=(n, 3)), 0) * (1e-3 / np.sqrt(n))
-        walk_a[:, 0] = 0.0
-        imus.append(replace(imu, linear_acceleration=imu.linear_acceleration + walk_a,
-                            angular_velocity=imu.angular_velocity + walk_g))
-    streams = replace(streams, imus=tuple(imus))
-    e = fx.LIBRARY['sensor_delay']
-    return fx.apply_sensor_effects(streams, [(e, e.check({'imu_delay_s': lat}))])
+    return RunResult(req, motion, streams, 0.0, noise_covariance(bt.SAMPLE_RATE_HZ, True))
 
 
 def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
+    truth = case_truth(case)
     rng = np.random.default_rng(case['seed'] + 1)
     if case['kind'] == 'in':
-        case['truth_params'] = truth_params(case['effect'], case['level'], rng)
+        case['truth_params'] = truth_params(case['effect'], case['level'], rng,
+                                            truth.draw.sensors.scale)
+    case['truth_draw'] = {'course': {'radius_m': truth.draw.course.radius_m,
+                                     'offset_m': truth.draw.course.offset_m,
+                                     'lead_in_m': truth.draw.course.lead_in_m},
+                          'mounts': truth.draw.mounts,
+                          'noise_scale': truth.draw.sensors.scale}
     paths = []
     for k, (v, tilt) in enumerate(FIT_LAYOUT + HOLD_LAYOUT):
-        res = simulate_truth(case, v, tilt, case['seed'] + 10 + k)
+        res = simulate_truth(case, truth, v, tilt, k)
         p = Path(out_dir) / f'case{case["id"]:03d}' / f'{k}_{tilt}_{v:g}'
         p.parent.mkdir(parents=True, exist_ok=True)
         sim_bag.write_run(p, res, truth=False)
@@ -300,14 +323,17 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
     loaded = [load_run(p) for p in paths]
     nf = len(FIT_LAYOUT)
     d = dg.diagnose([r for r, _ in loaded[:nf]], [r for r, _ in loaded[nf:]],
-                    [i for _, i in loaded[:nf]], [i for _, i in loaded[nf:]], pool=None)
+                    [i for _, i in loaded[:nf]], [i for _, i in loaded[nf:]], pool=None,
+                    vehicle=truth.vehicle)
     verdict = d.verdict
     out = {**case, 'verdict': verdict.effect, 'set': verdict.set,
            'confidence': verdict.confidence,
            'calibration_holdout_shrink': d.calibration.get('holdout_shrink'),
            'reason': verdict.reason, 'partial_candidate': verdict.partial,
            'cells_beyond': int(d.where['cells']['beyond']),
-           'cells_beyond_null_model': int(d.where.get('cells_null_model', {}).get('beyond', -1))}
+           'cells_beyond_null_model': int(d.where.get('cells_null_model', {}).get('beyond', -1)),
+           'noise_ratio': {k: c.ratio for k, c in d.data.noise.channels.items()}
+           if d.data else {}}
     fit = next((f for f in d.fits if f.effect == case['effect']), None)
     if case['kind'] == 'in' and fit is not None:
         tp = {k: x for k, x in case['truth_params'].items()

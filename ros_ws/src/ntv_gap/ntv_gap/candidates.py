@@ -38,10 +38,10 @@ import numpy as np
 import numpy.typing as npt
 from scipy import optimize, stats
 
+from ntv_ingest import noise
 from ntv_sim import effects as fx
 from ntv_sim import replay
 from ntv_sim.model import ipm
-from ntv_sim.run import RunRequest, simulate_run
 from ntv_sim.sensors import models as sensors
 
 from . import null_model as nm
@@ -50,7 +50,7 @@ from . import residuals as rs
 Array = npt.NDArray[np.float64]
 Jacobian = list[list[Array]]        # whitened sensitivities, [parameter][run]
 Candidate = Sequence[tuple[str, Mapping[str, Any]]]     # (effect, parameters), as replay takes
-SimTask = tuple[replay.MeasuredRun, Candidate, dict[str, float] | None]
+SimTask = tuple[replay.MeasuredRun, Candidate, dict[str, float] | None, ipm.IpmModel]
 SimJob = tuple[Sequence[replay.MeasuredRun], Candidate, dict[str, float] | None]  # runs alike
 Progress = Callable[[int], object]  # advanced by the number of simulations done
 CHEAP = ('imu_misalignment', 'accel_bias', 'sensor_delay')
@@ -73,11 +73,26 @@ SENSITIVITY_CUTOFF_HZ = 3.0
 
 # ----------------------------------------------------------------- simulation tasks
 
-def calibrated_model(cal: Mapping[str, float] | None) -> ipm.IpmModel | None:
-    """The nominal model with calibration factors (relative changes) applied."""
+@dataclass(frozen=True)
+class Vehicle:
+    """What the diagnosis compares the runs with: the nominal model (multibody data and
+    each IMU's mounting) and the sensor spec whose noise levels are the prior of the
+    floor (the data sheet, or a vehicle file's measured densities)."""
+
+    model: ipm.IpmModel
+    sensors: dict[str, Any]
+
+    @classmethod
+    def default(cls) -> Vehicle:
+        """The paper's tables and the data sheet."""
+        return cls(ipm.load(), sensors.load_spec())
+
+
+def calibrated_model(base: ipm.IpmModel, cal: Mapping[str, float] | None) -> ipm.IpmModel:
+    """``base`` with calibration factors (relative changes) applied."""
     if not cal:
-        return None
-    data = copy.deepcopy(ipm.load().data)
+        return base
+    data = copy.deepcopy(base.data)
     for b in data['bodies']:
         if b['name'] == 'm_b1':
             f = 1.0 + cal.get('m_b1_scale', 0.0)
@@ -91,10 +106,10 @@ def calibrated_model(cal: Mapping[str, float] | None) -> ipm.IpmModel | None:
 
 
 def simulate_signals(task: SimTask) -> Array:
-    """(run, candidate list, calibration) -> signals of the denoised replay (full length,
-    picklable)."""
-    run, candidate, cal = task
-    pred, _ = replay.predict(run, candidate, model=calibrated_model(cal),
+    """(run, candidate list, calibration, model) -> signals of the denoised replay (full
+    length, picklable)."""
+    run, candidate, cal, model = task
+    pred, _ = replay.predict(run, candidate, model=calibrated_model(model, cal),
                              input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
     return rs.signals(pred)
 
@@ -116,13 +131,17 @@ def run_tasks(tasks: list[SimTask], pool: Executor | None, progress: Progress | 
 class DataSet:
     """Fit and held-out runs with their nominal predictions and whitened blocks;
     ``denoised``: the nominal replay on denoised inputs (``SENSITIVITY_CUTOFF_HZ``), the
-    base of every candidate's change."""
+    base of every candidate's change; ``noise``: the sensors' levels estimated from the
+    runs, of which the floor's Monte Carlo is made (``spec``)."""
 
     fit_runs: list[replay.MeasuredRun]
     hold_runs: list[replay.MeasuredRun]
     fit: list[rs.Block]
     hold: list[rs.Block]
     denoised: dict[str, sensors.SensorStreams]
+    vehicle: Vehicle
+    noise: noise.NoiseEstimate
+    spec: dict[str, Any]
 
     @property
     def all_runs(self) -> list[replay.MeasuredRun]:
@@ -137,44 +156,50 @@ def _trim(run: replay.MeasuredRun, sig: Array) -> Array:
     return sig[rs.trim_slice(run.streams.t)]
 
 
-def _nominal_task(task: tuple[replay.MeasuredRun, int]
+NOMINAL_SIMS = 3             # per run: nominal, nominal on denoised inputs, the Monte Carlo's
+
+
+def _nominal_task(task: tuple[replay.MeasuredRun, int, ipm.IpmModel, dict[str, Any]]
                   ) -> tuple[sensors.SensorStreams, Array, sensors.SensorStreams]:
     """Nominal prediction, one Monte Carlo residual of the sensor chain and the nominal
-    replay on denoised inputs."""
-    run, seed = task
-    pred, _ = replay.predict(run)
-    denoised, _ = replay.predict(run, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
-    # the floor of the method: a nominal simulation of the same manoeuvre (speed, tilt
-    # mode, length), measured by the sensor chain and replayed like the real run
-    rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
-    req = RunRequest(speed_mps=float(run.speed_mps), tilt='driver' if run.tilted else 'none',
-                     duration_s=float(run.streams.t[-1] + 1.0 / rate), seed=seed, noise=True,
-                     sample_rate_hz=rate)
-    sim = simulate_run(req)
-    mc_run = replay.from_streams(run.name + '_mc', sim.streams)
-    mc_pred, _ = replay.predict(mc_run)
-    return pred, rs.signals(sim.streams) - rs.signals(mc_pred), denoised
+    replay on denoised inputs.
+
+    The floor's Monte Carlo is the run's own manoeuvre: the nominal model driven by what
+    the run measured (its tilt, speed and yaw rate: the nominal prediction's motion) is
+    measured by the sensor chain with the levels estimated from the runs (``spec``) and
+    replayed like the real run; the residual is what a perfect model leaves."""
+    run, seed, model, spec = task
+    pred, motion = replay.predict(run, model=model)
+    denoised, _ = replay.predict(run, model=model, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
+    mc_streams = sensors.measure(motion, spec=spec, rng=np.random.default_rng(seed))
+    mc_pred, _ = replay.predict(replay.from_streams(run.name + '_mc', mc_streams), model=model)
+    return pred, rs.signals(mc_streams) - rs.signals(mc_pred), denoised
 
 
 def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredRun],
-            pool: Executor | None = None, progress: Progress | None = None) -> DataSet:
-    """The data set of a diagnosis: per run the nominal prediction, the floor from the
-    Monte Carlo residuals (pooled over runs) and the whitened block (4 simulations a run)."""
+            pool: Executor | None = None, progress: Progress | None = None,
+            vehicle: Vehicle | None = None) -> DataSet:
+    """The data set of a diagnosis: the sensors' noise levels from the runs, per run the
+    nominal prediction, the floor from the Monte Carlo residuals (pooled over runs) and
+    the whitened block (``NOMINAL_SIMS`` simulations a run)."""
+    vehicle = vehicle or Vehicle.default()
     runs = fit_runs + hold_runs
-    tasks = [(r, MC_SEED + k) for k, r in enumerate(runs)]
+    est = noise.estimate([r.streams for r in runs], vehicle.sensors)
+    spec = est.spec(vehicle.sensors)
+    tasks = [(r, MC_SEED + k, vehicle.model, spec) for k, r in enumerate(runs)]
     if pool is None:
         outs = [_nominal_task(t) for t in tasks]
     else:
         outs = list(pool.map(_nominal_task, tasks))
     if progress:
-        progress(4 * len(runs))
-    rate = 1.0 / float(runs[0].streams.t[1] - runs[0].streams.t[0])
+        progress(NOMINAL_SIMS * len(runs))
+    rate = runs[0].rate_hz
     mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res, _) in zip(runs, outs)]
-    floor = rs.Floor.from_residuals(mc, rate)
+    floor = rs.Floor.from_residuals(mc, rate, spec)
     blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _, _), m in zip(runs, outs, mc)]
     denoised = {r.name: dn for r, (_, _, dn) in zip(runs, outs)}
     nf = len(fit_runs)
-    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised)
+    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised, vehicle, est, spec)
 
 
 # ---------------------------------------------------------------------- the results
@@ -350,7 +375,7 @@ class Fitter:
 
     def simulate(self, runs: Sequence[replay.MeasuredRun], candidate: Candidate,
                  cal: dict[str, float] | None = None) -> list[Array]:
-        tasks: list[SimTask] = [(r, candidate, cal) for r in runs]
+        tasks: list[SimTask] = [(r, candidate, cal, self.d.vehicle.model) for r in runs]
         self.sims += len(tasks)
         out = run_tasks(tasks, self.pool, self.progress)
         return [self._with_change(r, s) for r, s in zip(runs, out)]
@@ -359,7 +384,7 @@ class Fitter:
         tasks: list[SimTask] = []
         sizes = []
         for runs, cand, cal in jobs:
-            tasks += [(r, cand, cal) for r in runs]
+            tasks += [(r, cand, cal, self.d.vehicle.model) for r in runs]
             sizes.append(len(runs))
         self.sims += len(tasks)
         flat = run_tasks(tasks, self.pool, self.progress)
@@ -718,7 +743,7 @@ def tolerance_columns(fitter: Fitter, cal_raw: Sequence[Sequence[Array]] | None
     ([column][fit run]), and their prior variances (the same for every candidate)."""
     d = fitter.d
     nf = len(d.fit)
-    cols = nm.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None)
+    cols = nm.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None, d.spec)
     jac = [[blk.whiten(parts[b]) if b in parts else np.zeros(blk.floor_var.shape, complex)
             for b, blk in enumerate(d.fit)] for _, parts in cols]
     return jac, np.array([sd for sd, _ in cols]) ** 2

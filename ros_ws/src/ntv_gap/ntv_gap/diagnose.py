@@ -46,15 +46,17 @@ def expected_sims(n_runs: int) -> int:
     """The simulations of a diagnosis of ``n_runs`` runs (the progress bar's total)."""
     dyn = [n for n in fx.LIBRARY if n not in cd.CHEAP]
     per = sum(len(fx.LIBRARY[n].params) * n_runs + cd.MAX_ITER * n_runs for n in dyn)
-    return 4 * n_runs + per + len(cd.CALIBRATION) * n_runs
+    return cd.NOMINAL_SIMS * n_runs + per + len(cd.CALIBRATION) * n_runs
 
 
 def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.MeasuredRun],
              fit_info: Sequence[RunInfo] | None = None,
              hold_info: Sequence[RunInfo] | None = None,
              pool: Executor | None = None, progress: cd.Progress | None = None,
-             effects: Sequence[str] | None = None, baseline: bool = True) -> Diagnosis:
-    """Where, which and how far, for measured runs against the nominal model."""
+             effects: Sequence[str] | None = None, baseline: bool = True,
+             vehicle: cd.Vehicle | None = None) -> Diagnosis:
+    """Where, which and how far, for measured runs against the nominal model of
+    ``vehicle`` (default: the paper's tables and the data sheet)."""
     if not fit_runs:
         raise ValueError('the diagnosis needs at least one fit run')
     if not hold_runs:
@@ -62,19 +64,17 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     names = [r.name for r in list(fit_runs) + list(hold_runs)]
     if len(set(names)) != len(names):
         # names key the nominal predictions: make them unique
-        fit_runs = [replay.MeasuredRun(f'{r.name}#{k}', r.streams, r.speed_mps, r.yaw_rate)
-                    for k, r in enumerate(fit_runs)]
-        hold_runs = [replay.MeasuredRun(f'{r.name}#h{k}', r.streams, r.speed_mps, r.yaw_rate)
-                     for k, r in enumerate(hold_runs)]
+        fit_runs = [replace(r, name=f'{r.name}#{k}') for k, r in enumerate(fit_runs)]
+        hold_runs = [replace(r, name=f'{r.name}#h{k}') for k, r in enumerate(hold_runs)]
     fit_info = list(fit_info or [run_info(r.name, r.name, r) for r in fit_runs])
     hold_info = list(hold_info or [run_info(r.name, r.name, r) for r in hold_runs])
     t0 = time.perf_counter()
-    data = cd.prepare(list(fit_runs), list(hold_runs), pool, progress)
+    data = cd.prepare(list(fit_runs), list(hold_runs), pool, progress, vehicle)
     t1 = time.perf_counter()
     where = rs.where(data.all_blocks, fit_info + hold_info)
     where['cells'] = rs.cell_tests(data.all_blocks)
     fitter = cd.Fitter(data, pool, progress)
-    fitter.sims = 4 * len(names)
+    fitter.sims = cd.NOMINAL_SIMS * len(names)
     fitted = [fitter.fit(name) for name in (effects or fx.EFFECT_NAMES)]
     t2 = time.perf_counter()
     bins = fitter.fit_bins + fitter.hold_bins
@@ -93,7 +93,7 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
         calibration = cd.calibration_fit(fitter, jf, jh)
     nuisance = cd.tolerance_columns(fitter, fitter.cal_raw)
     # the null model: nominal within its stated tolerance (null_model.py)
-    refitted = nm.refit(data.all_blocks, fitter.cal_raw)
+    refitted = nm.refit(data.all_blocks, fitter.cal_raw, data.spec)
     where['cells_null_model'] = nm.null_cells(data.all_blocks, refitted)
     # the results: intervals widened by the tolerance; a random candidate's cell tests
     fits = []

@@ -45,15 +45,10 @@ DRIFT_FRACTION = 0.25
 DRIFT_DEGREES = (1, 2)
 
 
-def _sheet() -> tuple[float, float]:
-    d = sensors.load_spec()['imu']
-    return float(d['accel_bias_mps2']), float(d['gyro_bias_radps'])
-
-
-def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | None
-            ) -> list[Column]:
-    """Raw (unwhitened) nuisance columns: list of (prior_sd, {block index: (N, S) array})."""
-    acc_b, gyr_b = _sheet()
+def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | None,
+            spec: dict[str, Any]) -> list[Column]:
+    """Raw (unwhitened) nuisance columns: list of (prior_sd, {block index: (N, S) array});
+    ``spec``: the sensor spec whose bias stability bounds the drift."""
     cols: list[Column] = []
     if cal_raw:
         for per_block in cal_raw:
@@ -64,10 +59,11 @@ def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | Non
         cols.append((LATENCY_JITTER_SD_S, {k: lag[k]}))
         u = np.linspace(-1.0, 1.0, b.n)
         for j, s in enumerate(rs.SIGNALS):
+            si = sensors.imu_spec(spec, rs.SIGNAL_IMU[s[-4:]])
             if s.startswith('accel'):
-                sd = DRIFT_FRACTION * acc_b
+                sd = DRIFT_FRACTION * float(si['accel_bias_mps2'])
             elif s.startswith('gyro'):
-                sd = DRIFT_FRACTION * gyr_b
+                sd = DRIFT_FRACTION * float(si['gyro_bias_radps'])
             else:
                 continue
             for deg in DRIFT_DEGREES:
@@ -77,10 +73,10 @@ def columns(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | Non
     return cols
 
 
-def refit(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | None = None
-          ) -> tuple[list[Array], dict[str, Any]]:
+def refit(blocks: Sequence[rs.Block], cal_raw: Sequence[Sequence[Array]] | None,
+          spec: dict[str, Any]) -> tuple[list[Array], dict[str, Any]]:
     """Predictions of the nominal model re-fitted within tolerance, and the nuisances."""
-    cols = columns(blocks, cal_raw)
+    cols = columns(blocks, cal_raw, spec)
     z = [b.z_residual() for b in blocks]
 
     def flat(parts: dict[int, Array]) -> Array:

@@ -4,13 +4,15 @@ Residual r = measured - predicted (:func:`ntv_sim.replay.predict`, the nominal r
 model driven by the measured theta_d and odometry). It is judged against a *floor*, the
 power spectral density of what the residual would be with a perfect model:
 
-* the sensor chain, by Monte Carlo: the nominal prediction is measured again with the
-  sensor error model of data/sensors.yaml (white noise, per-run bias, the slow
-  Gauss-Markov orientation error, quantisation), replayed, and differenced; its
-  periodogram, smoothed over log-spaced frequency bands and pooled over runs, is the
-  floor of every bin except DC;
-* DC (a constant over the run): the per-run accelerometer and gyro bias of the data sheet
-  and the orientation error's low-frequency level, analytically;
+* the sensor chain, by Monte Carlo: the nominal prediction (the model driven by what the
+  run measured) is measured again with the sensor error model whose white-noise levels
+  were estimated from the recordings themselves (:mod:`ntv_ingest.noise`: IMU densities
+  per axis, orientation, potentiometer and odometry noise; the data sheet or the vehicle
+  file is the prior), replayed, and differenced; its periodogram, smoothed over
+  log-spaced frequency bands and pooled over runs, is the floor of every bin except DC;
+* DC (a constant over the run): the per-run accelerometer and gyro bias and the
+  orientation error's low-frequency level of the sensor spec (a single run cannot tell a
+  bias from the truth), analytically;
 * the nominal model's own uncertainty: ``MODEL_UNCERTAINTY`` (2 %) of the predicted
   signal's smoothed spectrum, i.e. the calibration-level error of Table III-VI numbers
   (masses known to about 2 %), which no effect should be blamed for.
@@ -32,19 +34,26 @@ import numpy as np
 import numpy.typing as npt
 from scipy import stats
 
-from ntv_sim.course import Slalom
-from ntv_sim.model import ipm
-from ntv_sim.replay import MeasuredRun
+from ntv_sim.replay import MeasuredRun, zero_phase_lowpass
 from ntv_sim.sensors import models as sensors
 
 Array = npt.NDArray[np.float64]
 SIGNALS = ('roll_m_b1', 'roll_m_b2', 'gyro_x_m_b1', 'gyro_x_m_b2', 'gyro_y_m_b1',
            'gyro_y_m_b2', 'accel_y_m_b1', 'accel_y_m_b2', 'accel_z_m_b1', 'accel_z_m_b2')
 SIGNAL_UNITS = {'roll': 'rad', 'gyro': 'rad/s', 'accel': 'm/s^2'}
-PHASES = ('lead_in', 'arc_1', 'transition', 'arc_2', 'lead_out')
+PHASES = ('lead_in', 'turn_left', 'turn_right', 'transition', 'straight', 'lead_out')
 BANDS_HZ = ((0.0, 0.5), (0.5, 2.0), (2.0, 8.0), (8.0, np.inf))
 TRIM_S = 1.0
-TRANSITION_M = 2.0            # +- around the arc 1 / arc 2 switch
+# Phases from the measured path (phase_labels): turning where the lateral acceleration
+# v r, low-passed at PHASE_CUTOFF_HZ, exceeds TURN_MPS2 (assumed: a driver tilts for
+# 0.3 m/s^2, 1.7 deg of balance lean; the slalom's arcs are 0.9-2.6 m/s^2) for at least
+# MIN_TURN_S; a reversal (a turn followed within MAX_REVERSAL_S by one the other way) is
+# the transition, +- TRANSITION_M of path around its zero crossing (the paper's arc switch).
+TURN_MPS2 = 0.3
+PHASE_CUTOFF_HZ = 2.0
+MIN_TURN_S = 0.5
+MAX_REVERSAL_S = 1.0
+TRANSITION_M = 2.0
 MODEL_UNCERTAINTY = 0.02
 N_SMOOTH = 28                 # log-spaced smoothing bands of the floor
 LJUNG_BOX_LAGS = 20
@@ -71,21 +80,40 @@ def trim_slice(t: Array) -> slice:
     return slice(k, t.size - k)
 
 
-def course() -> Slalom:
-    c = ipm.load().data['course']
-    return Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']))
+def _runs(x: Array) -> list[tuple[int, int, int]]:
+    """(value, start, stop) of each run of equal values of an integer array."""
+    edges = np.flatnonzero(np.diff(x)) + 1
+    starts = np.concatenate([[0], edges])
+    stops = np.concatenate([edges, [x.size]])
+    return [(int(x[a]), int(a), int(b)) for a, b in zip(starts, stops)]
 
 
 def phase_labels(run: MeasuredRun) -> Array:
-    """Phase index (into PHASES) of every sample, from the odometry distance."""
-    s_t = run.streams
-    dist = np.concatenate([[0.0], np.cumsum(0.5 * (s_t.odom_speed[1:] + s_t.odom_speed[:-1])
-                                            * np.diff(s_t.odom_t))])
-    s = np.interp(s_t.t, s_t.odom_t, dist)
-    s1, s2, s3 = course().phase_edges_m
-    lab = np.searchsorted(np.array([s1, s2, s3]), s, side='right')   # 0 1 2 3
-    out = np.where(lab >= 2, lab + 1, lab)                           # 0 1 3 4
-    out[np.abs(s - s2) < TRANSITION_M] = 2
+    """Phase index (into PHASES) of every sample, from the measured path alone: the
+    odometry's speed and yaw rate (any course: a slalom, a lane change, a steady turn,
+    free driving; see the constants above). Before the first turn ``lead_in``, after the
+    last ``lead_out``; turns by direction; a straight between turns ``straight``."""
+    lat = zero_phase_lowpass(run.speed * run.yaw_rate, run.rate_hz, PHASE_CUTOFF_HZ)
+    turn = (np.sign(lat) * (np.abs(lat) > TURN_MPS2)).astype(int)
+    min_len = int(round(MIN_TURN_S * run.rate_hz))
+    for v, a, b in _runs(turn):
+        if v and b - a < min_len:
+            turn[a:b] = 0
+    turning = np.flatnonzero(turn)
+    out = np.full(turn.size, PHASES.index('straight'))
+    out[turn > 0] = PHASES.index('turn_left')
+    out[turn < 0] = PHASES.index('turn_right')
+    if turning.size == 0:
+        return out
+    out[:turning[0]] = PHASES.index('lead_in')
+    out[turning[-1] + 1:] = PHASES.index('lead_out')
+    dist = np.concatenate([[0.0], np.cumsum(0.5 * (run.speed[1:] + run.speed[:-1])
+                                            / run.rate_hz)])
+    segs = [(v, a, b) for v, a, b in _runs(turn) if v]
+    for (v1, _, b1), (v2, a2, _) in zip(segs, segs[1:]):
+        if v1 != v2 and (a2 - b1) / run.rate_hz <= MAX_REVERSAL_S:
+            cross = b1 + int(np.argmin(np.abs(lat[b1:a2 + 1])))
+            out[np.abs(dist - dist[cross]) < TRANSITION_M] = PHASES.index('transition')
     return out
 
 
@@ -127,16 +155,19 @@ def expand(bands: Array, f: Array, edges: Array) -> Array:
     return out
 
 
-def dc_variance(n: int, rate_hz: float) -> Array:
-    """Variance of the normalised DC bin from the per-run sensor errors (data sheet)."""
-    si = sensors.load_spec()['imu']
-    a = np.exp(-1.0 / (rate_hz * float(si['orientation_error_tau_s'])))
-    s_or = float(si['orientation_accuracy_rad']) ** 2 * (1 + a) / (1 - a)
-    s_or = min(s_or, n * float(si['orientation_accuracy_rad']) ** 2)
+SIGNAL_IMU = {'m_b1': 'chassis', 'm_b2': 'body'}
+
+
+def dc_variance(n: int, rate_hz: float, spec: dict[str, Any]) -> Array:
+    """Variance of the normalised DC bin from the per-run sensor errors of ``spec`` (the
+    per-run bias and the orientation error's slow level)."""
     out = []
     for name in SIGNALS:
+        si = sensors.imu_spec(spec, SIGNAL_IMU[name[-4:]])
         if name.startswith('roll'):
-            out.append(s_or)
+            a = np.exp(-1.0 / (rate_hz * float(si['orientation_error_tau_s'])))
+            s_or = float(si['orientation_accuracy_rad']) ** 2 * (1 + a) / (1 - a)
+            out.append(min(s_or, n * float(si['orientation_accuracy_rad']) ** 2))
         elif name.startswith('gyro'):
             out.append(n * float(si['gyro_bias_radps']) ** 2)
         else:
@@ -146,14 +177,17 @@ def dc_variance(n: int, rate_hz: float) -> Array:
 
 @dataclass(frozen=True)
 class Floor:
-    """The residual floor: smoothed PSD of the sensor-chain residual (per band, signal)."""
+    """The residual floor: smoothed PSD of the sensor-chain residual (per band, signal),
+    and the sensor spec of its DC bin."""
 
     edges: Array           # smoothing band edges, Hz
     psd: Array             # (bands, S): mean |z|^2 per bin of the Monte Carlo residual
     rate_hz: float
+    spec: dict[str, Any]
 
     @classmethod
-    def from_residuals(cls, residuals: Sequence[Array], rate_hz: float) -> Floor:
+    def from_residuals(cls, residuals: Sequence[Array], rate_hz: float,
+                       spec: dict[str, Any]) -> Floor:
         edges = smooth_edges(rate_hz)
         acc = []
         for r in residuals:
@@ -163,13 +197,13 @@ class Floor:
         ok = np.isfinite(arr).any(0)
         psd = np.full(arr.shape[1:], np.nan)
         psd[ok] = np.nanmean(arr[:, ok], 0)
-        return cls(edges, psd, rate_hz)
+        return cls(edges, psd, rate_hz, spec)
 
     def per_bin(self, n: int, predicted: Array | None = None) -> Array:
         """Variance of every DFT bin of an n-sample residual, (F, S)."""
         f = freqs(n, self.rate_hz)
         s = expand(self.psd, f, self.edges)
-        s[0] = dc_variance(n, self.rate_hz)
+        s[0] = dc_variance(n, self.rate_hz, self.spec)
         if predicted is not None:
             p = predicted - predicted.mean(0)
             model = band_mean(np.abs(dft(p)) ** 2, f, self.edges)
@@ -213,8 +247,7 @@ def make_block(run: MeasuredRun, measured_streams: sensors.SensorStreams,
     sl = trim_slice(run.streams.t)
     y = signals(measured_streams)[sl]
     p = signals(predicted_streams)[sl]
-    lat = (np.interp(run.streams.t, run.streams.odom_t, run.streams.odom_speed)
-           * run.yaw_rate)[sl]
+    lat = (run.speed * run.yaw_rate)[sl]
     rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
     return Block(run.name, y, p, floor.per_bin(y.shape[0], p), phase_labels(run)[sl],
                  lat, run.streams.tilt[sl], rate, mc)

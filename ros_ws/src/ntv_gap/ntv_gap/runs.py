@@ -37,7 +37,7 @@ class RunInfo:
     path: str
     speed_mps: float
     tilt: str              # 'driver' (tilted) or 'none'
-    mirrored: bool         # the course turned right first
+    mirrored: bool         # the run turned right first
     duration_s: float
 
 
@@ -112,12 +112,11 @@ def streams_from_topics(topics: dict[str, list], where: str = 'bag') -> sensors.
 
 
 def info(name: str, path: str, run: replay.MeasuredRun) -> RunInfo:
-    s = run.streams
-    # the course's first arc turns left (yaw rate > 0) unless mirrored
-    first = np.argmax(np.abs(s.odom_yaw_rate) > 0.5 * np.abs(s.odom_yaw_rate).max())
-    mirrored = bool(s.odom_yaw_rate[first] < 0)
-    return RunInfo(name, path, run.speed_mps, 'driver' if run.tilted else 'none', mirrored,
-                   float(s.t[-1]))
+    # the first turn (half the largest yaw rate) is to the right: the paper's slalom mirrored
+    r = run.yaw_rate
+    first = np.argmax(np.abs(r) > 0.5 * np.abs(r).max())
+    return RunInfo(name, path, run.speed_mps, 'driver' if run.tilted else 'none',
+                   bool(r[first] < 0), float(run.streams.t[-1]))
 
 
 def load_run(path: str | Path) -> tuple[replay.MeasuredRun, RunInfo]:
@@ -128,6 +127,6 @@ def load_run(path: str | Path) -> tuple[replay.MeasuredRun, RunInfo]:
     streams = streams_from_topics(topics, str(p))
     if not np.mean(streams.odom_speed) > 0.5:
         raise GapInputError(f'{p}: mean odometry speed {np.mean(streams.odom_speed):.2f} m/s; '
-                            f'the diagnosis needs a slalom run (> 0.5 m/s)')
+                            f'the diagnosis needs a moving run (> 0.5 m/s)')
     run = replay.from_streams(name, streams)
     return run, info(name, str(p), run)

@@ -8,11 +8,14 @@ from ntv_gap import residuals as rs
 from ntv_sim.model import ipm
 
 N, RATE = 1000, 100.0
+# the phases of a slalom, in turn (no straight between its turns)
+SLALOM = [rs.PHASES.index(p) for p in ('lead_in', 'turn_left', 'transition', 'turn_right',
+                                       'lead_out')]
 
 
 def block(measured, mc=None):
     s = len(rs.SIGNALS)
-    phase = np.repeat(np.arange(5), N // 5)
+    phase = np.repeat(SLALOM, N // len(SLALOM))
     return rs.Block('x', measured, np.zeros((N, s)), np.ones((N // 2 + 1, s)), phase,
                     np.zeros(N), np.zeros(N), RATE, mc)
 
@@ -25,7 +28,7 @@ def white(seed):
 def test_null_has_no_cell_beyond(use_mc):
     blocks = [block(white(k), white(100 + k) if use_mc else None) for k in range(4)]
     out = rs.cell_tests(blocks)
-    assert out['tests'] == 4 * 5 * (1 + len(rs.SIGNALS))
+    assert out['tests'] == 4 * len(SLALOM) * (1 + len(rs.SIGNALS))     # phases with samples
     assert out['beyond'] == 0 and not out['gap']
     # the cell statistics are calibrated: median p near 0.5
     assert 0.3 < np.median([c['p'] for c in out['cells']]) < 0.7
@@ -37,7 +40,8 @@ def test_transient_in_one_phase_and_band_is_found(use_mc):
     t = np.arange(N) / RATE
     j = rs.SIGNALS.index('accel_y_m_b1')
     # a 4 Hz burst in the transition phase only: + 0.4 % of the total power
-    burst = np.where(blocks[0].phase == 2, 1.2 * np.sin(2 * np.pi * 4.0 * t), 0.0)
+    burst = np.where(blocks[0].phase == rs.PHASES.index('transition'),
+                     1.2 * np.sin(2 * np.pi * 4.0 * t), 0.0)
     blocks[0].measured[:, j] += burst
     total = sum(rs.chi2(b.z_residual()) for b in blocks) / sum(b.z_residual().size
                                                                 for b in blocks)
@@ -108,5 +112,5 @@ def test_quantised_staircase_cell_has_fewer_dof():
            for c in rs.cell_tests(blocks)['cells_per_signal']}
     assert dof[('>8_hz', 'lead_in', 'roll_m_b1')] < 0.5 * dof[('>8_hz', 'lead_in', 'roll_m_b2')]
     # elsewhere the signal is white: Gaussian dof
-    assert dof[('>8_hz', 'arc_2', 'roll_m_b1')] == pytest.approx(
-        dof[('>8_hz', 'arc_2', 'roll_m_b2')], rel=0.3)
+    assert dof[('>8_hz', 'turn_right', 'roll_m_b1')] == pytest.approx(
+        dof[('>8_hz', 'turn_right', 'roll_m_b2')], rel=0.3)

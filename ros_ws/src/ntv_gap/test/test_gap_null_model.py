@@ -8,13 +8,18 @@ from ntv_gap import null_model as nm
 from ntv_gap import residuals as rs
 from ntv_gap import verdict as vd
 from ntv_gap.candidates import Chi2Change, Fit
+from ntv_sim.sensors import models as sensors
 
 N, RATE, SIG = 1000, 100.0, 0.003
+# the phases of a slalom, in turn (no straight between its turns)
+SLALOM = [rs.PHASES.index(p) for p in ('lead_in', 'turn_left', 'transition', 'turn_right',
+                                       'lead_out')]
+SPEC = sensors.load_spec()
 
 
 def block(measured, mc):
     s = len(rs.SIGNALS)
-    phase = np.repeat(np.arange(5), N // 5)
+    phase = np.repeat(SLALOM, N // len(SLALOM))
     return rs.Block('x', measured, np.zeros((N, s)), np.full((N // 2 + 1, s), SIG ** 2),
                     phase, np.zeros(N), np.zeros(N), RATE, mc)
 
@@ -33,7 +38,7 @@ def test_bias_drift_within_tolerance_is_not_a_gap():
         blocks.append(block(m, white(100 + k)))
     assert rs.cell_tests(blocks)['beyond'] > 0       # the exact-nominal floor flags it
     # within the stated tolerance
-    assert nm.null_cells(blocks, nm.refit(blocks))['beyond'] == 0
+    assert nm.null_cells(blocks, nm.refit(blocks, None, SPEC))['beyond'] == 0
 
 
 def test_localised_burst_survives_the_tolerance_refit():
@@ -42,10 +47,10 @@ def test_localised_burst_survives_the_tolerance_refit():
     blocks = []
     for k in range(4):
         m = white(k)
-        win = np.repeat(np.arange(5), N // 5) == 2
+        win = np.repeat(SLALOM, N // len(SLALOM)) == rs.PHASES.index('transition')
         m[win, j] += 0.01 * np.sin(2 * np.pi * 4.0 * t[win])
         blocks.append(block(m, white(100 + k)))
-    assert nm.null_cells(blocks, nm.refit(blocks))['beyond'] > 0
+    assert nm.null_cells(blocks, nm.refit(blocks, None, SPEC))['beyond'] > 0
 
 
 def make_fit(effect, delta, dnorm, homo=0.5, het=float('inf'), shrink=0.9):

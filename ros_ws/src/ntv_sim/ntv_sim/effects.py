@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from ntv_sim.ipm_sim import RunSetup, with_road
@@ -95,18 +94,21 @@ def _road_roughness(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
 
 
 def _tire_lateral_compliance(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
-    # Relaxation length sigma: the lateral force builds up over sigma of travel, a first-order
-    # lag with time constant sigma / v (Pacejka, Tire and Vehicle Dynamics, 3rd ed., 8.2).
-    v = setup.config.speed_mps
+    # Relaxation length sigma: the lateral force builds up over sigma of travel,
+    # dF/ds = (f - F) / sigma (Pacejka, Tire and Vehicle Dynamics, 3rd ed., 8.2): in time a
+    # first-order lag with time constant sigma / v(t).
     sigma = p['relaxation_length_m']
-    if sigma <= 0 or v <= 0:
+    if sigma <= 0:
         return setup
-    tau = sigma / v
     d = setup.drive
     h = float(d.t[1] - d.t[0])
-    a = np.exp(-h / tau)
-    # exact ZOH discretisation of the lag: F_k = a F_k-1 + (1 - a) f_k
-    lateral = signal.lfilter([1 - a], [1.0, -a], d.lateral)
+    # exact ZOH discretisation of the lag over each half step: F_k = a_k F_k-1 + (1 - a_k) f_k
+    a = np.exp(-h * np.maximum(d.speed, 0.0) / sigma)
+    lateral = np.empty_like(d.lateral)
+    acc = 0.0
+    for k, (ak, fk) in enumerate(zip(a, d.lateral)):
+        acc = ak * acc + (1.0 - ak) * fk
+        lateral[k] = acc
     return replace(setup, drive=replace(d, lateral=lateral))
 
 

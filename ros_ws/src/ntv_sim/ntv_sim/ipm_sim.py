@@ -32,16 +32,18 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 from scipy import signal
+from scipy.spatial.transform import Rotation
 
 from ntv_sim.course import Slalom, SteadyTurn
 from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
+from ntv_sim.sensors.models import RPY
 
 Array = npt.NDArray[np.float64]
 TILT_MODES = ('none', 'driver', 'controller')
@@ -135,14 +137,15 @@ class TiltMotor:
 DRIVER_GRID_S = 1e-4          # the driver model is solved on its own fine grid
 
 
-def driver_tilt(model: ipm_model.IpmModel, course: Slalom | SteadyTurn, speed: float,
+def driver_tilt(model: ipm_model.IpmModel, lateral_mps2: Callable[[Array], Array],
                 t: Array) -> Array:
     """theta_d, theta_d', theta_d'' of the assumed driver at the (uniform) times ``t``.
 
-    theta* = -atan(v^2 kappa(s + v t_p) / g), clipped at the tilt limiters, through a
-    critically damped second-order lag. The lag is solved on its own fixed 0.1 ms grid
-    (exact ZOH discretisation) and read off at ``t``, so the driver is the same whatever
-    the integration step; theta'' follows from the lag's equation at ``t``.
+    theta* = -atan(a(t + t_p) / g), a the path's lateral acceleration (+ left) as a
+    function of time, clipped at the tilt limiters, through a critically damped
+    second-order lag. The lag is solved on its own fixed 0.1 ms grid (exact ZOH
+    discretisation) and read off at ``t``, so the driver is the same whatever the
+    integration step; theta'' follows from the lag's equation at ``t``.
     """
     d = model.data['driver']
     limit = float(model.data['tilt_limit_rad'])
@@ -150,9 +153,7 @@ def driver_tilt(model: ipm_model.IpmModel, course: Slalom | SteadyTurn, speed: f
     preview = float(d['preview_s'])
 
     def target(tt: Array) -> Array:
-        s = speed * (tt + preview)
-        return np.clip(-np.arctan(speed ** 2 * course.curvature(s) / model.gravity),
-                       -limit, limit)
+        return np.clip(-np.arctan(lateral_mps2(tt + preview) / model.gravity), -limit, limit)
     fine = np.arange(0.0, float(t[-1]) + 2 * DRIVER_GRID_S, DRIVER_GRID_S)
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     b = np.array([[0.0], [w * w]])
@@ -184,10 +185,16 @@ def sampled_tilt(t: Array, theta: Array, t_half: Array) -> Array:
 
 @dataclass(frozen=True)
 class DriveInputs:
-    """What drives one run, on its half-step grid (:attr:`RunConfig.t_half`)."""
+    """What drives one run, on its half-step grid (:attr:`RunConfig.t_half`): the path the
+    vehicle follows (speed, yaw rate and what integrates from them) and the roll-plane
+    inputs."""
 
     t: Array                 # (2n+1,) s
-    s: Array                 # (2n+1,) distance along the course, m
+    s: Array                 # (2n+1,) distance along the path, m
+    speed: Array             # (2n+1,) forward speed, m/s
+    yaw_rate: Array          # (2n+1,) rad/s, + turning left
+    heading: Array           # (2n+1,) rad, from the world x axis
+    xy: Array                # (2n+1, 2) world position of the path point, m
     theta: Array             # (2n+1, 3) theta_d, theta_d', theta_d'' at J_r,d
     lateral: Array           # (2n+1,) total lateral ground force, N
     road_y: Array            # (2n+1, nt) road height under each tire, paper y, m
@@ -201,7 +208,6 @@ class RunSetup:
 
     model: ipm_model.IpmModel
     config: RunConfig
-    course: Slalom | SteadyTurn
     drive: DriveInputs
     strut_friction_n: Array | None = None      # Coulomb friction of each suspension
     plugins: tuple[PluginFn, ...] = ()         # Python force elements (CONTRACT.md)
@@ -214,32 +220,66 @@ def slalom_course(model: ipm_model.IpmModel, mirror: bool = False) -> Slalom:
                   float(c['transition_m']))
 
 
+def _cumtrapz(y: Array, t: Array) -> Array:
+    return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))])
+
+
+INPUT_KEYS = ('theta', 'lateral', 'speed', 'yaw_rate')
+
+
 def scenario_drive(model: ipm_model.IpmModel, config: RunConfig, course: Slalom | SteadyTurn,
                    inputs: Mapping[str, Array]) -> DriveInputs:
-    """The drive of the scenario on a flat, level road: theta_d by the tilt mode and the
-    path's lateral force m v^2 kappa(s), each unless ``inputs`` gives it (``theta``
-    (2n+1, 3), ``lateral`` (2n+1,): the tables of a measured run)."""
+    """The drive of the scenario on a flat, level road.
+
+    The path: ``course`` at the constant speed of ``config`` unless ``inputs`` give the
+    path as ``speed`` and ``yaw_rate`` (a measured run; heading and position then
+    integrate from them, from heading 0 at the origin). The roll-plane inputs: theta_d by
+    the tilt mode and the path's lateral force m v r, each unless ``inputs`` gives it
+    (``theta`` (2n+1, 3), ``lateral`` (2n+1,)). Every table is on the half-step grid."""
     t = config.t_half
-    s = config.speed_mps * t
     given: dict[str, Array] = {}
     for key, value in inputs.items():
-        if key not in ('theta', 'lateral'):
-            raise ValueError(f'unknown input table {key!r}')
+        if key not in INPUT_KEYS:
+            raise ValueError(f'unknown input table {key!r} (expected one of '
+                             f'{", ".join(INPUT_KEYS)})')
         expect = (t.size, 3) if key == 'theta' else t.shape
         value = np.asarray(value, float)
         if value.shape != expect or not np.all(np.isfinite(value)):
             raise ValueError(f'input {key}: expected finite values of shape {expect}, '
                              f'got {value.shape}')
         given[key] = value.copy()
+    if ('speed' in given) != ('yaw_rate' in given):
+        raise ValueError('a measured path needs both input tables speed and yaw_rate')
+    if 'speed' in given:
+        speed, yaw_rate = given['speed'], given['yaw_rate']
+        s = _cumtrapz(speed, t)
+        heading = _cumtrapz(yaw_rate, t)
+        xy = np.column_stack([_cumtrapz(speed * np.cos(heading), t),
+                              _cumtrapz(speed * np.sin(heading), t)])
+
+        def lateral_mps2(tt: Array) -> Array:
+            return np.interp(tt, t, speed * yaw_rate)
+    else:
+        v = config.speed_mps
+        speed = np.full(t.size, v)
+        s = v * t
+        yaw_rate = speed * course.curvature(s)
+        x, y, heading = course.pose(s)
+        xy = np.column_stack([x, y])
+
+        def lateral_mps2(tt: Array) -> Array:
+            # exact at any time (the driver's own grid), not read off this run's grid
+            return v * v * course.curvature(v * tt)
     theta = given.get('theta')
     if theta is None:
-        theta = (driver_tilt(model, course, config.speed_mps, t) if config.tilt == 'driver'
+        theta = (driver_tilt(model, lateral_mps2, t) if config.tilt == 'driver'
                  else np.zeros((t.size, 3)))
     lateral = given.get('lateral')
     if lateral is None:
-        lateral = model.total_mass * config.speed_mps ** 2 * course.curvature(s)
+        lateral = model.total_mass * speed * yaw_rate
     nt = len(model.tire_names)
-    return DriveInputs(t, s, theta, lateral, np.zeros((t.size, nt)), np.zeros((t.size, nt)))
+    return DriveInputs(t, s, speed, yaw_rate, heading, xy, theta, lateral,
+                       np.zeros((t.size, nt)), np.zeros((t.size, nt)))
 
 
 def with_road(setup: RunSetup, road: RoadFn) -> RunSetup:
@@ -247,7 +287,6 @@ def with_road(setup: RunSetup, road: RoadFn) -> RunSetup:
     by central differences along s."""
     eps = 1e-4
     d = setup.drive
-    v = setup.config.speed_mps
     road_y = np.zeros_like(d.road_y)
     road_yd = np.zeros_like(d.road_yd)
     for w, name in enumerate(setup.model.tire_names):
@@ -258,7 +297,7 @@ def with_road(setup: RunSetup, road: RoadFn) -> RunSetup:
             raise ValueError(f'road profile for {name}: expected finite heights '
                              f'of shape {d.s.shape}, got {y.shape}')
         road_y[:, w] = y
-        road_yd[:, w] = dy * v
+        road_yd[:, w] = dy * d.speed
     return replace(setup, drive=replace(d, road_y=road_y, road_yd=road_yd))
 
 
@@ -286,7 +325,7 @@ def make_simulator(model: ipm_model.IpmModel, config: RunConfig, *,
     setup in turn; the simulator is made from the result. ``state``: (q, q') at t = 0
     instead of the static equilibrium at rest."""
     course = course or slalom_course(model, config.mirror)
-    setup = RunSetup(model, config, course, scenario_drive(model, config, course, inputs or {}),
+    setup = RunSetup(model, config, scenario_drive(model, config, course, inputs or {}),
                      plugins=tuple(plugins))
     if road is not None:
         setup = with_road(setup, road)
@@ -341,7 +380,6 @@ class IpmSimulator:
         self.setup = setup
         self.model = model = setup.model
         self.config = config = setup.config
-        self.course = setup.course
         self.plugins = setup.plugins
         self.motor = motor or TiltMotor()
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)
@@ -483,33 +521,14 @@ class IpmSimulator:
         index = start + np.arange(n)
         t = index / cfg.sample_rate_hz
         g = index * 2 * cfg.steps_per_sample
-        v = cfg.speed_mps
-        s = v * t
-        x, y, heading = self.course.pose(s)
-        yaw_rate = v * self.course.curvature(s)
+        d = self.setup.drive
+        path = PathSamples(d.speed[g], np.gradient(d.speed, d.t)[g], d.yaw_rate[g],
+                           np.gradient(d.yaw_rate, d.t)[g], d.heading[g])
         b1, b2 = m.tilt_bodies
         roll = q[:, [3 * b1 + 2, 3 * b2 + 2]]
         roll_rate = qd[:, [3 * b1 + 2, 3 * b2 + 2]]
-        bank = self.setup.drive.bank_rad
-        imus = []
-        for imu in m.data['imus']:
-            b = m.body(imu['body'])
-            p = np.asarray(imu['point'], float)
-            psi, w, al = q[:, 3 * b + 2], qd[:, 3 * b + 2], qdd[:, 3 * b + 2]
-            c, sn = np.cos(psi), np.sin(psi)
-            sx, sy = c * p[0] - sn * p[1], sn * p[0] + c * p[1]
-            # paper-frame acceleration of the mounting point: r'' + alpha x s - w^2 s
-            ax = qdd[:, 3 * b] - al * sy - w * w * sx
-            ay = qdd[:, 3 * b + 1] + al * sx - w * w * sy
-            ch, sh = np.cos(heading), np.sin(heading)
-            # paper (x lateral-left, y up) = road frame (y, z); the road frame is rolled by
-            # the bank about the forward axis, then turned by the heading
-            cb, sb = np.cos(bank), np.sin(bank)
-            lat, up = cb * ax - sb * ay, sb * ax + cb * ay
-            acc = np.column_stack([-sh * lat, ch * lat, up])
-            omega = np.column_stack([ch * w, sh * w, yaw_rate])
-            rpy = np.column_stack([psi + bank, np.zeros(n), heading])
-            imus.append(BodyMotion(str(imu['name']), rpy, omega, acc))
+        imus = tuple(mounting_point_motion(m, mount, q, qd, qdd, path, d.bank_rad)
+                     for mount in m.imus)
         fn = np.array(o.fn[start:])
         tilt = roll[:, 1] - roll[:, 0]
         # (4)-(5) at every sample in one compiled call each (reaction() per sample)
@@ -520,20 +539,88 @@ class IpmSimulator:
                        else -np.array(o.torque[start:]))
         extra = {'q': q, 'qd': qd, 'qdd': qdd, 'lam': lam,
                  'j2_reaction_on_m_b1': j2,              # paper frame [F_x, F_y], N
-                 'motor_torque': np.array(o.torque[start:]),
-                 'phase': self.course.phase(s),
-                 'tilt_mode': cfg.tilt, 'speed_mps': v}
+                 'motor_torque': np.array(o.torque[start:]), 'tilt_mode': cfg.tilt}
+        wheelbase = float(m.data['layout']['wheelbase_m'])
+        # front steering angle that tracks the path: kinematic delta = atan(L kappa)
+        curvature = path.yaw_rate / np.maximum(path.speed, MIN_STEER_SPEED_MPS)
         return VehicleMotion(
-            model='ipm', t=t, imus=tuple(imus), tilt_angle=tilt,
-            tilt_rate=roll_rate[:, 1] - roll_rate[:, 0], steering=self._steering(s),
-            speed=np.full(n, v), position=np.column_stack([x, y]), yaw=heading,
+            model='ipm', t=t, imus=imus, tilt_angle=tilt,
+            tilt_rate=roll_rate[:, 1] - roll_rate[:, 0],
+            steering=np.arctan(wheelbase * curvature), speed=path.speed,
+            position=d.xy[g], yaw=path.heading,
             body_names=('m_b1', 'm_b2'), body_roll=roll, body_roll_rate=roll_rate,
             tire_names=m.tire_names, tire_normal_force=fn,
             tire_lateral_force=np.array(o.fl[start:]), tilt_torque=tilt_torque,
             lateral_acceleration=self.tables.lateral[g] / m.total_mass,
             max_constraint_violation=float(self.max_violation), extra=extra)
 
-    def _steering(self, s: Array) -> Array:
-        """Front steering angle that tracks the path: kinematic delta = atan(L kappa)."""
-        wheelbase = float(self.model.data['layout']['wheelbase_m'])
-        return np.arctan(wheelbase * self.course.curvature(s))
+
+MIN_STEER_SPEED_MPS = 0.1     # below it the kinematic steering angle is that of 0.1 m/s
+
+
+class PathSamples(NamedTuple):
+    """The path at the sample times: speed (m/s), its rate (m/s^2), yaw rate (rad/s), its
+    rate (rad/s^2), heading (rad)."""
+
+    speed: Array
+    accel: Array
+    yaw_rate: Array
+    yaw_accel: Array
+    heading: Array
+
+
+def mounting_point_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, q: Array,
+                          qd: Array, qdd: Array, path: PathSamples, bank_rad: float
+                          ) -> BodyMotion:
+    r"""World-frame kinematics of an IMU: its body's roll-plane motion carried along the
+    path, the sensor frame turned by its mounting.
+
+    The path frame H (x forward, y left, z up, level) moves with the path point O and
+    turns at the yaw rate r; O's acceleration is the path's, (v', v r, 0) in H. The
+    roll-plane model drives its bodies with the lateral ground force m v r along the road
+    (paper x), so the motion of the sensor point P relative to O is the model's: its
+    paper-frame acceleration (r_b'' + alpha x s - w^2 s, s the mounting point turned by
+    the body's roll psi) less the path's v r, in the road frame, which a bank rolls about
+    the forward axis. P sits at u = (forward_m, u_y, u_z) in H (u_y: its lateral place
+    less the system mass centre's, rolled by the bank like its height u_z), so
+
+        a = O'' + R_bank (a_paper - (v r, 0)) + 2 omega_H x u' + omega_H' x u
+              + omega_H x (omega_H x u),           omega_H = r z
+        a_x = v' - 2 r u_y' - r' u_y - r^2 u_x,   a_y = v r + [R_bank ...]_y + r' u_x - r^2 u_y
+
+    (without a bank, a_y is the paper-x acceleration plus the yaw terms). Angular velocity:
+    the body's roll rate about the forward axis plus r about the vertical. The sensor frame
+    is the body's (roll psi + bank, heading) turned by the mounting's quaternion.
+    """
+    b = mount.body
+    n = q.shape[0]
+    px, py = mount.point
+    psi, w, al = q[:, 3 * b + 2], qd[:, 3 * b + 2], qdd[:, 3 * b + 2]
+    c, sn = np.cos(psi), np.sin(psi)
+    sx, sy = c * px - sn * py, sn * px + c * py
+    # paper-frame acceleration of the mounting point: r'' + alpha x s - w^2 s
+    ax = qdd[:, 3 * b] - al * sy - w * w * sx
+    ay = qdd[:, 3 * b + 1] + al * sx - w * w * sy
+    r, rd = path.yaw_rate, path.yaw_accel
+    v_r = path.speed * r
+    # the road frame (paper x lateral-left, y up) is rolled by the bank about the forward
+    # axis
+    cb, sb = np.cos(bank_rad), np.sin(bank_rad)
+    lat = v_r + cb * (ax - v_r) - sb * ay
+    up = sb * (ax - v_r) + cb * ay
+    m = model.mass
+    rel = q[:, 3 * b] + sx - q[:, 0::3] @ m / m.sum()
+    rel_d = qd[:, 3 * b] - w * sy - qd[:, 0::3] @ m / m.sum()
+    height, height_d = q[:, 3 * b + 1] + sy, qd[:, 3 * b + 1] + w * sx
+    u_y = cb * rel - sb * height
+    u_yd = cb * rel_d - sb * height_d
+    u_x = mount.forward_m
+    a_fwd = path.accel - 2 * r * u_yd - rd * u_y - r * r * u_x
+    lat = lat + rd * u_x - r * r * u_y
+    ch, sh = np.cos(path.heading), np.sin(path.heading)
+    acc = np.column_stack([ch * a_fwd - sh * lat, sh * a_fwd + ch * lat, up])
+    omega = np.column_stack([ch * w, sh * w, r])
+    body = Rotation.from_euler(RPY, np.column_stack([psi + bank_rad, np.zeros(n),
+                                                     path.heading]))
+    rpy = (body * Rotation.from_quat(mount.orientation)).as_euler(RPY)
+    return BodyMotion(mount.name, rpy, omega, acc)

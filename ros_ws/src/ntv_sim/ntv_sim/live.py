@@ -42,8 +42,10 @@ class LiveRun:
             self.result = simulate_run(req)
             self.n_samples = self.result.motion.t.size
         # streamed runs carry their readings already; online runs draw the errors up front
-        self.errors = (sensors.SensorErrors.draw(self.n_samples, 2, req.sample_rate_hz,
-                                                 self.spec, np.random.default_rng(req.seed))
+        self.errors = (sensors.SensorErrors.draw(self.n_samples,
+                                                 tuple(m.name for m in self.sim.model.imus),
+                                                 req.sample_rate_hz, self.spec,
+                                                 np.random.default_rng(req.seed))
                        if req.noise and self.sim is not None else None)
         self.covariance = noise_covariance(req.sample_rate_hz, req.noise)
 

@@ -4,10 +4,11 @@ A measured run (a "real" bag: two IMUs, potentiometer, steering, odometry) is re
 through the roll-plane model the way seed 000 section VI drives its model with what the
 vehicle measured: theta_d from the potentiometer (smoothed by a zero-phase low-pass well
 above the driver's tilt bandwidth, so that its derivatives exist without adding lag; the
-paper's causal 3 Hz filter belongs to ``ntv compare``, not to this model), the lateral
-ground force from the odometry (m v r, speed times yaw rate), the speed from the odometry.
-The model's sensor readings (noise-free, same mounting points) are then the prediction the
-measurement is compared with.
+paper's causal 3 Hz filter belongs to ``ntv compare``, not to this model), and the path
+from the odometry: its speed and yaw rate as functions of time (zero-phase low-passed
+alike), the lateral ground force m v(t) r(t) and the heading from them. Nothing is taken
+from a course: the run may be any manoeuvre. The model's sensor readings (noise-free, the
+vehicle's IMU mountings) are then the prediction the measurement is compared with.
 
 Candidate effects act on this replay as on a simulation: dynamics effects change the
 model, IMU-side sensor effects change the predicted readings, and the potentiometer
@@ -39,8 +40,17 @@ class MeasuredRun:
 
     name: str
     streams: sensors.SensorStreams       # t starts at 0
-    speed_mps: float                     # mean odometry speed
+    speed: Array                         # (N,) m/s, odometry, on streams.t
     yaw_rate: Array                      # (N,) rad/s, odometry, on streams.t
+
+    @property
+    def speed_mps(self) -> float:
+        """Mean speed (what the report says of a run)."""
+        return float(np.mean(self.speed))
+
+    @property
+    def rate_hz(self) -> float:
+        return 1.0 / float(self.streams.t[1] - self.streams.t[0])
 
     @property
     def tilted(self) -> bool:
@@ -48,8 +58,10 @@ class MeasuredRun:
 
 
 def from_streams(name: str, streams: sensors.SensorStreams) -> MeasuredRun:
-    yaw_rate = np.interp(streams.t, streams.odom_t, streams.odom_yaw_rate)
-    return MeasuredRun(name, streams, float(np.mean(streams.odom_speed)), yaw_rate)
+    """The run of ``streams``: the odometry's speed and yaw rate on the IMU grid."""
+    t = streams.t
+    return MeasuredRun(name, streams, np.interp(t, streams.odom_t, streams.odom_speed),
+                       np.interp(t, streams.odom_t, streams.odom_yaw_rate))
 
 
 def zero_phase_lowpass(x: Array, rate_hz: float, cutoff_hz: float = INPUT_CUTOFF_HZ) -> Array:
@@ -62,7 +74,8 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
             input_cutoff_hz: float = INPUT_CUTOFF_HZ
             ) -> tuple[sensors.SensorStreams, VehicleMotion]:
     """The model's noise-free readings for ``run`` with the candidate effects added
-    (``input_cutoff_hz``: of the zero-phase low-pass on the potentiometer)."""
+    (``input_cutoff_hz``: of the zero-phase low-pass on every input: the potentiometer,
+    the speed and the yaw rate)."""
     model = model or ipm.load()
     dyn, sen = fx.split(list(candidate))
     s = run.streams
@@ -74,8 +87,11 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
     theta = zero_phase_lowpass(tilt, rate, input_cutoff_hz)
     cfg = ipm_sim.RunConfig.for_record(s.t, run.speed_mps, dt_s)
     t_half = cfg.t_half
+    path = zero_phase_lowpass(np.column_stack([run.speed, run.yaw_rate]), rate,
+                              input_cutoff_hz)
     inputs = {'theta': ipm_sim.sampled_tilt(s.t, theta, t_half),
-              'lateral': model.total_mass * run.speed_mps * np.interp(t_half, s.t, run.yaw_rate)}
+              'speed': np.interp(t_half, s.t, path[:, 0]),
+              'yaw_rate': np.interp(t_half, s.t, path[:, 1])}
     motion = ipm_sim.make_simulator(model, cfg, inputs=inputs, dynamics=dyn).run()
     pred = sensors.measure(motion, noise=False)
     pred = fx.apply_sensor_effects(pred, sen)

@@ -14,10 +14,14 @@ imu:
   orientation_accuracy_rad: 0.00873 # data sheet: +/-0.5 deg static accuracy, modelled as a slow error (Gauss-Markov)
   orientation_error_tau_s: 5.0      # assumed: correlation time of the orientation error (the drift-correction time constant of the sensor's own filter)
   orientation_resolution_rad: 0.001745  # data sheet: 0.1 deg
+  orientation_noise_rad: 0.0        # assumed: none beyond the resolution (the sheet states none); a recording's own level: ntv_ingest.noise
 potentiometer:
   noise_rad: 0.00087                # assumed: 0.05 deg rms, a conductive-plastic pot read by a 12-bit ADC
   resolution_rad: 0.000384          # assumed: 12-bit ADC over 90 deg of travel
 steering:
   noise_rad: 0.00087                # assumed: as the tilt potentiometer
   resolution_rad: 0.000384
+odometry:
+  speed_noise_mps: 0.0              # assumed: the simulated odometry is exact; a recording's own level: ntv_ingest.noise
+  yaw_rate_noise_radps: 0.0         # assumed: as the speed
 odom_rate_hz: 50.0                  # CONTRACT.md

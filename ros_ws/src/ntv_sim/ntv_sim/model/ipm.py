@@ -76,6 +76,47 @@ def _positive(d: dict[str, Any], key: str, where: str, allow_zero: bool = False)
 
 
 @dataclass(frozen=True)
+class ImuMount:
+    """Where an IMU sits on its body and how it is turned there.
+
+    ``point``: paper frame of the body (lateral-left, up) from its mass centre, m;
+    ``forward_m``: along the vehicle's forward axis from the roll plane of the mass
+    centres, m; ``orientation``: quaternion [x, y, z, w] of the sensor frame in the body
+    frame (REP 103 axes: x forward, y left, z up; identity = the paper's reading, the
+    sensor axes along the body's)."""
+
+    name: str
+    body: int
+    point: Array
+    forward_m: float
+    orientation: Array
+
+
+def _imu_mounts(data: dict[str, Any], names: list[str]) -> tuple[ImuMount, ...]:
+    out = []
+    for k, e in enumerate(_get(data, 'imus', 'vehicle data')):
+        where = f'imus[{k}]'
+        body = _get(e, 'body', where)
+        if body not in names:
+            raise ModelDataError(f'{where}: unknown body {body!r}')
+        forward = e.get('forward_m', 0.0)
+        quat = e.get('orientation', [0.0, 0.0, 0.0, 1.0])
+        try:
+            forward = float(forward)
+            q = np.asarray(quat, dtype=float)
+        except (TypeError, ValueError):
+            raise ModelDataError(f'{where}: forward_m must be a number and orientation '
+                                 f'[x, y, z, w], got {forward!r}, {quat!r}') from None
+        norm = float(np.linalg.norm(q)) if q.shape == (4,) else 0.0
+        if not (np.isfinite(forward) and np.all(np.isfinite(q)) and abs(norm - 1) < 1e-3):
+            raise ModelDataError(f'{where}.orientation: expected a unit quaternion '
+                                 f'[x, y, z, w], got {quat!r}')
+        out.append(ImuMount(str(_get(e, 'name', where)), names.index(body),
+                            _vec2(e, 'point', where), forward, q / norm))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class IpmModel:
     """The IPM roll-plane model: bodies, constraint rows, force elements, as arrays."""
 
@@ -112,6 +153,7 @@ class IpmModel:
     tr_k: Array                       # (nt,) N/m
     tr_c: Array                       # (nt,) N s/m
     gravity: float                    # m/s^2
+    imus: tuple[ImuMount, ...]        # in the order of the IMU topics
 
     @property
     def n_bodies(self) -> int:
@@ -315,7 +357,7 @@ def build(data: dict[str, Any]) -> IpmModel:
         tire_names=tuple(t[0] for t in tr), tr_b=np.array([t[1] for t in tr], np.int64),
         tr_s=np.array([t[2] for t in tr]), tr_len=np.array([t[3] for t in tr]),
         tr_k=np.array([t[4] for t in tr]), tr_c=np.array([t[5] for t in tr]),
-        gravity=gravity)
+        gravity=gravity, imus=_imu_mounts(data, names))
 
 
 # ----------------------------------------------------------------------------- checks

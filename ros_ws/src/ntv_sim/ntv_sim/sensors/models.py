@@ -34,6 +34,13 @@ def load_spec(path: str | Path | None = None) -> dict[str, Any]:
     return spec
 
 
+def imu_spec(spec: dict[str, Any], name: str) -> dict[str, Any]:
+    """The error model of one IMU: ``spec['imu']`` with the entries of
+    ``spec['imu_overrides'][name]`` in its place (a noise density may be a number or one
+    per axis [x, y, z]: a measured IMU, :mod:`ntv_ingest.noise`)."""
+    return {**spec['imu'], **spec.get('imu_overrides', {}).get(name, {})}
+
+
 # Roll, pitch, yaw (N, 3) are the ZYX angles: R = Rz(yaw) Ry(pitch) Rx(roll), which is
 # scipy's extrinsic 'xyz' sequence with the angles in the order [roll, pitch, yaw].
 RPY = 'xyz'
@@ -112,27 +119,38 @@ class SensorErrors:
     accel_white: Array            # (n_imu, N, 3)
     gyro_bias: Array
     gyro_white: Array
-    orientation: Array            # (n_imu, N, 3) slow orientation error
+    orientation: Array            # (n_imu, N, 3) slow orientation error (+ white, if any)
     tilt_white: Array             # (N,)
     steering_white: Array         # (N,)
+    odom_white: Array | None = None   # (N, 2) speed, yaw rate; None: exact odometry
 
     @classmethod
-    def draw(cls, n: int, n_imu: int, rate_hz: float, spec: dict[str, Any],
+    def draw(cls, n: int, names: tuple[str, ...], rate_hz: float, spec: dict[str, Any],
              rng: np.random.Generator) -> SensorErrors:
-        si = spec['imu']
-        acc_sd = float(si['accel_noise_density_mps2_rthz']) * np.sqrt(rate_hz / 2)
-        gyr_sd = float(si['gyro_noise_density_radps_rthz']) * np.sqrt(rate_hz / 2)
+        """The errors of the IMUs ``names`` (each by :func:`imu_spec`) and of the joints
+        and odometry. Error terms whose level is zero draw nothing, so that a spec without
+        them draws the same numbers as before they existed."""
         ab, aw, gb, gw, orient = [], [], [], [], []
-        for _ in range(n_imu):
+        for name in names:
+            si = imu_spec(spec, name)
+            acc_sd = np.asarray(si['accel_noise_density_mps2_rthz'], float) * np.sqrt(rate_hz / 2)
+            gyr_sd = np.asarray(si['gyro_noise_density_radps_rthz'], float) * np.sqrt(rate_hz / 2)
             ab.append(rng.normal(0, float(si['accel_bias_mps2']), 3))
             aw.append(rng.normal(0, acc_sd, (n, 3)))
             gb.append(rng.normal(0, float(si['gyro_bias_radps']), 3))
             gw.append(rng.normal(0, gyr_sd, (n, 3)))
-            orient.append(_gauss_markov(rng, n, 3, float(si['orientation_accuracy_rad']),
-                                        float(si['orientation_error_tau_s']), 1.0 / rate_hz))
+            o = _gauss_markov(rng, n, 3, float(si['orientation_accuracy_rad']),
+                              float(si['orientation_error_tau_s']), 1.0 / rate_hz)
+            white = float(si.get('orientation_noise_rad', 0.0))
+            orient.append(o + rng.normal(0, white, (n, 3)) if white > 0 else o)
+        tilt = rng.normal(0, float(spec['potentiometer']['noise_rad']), n)
+        steer = rng.normal(0, float(spec['steering']['noise_rad']), n)
+        od = spec.get('odometry', {})
+        sd = np.array([float(od.get('speed_noise_mps', 0.0)),
+                       float(od.get('yaw_rate_noise_radps', 0.0))])
+        odom = rng.normal(0, sd, (n, 2)) if np.any(sd > 0) else None
         return cls(np.array(ab), np.array(aw), np.array(gb), np.array(gw), np.array(orient),
-                   rng.normal(0, float(spec['potentiometer']['noise_rad']), n),
-                   rng.normal(0, float(spec['steering']['noise_rad']), n))
+                   tilt, steer, odom)
 
 
 def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[str, Any],
@@ -141,13 +159,13 @@ def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[
     ``start`` of the run; ``errors=None`` gives the exact readings."""
     n = motion.t.size
     sel = slice(start, start + n)
-    si = spec['imu']
     imus = []
     for i, body in enumerate(motion.imus):
         ideal = ideal_imu(body)
         if errors is None:
             imus.append(ideal)
             continue
+        si = imu_spec(spec, body.name)
         a_rng, g_rng = float(si['accel_range_mps2']), float(si['gyro_range_radps'])
         acc = ideal.linear_acceleration + errors.accel_bias[i] + errors.accel_white[i, sel]
         gyr = ideal.angular_velocity + errors.gyro_bias[i] + errors.gyro_white[i, sel]
@@ -173,12 +191,17 @@ def measure(motion: VehicleMotion, spec: dict[str, Any] | None = None,
     t = motion.t
     n = t.size
     rate = 1.0 / float(t[1] - t[0]) if n > 1 else 100.0
-    errors = SensorErrors.draw(n, len(motion.imus), rate, spec, rng) if noise else None
+    errors = (SensorErrors.draw(n, tuple(b.name for b in motion.imus), rate, spec, rng)
+              if noise else None)
     imus, tilt, steer = apply_errors(motion, errors, spec)
     every = max(1, int(round(rate / float(spec['odom_rate_hz']))))
     sel = slice(None, None, every)
+    speed = motion.speed.copy()
     yaw_rate = motion.imus[0].angular_velocity[:, 2]      # world z: the path's yaw rate
+    if errors is not None and errors.odom_white is not None:
+        speed = speed + errors.odom_white[:, 0]
+        yaw_rate = yaw_rate + errors.odom_white[:, 1]
     return SensorStreams(t=t, imus=imus, tilt=tilt, steering=steer,
                          odom_t=t[sel], odom_position=motion.position[sel],
-                         odom_yaw=motion.yaw[sel], odom_speed=motion.speed[sel],
+                         odom_yaw=motion.yaw[sel], odom_speed=speed[sel],
                          odom_yaw_rate=yaw_rate[sel])
