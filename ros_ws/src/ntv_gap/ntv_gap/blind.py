@@ -34,6 +34,7 @@ from concurrent.futures import ProcessPoolExecutor
 import copy
 from dataclasses import dataclass
 import json
+import math
 import multiprocessing as mp
 from pathlib import Path
 import sys
@@ -155,28 +156,34 @@ def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float):
     si, sj = np.asarray(model.sp_si, float), np.asarray(model.sp_sj, float)
     fs = ratio * coulomb_n
 
-    def point(q, qd, b, s_):
-        c, sn = np.cos(q[3 * b + 2]), np.sin(q[3 * b + 2])
-        r = np.stack([c * s_[:, 0] - sn * s_[:, 1], sn * s_[:, 0] + c * s_[:, 1]], 1)
-        p = np.stack([q[3 * b], q[3 * b + 1]], 1) + r
-        w = qd[3 * b + 2][:, None]
-        v = np.stack([qd[3 * b], qd[3 * b + 1]], 1) + w * np.stack([-r[:, 1], r[:, 0]], 1)
-        return p, v, r
+    struts = [(int(i), int(j), float(a[0]), float(a[1]), float(c[0]), float(c[1]))
+              for i, j, a, c in zip(bi, bj, si, sj)]
 
     def friction(t, q, qd):
-        pi_, vi, ri = point(q, qd, bi, si)
-        pj, vj, rj = point(q, qd, bj, sj)
-        d = pj - pi_
-        u = d / np.linalg.norm(d, axis=1)[:, None]
-        rate = np.sum(u * (vj - vi), 1)
-        mag = (coulomb_n + (fs - coulomb_n) * np.exp(-(rate / v_s) ** 2)) * np.tanh(rate / v_eps)
-        fj = -mag[:, None] * u                    # opposes the extension on j, reacts on i
+        # plain floats, strut by strut: the truth calls this four times per RK4 step
         f = np.zeros(q.size)
-        for k in range(len(bi)):
-            for b, ff, r in ((bj[k], fj[k], rj[k]), (bi[k], -fj[k], ri[k])):
-                f[3 * b] += ff[0]
-                f[3 * b + 1] += ff[1]
-                f[3 * b + 2] += r[0] * ff[1] - r[1] * ff[0]
+        ql, vl = q.tolist(), qd.tolist()
+        for i, j, sxi, syi, sxj, syj in struts:
+            ci, sni = math.cos(ql[3 * i + 2]), math.sin(ql[3 * i + 2])
+            cj, snj = math.cos(ql[3 * j + 2]), math.sin(ql[3 * j + 2])
+            rxi, ryi = ci * sxi - sni * syi, sni * sxi + ci * syi
+            rxj, ryj = cj * sxj - snj * syj, snj * sxj + cj * syj
+            dx = ql[3 * j] + rxj - ql[3 * i] - rxi
+            dy = ql[3 * j + 1] + ryj - ql[3 * i + 1] - ryi
+            norm = math.hypot(dx, dy)
+            ux, uy = dx / norm, dy / norm
+            wi, wj = vl[3 * i + 2], vl[3 * j + 2]
+            rate = (ux * (vl[3 * j] - wj * ryj - vl[3 * i] + wi * ryi)
+                    + uy * (vl[3 * j + 1] + wj * rxj - vl[3 * i + 1] - wi * rxi))
+            mag = ((coulomb_n + (fs - coulomb_n) * math.exp(-(rate / v_s) ** 2))
+                   * math.tanh(rate / v_eps))
+            fx, fy = -mag * ux, -mag * uy         # opposes the extension on j, reacts on i
+            f[3 * j] += fx
+            f[3 * j + 1] += fy
+            f[3 * j + 2] += rxj * fy - ryj * fx
+            f[3 * i] -= fx
+            f[3 * i + 1] -= fy
+            f[3 * i + 2] -= rxi * fy - ryi * fx
         return f
     return friction
 

@@ -39,6 +39,7 @@ common run (test_gap_truth.py).
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -276,11 +277,12 @@ def imu_readings(model: ipm.IpmModel, q: Array, p: Path, bank_rad: float
 
 
 def simulate(case_model: ipm.IpmModel, draw: CaseDraw, driver: Driver, speed_mps: float,
-             tilt: str, duration_s: float, dynamics: list, road: Any, plugins: list
+             tilt: str, duration_s: float, dynamics: list, road: Any,
+             plugins: Callable[[Path], list]
              ) -> tuple[VehicleMotion, Path, ipm.IpmModel, float]:
     """The truth's dynamics at 1 kHz: its path and driver drive the simulator (step
-    TRUTH_DT_S); returns the motion, the path on its grid, the model after the dynamics
-    effects and the bank."""
+    TRUTH_DT_S); ``plugins``: the force plugins of a path. Returns the motion, the path on
+    its grid, the model after the dynamics effects and the bank."""
     cfg = ipm_sim.RunConfig(speed_mps, tilt, duration_s=duration_s, dt_s=TRUTH_DT_S,
                             sample_rate_hz=KINEMATICS_RATE_HZ)
     th = cfg.t_half
@@ -289,7 +291,7 @@ def simulate(case_model: ipm.IpmModel, draw: CaseDraw, driver: Driver, speed_mps
     theta = driver_tilt(p, driver, case_model, th) if tilt == 'driver' else np.zeros((th.size, 3))
     inputs = {'theta': theta, 'speed': on_half.speed, 'yaw_rate': on_half.yaw_rate}
     sim = ipm_sim.make_simulator(case_model, cfg, inputs=inputs, dynamics=dynamics, road=road,
-                                 plugins=plugins(p) if callable(plugins) else plugins)
+                                 plugins=plugins(p))
     motion = sim.run()
     return motion, p.at(motion.t), sim.model, sim.setup.drive.bank_rad
 

@@ -13,7 +13,10 @@ What each verb needs (``NEEDS``), read off the consumers:
   200 samples = 2 s, left after residuals.TRIM_S, 1 s, is cut at each end); every
   gridded sensor at 32 Hz or more (four times the 8 Hz zero-phase low-pass on the
   potentiometer, replay.INPUT_CUTOFF_HZ, and the top of the 2-8 Hz band the diagnosis
-  reads); a mean odometry speed above 0.5 m/s (the diagnosis replays a slalom run).
+  reads); a mean odometry speed above 0.5 m/s (the diagnosis replays a moving run).
+
+Beside the verdicts, the sensors' white-noise levels estimated from the recording
+(:mod:`ntv_ingest.noise`, the floor of ``gap diagnose``) next to the data sheet's.
 """
 from __future__ import annotations
 
@@ -23,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ntv_ingest import topics
+from ntv_ingest import noise, topics
 from ntv_ingest.errors import IngestError
 from ntv_ingest.options import IngestOptions
 from ntv_ingest.recording import (
@@ -36,6 +39,7 @@ from ntv_ingest.recording import (
     stream_problem,
     topic_report,
 )
+from ntv_sim.sensors.models import load_spec
 
 VERBS = ('forces', 'compare', 'gap')
 
@@ -68,6 +72,7 @@ class CheckResult:
     other_topics: dict[str, str]          # bag topics not read -> type
     recording: Recording | None           # None when nothing could be conditioned
     failure: str | None                   # why not, then
+    noise: noise.NoiseEstimate | None     # the sensors' levels, beside the data sheet's
 
     @property
     def ok(self) -> bool:
@@ -89,6 +94,7 @@ class CheckResult:
             'other_topics': dict(self.other_topics),
             'conditioned': rec.report.lines() if rec else [],
             'failure': self.failure,
+            'noise': self.noise.to_json() if self.noise else None,
         }
 
 
@@ -137,8 +143,10 @@ def check(path: str | Path, options: IngestOptions | None = None) -> CheckResult
         why = _reason(verb, bag, rec, failure, options.max_bridge_s)
         if why:
             reasons[verb] = why
+    levels = (noise.estimate([rec.streams], load_spec())
+              if rec is not None and rec.streams.imus and rec.streams.t.size > 1 else None)
     return CheckResult(bag.path, {v: v not in reasons for v in VERBS}, reasons, reports,
-                       {t: bag.bag_types[t] for t in bag.other_topics()}, rec, failure)
+                       {t: bag.bag_types[t] for t in bag.other_topics()}, rec, failure, levels)
 
 
 def _ms(x: float | None) -> str:
@@ -174,6 +182,15 @@ def format_text(res: CheckResult) -> str:
                      f'{state}')
     elif o is not None:
         lines.append(f'IMU clock offset: not estimated ({o.note})')
+    if res.noise is not None:
+        lines.append('noise, estimated / data sheet (per sqrt(Hz); orientation, joints and '
+                     'odometry per sample):')
+        for name, c in res.noise.channels.items():
+            dens = name.split('.')[-1].startswith(('accel', 'gyro'))
+            est, sheet = (c.density, c.prior_density) if dens else (c.sd, c.prior_sd)
+            unit = f'{c.unit}/sqrt(Hz)' if dens else c.unit
+            lines.append(f'  {name:20s} {est:.3g} / {sheet:.3g} {unit} (x{c.ratio:.2f}, '
+                         f'{c.method})')
     for verb in VERBS:
         lines.append(f'{verb:8s} ' + ('usable' if res.usable[verb]
                                       else f'NOT usable: {res.reasons[verb]}'))

@@ -236,7 +236,7 @@ def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstim
         p = np.concatenate(ords) if ords else np.zeros(0)
         var = float(np.median(p) / np.log(2.0)) if p.size else 0.0
         sd = _posterior(var, p.size, p_sd)
-        method = ' and '.join(sorted(methods)) if p.size >= MIN_BINS else 'prior'
+        method = ' and '.join(sorted(methods)) if p.size >= MIN_BINS and var > 0 else 'prior'
         channels[key] = ChannelNoise(sd, p_sd, r, unit, method, int(p.size))
     for i, name in enumerate(imus):
         for j, a in enumerate(AXES):

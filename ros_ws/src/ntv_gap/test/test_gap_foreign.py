@@ -1,0 +1,82 @@
+"""Null runs the simulator's defaults do not describe: the diagnosis must say ``none``.
+
+Each case breaks one shortcut the diagnosis used to take (notes/gap.md, session 6): the
+course's timing (a 24 m lead-in, not the tables' 15 m), the speed (varying along the run,
+not constant), the noise (twice the data sheet's), the IMU mounting (off-centre and
+turned, told through the vehicle data). The runs are made by the blind suite's truth
+(its own driver and sensor kinematics, numerical differentiation of the body motion:
+:mod:`ntv_gap.blind_truth`), written as bags and read back; nothing else is unmodelled.
+The diagnosis of the code before session 6 answers ``road_roughness`` or
+``unexplained`` on each of them (notes/gap.md gives the verdicts).
+"""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from ntv_gap import blind
+from ntv_gap import blind_truth as bt
+from ntv_gap import candidates as cd
+from ntv_gap import diagnose as dg
+from ntv_gap.runs import load_run
+from ntv_sim import sim_bag
+from ntv_sim.course import Slalom
+from ntv_sim.model import ipm
+from ntv_sim.run import RunRequest, RunResult, noise_covariance
+from ntv_sim.sensors import models as sensors
+
+PAPER = Slalom(25.0, 4.0, 15.0, False, 2.0)
+STEADY = bt.Driver(0.0, 0.0, 30.0, 0.0, (), 6.0, 1.0, 0.3, 1.0, ())
+SHEET = bt.SensorDraw({'chassis': 1.0, 'body': 1.0}, {'chassis': 1.0, 'body': 1.0},
+                      5.0, 1.0, 0.0, 1.0, 0.0, 0.0)
+MOUNTS = {m['name']: {'point': m['point']} for m in ipm.load().data['imus']}
+OFF_CENTRE = {'chassis': {'point': [0.06, 0.10], 'forward_m': 0.35,
+                          'orientation': [float(x) for x in
+                                          Rotation.from_rotvec([0.0, 0.03, 0.04]).as_quat()]},
+              'body': {'point': [0.0, 0.0], 'forward_m': -0.25}}
+CASES = {
+    'another course timing': dict(course=replace(PAPER, lead_in_m=24.0)),
+    'varying speed': dict(driver=replace(STEADY, drift=0.08, ripple=0.05,
+                                         ripple_wavelength_m=25.0)),
+    'noise 2x the data sheet': dict(sensors=replace(SHEET, accel_factor={'chassis': 2.0,
+                                                                          'body': 2.0},
+                                                    gyro_factor={'chassis': 2.0, 'body': 2.0},
+                                                    pot_factor=2.0)),
+    'an off-centre IMU': dict(mounts=OFF_CENTRE),
+}
+
+
+def null_runs(tmp_path, course=PAPER, driver=STEADY, sensors_=SHEET, mounts=MOUNTS,
+              seed=0):
+    """The blind layout's four runs of a null truth, through bags; the vehicle (its IMU
+    mounting) the diagnosis is told of."""
+    draw = bt.CaseDraw(course, mounts, sensors_)
+    model = bt.with_mounts(ipm.load(), mounts)
+    loaded = []
+    for k, (v, tilt) in enumerate(blind.FIT_LAYOUT + blind.HOLD_LAYOUT):
+        motion, p, m, bank = bt.simulate(model, draw, driver, v, tilt, blind.DURATION_S, [],
+                                         None, lambda p: [])
+        streams = bt.measure(motion, p, m, bank, draw, sensors.load_spec(),
+                             np.random.default_rng(seed + k))
+        path = tmp_path / f'{k}_{tilt}_{v:g}'
+        sim_bag.write_run(path, RunResult(RunRequest(speed_mps=v, tilt=tilt), motion, streams,
+                                          0.0, noise_covariance(100.0, True)), truth=False)
+        loaded.append(load_run(path))
+    return loaded, cd.Vehicle(model, sensors.load_spec())
+
+
+@pytest.mark.parametrize('shortcut', list(CASES))
+def test_null_run_the_defaults_do_not_describe_is_none(tmp_path, shortcut):
+    kw = CASES[shortcut]
+    loaded, vehicle = null_runs(tmp_path, **{('sensors_' if k == 'sensors' else k): v
+                                             for k, v in kw.items()})
+    d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
+                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], vehicle=vehicle)
+    assert d.verdict.effect == 'none', (shortcut, d.verdict.reason)
+    if shortcut == 'noise 2x the data sheet':
+        # the floor's levels came from the data: twice the sheet's, to the estimate's
+        # precision (~3 % in sd pooled over four runs; 10 % allows 3 sd)
+        for name in ('chassis.accel_y', 'body.accel_z', 'chassis.gyro_x', 'body.gyro_y'):
+            assert d.data is not None
+            assert d.data.noise.channels[name].ratio == pytest.approx(2.0, rel=0.1), name
