@@ -42,16 +42,16 @@ import tempfile
 from typing import Any
 
 import numpy as np
+import yaml
 
 from ntv_sim import effects as fx
 from ntv_sim import sim_bag
 from ntv_sim.course import Slalom
 from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, RunResult, noise_covariance
-from ntv_sim.sensors import models as sensors
+from ntv_sim.vehicle import load as load_vehicle
 
 from . import blind_truth as bt
-from . import candidates as cd
 from . import diagnose as dg
 from .runs import load_run
 
@@ -134,7 +134,7 @@ def truth_params(effect: str, level: str, rng: np.random.Generator, noise_scale:
 
 
 def perturbed_model(rng: np.random.Generator, asym_tire: float = 0.0) -> ipm.IpmModel:
-    data = copy.deepcopy(ipm.load().data)
+    data = copy.deepcopy(load_vehicle().data)
     for b in data['bodies']:
         s = 0.01 if b['name'] == 'm_b2' else 0.02
         b['mass_kg'] = float(b['mass_kg']) * (1 + rng.uniform(-s, s))
@@ -268,19 +268,17 @@ def _plugins(case: dict, model: ipm.IpmModel, course: Slalom, rng: np.random.Gen
 @dataclass(frozen=True)
 class CaseTruth:
     """What a case's runs share: the truth's model (perturbed tables, its IMU mounting),
-    its course, mounting and sensor chain, the vehicle the diagnosis is told of."""
+    its course, mounting and sensor chain."""
 
     model: ipm.IpmModel
     draw: bt.CaseDraw
-    vehicle: cd.Vehicle
 
 
 def case_truth(case: dict[str, Any]) -> CaseTruth:
     rng = np.random.default_rng(case['seed'])
     model = perturbed_model(rng, 0.25 if case['effect'] == 'asymmetric_tire_stiffness' else 0.0)
     draw = bt.draw_case(rng, model)
-    vehicle = cd.Vehicle(bt.with_mounts(ipm.load(), draw.mounts), sensors.load_spec())
-    return CaseTruth(bt.with_mounts(model, draw.mounts), draw, vehicle)
+    return CaseTruth(bt.with_mounts(model, draw.mounts), draw)
 
 
 def simulate_truth(case: dict, truth: CaseTruth, speed: float, tilt: str, run: int
@@ -302,7 +300,7 @@ def simulate_truth(case: dict, truth: CaseTruth, speed: float, tilt: str, run: i
     motion, p, model, bank = bt.simulate(truth.model, truth.draw, driver, speed, tilt,
                                          DURATION_S, dyn, road, plugins)
     srng = np.random.default_rng(seed)
-    streams = bt.measure(motion, p, model, bank, truth.draw, sensors.load_spec(), srng)
+    streams = bt.measure(motion, p, model, bank, truth.draw, load_vehicle().sensors, srng)
     streams = bt.sensor_chain_extras(streams, srng)
     streams = fx.apply_sensor_effects(streams, sen)
     req = RunRequest(speed_mps=speed, tilt=tilt, duration_s=DURATION_S, seed=seed)
@@ -320,18 +318,22 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
                                      'lead_in_m': truth.draw.course.lead_in_m},
                           'mounts': truth.draw.mounts,
                           'noise_scale': truth.draw.sensors.scale}
+    case_dir = Path(out_dir) / f'case{case["id"]:03d}'
+    case_dir.mkdir(parents=True, exist_ok=True)
+    # the mounting reaches the diagnosis as a vehicle file does
+    vehicle_path = case_dir / 'vehicle.yaml'
+    vehicle_path.write_text(yaml.safe_dump(bt.vehicle_file(truth.draw.mounts)))
     paths = []
     for k, (v, tilt) in enumerate(FIT_LAYOUT + HOLD_LAYOUT):
         res = simulate_truth(case, truth, v, tilt, k)
-        p = Path(out_dir) / f'case{case["id"]:03d}' / f'{k}_{tilt}_{v:g}'
-        p.parent.mkdir(parents=True, exist_ok=True)
+        p = case_dir / f'{k}_{tilt}_{v:g}'
         sim_bag.write_run(p, res, truth=False)
         paths.append(p)
     loaded = [load_run(p) for p in paths]
     nf = len(FIT_LAYOUT)
     d = dg.diagnose([r for r, _ in loaded[:nf]], [r for r, _ in loaded[nf:]],
                     [i for _, i in loaded[:nf]], [i for _, i in loaded[nf:]], pool=None,
-                    vehicle=truth.vehicle)
+                    vehicle=load_vehicle(vehicle_path))
     verdict = d.verdict
     out = {**case, 'verdict': verdict.effect, 'set': verdict.set,
            'confidence': verdict.confidence,

@@ -19,7 +19,7 @@ noise, would never show whether it does. Each case therefore draws (:func:`draw_
 * **its IMU mounting**: each IMU off its nominal point (chassis +-8 cm lateral, +-10 cm
   vertical, +-40 cm forward; body +-5 cm lateral, -25..+5 cm vertical about the mass
   centre, +-30 cm forward) and turned by up to 0.05 rad about each axis; the diagnosis
-  is told through the vehicle data (as a vehicle file tells it);
+  is told through a vehicle file (:func:`vehicle_file`, ``base: ipm`` and the ``imus``);
 * **its sensors**: per IMU the white noise of the accelerometers and of the gyros at a
   factor of the data sheet drawn log-uniformly in [0.6, 2.5]; its own orientation error
   (a first-order Gauss-Markov process of 2-10 s at 0.5-1.5 x the sheet's accuracy, white
@@ -102,7 +102,7 @@ class SensorDraw:
 @dataclass(frozen=True)
 class CaseDraw:
     course: Slalom
-    mounts: dict[str, dict[str, Any]]      # IMU name -> point, forward_m, orientation
+    mounts: dict[str, dict[str, Any]]      # IMU name -> position_m, orientation_xyzw
     sensors: SensorDraw
 
 
@@ -110,6 +110,7 @@ def draw_case(rng: np.random.Generator, model: ipm.IpmModel) -> CaseDraw:
     """A case's course, IMU mounting and sensor chain (see the module docstring)."""
     course = Slalom(float(rng.uniform(20, 32)), float(rng.uniform(3, 5)),
                     float(rng.uniform(8, 22)), False, float(rng.uniform(1.5, 3.0)))
+    # per IMU: the spans of its lateral (y), vertical (z) and forward (x) offset
     spans = {'chassis': ((-0.08, 0.08), (-0.10, 0.10), (-0.4, 0.4)),
              'body': ((-0.05, 0.05), (-0.25, 0.05), (-0.3, 0.3))}
     mounts = {}
@@ -117,12 +118,11 @@ def draw_case(rng: np.random.Generator, model: ipm.IpmModel) -> CaseDraw:
         (lat, vert, fwd) = spans[mount.name]
         # the body IMU about m_b2's mass centre: the paper's "approximated mass center of
         # the other bodies" read anywhere between below it (ours, -0.16 m) and at it
-        centre = np.zeros(2) if mount.name == 'body' else np.asarray(mount.point, float)
-        point = centre + np.array([rng.uniform(*lat), rng.uniform(*vert)])
+        centre = np.zeros(3) if mount.name == 'body' else np.asarray(mount.position_m, float)
+        position = centre + np.array([rng.uniform(*fwd), rng.uniform(*lat), rng.uniform(*vert)])
         turn = Rotation.from_rotvec(rng.uniform(-0.05, 0.05, 3))
-        mounts[mount.name] = {'point': [float(x) for x in point],
-                              'forward_m': float(rng.uniform(*fwd)),
-                              'orientation': [float(x) for x in turn.as_quat()]}
+        mounts[mount.name] = {'position_m': [float(x) for x in position],
+                              'orientation_xyzw': [float(x) for x in turn.as_quat()]}
     names = [m.name for m in model.imus]
     sen = SensorDraw({n: float(np.exp(rng.uniform(np.log(0.6), np.log(2.5)))) for n in names},
                      {n: float(np.exp(rng.uniform(np.log(0.6), np.log(2.5)))) for n in names},
@@ -146,10 +146,16 @@ def draw_driver(rng: np.random.Generator) -> Driver:
 
 
 def with_mounts(model: ipm.IpmModel, mounts: dict[str, dict[str, Any]]) -> ipm.IpmModel:
-    """``model`` with its IMUs mounted as ``mounts`` says (what the vehicle file holds)."""
+    """``model`` with its IMUs mounted as ``mounts`` says (vehicle file ``imus`` entries)."""
     data = {**model.data, 'imus': [{**e, **mounts.get(e['name'], {})}
                                    for e in model.data['imus']]}
     return ipm.build(data)
+
+
+def vehicle_file(mounts: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The vehicle file that tells the diagnosis of the mounting (the paper's tables
+    otherwise)."""
+    return {'base': 'ipm', 'imus': [{'name': k, **v} for k, v in mounts.items()]}
 
 
 # ------------------------------------------------------------------------ the path
@@ -259,18 +265,17 @@ def imu_readings(model: ipm.IpmModel, q: Array, p: Path, bank_rad: float
     heading = Rotation.from_euler('z', p.heading[:, None])
     out = []
     for mount in model.imus:
-        b = mount.body
+        b = model.body(mount.body)
         psi = q[:, 3 * b + 2]
         c, s = np.cos(psi), np.sin(psi)
-        px, py = mount.point
+        fwd, px, py = mount.position_m            # REP 103 x, y (paper x), z (paper y)
         lat = q[:, 3 * b] + c * px - s * py - y_ref
         up = q[:, 3 * b + 1] + s * px + c * py
-        local = np.column_stack([np.full(psi.size, mount.forward_m),
-                                 cb * lat - sb * up, sb * lat + cb * up])
+        local = np.column_stack([np.full(psi.size, fwd), cb * lat - sb * up,
+                                 sb * lat + cb * up])
         world = np.column_stack([p.xy, np.zeros(psi.size)]) + heading.apply(local)
         acc = _fourth_order_second_derivative(world, h)
-        rot = heading * Rotation.from_euler('x', (psi + bank_rad)[:, None]) * Rotation.from_quat(
-            mount.orientation)
+        rot = heading * Rotation.from_euler('x', (psi + bank_rad)[:, None]) * mount.rotation
         force = rot.apply(acc + np.array([0.0, 0.0, sensors.GRAVITY]), inverse=True)
         out.append(sensors.ImuStream(mount.name, rot.as_quat(), _log_rate(rot, h), force))
     return tuple(out)

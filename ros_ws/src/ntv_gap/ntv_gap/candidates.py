@@ -43,6 +43,8 @@ from ntv_sim import effects as fx
 from ntv_sim import replay
 from ntv_sim.model import ipm
 from ntv_sim.sensors import models as sensors
+from ntv_sim.vehicle import Vehicle
+from ntv_sim.vehicle import load as load_vehicle
 
 from . import null_model as nm
 from . import residuals as rs
@@ -72,21 +74,6 @@ SENSITIVITY_CUTOFF_HZ = 3.0
 
 
 # ----------------------------------------------------------------- simulation tasks
-
-@dataclass(frozen=True)
-class Vehicle:
-    """What the diagnosis compares the runs with: the nominal model (multibody data and
-    each IMU's mounting) and the sensor spec whose noise levels are the prior of the
-    floor (the data sheet, or a vehicle file's measured densities)."""
-
-    model: ipm.IpmModel
-    sensors: dict[str, Any]
-
-    @classmethod
-    def default(cls) -> Vehicle:
-        """The paper's tables and the data sheet."""
-        return cls(ipm.load(), sensors.load_spec())
-
 
 def calibrated_model(base: ipm.IpmModel, cal: Mapping[str, float] | None) -> ipm.IpmModel:
     """``base`` with calibration factors (relative changes) applied."""
@@ -181,12 +168,14 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
             vehicle: Vehicle | None = None) -> DataSet:
     """The data set of a diagnosis: the sensors' noise levels from the runs, per run the
     nominal prediction, the floor from the Monte Carlo residuals (pooled over runs) and
-    the whitened block (``NOMINAL_SIMS`` simulations a run)."""
-    vehicle = vehicle or Vehicle.default()
+    the whitened block (``NOMINAL_SIMS`` simulations a run). ``vehicle``: its model and
+    IMU mountings, its sensors' levels the noise estimate's prior (default: the paper's
+    vehicle file)."""
+    v = vehicle or load_vehicle()
     runs = fit_runs + hold_runs
-    est = noise.estimate([r.streams for r in runs], vehicle.sensors)
-    spec = est.spec(vehicle.sensors)
-    tasks = [(r, MC_SEED + k, vehicle.model, spec) for k, r in enumerate(runs)]
+    est = noise.estimate([r.streams for r in runs], v.sensors)
+    spec = est.spec(v.sensors)
+    tasks = [(r, MC_SEED + k, v.model, spec) for k, r in enumerate(runs)]
     if pool is None:
         outs = [_nominal_task(t) for t in tasks]
     else:
@@ -199,7 +188,7 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
     blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _, _), m in zip(runs, outs, mc)]
     denoised = {r.name: dn for r, (_, _, dn) in zip(runs, outs)}
     nf = len(fit_runs)
-    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised, vehicle, est, spec)
+    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised, v, est, spec)
 
 
 # ---------------------------------------------------------------------- the results

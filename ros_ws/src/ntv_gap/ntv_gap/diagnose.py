@@ -18,6 +18,7 @@ from typing import Any
 from ntv_sim import effects as fx
 from ntv_sim import replay, sim_bag
 from ntv_sim.run import RunRequest, simulate_run
+from ntv_sim.vehicle import Vehicle
 
 from . import candidates as cd
 from . import null_model as nm
@@ -54,9 +55,10 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
              hold_info: Sequence[RunInfo] | None = None,
              pool: Executor | None = None, progress: cd.Progress | None = None,
              effects: Sequence[str] | None = None, baseline: bool = True,
-             vehicle: cd.Vehicle | None = None) -> Diagnosis:
-    """Where, which and how far, for measured runs against the nominal model of
-    ``vehicle`` (default: the paper's tables and the data sheet)."""
+             vehicle: Vehicle | None = None) -> Diagnosis:
+    """Where, which and how far, for measured runs against the nominal model of the
+    vehicle file ``vehicle`` (its tables, IMU mountings and sensor levels; default: the
+    paper's)."""
     if not fit_runs:
         raise ValueError('the diagnosis needs at least one fit run')
     if not hold_runs:

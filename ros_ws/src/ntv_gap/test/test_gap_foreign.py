@@ -17,24 +17,21 @@ from scipy.spatial.transform import Rotation
 
 from ntv_gap import blind
 from ntv_gap import blind_truth as bt
-from ntv_gap import candidates as cd
 from ntv_gap import diagnose as dg
 from ntv_gap.runs import load_run
-from ntv_sim import sim_bag
+from ntv_sim import sim_bag, vehicle
 from ntv_sim.course import Slalom
-from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, RunResult, noise_covariance
-from ntv_sim.sensors import models as sensors
 
 PAPER = Slalom(25.0, 4.0, 15.0, False, 2.0)
 STEADY = bt.Driver(0.0, 0.0, 30.0, 0.0, (), 6.0, 1.0, 0.3, 1.0, ())
 SHEET = bt.SensorDraw({'chassis': 1.0, 'body': 1.0}, {'chassis': 1.0, 'body': 1.0},
                       5.0, 1.0, 0.0, 1.0, 0.0, 0.0)
-MOUNTS = {m['name']: {'point': m['point']} for m in ipm.load().data['imus']}
-OFF_CENTRE = {'chassis': {'point': [0.06, 0.10], 'forward_m': 0.35,
-                          'orientation': [float(x) for x in
-                                          Rotation.from_rotvec([0.0, 0.03, 0.04]).as_quat()]},
-              'body': {'point': [0.0, 0.0], 'forward_m': -0.25}}
+MOUNTS: dict = {}                 # the paper's mounting
+OFF_CENTRE = {'chassis': {'position_m': [0.35, 0.06, 0.10],
+                          'orientation_xyzw': [float(x) for x in
+                                               Rotation.from_rotvec([0.0, 0.03, 0.04]).as_quat()]},
+              'body': {'position_m': [-0.25, 0.0, 0.0]}}
 CASES = {
     'another course timing': dict(course=replace(PAPER, lead_in_m=24.0)),
     'varying speed': dict(driver=replace(STEADY, drift=0.08, ripple=0.05,
@@ -52,18 +49,19 @@ def null_runs(tmp_path, course=PAPER, driver=STEADY, sensors_=SHEET, mounts=MOUN
     """The blind layout's four runs of a null truth, through bags; the vehicle (its IMU
     mounting) the diagnosis is told of."""
     draw = bt.CaseDraw(course, mounts, sensors_)
-    model = bt.with_mounts(ipm.load(), mounts)
+    v = vehicle.from_data(bt.vehicle_file(mounts))
     loaded = []
-    for k, (v, tilt) in enumerate(blind.FIT_LAYOUT + blind.HOLD_LAYOUT):
-        motion, p, m, bank = bt.simulate(model, draw, driver, v, tilt, blind.DURATION_S, [],
-                                         None, lambda p: [])
-        streams = bt.measure(motion, p, m, bank, draw, sensors.load_spec(),
+    for k, (speed, tilt) in enumerate(blind.FIT_LAYOUT + blind.HOLD_LAYOUT):
+        motion, p, m, bank = bt.simulate(v.model, draw, driver, speed, tilt,
+                                         blind.DURATION_S, [], None, lambda p: [])
+        streams = bt.measure(motion, p, m, bank, draw, v.sensors,
                              np.random.default_rng(seed + k))
-        path = tmp_path / f'{k}_{tilt}_{v:g}'
-        sim_bag.write_run(path, RunResult(RunRequest(speed_mps=v, tilt=tilt), motion, streams,
-                                          0.0, noise_covariance(100.0, True)), truth=False)
+        path = tmp_path / f'{k}_{tilt}_{speed:g}'
+        sim_bag.write_run(path, RunResult(RunRequest(speed_mps=speed, tilt=tilt), motion,
+                                          streams, 0.0, noise_covariance(100.0, True)),
+                          truth=False)
         loaded.append(load_run(path))
-    return loaded, cd.Vehicle(model, sensors.load_spec())
+    return loaded, v
 
 
 @pytest.mark.parametrize('shortcut', list(CASES))

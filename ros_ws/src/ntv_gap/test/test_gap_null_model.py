@@ -8,13 +8,13 @@ from ntv_gap import null_model as nm
 from ntv_gap import residuals as rs
 from ntv_gap import verdict as vd
 from ntv_gap.candidates import Chi2Change, Fit
-from ntv_sim.sensors import models as sensors
+from ntv_sim import vehicle
 
 N, RATE, SIG = 1000, 100.0, 0.003
 # the phases of a slalom, in turn (no straight between its turns)
 SLALOM = [rs.PHASES.index(p) for p in ('lead_in', 'turn_left', 'transition', 'turn_right',
                                        'lead_out')]
-SPEC = sensors.load_spec()
+SPEC = vehicle.load().sensors
 
 
 def block(measured, mc):

@@ -39,7 +39,7 @@ from ntv_ingest.recording import (
     stream_problem,
     topic_report,
 )
-from ntv_sim.sensors.models import load_spec
+from ntv_sim.vehicle import load as load_vehicle
 
 VERBS = ('forces', 'compare', 'gap')
 
@@ -143,7 +143,8 @@ def check(path: str | Path, options: IngestOptions | None = None) -> CheckResult
         why = _reason(verb, bag, rec, failure, options.max_bridge_s)
         if why:
             reasons[verb] = why
-    levels = (noise.estimate([rec.streams], load_spec())
+    # the prior: the vehicle file's sensors (default the paper's data sheet)
+    levels = (noise.estimate([rec.streams], load_vehicle(options.vehicle).sensors)
               if rec is not None and rec.streams.imus and rec.streams.t.size > 1 else None)
     return CheckResult(bag.path, {v: v not in reasons for v in VERBS}, reasons, reports,
                        {t: bag.bag_types[t] for t in bag.other_topics()}, rec, failure, levels)

@@ -105,12 +105,12 @@ class NoiseEstimate:
                 'gyro_noise_density_radps_rthz': [c[f'{name}.gyro_{a}'].density for a in AXES]}
             roll = c[f'{name}.roll']
             quant = float(si['orientation_resolution_rad']) ** 2 / 12
-            gm = max(roll.prior_sd ** 2 - quant - float(si.get('orientation_noise_rad', 0)) ** 2,
+            gm = max(roll.prior_sd ** 2 - quant - float(si['orientation_noise_rad']) ** 2,
                      1e-30)
             excess = roll.sd ** 2 - roll.prior_sd ** 2
             if excess >= 0:
                 o['orientation_noise_rad'] = float(np.sqrt(
-                    float(si.get('orientation_noise_rad', 0)) ** 2 + excess))
+                    float(si['orientation_noise_rad']) ** 2 + excess))
             else:
                 scale = np.sqrt(max(roll.sd ** 2 - quant, 0.1 * gm) / gm)
                 o['orientation_accuracy_rad'] = float(si['orientation_accuracy_rad']) * scale
@@ -119,8 +119,8 @@ class NoiseEstimate:
         pot = prior['potentiometer']
         out['potentiometer'] = {**pot, 'noise_rad': float(np.sqrt(max(
             c['potentiometer'].sd ** 2 - float(pot['resolution_rad']) ** 2 / 12, 0.0)))}
-        out['odometry'] = {'speed_noise_mps': c['odometry.speed'].sd,
-                           'yaw_rate_noise_radps': c['odometry.yaw_rate'].sd}
+        out['odom'] = {**prior['odom'], 'speed_noise_mps': c['odometry.speed'].sd,
+                       'yaw_rate_noise_radps': c['odometry.yaw_rate'].sd}
         return out
 
     def to_json(self) -> dict[str, Any]:
@@ -187,16 +187,16 @@ def prior_levels(prior: dict[str, Any], imus: tuple[str, ...], rate_hz: float
             out[f'{name}.accel_{a}'] = (float(acc[j]) * np.sqrt(rate_hz / 2), 'm/s^2')
             out[f'{name}.gyro_{a}'] = (float(gyr[j]) * np.sqrt(rate_hz / 2), 'rad/s')
         roll = (float(si['orientation_resolution_rad']) ** 2 / 12
-                + float(si.get('orientation_noise_rad', 0.0)) ** 2
+                + float(si['orientation_noise_rad']) ** 2
                 + _gm_high_band(float(si['orientation_accuracy_rad']),
                                 float(si['orientation_error_tau_s']), rate_hz, band_mid))
         out[f'{name}.roll'] = (float(np.sqrt(roll)), 'rad')
     pot = prior['potentiometer']
     out['potentiometer'] = (float(np.hypot(float(pot['noise_rad']),
                                            float(pot['resolution_rad']) / np.sqrt(12))), 'rad')
-    od = prior.get('odometry', {})
-    out['odometry.speed'] = (float(od.get('speed_noise_mps', 0.0)), 'm/s')
-    out['odometry.yaw_rate'] = (float(od.get('yaw_rate_noise_radps', 0.0)), 'rad/s')
+    od = prior['odom']
+    out['odometry.speed'] = (float(od['speed_noise_mps']), 'm/s')
+    out['odometry.yaw_rate'] = (float(od['yaw_rate_noise_radps']), 'rad/s')
     return out
 
 

@@ -2,9 +2,12 @@ r"""Forward simulation of the IPM roll-plane model through the slalom (seed 000 
 
 The roll-plane model of :mod:`ntv_sim.model.ipm` is driven by
 
-* the path: the vehicle runs the slalom of :mod:`ntv_sim.course` at a constant speed v;
-  the ground's lateral (centripetal) force m v^2 kappa(s) is shared among the tires in
-  proportion to their normal forces, the paper's own friction assumption (F12)-(F19);
+* the path: the vehicle runs the slalom of :mod:`ntv_sim.course` at a constant speed v,
+  or a path given as speed and yaw rate over time (a measured run: the replay); the
+  ground's lateral (centripetal) force m v r (= m v^2 kappa(s) on a course) is shared
+  among the tires in proportion to their normal forces, the paper's own friction
+  assumption (F12)-(F19); the IMUs read the bodies' motion carried along the path
+  (:func:`imu_motion`);
 * the tilt at J_r,d, by mode:
   ``none``        theta_d = 0 (the "without tilting" runs, Figs. 19, 21, 23, 25);
   ``driver``      theta_d follows the lean that balances the lateral acceleration, with a
@@ -527,8 +530,7 @@ class IpmSimulator:
         b1, b2 = m.tilt_bodies
         roll = q[:, [3 * b1 + 2, 3 * b2 + 2]]
         roll_rate = qd[:, [3 * b1 + 2, 3 * b2 + 2]]
-        imus = tuple(mounting_point_motion(m, mount, q, qd, qdd, path, d.bank_rad)
-                     for mount in m.imus)
+        imus = tuple(imu_motion(m, mount, q, qd, qdd, path, d.bank_rad) for mount in m.imus)
         fn = np.array(o.fn[start:])
         tilt = roll[:, 1] - roll[:, 0]
         # (4)-(5) at every sample in one compiled call each (reaction() per sample)
@@ -569,11 +571,11 @@ class PathSamples(NamedTuple):
     heading: Array
 
 
-def mounting_point_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, q: Array,
-                          qd: Array, qdd: Array, path: PathSamples, bank_rad: float
-                          ) -> BodyMotion:
+def imu_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, q: Array, qd: Array,
+               qdd: Array, path: PathSamples, bank_rad: float = 0.0) -> BodyMotion:
     r"""World-frame kinematics of an IMU: its body's roll-plane motion carried along the
-    path, the sensor frame turned by its mounting.
+    path, the sensor frame turned by its mounting (vehicle file ``imus``: ``position_m``
+    in the body frame from its mass centre, ``orientation_xyzw``).
 
     The path frame H (x forward, y left, z up, level) moves with the path point O and
     turns at the yaw rate r; O's acceleration is the path's, (v', v r, 0) in H. The
@@ -588,13 +590,15 @@ def mounting_point_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, 
               + omega_H x (omega_H x u),           omega_H = r z
         a_x = v' - 2 r u_y' - r' u_y - r^2 u_x,   a_y = v r + [R_bank ...]_y + r' u_x - r^2 u_y
 
-    (without a bank, a_y is the paper-x acceleration plus the yaw terms). Angular velocity:
-    the body's roll rate about the forward axis plus r about the vertical. The sensor frame
-    is the body's (roll psi + bank, heading) turned by the mounting's quaternion.
+    (without a bank, a_y is the paper-x acceleration plus the yaw terms); for two points of
+    one body the difference is the rigid-body transfer alpha x s + omega x (omega x s),
+    omega = (psi', 0, r), alpha = (psi'', psi' r, r'). Angular velocity: the body's roll
+    rate about the forward axis plus r about the vertical. The sensor frame is the body's
+    (roll psi + bank, heading) turned by the mounting's quaternion.
     """
-    b = mount.body
+    b = model.body(mount.body)
     n = q.shape[0]
-    px, py = mount.point
+    px, py = mount.paper_point
     psi, w, al = q[:, 3 * b + 2], qd[:, 3 * b + 2], qdd[:, 3 * b + 2]
     c, sn = np.cos(psi), np.sin(psi)
     sx, sy = c * px - sn * py, sn * px + c * py
@@ -614,7 +618,7 @@ def mounting_point_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, 
     height, height_d = q[:, 3 * b + 1] + sy, qd[:, 3 * b + 1] + w * sx
     u_y = cb * rel - sb * height
     u_yd = cb * rel_d - sb * height_d
-    u_x = mount.forward_m
+    u_x = float(mount.position_m[0])
     a_fwd = path.accel - 2 * r * u_yd - rd * u_y - r * r * u_x
     lat = lat + rd * u_x - r * r * u_y
     ch, sh = np.cos(path.heading), np.sin(path.heading)
@@ -622,5 +626,12 @@ def mounting_point_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, 
     omega = np.column_stack([ch * w, sh * w, r])
     body = Rotation.from_euler(RPY, np.column_stack([psi + bank_rad, np.zeros(n),
                                                      path.heading]))
-    rpy = (body * Rotation.from_quat(mount.orientation)).as_euler(RPY)
+    rpy = (body * mount.rotation).as_euler(RPY)
+    rpy[:, 0] = _nearest_branch(rpy[:, 0], psi + bank_rad)
+    rpy[:, 2] = _nearest_branch(rpy[:, 2], path.heading)
     return BodyMotion(mount.name, rpy, omega, acc)
+
+
+def _nearest_branch(angle: Array, near: Array) -> Array:
+    """``angle`` plus the multiple of 2 pi that brings it nearest ``near``."""
+    return angle + 2 * np.pi * np.round((near - angle) / (2 * np.pi))

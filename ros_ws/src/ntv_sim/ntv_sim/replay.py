@@ -25,7 +25,7 @@ import numpy.typing as npt
 from scipy import signal
 
 from ntv_sim import effects as fx
-from ntv_sim import ipm_sim
+from ntv_sim import ipm_sim, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors import models as sensors
@@ -75,12 +75,15 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
             ) -> tuple[sensors.SensorStreams, VehicleMotion]:
     """The model's noise-free readings for ``run`` with the candidate effects added
     (``input_cutoff_hz``: of the zero-phase low-pass on every input: the potentiometer,
-    the speed and the yaw rate)."""
-    model = model or ipm.load()
+    the speed and the yaw rate) on ``model`` (default: the paper's vehicle), whose
+    potentiometer calibration turns the reading into theta_d."""
+    model = model or vehicle.load().model
     dyn, sen = fx.split(list(candidate))
     s = run.streams
     rate = 1.0 / float(s.t[1] - s.t[0])
-    tilt = s.tilt
+    spec = model.data['sensors']
+    pot = spec['potentiometer']
+    tilt = (s.tilt - float(pot['offset_rad'])) / float(pot['gain'])   # the calibration
     for e, p in sen:
         if e.name == 'pot_offset':      # the model is driven by the theta_d the reading implies
             tilt = (tilt - p['offset_rad']) / (1.0 + p['gain_error'])
@@ -93,6 +96,6 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
               'speed': np.interp(t_half, s.t, path[:, 0]),
               'yaw_rate': np.interp(t_half, s.t, path[:, 1])}
     motion = ipm_sim.make_simulator(model, cfg, inputs=inputs, dynamics=dyn).run()
-    pred = sensors.measure(motion, noise=False)
+    pred = sensors.measure(motion, spec, noise=False)
     pred = fx.apply_sensor_effects(pred, sen)
     return pred, motion

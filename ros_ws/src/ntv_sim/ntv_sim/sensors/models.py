@@ -4,40 +4,33 @@ The IMU quantities follow REP 145: ``linear_acceleration`` is specific force (re
 +9.81 m/s^2 on z when level at rest), ``angular_velocity`` is in the sensor frame, and
 ``orientation`` is the sensor frame relative to the gravity-aligned world frame. The
 vehicle models hand over world-frame kinematics (:class:`~ntv_sim.model.motion.BodyMotion`);
-this module rotates them into each sensor and adds the sensor's errors (data/sensors.yaml).
-With ``noise=False`` the outputs are the exact kinematics: no noise, bias or quantisation.
+this module rotates them into each sensor and adds the sensor's errors (the ``sensors``
+section of the vehicle file, :mod:`ntv_sim.vehicle`; default the paper's 3DM-GX1 and
+potentiometer). The potentiometer reads its calibration's offset + gain theta_d. With
+``noise=False`` the outputs are the exact readings: no noise, bias or quantisation.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from scipy import signal
 from scipy.spatial.transform import Rotation
-import yaml
 
+from ntv_sim import vehicle
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
 
 Array = npt.NDArray[np.float64]
-DEFAULT_SPEC = Path(__file__).resolve().parents[1] / 'data' / 'sensors.yaml'
 GRAVITY = 9.81
 
 
-def load_spec(path: str | Path | None = None) -> dict[str, Any]:
-    spec = yaml.safe_load(Path(path or DEFAULT_SPEC).read_text())
-    for key in ('imu', 'potentiometer', 'steering', 'odom_rate_hz'):
-        if key not in spec:
-            raise ValueError(f'sensor spec: missing key {key!r}')
-    return spec
-
-
 def imu_spec(spec: dict[str, Any], name: str) -> dict[str, Any]:
-    """The error model of one IMU: ``spec['imu']`` with the entries of
-    ``spec['imu_overrides'][name]`` in its place (a noise density may be a number or one
-    per axis [x, y, z]: a measured IMU, :mod:`ntv_ingest.noise`)."""
+    """The error model of one IMU: ``spec['imu']`` (a vehicle file's ``sensors``) with the
+    entries of ``spec['imu_overrides'][name]`` in its place (a noise density may be a
+    number or one per axis [x, y, z]: the levels estimated from a recording,
+    :mod:`ntv_ingest.noise`)."""
     return {**spec['imu'], **spec.get('imu_overrides', {}).get(name, {})}
 
 
@@ -141,13 +134,12 @@ class SensorErrors:
             gw.append(rng.normal(0, gyr_sd, (n, 3)))
             o = _gauss_markov(rng, n, 3, float(si['orientation_accuracy_rad']),
                               float(si['orientation_error_tau_s']), 1.0 / rate_hz)
-            white = float(si.get('orientation_noise_rad', 0.0))
+            white = float(si['orientation_noise_rad'])
             orient.append(o + rng.normal(0, white, (n, 3)) if white > 0 else o)
         tilt = rng.normal(0, float(spec['potentiometer']['noise_rad']), n)
         steer = rng.normal(0, float(spec['steering']['noise_rad']), n)
-        od = spec.get('odometry', {})
-        sd = np.array([float(od.get('speed_noise_mps', 0.0)),
-                       float(od.get('yaw_rate_noise_radps', 0.0))])
+        od = spec['odom']
+        sd = np.array([float(od['speed_noise_mps']), float(od['yaw_rate_noise_radps'])])
         odom = rng.normal(0, sd, (n, 2)) if np.any(sd > 0) else None
         return cls(np.array(ab), np.array(aw), np.array(gb), np.array(gw), np.array(orient),
                    tilt, steer, odom)
@@ -159,6 +151,8 @@ def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[
     ``start`` of the run; ``errors=None`` gives the exact readings."""
     n = motion.t.size
     sel = slice(start, start + n)
+    pot = spec['potentiometer']
+    reading = float(pot['offset_rad']) + float(pot['gain']) * motion.tilt_angle
     imus = []
     for i, body in enumerate(motion.imus):
         ideal = ideal_imu(body)
@@ -175,9 +169,8 @@ def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[
                         float(si['orientation_resolution_rad']))
         imus.append(ImuStream(body.name, quaternion_rpy(rpy), gyr, acc))
     if errors is None:
-        return tuple(imus), motion.tilt_angle.copy(), motion.steering.copy()
-    tilt = _quantise(motion.tilt_angle + errors.tilt_white[sel],
-                     float(spec['potentiometer']['resolution_rad']))
+        return tuple(imus), reading, motion.steering.copy()
+    tilt = _quantise(reading + errors.tilt_white[sel], float(pot['resolution_rad']))
     steer = _quantise(motion.steering + errors.steering_white[sel],
                       float(spec['steering']['resolution_rad']))
     return tuple(imus), tilt, steer
@@ -185,8 +178,9 @@ def apply_errors(motion: VehicleMotion, errors: SensorErrors | None, spec: dict[
 
 def measure(motion: VehicleMotion, spec: dict[str, Any] | None = None,
             rng: np.random.Generator | None = None, noise: bool = True) -> SensorStreams:
-    """Sensor readings of a whole motion; ``rng`` seeds every error."""
-    spec = spec or load_spec()
+    """Sensor readings of a whole motion; ``rng`` seeds every error; ``spec``: a vehicle
+    file's ``sensors`` section (default: the paper's vehicle)."""
+    spec = spec or vehicle.load().sensors
     rng = rng if rng is not None else np.random.default_rng(0)
     t = motion.t
     n = t.size
@@ -194,7 +188,7 @@ def measure(motion: VehicleMotion, spec: dict[str, Any] | None = None,
     errors = (SensorErrors.draw(n, tuple(b.name for b in motion.imus), rate, spec, rng)
               if noise else None)
     imus, tilt, steer = apply_errors(motion, errors, spec)
-    every = max(1, int(round(rate / float(spec['odom_rate_hz']))))
+    every = max(1, int(round(rate / float(spec['odom']['rate_hz']))))
     sel = slice(None, None, every)
     speed = motion.speed.copy()
     yaw_rate = motion.imus[0].angular_velocity[:, 2]      # world z: the path's yaw rate
