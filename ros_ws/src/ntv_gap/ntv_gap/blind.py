@@ -20,9 +20,10 @@ white noise on a 5 cm grid, left/right coherence falling with spatial frequency,
 seed), not the library's sum of cosines with a constant coherence.
 
 Magnitudes: low = 2x, high = 5x the detection threshold measured on the nominal layout
-with the data sheet's noise, times the case's noise scale (the geometric mean of its IMU
-noise factors; squared for the road, whose parameter scales the power): a threshold is
-proportional to the noise's sd.
+with the data sheet's noise, times the case's noise scale (``SensorDraw.scale``: the
+larger of its IMU noise factors' geometric mean and its potentiometer's factor, at least
+1; squared for the road, whose parameter scales the power): a threshold is proportional
+to the sd of the floor in the effect's band.
 
 Run layout per case: fit runs at 4.7 (driver), 5.5 (none), 6.9 (driver) m/s, held-out
 run at 8.0 m/s (driver), the nominal speeds of each run's speed profile.

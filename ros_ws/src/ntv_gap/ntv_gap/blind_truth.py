@@ -24,8 +24,9 @@ noise, would never show whether it does. Each case therefore draws (:func:`draw_
   factor of the data sheet drawn log-uniformly in [0.6, 2.5]; its own orientation error
   (a first-order Gauss-Markov process of 2-10 s at 0.5-1.5 x the sheet's accuracy, white
   noise up to 1.5 quantisation steps); the potentiometer's noise at 0.5-2 x; white
-  odometry noise (speed 5-30 mm/s, yaw rate 2-10 mrad/s at 50 Hz); an IMU latency of
-  0-1.5 ms and a random-walk bias drift, as before.
+  odometry noise (speed 5-20 mm/s, yaw rate 1-4 mrad/s at 50 Hz: more would raise the
+  floor of accel_y at 0.5-8 Hz above the accelerometers' own, since the replay's lateral
+  input is v r); an IMU latency of 0-1.5 ms and a random-walk bias drift, as before.
 
 The dynamics are the simulator's (integration step 0.5 ms, perturbed tables), but the
 sensor readings are **computed in another form** (:func:`imu_readings`): the world
@@ -94,9 +95,13 @@ class SensorDraw:
 
     @property
     def scale(self) -> float:
-        """Geometric mean of the IMU noise factors (what a detection threshold scales by)."""
+        """What the detection thresholds are scaled by for this case: the larger of the
+        IMU noise factors' geometric mean and the potentiometer's factor (its noise, through
+        the replay's theta_d'', dominates the floor at 2-25 Hz), never below 1 (below the
+        sheet's noise, the floor in an effect's band may be set by what does not scale:
+        the tables' 2 % uncertainty, the odometry)."""
         f = list(self.accel_factor.values()) + list(self.gyro_factor.values())
-        return float(np.exp(np.mean(np.log(f))))
+        return float(max(1.0, np.exp(np.mean(np.log(f))), self.pot_factor))
 
 
 @dataclass(frozen=True)
@@ -128,7 +133,7 @@ def draw_case(rng: np.random.Generator, model: ipm.IpmModel) -> CaseDraw:
                      {n: float(np.exp(rng.uniform(np.log(0.6), np.log(2.5)))) for n in names},
                      float(rng.uniform(2, 10)), float(rng.uniform(0.5, 1.5)),
                      float(rng.uniform(0, 1.5)), float(rng.uniform(0.5, 2.0)),
-                     float(rng.uniform(0.005, 0.03)), float(rng.uniform(0.002, 0.01)))
+                     float(rng.uniform(0.005, 0.02)), float(rng.uniform(0.001, 0.004)))
     return CaseDraw(course, mounts, sen)
 
 

@@ -71,6 +71,7 @@ MC_SEED = 12345              # the Monte Carlo residual of run k: seed MC_SEED +
 # (correlation 0.98-0.99), the mass error's 1.00-1.05 x (was 0.86-0.98 x); a tilt law's
 # content above 3 Hz is small (notes/gap.md, "Errors in variables").
 SENSITIVITY_CUTOFF_HZ = 3.0
+GD_DECADES = 10.0            # the road's level is searched over this many decades below its bound
 
 
 # ----------------------------------------------------------------- simulation tasks
@@ -152,13 +153,16 @@ def _nominal_task(task: tuple[replay.MeasuredRun, int, ipm.IpmModel, dict[str, A
     replay on denoised inputs.
 
     The floor's Monte Carlo is the run's own manoeuvre: the nominal model driven by what
-    the run measured (its tilt, speed and yaw rate: the nominal prediction's motion) is
-    measured by the sensor chain with the levels estimated from the runs (``spec``) and
-    replayed like the real run; the residual is what a perfect model leaves."""
+    the run measured, on inputs denoised at ``SENSITIVITY_CUTOFF_HZ`` (a smooth tilt and
+    path, as a real run's are: driven by the replay's own 8 Hz inputs, the Monte Carlo
+    truth would carry the measured noise, and its replay would filter it twice, which puts
+    the difference of the two filters into the floor, up to 4x the IMU noise at 8-25 Hz),
+    is measured by the sensor chain with the levels estimated from the runs (``spec``)
+    and replayed like the real run; the residual is what a perfect model leaves."""
     run, seed, model, spec = task
-    pred, motion = replay.predict(run, model=model)
-    denoised, _ = replay.predict(run, model=model, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
-    mc_streams = sensors.measure(motion, spec=spec, rng=np.random.default_rng(seed))
+    pred, _ = replay.predict(run, model=model)
+    denoised, smooth = replay.predict(run, model=model, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
+    mc_streams = sensors.measure(smooth, spec=spec, rng=np.random.default_rng(seed))
     mc_pred, _ = replay.predict(replay.from_streams(run.name + '_mc', mc_streams), model=model)
     return pred, rs.signals(mc_streams) - rs.signals(mc_pred), denoised
 
@@ -610,7 +614,8 @@ class Fitter:
         lo, hi, typ = self._bounds(effect)
         sims0 = self.sims
         gd_name, c_name = (p.name for p in fx.LIBRARY[effect].params)
-        outs = self._sim_many([(d.all_runs, [(effect, {gd_name: typ[0], c_name: c,
+        probe = typ[0]
+        outs = self._sim_many([(d.all_runs, [(effect, {gd_name: probe, c_name: c,
                                                         'seed': 7})], None)
                                for c in (1.0, 0.0)])
         spectra = []                                   # per kind, per block: per unit Gd
@@ -620,7 +625,7 @@ class Fitter:
                 dz = b.whiten(p - b.predicted)
                 f = rs.freqs(b.n, b.rate_hz)
                 edges = rs.smooth_edges(b.rate_hz)
-                sp = rs.expand(rs.band_mean(np.abs(dz) ** 2, f, edges), f, edges) / typ[0]
+                sp = rs.expand(rs.band_mean(np.abs(dz) ** 2, f, edges), f, edges) / probe
                 sp[0] = 0.0
                 per.append(sp)
             spectra.append(per)
@@ -641,12 +646,24 @@ class Fitter:
                                          method='bounded', options={'xatol': 1e-3})
             return (float(r.x), float(r.fun)) if r.fun < dev(gd, 0.0) else (0.0, dev(gd, 0.0))
 
+        log_hi = float(np.log10(hi[0]))
+        grid = np.linspace(log_hi - GD_DECADES, log_hi, int(GD_DECADES * 8) + 1)
+
         def best_gd(c: float) -> tuple[float, float]:
-            r = optimize.minimize_scalar(lambda g: dev(g, c), bounds=(0.0, hi[0]),
-                                         method='bounded', options={'xatol': 1e-4 * typ[0]})
-            return (float(r.x), float(r.fun)) if r.fun < dev(0.0, c) else (0.0, dev(0.0, c))
-        # coordinate descent from c = 0.5 (the deviance is smooth and nearly separable)
-        c, gd = 0.5, 0.0
+            # in log Gd, bracketed on a grid first: a blind road of 1e-8 m^3 is 1e-4 of the
+            # typical level, and below its level the deviance is flat, where a search on
+            # Gd itself (tolerance 1e-4 x typical) stopped at its first probe
+            devs = [dev(10.0 ** lg, c) for lg in grid]
+            k = int(np.argmin(devs))
+            lo_, hi_ = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+            r = optimize.minimize_scalar(lambda lg: dev(10.0 ** lg, c), bounds=(lo_, hi_),
+                                         method='bounded', options={'xatol': 1e-3})
+            gd = float(10.0 ** r.x)
+            return (gd, float(r.fun)) if r.fun < dev(0.0, c) else (0.0, dev(0.0, c))
+        # coordinate descent from the best of three coherences (the deviance is smooth and
+        # nearly separable)
+        c = min((0.0, 0.5, 1.0), key=lambda cc: best_gd(cc)[1])
+        gd = 0.0
         for _ in range(4):
             gd, _ = best_gd(c)
             if gd <= 0:
@@ -664,7 +681,7 @@ class Fitter:
                     out.append(end)
                     continue
                 out.append(float(optimize.brentq(lambda v: prof(v) - d0 - crit, x0, end,
-                                                 xtol=1e-6 * (hi_ - lo_) + 1e-12 * typ[0]))
+                                                 xtol=1e-4 * max(abs(x0), 1e-6 * (hi_ - lo_))))
                            if end != x0 else x0)
             return sorted(out)
         ci = {gd_name: interval(lambda v: best_c(v)[1], gd, 0.0, float(hi[0])),
@@ -673,8 +690,8 @@ class Fitter:
         g_all = g_of(gd, c, range(nf + len(d.hold)))
         # a realisation of the fitted road: the simulated responses scaled to (Gd, c)
         # (independent road components add in power)
-        real = [np.sqrt(gd * c / typ[0]) * (pc - b.predicted)
-                + np.sqrt(gd * (1 - c) / typ[0]) * (pi - b.predicted)
+        real = [np.sqrt(gd * c / probe) * (pc - b.predicted)
+                + np.sqrt(gd * (1 - c) / probe) * (pi - b.predicted)
                 for b, pc, pi in zip(d.all_blocks, outs[0], outs[1])]
         chi_fit = float(sum(np.sum(zz[i] / (1 + g_all[i])) for i in fit_idx))
         chi_hold = float(sum(np.sum(zz[i] / (1 + g_all[i])) for i in hold_idx))

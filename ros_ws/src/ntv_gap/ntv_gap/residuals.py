@@ -393,7 +393,13 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
     quantised orientation in a static phase is a staircase whose high band is a handful
     of step edges, not chi^2 with hundreds of dof (exact for independent samples; a
     Gaussian kappa = 3 changes nothing). The measured kurtosis is not used: a gap in one
-    run would raise it and hide itself. All cells are one family: Holm's step-down
+    run would raise it and hide itself. The cell pooled over signals adds their variances
+    with the squared correlations of the signals in the cell (Var sum_j Q_j =
+    sum_jk rho_jk^2 sqrt(var_j var_k), rho from the null's residual, less the 1 / nu a
+    sample correlation of independent signals has): one noise source reaches several
+    signals (the potentiometer's, through the replay's theta_d'', every acceleration and
+    roll rate), and counted as independent it took a left turn's 1.5x for p = 1e-7.
+    All cells are one family: Holm's step-down
     correction at family-wise level ``alpha``. A gap confined to one phase and band (a
     transient at the arc switch, a resonance) is found although the average over the
     whole run is within the floor.
@@ -406,6 +412,7 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
     # sums of w^4 and sample counts of the null's residual (Monte Carlo, else measured):
     # with the sums of w^2 (qmc, q) they give the kurtosis
     m4, cnt = np.zeros((nb, npz, ns)), np.zeros((nb, npz))
+    cross = np.zeros((nb, npz, ns, ns))          # sums of w_j w_k of the null's residual
     use_mc = all(b.mc is not None for b in blocks)
     for k, b in enumerate(blocks):
         pred = b.predicted if predicted is None else predicted[k]
@@ -429,12 +436,25 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
                 cnt[bi, pi] += win.sum()
                 if wm is not None:
                     qmc[bi, pi] += np.sum(wm[win] ** 2, axis=0)
-                m4[bi, pi] += np.sum((wb if wm is None else wm)[win] ** 4, axis=0)
+                w0 = (wb if wm is None else wm)[win]
+                m4[bi, pi] += np.sum(w0 ** 4, axis=0)
+                cross[bi, pi] += w0.T @ w0
                 mu[bi, pi] += m_
                 var[bi, pi] += v_
     with np.errstate(invalid='ignore', divide='ignore'):
         kappa = np.nan_to_num(cnt[:, :, None] * m4 / (qmc if use_mc else q) ** 2, nan=3.0)
     var = var * (np.maximum(3.0, kappa) - 1.0) / 2.0
+    with np.errstate(invalid='ignore', divide='ignore'):
+        nu_sig = np.nan_to_num(2 * mu ** 2 / var)
+        diag = np.einsum('bpjj->bpj', cross)
+        rho2 = np.nan_to_num(cross ** 2 / (diag[..., :, None] * diag[..., None, :]))
+        pair_nu = np.sqrt(nu_sig[..., :, None] * nu_sig[..., None, :])
+        rho2 = np.where(pair_nu > 0, np.maximum(rho2 - 1.0 / np.maximum(pair_nu, 1e-12), 0.0),
+                        0.0)
+    idx = np.arange(ns)
+    rho2[..., idx, idx] = 1.0
+    sd = np.sqrt(var)
+    var_all = np.einsum('bpjk,bpj,bpk->bp', rho2, sd, sd)
     cells = []
 
     def add(bi, pi, sig, qq, mm, vv, qm):
@@ -456,7 +476,7 @@ def cell_tests(blocks: Sequence[Block], alpha: float = CELL_ALPHA,
                       'dof': float(nu), 'p': p})
     for bi in range(nb):
         for pi in range(npz):
-            add(bi, pi, 'all', q[bi, pi].sum(), mu[bi, pi].sum(), var[bi, pi].sum(),
+            add(bi, pi, 'all', q[bi, pi].sum(), mu[bi, pi].sum(), var_all[bi, pi],
                 qmc[bi, pi].sum())
             for j, s in enumerate(SIGNALS):
                 add(bi, pi, s, q[bi, pi, j], mu[bi, pi, j], var[bi, pi, j], qmc[bi, pi, j])

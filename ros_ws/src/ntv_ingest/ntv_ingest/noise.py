@@ -44,6 +44,7 @@ NOISE_BAND_LOW_HZ = 12.0
 NOISE_BAND_TOP = 0.8             # of the Nyquist frequency (above: anti-alias filters)
 STANDSTILL_SPEED_MPS = 0.05
 STANDSTILL_MIN_S = 2.0
+STANDSTILL_AVERAGE_S = 0.5
 STANDSTILL_BAND_LOW_HZ = 1.0
 PRIOR_LOG_SD = float(np.log(3.0))
 MIN_BINS = 16                    # fewer bins in the band: the prior alone
@@ -142,14 +143,17 @@ def band_periodogram(x: Array, rate_hz: float, band_hz: tuple[float, float]) -> 
 
 
 def standstill_segments(streams: SensorStreams) -> list[slice]:
-    """Runs of grid samples at standstill (odometry speed below STANDSTILL_SPEED_MPS) that
-    last at least STANDSTILL_MIN_S."""
+    """Runs of grid samples at standstill (odometry speed, averaged over
+    ``STANDSTILL_AVERAGE_S`` so that its noise does not break a segment, below
+    STANDSTILL_SPEED_MPS) that last at least STANDSTILL_MIN_S."""
     t = streams.t
     if streams.odom_t.size < 2:
         return []
-    still = np.interp(t, streams.odom_t, np.abs(streams.odom_speed)) < STANDSTILL_SPEED_MPS
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], still.astype(int), [0]])))
     rate = 1.0 / float(t[1] - t[0])
+    speed = np.interp(t, streams.odom_t, streams.odom_speed)
+    width = max(1, int(round(STANDSTILL_AVERAGE_S * rate)))
+    still = np.abs(np.convolve(speed, np.ones(width) / width, 'same')) < STANDSTILL_SPEED_MPS
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], still.astype(int), [0]])))
     return [slice(a, b) for a, b in zip(edges[::2], edges[1::2])
             if (b - a) / rate >= STANDSTILL_MIN_S]
 

@@ -101,3 +101,16 @@ def test_bad_input_is_one_line_and_exit_2(logger_bag, capsys, args, message):
     code = cli.main(['check', *[bag if a == 'BAG' else a for a in args]])
     err = capsys.readouterr().err
     assert code == 2 and message in err and err.count('\n') == 1
+
+
+def test_check_reports_the_noise_beside_the_data_sheet(logger_bag, tmp_path, capsys):
+    # the logger's channels are noise-free tones up to 10 Hz: above the manoeuvre (12 Hz
+    # up) the estimated levels are far below the data sheet's, and both are reported
+    code, out = run_check(logger_bag(), tmp_path)
+    assert code == 0
+    acc = out['noise']['chassis.accel_y']
+    assert {'density', 'prior_density', 'sd', 'prior_sd', 'method', 'bins'} <= set(acc)
+    assert acc['prior_density'] == pytest.approx(0.0039)          # the 3DM-GX1 sheet
+    assert acc['density'] < 0.1 * acc['prior_density']
+    assert acc['method'] == 'band above the manoeuvre' and acc['bins'] > 100
+    assert 'noise, estimated / data sheet' in capsys.readouterr().out
