@@ -273,13 +273,15 @@ class CaseTruth:
 
     model: ipm.IpmModel
     draw: bt.CaseDraw
+    course: Slalom                 # draw.course
 
 
 def case_truth(case: dict[str, Any]) -> CaseTruth:
     rng = np.random.default_rng(case['seed'])
     model = perturbed_model(rng, 0.25 if case['effect'] == 'asymmetric_tire_stiffness' else 0.0)
-    draw = bt.draw_case(rng, model)
-    return CaseTruth(bt.with_mounts(model, draw.mounts), draw)
+    course = bt.draw_course(rng)
+    draw = bt.draw_case(rng, model, course)
+    return CaseTruth(bt.with_mounts(model, draw.mounts), draw, course)
 
 
 def simulate_truth(case: dict, truth: CaseTruth, speed: float, tilt: str, run: int
@@ -295,7 +297,7 @@ def simulate_truth(case: dict, truth: CaseTruth, speed: float, tilt: str, run: i
         road = two_track_road(case['truth_params']['gd_n0_m3'], case['truth_params']['seed'],
                               float(lay['wheelbase_m']) + float(lay['l_c_m']),
                               coherence_corner=case['truth_params']['coherence_corner'])
-    plugins = _plugins(case, truth.model, truth.draw.course,
+    plugins = _plugins(case, truth.model, truth.course,
                        np.random.default_rng(case['seed'] + 2))
     driver = bt.draw_driver(np.random.default_rng(case['seed'] + 20 + run))
     motion, p, model, bank = bt.simulate(truth.model, truth.draw, driver, speed, tilt,
@@ -314,9 +316,9 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
     if case['kind'] == 'in':
         case['truth_params'] = truth_params(case['effect'], case['level'], rng,
                                             truth.draw.sensors.scale)
-    case['truth_draw'] = {'course': {'radius_m': truth.draw.course.radius_m,
-                                     'offset_m': truth.draw.course.offset_m,
-                                     'lead_in_m': truth.draw.course.lead_in_m},
+    case['truth_draw'] = {'course': {'radius_m': truth.course.radius_m,
+                                     'offset_m': truth.course.offset_m,
+                                     'lead_in_m': truth.course.lead_in_m},
                           'mounts': truth.draw.mounts,
                           'noise_scale': truth.draw.sensors.scale}
     case_dir = Path(out_dir) / f'case{case["id"]:03d}'
@@ -342,7 +344,7 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
            'reason': verdict.reason, 'partial_candidate': verdict.partial,
            'cells_beyond': int(d.where['cells']['beyond']),
            'cells_beyond_null_model': int(d.where.get('cells_null_model', {}).get('beyond', -1)),
-           'noise_ratio': {k: c.ratio for k, c in d.data.noise.channels.items()}
+           'noise_ratio': {k: c['ratio'] for k, c in d.data.noise.to_json().items()}
            if d.data else {}}
     fit = next((f for f in d.fits if f.effect == case['effect']), None)
     if case['kind'] == 'in' and fit is not None:

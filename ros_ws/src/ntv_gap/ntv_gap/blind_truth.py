@@ -42,7 +42,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -104,17 +104,27 @@ class SensorDraw:
         return float(max(1.0, np.exp(np.mean(np.log(f))), self.pot_factor))
 
 
+class Course(Protocol):
+    """What a truth's path is drawn from: the curvature along the course (1/m, + left)."""
+
+    def curvature(self, s: Array) -> Array: ...
+
+
 @dataclass(frozen=True)
 class CaseDraw:
-    course: Slalom
+    course: Course
     mounts: dict[str, dict[str, Any]]      # IMU name -> position_m, orientation_xyzw
     sensors: SensorDraw
 
 
-def draw_case(rng: np.random.Generator, model: ipm.IpmModel) -> CaseDraw:
-    """A case's course, IMU mounting and sensor chain (see the module docstring)."""
-    course = Slalom(float(rng.uniform(20, 32)), float(rng.uniform(3, 5)),
-                    float(rng.uniform(8, 22)), False, float(rng.uniform(1.5, 3.0)))
+def draw_course(rng: np.random.Generator) -> Slalom:
+    """A case's slalom (see the module docstring)."""
+    return Slalom(float(rng.uniform(20, 32)), float(rng.uniform(3, 5)),
+                  float(rng.uniform(8, 22)), False, float(rng.uniform(1.5, 3.0)))
+
+
+def draw_case(rng: np.random.Generator, model: ipm.IpmModel, course: Course) -> CaseDraw:
+    """A case's IMU mounting and sensor chain on ``course`` (see the module docstring)."""
     # per IMU: the spans of its lateral (y), vertical (z) and forward (x) offset
     spans = {'chassis': ((-0.08, 0.08), (-0.10, 0.10), (-0.4, 0.4)),
              'body': ((-0.05, 0.05), (-0.25, 0.05), (-0.3, 0.3))}
@@ -192,7 +202,7 @@ class Path:
                     np.interp(t, self.t, self.curvature), smooth[:, 1], smooth[:, 2:])
 
 
-def path(course: Slalom, driver: Driver, speed_mps: float, duration_s: float) -> Path:
+def path(course: Course, driver: Driver, speed_mps: float, duration_s: float) -> Path:
     """The path in distance (curvature, heading and position integrated on a 1 cm grid,
     the speed a function of distance), then in time (t(s) = int ds / v)."""
     length = speed_mps * duration_s * 1.3 + 10.0

@@ -58,6 +58,8 @@ def to_json(d: Diagnosis) -> dict[str, Any]:
                  'holdout': [i.__dict__ for i in d.hold_info]},
         'simulations': d.sims,
         'timings_s': {k: _r(v, 2) for k, v in d.timings.items()},
+        # the floor's sensor levels, estimated from the runs, beside the vehicle file's
+        'noise': d.data.noise.to_json() if d.data is not None else None,
     }
 
 
@@ -79,6 +81,13 @@ def summary(d: Diagnosis) -> str:
                      f'(Holm, family-wise {c["alpha_familywise"]:g})'
                      + ''.join(f'; {x["band"]} {x["phase"]} {x["signal"]} x{x["ratio"]:.2f}'
                                for x in c['cells_beyond'][:3]))
+    if d.data is not None:
+        ch = d.data.noise.channels
+        lines.append('noise (estimated / vehicle file): ' + ', '.join(
+            f'{k} x{ch[k].ratio:.2f}' for k in ('chassis.accel_y', 'body.accel_z',
+                                               'chassis.gyro_x', 'potentiometer')
+            if k in ch and ch[k].prior_sd > 0)
+            + f' ({next(iter(ch.values())).method})')
     lines.append('which (held-out chi^2 decrease, z, shrink of the RMS beyond the floor):')
     for f in d.fits[:5]:
         ps = ', '.join(f'{k}={val:.4g} [{f.ci90[k][0]:.3g}, {f.ci90[k][1]:.3g}]'

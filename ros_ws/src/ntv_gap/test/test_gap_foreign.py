@@ -1,4 +1,5 @@
-"""Null runs the simulator's defaults do not describe: the diagnosis must say ``none``.
+"""Runs the simulator's defaults do not describe: null ones must be ``none``, and other
+courses than the paper's slalom are diagnosable.
 
 Each case breaks one shortcut the diagnosis used to take (notes/gap.md, session 6): the
 course's timing (a 24 m lead-in, not the tables' 15 m), the speed (varying along the run,
@@ -7,7 +8,9 @@ turned, told through the vehicle data). The runs are made by the blind suite's t
 (its own driver and sensor kinematics, numerical differentiation of the body motion:
 :mod:`ntv_gap.blind_truth`), written as bags and read back; nothing else is unmodelled.
 The diagnosis of the code before session 6 answers ``road_roughness`` or
-``unexplained`` on each of them (notes/gap.md gives the verdicts).
+``unexplained`` on each of the four (notes/gap.md gives the verdicts). Then courses the
+phases and the floor used to assume away: a steady turn and free driving (null), and a
+double lane change with a driver lean, which must be named.
 """
 from dataclasses import replace
 
@@ -19,8 +22,9 @@ from ntv_gap import blind
 from ntv_gap import blind_truth as bt
 from ntv_gap import diagnose as dg
 from ntv_gap.runs import load_run
+from ntv_sim import effects as fx
 from ntv_sim import sim_bag, vehicle
-from ntv_sim.course import Slalom
+from ntv_sim.course import Slalom, SteadyTurn
 from ntv_sim.run import RunRequest, RunResult, noise_covariance
 
 PAPER = Slalom(25.0, 4.0, 15.0, False, 2.0)
@@ -44,16 +48,37 @@ CASES = {
 }
 
 
+class FreeDriving:
+    """A path of no design: curvature the sum of four waves of 15-60 m, 0.02 1/m RMS."""
+
+    def curvature(self, s):
+        waves = ((0.020, 60.0, 0.3), (0.015, 35.0, 1.9), (0.012, 22.0, 4.0), (0.008, 15.0, 2.2))
+        return sum(a * np.sin(2 * np.pi * np.asarray(s, float) / lam + ph) for a, lam, ph in waves)
+
+
+class DoubleLaneChange:
+    """Two of the paper's lane changes (25 m arcs, 3.5 m offset): out, then back 30 m on."""
+
+    def __init__(self):
+        self.out = Slalom(25.0, 3.5, 12.0, False, 2.0)
+
+    def curvature(self, s):
+        s = np.asarray(s, float)
+        return self.out.curvature(s) - self.out.curvature(s - 30.0)
+
+
 def null_runs(tmp_path, course=PAPER, driver=STEADY, sensors_=SHEET, mounts=MOUNTS,
-              seed=0):
-    """The blind layout's four runs of a null truth, through bags; the vehicle (its IMU
-    mounting) the diagnosis is told of."""
+              seed=0, dynamics=()):
+    """The blind layout's four runs of a truth (null unless ``dynamics``: library effects
+    (name, params)), through bags; the vehicle (its IMU mounting) the diagnosis is told
+    of."""
     draw = bt.CaseDraw(course, mounts, sensors_)
     v = vehicle.from_data(bt.vehicle_file(mounts))
     loaded = []
     for k, (speed, tilt) in enumerate(blind.FIT_LAYOUT + blind.HOLD_LAYOUT):
         motion, p, m, bank = bt.simulate(v.model, draw, driver, speed, tilt,
-                                         blind.DURATION_S, [], None, lambda p: [])
+                                         blind.DURATION_S, fx.split(list(dynamics))[0], None,
+                                         lambda p: [])
         streams = bt.measure(motion, p, m, bank, draw, v.sensors,
                              np.random.default_rng(seed + k))
         path = tmp_path / f'{k}_{tilt}_{speed:g}'
@@ -78,3 +103,26 @@ def test_null_run_the_defaults_do_not_describe_is_none(tmp_path, shortcut):
         for name in ('chassis.accel_y', 'body.accel_z', 'chassis.gyro_x', 'body.gyro_y'):
             assert d.data is not None
             assert d.data.noise.channels[name].ratio == pytest.approx(2.0, rel=0.1), name
+
+
+@pytest.mark.parametrize('course', [SteadyTurn(30.0, 15.0), FreeDriving()],
+                         ids=['a steady turn', 'free driving'])
+def test_null_run_on_another_course_is_none(tmp_path, course):
+    loaded, vehicle_ = null_runs(tmp_path, course=course,
+                                 driver=replace(STEADY, drift=0.05, ripple=0.03))
+    d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
+                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], vehicle=vehicle_)
+    assert d.verdict.effect == 'none', d.verdict.reason
+
+
+def test_a_lean_on_a_double_lane_change_is_named(tmp_path):
+    # 6 cm: 2x the lean's detection threshold on the slalom (notes/gap.md)
+    lean = 0.06
+    loaded, vehicle_ = null_runs(tmp_path, course=DoubleLaneChange(),
+                                 dynamics=[('driver_lean', {'offset_m': lean})])
+    d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
+                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], vehicle=vehicle_)
+    assert d.verdict.effect == 'driver_lean' or 'driver_lean' in d.verdict.set, d.verdict.reason
+    fit = next(f for f in d.fits if f.effect == 'driver_lean')
+    lo, hi = fit.ci90['offset_m']
+    assert lo <= lean <= hi, (fit.params, fit.ci90)

@@ -78,7 +78,8 @@ class ChannelNoise:
 
     def to_json(self) -> dict[str, Any]:
         return {'sd': self.sd, 'prior_sd': self.prior_sd, 'density': self.density,
-                'prior_density': self.prior_density, 'ratio': self.ratio,
+                'prior_density': self.prior_density,
+                'ratio': self.ratio if self.prior_sd > 0 else None,   # JSON has no inf
                 'unit': self.unit, 'rate_hz': self.rate_hz, 'method': self.method,
                 'bins': self.bins}
 
@@ -204,6 +205,17 @@ def prior_levels(prior: dict[str, Any], imus: tuple[str, ...], rate_hz: float
     return out
 
 
+def _imu_channel(i: int, what: str, j: int) -> Callable[[SensorStreams], Array]:
+    """A reader of IMU ``i``'s channel: ``what`` 'linear_acceleration' or
+    'angular_velocity' axis ``j``, or 'roll' (of its orientation)."""
+    def read(s: SensorStreams) -> Array:
+        imu = s.imus[i]
+        if what == 'roll':
+            return np.asarray(np.unwrap(rpy_quaternion(imu.orientation)[:, 0]), float)
+        return np.asarray(getattr(imu, what)[:, j], float)
+    return read
+
+
 def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstimate:
     """The noise level of every channel, pooled over ``runs`` (the same sensors; see the
     module docstring); ``prior``: the sensor spec whose levels are the prior (data sheet
@@ -244,12 +256,9 @@ def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstim
         channels[key] = ChannelNoise(sd, p_sd, r, unit, method, int(p.size))
     for i, name in enumerate(imus):
         for j, a in enumerate(AXES):
-            add(f'{name}.accel_{a}', lambda s, i=i, j=j: s.imus[i].linear_acceleration[:, j],
-                rate, False)
-            add(f'{name}.gyro_{a}', lambda s, i=i, j=j: s.imus[i].angular_velocity[:, j],
-                rate, False)
-        add(f'{name}.roll', lambda s, i=i: np.unwrap(rpy_quaternion(s.imus[i].orientation)[:, 0]),
-            rate, False)
+            add(f'{name}.accel_{a}', _imu_channel(i, 'linear_acceleration', j), rate, False)
+            add(f'{name}.gyro_{a}', _imu_channel(i, 'angular_velocity', j), rate, False)
+        add(f'{name}.roll', _imu_channel(i, 'roll', 0), rate, False)
     add('potentiometer', lambda s: s.tilt, rate, False)
     add('odometry.speed', lambda s: s.odom_speed, odom_rate, True)
     add('odometry.yaw_rate', lambda s: s.odom_yaw_rate, odom_rate, True)

@@ -25,6 +25,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument('--json', default=None, help='write the contract JSON here')
     d.add_argument('--report', default=None, metavar='DIR', help='write an HTML report here')
     d.add_argument('--workers', type=int, default=2, help='simulation processes (default 2)')
+    d.add_argument('--vehicle', default=None, metavar='FILE',
+                   help="vehicle file: tables, IMU mountings, sensor levels (the noise "
+                        "estimate's prior); default the paper's IPM")
     d.set_defaults(func=run_diagnose)
     b = sub.add_parser('blind', help='blind validation suite (hidden truths)')
     b.add_argument('--cases', type=int, default=60)
@@ -48,11 +51,13 @@ def run_diagnose(args: argparse.Namespace) -> int:
     from ntv_gap import diagnose as dg
     from ntv_gap import report
     from ntv_gap.runs import load_run
+    from ntv_sim import vehicle
     for path in list(args.fit) + list(args.holdout):
         if not Path(path).exists():
             raise ValueError(f'bag {path} does not exist')
     if set(args.fit) & set(args.holdout):
         raise ValueError('a bag cannot be both a fit and a held-out run')
+    v = vehicle.load(args.vehicle)
     fit = [load_run(p) for p in args.fit]
     hold = [load_run(p) for p in args.holdout]
     total = dg.expected_sims(len(fit) + len(hold))
@@ -60,7 +65,7 @@ def run_diagnose(args: argparse.Namespace) -> int:
     try:
         with tqdm(total=total, desc='ntv gap', unit='sim', disable=None, file=sys.stderr) as bar:
             d = dg.diagnose([r for r, _ in fit], [r for r, _ in hold], [i for _, i in fit],
-                            [i for _, i in hold], pool=pool, progress=bar.update)
+                            [i for _, i in hold], pool=pool, progress=bar.update, vehicle=v)
     finally:
         if pool is not None:
             pool.shutdown()
