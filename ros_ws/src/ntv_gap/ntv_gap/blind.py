@@ -332,11 +332,11 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
         p = case_dir / f'{k}_{tilt}_{v:g}'
         sim_bag.write_run(p, res, truth=False)
         paths.append(p)
-    loaded = [load_run(p) for p in paths]
+    veh = load_vehicle(vehicle_path)
+    loaded = [load_run(p, v=veh) for p in paths]
     nf = len(FIT_LAYOUT)
     d = dg.diagnose([r for r, _ in loaded[:nf]], [r for r, _ in loaded[nf:]],
-                    [i for _, i in loaded[:nf]], [i for _, i in loaded[nf:]], pool=None,
-                    vehicle=load_vehicle(vehicle_path))
+                    [i for _, i in loaded[:nf]], [i for _, i in loaded[nf:]], pool=None)
     verdict = d.verdict
     out = {**case, 'verdict': verdict.effect, 'set': verdict.set,
            'confidence': verdict.confidence,

@@ -13,8 +13,9 @@ noise, would never show whether it does. Each case therefore draws (:func:`draw_
   ripple sin(2 pi s / lambda + phi)) (drift +-8 %, ripple 2-6 % over 15-40 m); a path that
   deviates from the course: curvature kappa(s) + the sum of three waves of 10-50 m with
   0.003 1/m RMS (the lateral accelerations differ from the course's by up to 0.2 m/s^2 at
-  8 m/s); a tilt of its own (a second-order lag of 4-8 rad/s, damping 0.7-1.0, preview
-  0.1-0.4 s, leaning 0.8-1.0 of the balance lean, plus a wandering lean of 5 mrad RMS)
+  8 m/s), smoothed in distance over a tire's relaxation length (0.3-0.6 m); a tilt of
+  its own (a second-order lag of 4-8 rad/s, damping 0.7-1.0, preview 0.1-0.4 s, leaning
+  0.8-1.0 of the balance lean, plus a wandering lean of 5 mrad RMS)
   instead of the project's driver model;
 * **its IMU mounting**: each IMU off its nominal point (chassis +-8 cm lateral, +-10 cm
   vertical, +-40 cm forward; body +-5 cm lateral, -25..+5 cm vertical about the mass
@@ -46,7 +47,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
-from scipy import interpolate, signal
+from scipy import interpolate, ndimage, signal
 from scipy.spatial.transform import Rotation
 
 from ntv_sim import effects as fx
@@ -78,6 +79,7 @@ class Driver:
     preview_s: float
     lean_gain: float
     lean_wander: tuple[tuple[float, float, float], ...]  # (amplitude rad, frequency Hz, phase)
+    steer_smoothing_m: float = 0.45                      # sd of the curvature's smoothing
 
 
 @dataclass(frozen=True)
@@ -157,7 +159,8 @@ def draw_driver(rng: np.random.Generator) -> Driver:
     return Driver(float(rng.uniform(-0.08, 0.08)), float(rng.uniform(0.02, 0.06)),
                   float(rng.uniform(15, 40)), float(rng.uniform(0, 2 * np.pi)), dev,
                   float(rng.uniform(4, 8)), float(rng.uniform(0.7, 1.0)),
-                  float(rng.uniform(0.1, 0.4)), float(rng.uniform(0.8, 1.0)), wander)
+                  float(rng.uniform(0.1, 0.4)), float(rng.uniform(0.8, 1.0)), wander,
+                  float(rng.uniform(0.3, 0.6)))
 
 
 def with_mounts(model: ipm.IpmModel, mounts: dict[str, dict[str, Any]]) -> ipm.IpmModel:
@@ -210,6 +213,11 @@ def path(course: Course, driver: Driver, speed_mps: float, duration_s: float) ->
     k = course.curvature(s).astype(float)
     for a, lam, ph in driver.deviation:
         k = k + a * np.sin(2 * np.pi * s / lam + ph)
+    # a vehicle cannot follow a kink of curvature: its tires build their lateral force over
+    # a relaxation length (assumed 0.3-0.6 m, drawn per run), so the path's curvature is
+    # the course's smoothed by a Gaussian of that sd in distance (a clothoid's corners
+    # would otherwise step the yaw acceleration, content above 8 Hz no vehicle has)
+    k = ndimage.gaussian_filter1d(k, driver.steer_smoothing_m / DS_M, mode='nearest')
     v = speed_mps * (1 + driver.drift * (2 * s / (speed_mps * duration_s) - 1)
                      + driver.ripple * np.sin(2 * np.pi * s / driver.ripple_wavelength_m
                                               + driver.ripple_phase))

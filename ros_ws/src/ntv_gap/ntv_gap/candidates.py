@@ -44,7 +44,6 @@ from ntv_sim import replay
 from ntv_sim.model import ipm
 from ntv_sim.sensors import models as sensors
 from ntv_sim.vehicle import Vehicle
-from ntv_sim.vehicle import load as load_vehicle
 
 from . import null_model as nm
 from . import residuals as rs
@@ -52,7 +51,7 @@ from . import residuals as rs
 Array = npt.NDArray[np.float64]
 Jacobian = list[list[Array]]        # whitened sensitivities, [parameter][run]
 Candidate = Sequence[tuple[str, Mapping[str, Any]]]     # (effect, parameters), as replay takes
-SimTask = tuple[replay.MeasuredRun, Candidate, dict[str, float] | None, ipm.IpmModel]
+SimTask = tuple[replay.MeasuredRun, Candidate, dict[str, float] | None]
 SimJob = tuple[Sequence[replay.MeasuredRun], Candidate, dict[str, float] | None]  # runs alike
 Progress = Callable[[int], object]  # advanced by the number of simulations done
 CHEAP = ('imu_misalignment', 'accel_bias', 'sensor_delay')
@@ -76,11 +75,12 @@ GD_DECADES = 10.0            # the road's level is searched over this many decad
 
 # ----------------------------------------------------------------- simulation tasks
 
-def calibrated_model(base: ipm.IpmModel, cal: Mapping[str, float] | None) -> ipm.IpmModel:
-    """``base`` with calibration factors (relative changes) applied."""
+def calibrated_model(cal: Mapping[str, float] | None, v: Vehicle) -> ipm.IpmModel | None:
+    """The nominal model of the vehicle ``v`` with calibration factors (relative changes)
+    applied (None: no factors, the vehicle's own model)."""
     if not cal:
-        return base
-    data = copy.deepcopy(base.data)
+        return None
+    data = copy.deepcopy(v.data)
     for b in data['bodies']:
         if b['name'] == 'm_b1':
             f = 1.0 + cal.get('m_b1_scale', 0.0)
@@ -94,10 +94,10 @@ def calibrated_model(base: ipm.IpmModel, cal: Mapping[str, float] | None) -> ipm
 
 
 def simulate_signals(task: SimTask) -> Array:
-    """(run, candidate list, calibration, model) -> signals of the denoised replay (full
-    length, picklable)."""
-    run, candidate, cal, model = task
-    pred, _ = replay.predict(run, candidate, model=calibrated_model(model, cal),
+    """(run, candidate list, calibration) -> signals of the denoised replay (full length,
+    picklable)."""
+    run, candidate, cal = task
+    pred, _ = replay.predict(run, candidate, model=calibrated_model(cal, run.vehicle),
                              input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
     return rs.signals(pred)
 
@@ -127,7 +127,6 @@ class DataSet:
     fit: list[rs.Block]
     hold: list[rs.Block]
     denoised: dict[str, sensors.SensorStreams]
-    vehicle: Vehicle
     noise: noise.NoiseEstimate
     spec: dict[str, Any]
 
@@ -147,7 +146,7 @@ def _trim(run: replay.MeasuredRun, sig: Array) -> Array:
 NOMINAL_SIMS = 3             # per run: nominal, nominal on denoised inputs, the Monte Carlo's
 
 
-def _nominal_task(task: tuple[replay.MeasuredRun, int, ipm.IpmModel, dict[str, Any]]
+def _nominal_task(task: tuple[replay.MeasuredRun, int, dict[str, Any]]
                   ) -> tuple[sensors.SensorStreams, Array, sensors.SensorStreams]:
     """Nominal prediction, one Monte Carlo residual of the sensor chain and the nominal
     replay on denoised inputs.
@@ -159,27 +158,28 @@ def _nominal_task(task: tuple[replay.MeasuredRun, int, ipm.IpmModel, dict[str, A
     the difference of the two filters into the floor, up to 4x the IMU noise at 8-25 Hz),
     is measured by the sensor chain with the levels estimated from the runs (``spec``)
     and replayed like the real run; the residual is what a perfect model leaves."""
-    run, seed, model, spec = task
-    pred, _ = replay.predict(run, model=model)
-    denoised, smooth = replay.predict(run, model=model, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
+    run, seed, spec = task
+    pred, _ = replay.predict(run)
+    denoised, smooth = replay.predict(run, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
     mc_streams = sensors.measure(smooth, spec=spec, rng=np.random.default_rng(seed))
-    mc_pred, _ = replay.predict(replay.from_streams(run.name + '_mc', mc_streams), model=model)
+    mc_pred, _ = replay.predict(replay.from_streams(run.name + '_mc', mc_streams, run.vehicle))
     return pred, rs.signals(mc_streams) - rs.signals(mc_pred), denoised
 
 
 def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredRun],
-            pool: Executor | None = None, progress: Progress | None = None,
-            vehicle: Vehicle | None = None) -> DataSet:
+            pool: Executor | None = None, progress: Progress | None = None) -> DataSet:
     """The data set of a diagnosis: the sensors' noise levels from the runs, per run the
     nominal prediction, the floor from the Monte Carlo residuals (pooled over runs) and
-    the whitened block (``NOMINAL_SIMS`` simulations a run). ``vehicle``: its model and
-    IMU mountings, its sensors' levels the noise estimate's prior (default: the paper's
-    vehicle file)."""
-    v = vehicle or load_vehicle()
+    the whitened block (``NOMINAL_SIMS`` simulations a run). The runs' vehicle gives the
+    model and IMU mountings, and its sensors' levels are the noise estimate's prior."""
     runs = fit_runs + hold_runs
+    if len({r.vehicle.key for r in runs}) > 1:
+        raise ValueError('the runs of a diagnosis are runs of one vehicle: they were read '
+                         'with different vehicle files')
+    v = runs[0].vehicle
     est = noise.estimate([r.streams for r in runs], v.sensors)
     spec = est.spec(v.sensors)
-    tasks = [(r, MC_SEED + k, v.model, spec) for k, r in enumerate(runs)]
+    tasks = [(r, MC_SEED + k, spec) for k, r in enumerate(runs)]
     if pool is None:
         outs = [_nominal_task(t) for t in tasks]
     else:
@@ -192,7 +192,7 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
     blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _, _), m in zip(runs, outs, mc)]
     denoised = {r.name: dn for r, (_, _, dn) in zip(runs, outs)}
     nf = len(fit_runs)
-    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised, v, est, spec)
+    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised, est, spec)
 
 
 # ---------------------------------------------------------------------- the results
@@ -368,7 +368,7 @@ class Fitter:
 
     def simulate(self, runs: Sequence[replay.MeasuredRun], candidate: Candidate,
                  cal: dict[str, float] | None = None) -> list[Array]:
-        tasks: list[SimTask] = [(r, candidate, cal, self.d.vehicle.model) for r in runs]
+        tasks: list[SimTask] = [(r, candidate, cal) for r in runs]
         self.sims += len(tasks)
         out = run_tasks(tasks, self.pool, self.progress)
         return [self._with_change(r, s) for r, s in zip(runs, out)]
@@ -377,7 +377,7 @@ class Fitter:
         tasks: list[SimTask] = []
         sizes = []
         for runs, cand, cal in jobs:
-            tasks += [(r, cand, cal, self.d.vehicle.model) for r in runs]
+            tasks += [(r, cand, cal) for r in runs]
             sizes.append(len(runs))
         self.sims += len(tasks)
         flat = run_tasks(tasks, self.pool, self.progress)

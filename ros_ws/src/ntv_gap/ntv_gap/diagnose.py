@@ -18,7 +18,6 @@ from typing import Any
 from ntv_sim import effects as fx
 from ntv_sim import replay, sim_bag
 from ntv_sim.run import RunRequest, simulate_run
-from ntv_sim.vehicle import Vehicle
 
 from . import candidates as cd
 from . import null_model as nm
@@ -54,11 +53,9 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
              fit_info: Sequence[RunInfo] | None = None,
              hold_info: Sequence[RunInfo] | None = None,
              pool: Executor | None = None, progress: cd.Progress | None = None,
-             effects: Sequence[str] | None = None, baseline: bool = True,
-             vehicle: Vehicle | None = None) -> Diagnosis:
+             effects: Sequence[str] | None = None, baseline: bool = True) -> Diagnosis:
     """Where, which and how far, for measured runs against the nominal model of the
-    vehicle file ``vehicle`` (its tables, IMU mountings and sensor levels; default: the
-    paper's)."""
+    runs' vehicle file (its tables, IMU mountings and sensor levels)."""
     if not fit_runs:
         raise ValueError('the diagnosis needs at least one fit run')
     if not hold_runs:
@@ -71,7 +68,7 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     fit_info = list(fit_info or [run_info(r.name, r.name, r) for r in fit_runs])
     hold_info = list(hold_info or [run_info(r.name, r.name, r) for r in hold_runs])
     t0 = time.perf_counter()
-    data = cd.prepare(list(fit_runs), list(hold_runs), pool, progress, vehicle)
+    data = cd.prepare(list(fit_runs), list(hold_runs), pool, progress)
     t1 = time.perf_counter()
     where = rs.where(data.all_blocks, fit_info + hold_info)
     where['cells'] = rs.cell_tests(data.all_blocks)

@@ -250,7 +250,7 @@ def make_block(run: MeasuredRun, measured_streams: sensors.SensorStreams,
     lat = (run.speed * run.yaw_rate)[sl]
     rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
     return Block(run.name, y, p, floor.per_bin(y.shape[0], p), phase_labels(run)[sl],
-                 lat, run.streams.tilt[sl], rate, mc)
+                 lat, run.theta_d[sl], rate, mc)
 
 
 # ----------------------------------------------------------------------- statistics

@@ -85,17 +85,17 @@ def null_runs(tmp_path, course=PAPER, driver=STEADY, sensors_=SHEET, mounts=MOUN
         sim_bag.write_run(path, RunResult(RunRequest(speed_mps=speed, tilt=tilt), motion,
                                           streams, 0.0, noise_covariance(100.0, True)),
                           truth=False)
-        loaded.append(load_run(path))
+        loaded.append(load_run(path, v=v))
     return loaded, v
 
 
 @pytest.mark.parametrize('shortcut', list(CASES))
 def test_null_run_the_defaults_do_not_describe_is_none(tmp_path, shortcut):
     kw = CASES[shortcut]
-    loaded, vehicle = null_runs(tmp_path, **{('sensors_' if k == 'sensors' else k): v
+    loaded, _ = null_runs(tmp_path, **{('sensors_' if k == 'sensors' else k): v
                                              for k, v in kw.items()})
     d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
-                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], vehicle=vehicle)
+                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]])
     assert d.verdict.effect == 'none', (shortcut, d.verdict.reason)
     if shortcut == 'noise 2x the data sheet':
         # the floor's levels came from the data: twice the sheet's, to the estimate's
@@ -108,20 +108,20 @@ def test_null_run_the_defaults_do_not_describe_is_none(tmp_path, shortcut):
 @pytest.mark.parametrize('course', [SteadyTurn(30.0, 15.0), FreeDriving()],
                          ids=['a steady turn', 'free driving'])
 def test_null_run_on_another_course_is_none(tmp_path, course):
-    loaded, vehicle_ = null_runs(tmp_path, course=course,
+    loaded, _ = null_runs(tmp_path, course=course,
                                  driver=replace(STEADY, drift=0.05, ripple=0.03))
     d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
-                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], vehicle=vehicle_)
+                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]])
     assert d.verdict.effect == 'none', d.verdict.reason
 
 
 def test_a_lean_on_a_double_lane_change_is_named(tmp_path):
     # 6 cm: 2x the lean's detection threshold on the slalom (notes/gap.md)
     lean = 0.06
-    loaded, vehicle_ = null_runs(tmp_path, course=DoubleLaneChange(),
+    loaded, _ = null_runs(tmp_path, course=DoubleLaneChange(),
                                  dynamics=[('driver_lean', {'offset_m': lean})])
     d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
-                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], vehicle=vehicle_)
+                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]])
     assert d.verdict.effect == 'driver_lean' or 'driver_lean' in d.verdict.set, d.verdict.reason
     fit = next(f for f in d.fits if f.effect == 'driver_lean')
     lo, hi = fit.ci90['offset_m']

@@ -8,7 +8,10 @@ paper's causal 3 Hz filter belongs to ``ntv compare``, not to this model), and t
 from the odometry: its speed and yaw rate as functions of time (zero-phase low-passed
 alike), the lateral ground force m v(t) r(t) and the heading from them. Nothing is taken
 from a course: the run may be any manoeuvre. The model's sensor readings (noise-free, the
-vehicle's IMU mountings) are then the prediction the measurement is compared with.
+vehicle's IMU mountings) are then the prediction the measurement is compared with. The
+model is the run's vehicle file (:mod:`ntv_sim.vehicle`): its multibody data, its IMUs
+where and as they are mounted, and its potentiometer calibration, through which the
+reading is turned into theta_d.
 
 Candidate effects act on this replay as on a simulation: dynamics effects change the
 model, IMU-side sensor effects change the predicted readings, and the potentiometer
@@ -29,6 +32,7 @@ from ntv_sim import ipm_sim, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors import models as sensors
+from ntv_sim.vehicle import Vehicle
 
 Array = npt.NDArray[np.float64]
 INPUT_CUTOFF_HZ = 8.0        # zero phase; the driver tilts below ~1.5 Hz
@@ -36,12 +40,18 @@ INPUT_CUTOFF_HZ = 8.0        # zero phase; the driver tilts below ~1.5 Hz
 
 @dataclass(frozen=True)
 class MeasuredRun:
-    """What a real vehicle measured on one run, on the IMU sample grid."""
+    """What a real vehicle measured on one run, on one uniform grid, and the vehicle."""
 
     name: str
     streams: sensors.SensorStreams       # t starts at 0
     speed: Array                         # (N,) m/s, odometry, on streams.t
     yaw_rate: Array                      # (N,) rad/s, odometry, on streams.t
+    vehicle: Vehicle
+
+    @property
+    def theta_d(self) -> Array:
+        """theta_d (rad) the potentiometer's reading implies (the vehicle's calibration)."""
+        return self.vehicle.potentiometer.theta_d(self.streams.tilt)
 
     @property
     def speed_mps(self) -> float:
@@ -54,14 +64,17 @@ class MeasuredRun:
 
     @property
     def tilted(self) -> bool:
-        return bool(np.abs(self.streams.tilt).max() > 0.03)
+        return bool(np.abs(self.theta_d).max() > 0.03)
 
 
-def from_streams(name: str, streams: sensors.SensorStreams) -> MeasuredRun:
-    """The run of ``streams``: the odometry's speed and yaw rate on the IMU grid."""
+def from_streams(name: str, streams: sensors.SensorStreams,
+                 v: Vehicle | None = None) -> MeasuredRun:
+    """The run of ``streams`` of the vehicle ``v`` (default: the paper's): the odometry's
+    speed and yaw rate on the IMU grid."""
     t = streams.t
     return MeasuredRun(name, streams, np.interp(t, streams.odom_t, streams.odom_speed),
-                       np.interp(t, streams.odom_t, streams.odom_yaw_rate))
+                       np.interp(t, streams.odom_t, streams.odom_yaw_rate),
+                       v or vehicle.load())
 
 
 def zero_phase_lowpass(x: Array, rate_hz: float, cutoff_hz: float = INPUT_CUTOFF_HZ) -> Array:
@@ -74,19 +87,17 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
             input_cutoff_hz: float = INPUT_CUTOFF_HZ
             ) -> tuple[sensors.SensorStreams, VehicleMotion]:
     """The model's noise-free readings for ``run`` with the candidate effects added
-    (``input_cutoff_hz``: of the zero-phase low-pass on every input: the potentiometer,
-    the speed and the yaw rate) on ``model`` (default: the paper's vehicle), whose
-    potentiometer calibration turns the reading into theta_d."""
-    model = model or vehicle.load().model
+    (``model``: default the run's vehicle's; ``input_cutoff_hz``: of the zero-phase
+    low-pass on every input: the potentiometer, the speed and the yaw rate)."""
+    model = model or run.vehicle.model
     dyn, sen = fx.split(list(candidate))
     s = run.streams
     rate = 1.0 / float(s.t[1] - s.t[0])
-    spec = model.data['sensors']
-    pot = spec['potentiometer']
-    tilt = (s.tilt - float(pot['offset_rad'])) / float(pot['gain'])   # the calibration
+    tilt = s.tilt
     for e, p in sen:
         if e.name == 'pot_offset':      # the model is driven by the theta_d the reading implies
             tilt = (tilt - p['offset_rad']) / (1.0 + p['gain_error'])
+    tilt = run.vehicle.potentiometer.theta_d(tilt)     # the effect acts on the reading
     theta = zero_phase_lowpass(tilt, rate, input_cutoff_hz)
     cfg = ipm_sim.RunConfig.for_record(s.t, run.speed_mps, dt_s)
     t_half = cfg.t_half
@@ -96,6 +107,6 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
               'speed': np.interp(t_half, s.t, path[:, 0]),
               'yaw_rate': np.interp(t_half, s.t, path[:, 1])}
     motion = ipm_sim.make_simulator(model, cfg, inputs=inputs, dynamics=dyn).run()
-    pred = sensors.measure(motion, spec, noise=False)
+    pred = sensors.measure(motion, run.vehicle.sensors, noise=False)
     pred = fx.apply_sensor_effects(pred, sen)
     return pred, motion
