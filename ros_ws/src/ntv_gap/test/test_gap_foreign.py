@@ -12,7 +12,9 @@ The diagnosis of the code before session 6 answers ``road_roughness`` or
 phases and the floor used to assume away: a steady turn and free driving (null), and a
 double lane change with a driver lean, which must be named.
 """
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
+import multiprocessing as mp
 
 import numpy as np
 import pytest
@@ -67,15 +69,23 @@ class DoubleLaneChange:
         return self.out.curvature(s) - self.out.curvature(s - 30.0)
 
 
+@pytest.fixture(scope='module')
+def pool():
+    # two simulation processes: a diagnosis is ~80 simulations
+    with ProcessPoolExecutor(2, mp_context=mp.get_context('fork')) as p:
+        yield p
+
+
 def null_runs(tmp_path, course=PAPER, driver=STEADY, sensors_=SHEET, mounts=MOUNTS,
               seed=0, dynamics=()):
     """The blind layout's four runs of a truth (null unless ``dynamics``: library effects
-    (name, params)), through bags; the vehicle (its IMU mounting) the diagnosis is told
-    of."""
-    draw = bt.CaseDraw(course, mounts, sensors_)
+    (name, params)), through bags and read with the vehicle file (its IMU mounting) the
+    diagnosis is told of; ``course``: one for every run, or a list of four."""
+    courses = course if isinstance(course, list) else [course] * 4
     v = vehicle.from_data(bt.vehicle_file(mounts))
     loaded = []
     for k, (speed, tilt) in enumerate(blind.FIT_LAYOUT + blind.HOLD_LAYOUT):
+        draw = bt.CaseDraw(courses[k], mounts, sensors_)
         motion, p, m, bank = bt.simulate(v.model, draw, driver, speed, tilt,
                                          blind.DURATION_S, fx.split(list(dynamics))[0], None,
                                          lambda p: [])
@@ -89,13 +99,17 @@ def null_runs(tmp_path, course=PAPER, driver=STEADY, sensors_=SHEET, mounts=MOUN
     return loaded, v
 
 
+def diagnose(loaded, pool):
+    return dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
+                       [i for _, i in loaded[:3]], [i for _, i in loaded[3:]], pool=pool)
+
+
 @pytest.mark.parametrize('shortcut', list(CASES))
-def test_null_run_the_defaults_do_not_describe_is_none(tmp_path, shortcut):
+def test_null_run_the_defaults_do_not_describe_is_none(tmp_path, pool, shortcut):
     kw = CASES[shortcut]
     loaded, _ = null_runs(tmp_path, **{('sensors_' if k == 'sensors' else k): v
-                                             for k, v in kw.items()})
-    d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
-                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]])
+                                       for k, v in kw.items()})
+    d = diagnose(loaded, pool)
     assert d.verdict.effect == 'none', (shortcut, d.verdict.reason)
     if shortcut == 'noise 2x the data sheet':
         # the floor's levels came from the data: twice the sheet's, to the estimate's
@@ -105,23 +119,22 @@ def test_null_run_the_defaults_do_not_describe_is_none(tmp_path, shortcut):
             assert d.data.noise.channels[name].ratio == pytest.approx(2.0, rel=0.1), name
 
 
-@pytest.mark.parametrize('course', [SteadyTurn(30.0, 15.0), FreeDriving()],
-                         ids=['a steady turn', 'free driving'])
-def test_null_run_on_another_course_is_none(tmp_path, course):
-    loaded, _ = null_runs(tmp_path, course=course,
-                                 driver=replace(STEADY, drift=0.05, ripple=0.03))
-    d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
-                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]])
+def test_null_runs_on_other_courses_are_none(tmp_path, pool):
+    # one diagnosis of runs on three courses the phases and the floor used to assume away
+    # (a steady turn, free driving, a double lane change) and a held-out slalom
+    loaded, _ = null_runs(tmp_path, course=[SteadyTurn(30.0, 15.0), FreeDriving(),
+                                            DoubleLaneChange(), PAPER],
+                          driver=replace(STEADY, drift=0.05, ripple=0.03))
+    d = diagnose(loaded, pool)
     assert d.verdict.effect == 'none', d.verdict.reason
 
 
-def test_a_lean_on_a_double_lane_change_is_named(tmp_path):
+def test_a_lean_on_a_double_lane_change_is_named(tmp_path, pool):
     # 6 cm: 2x the lean's detection threshold on the slalom (notes/gap.md)
     lean = 0.06
     loaded, _ = null_runs(tmp_path, course=DoubleLaneChange(),
-                                 dynamics=[('driver_lean', {'offset_m': lean})])
-    d = dg.diagnose([r for r, _ in loaded[:3]], [r for r, _ in loaded[3:]],
-                    [i for _, i in loaded[:3]], [i for _, i in loaded[3:]])
+                          dynamics=[('driver_lean', {'offset_m': lean})])
+    d = diagnose(loaded, pool)
     assert d.verdict.effect == 'driver_lean' or 'driver_lean' in d.verdict.set, d.verdict.reason
     fit = next(f for f in d.fits if f.effect == 'driver_lean')
     lo, hi = fit.ci90['offset_m']
