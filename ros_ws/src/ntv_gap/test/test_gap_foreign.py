@@ -7,10 +7,10 @@ not constant), the noise (twice the data sheet's), the IMU mounting (off-centre 
 turned, told through the vehicle data). The runs are made by the blind suite's truth
 (its own driver and sensor kinematics, numerical differentiation of the body motion:
 :mod:`ntv_gap.blind_truth`), written as bags and read back; nothing else is unmodelled.
-The diagnosis of the code before session 6 answers ``road_roughness`` or
-``unexplained`` on each of the four (notes/gap.md gives the verdicts). Then courses the
-phases and the floor used to assume away: a steady turn and free driving (null), and a
-double lane change with a driver lean, which must be named.
+What the diagnosis before this change (main 6101a7b, ``ntv gap diagnose --vehicle``)
+answers on the same bags: notes/gap.md, session 6. Then courses the phases and the floor
+used to assume away: a steady turn, free driving and a double lane change in one null
+diagnosis, and a double lane change with a driver lean, which must be named.
 """
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
