@@ -11,7 +11,6 @@
   <exec_depend>ntv_bag</exec_depend>
   <exec_depend>ntv_msgs</exec_depend>
   <exec_depend>ntv_sim</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
 

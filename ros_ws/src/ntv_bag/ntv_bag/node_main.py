@@ -1,8 +1,11 @@
-"""The ``main`` of every node: spin, one line and exit 2 on bad configuration, clean stop.
+"""The plumbing of every node: ``main``, parameters from a record, the health report.
 
 The shutdown pattern of ``demo_nodes_py`` at Jazzy (STYLE.md): create the node, spin,
 catch KeyboardInterrupt and ExternalShutdownException, destroy the node and
-``try_shutdown`` in ``finally``.
+``try_shutdown`` in ``finally``. A bad parameter -- a value its record refuses, one out
+of its declared range, one of the wrong type -- is one line on stderr and exit 2
+(:func:`spin_node`); at run time ``ros2 param set`` gets the same one-line reason in
+``SetParametersResult`` (:func:`declare_record`, :func:`on_set_record`).
 
 The bag recorder and player do not spin until shutdown: they run once, stop on a signal
 after finishing their work, and return a report, which their ``main`` and their verb
@@ -11,44 +14,124 @@ print the same way (:func:`report_main`, :func:`print_report`).
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
+from dataclasses import fields, replace
 import json
 from pathlib import Path
 import signal
 import sys
-from typing import Any
+from typing import Any, TypeVar
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+R = TypeVar('R')
+
+
+class NodeConfigError(ValueError):
+    """A parameter that rclpy refused at declaration (out of its range, wrong type)."""
+
 
 def spin_node(prog: str, make_node: Callable[[], Node], args: list[str] | None = None,
-              config_errors: tuple[type[BaseException], ...] = (ValueError,)) -> int:
+              exit_code: Callable[[Node], int] | None = None) -> int:
     """Run ``make_node()`` until shutdown; returns the process exit code.
 
-    A ``config_errors`` exception (bad parameters, unstable gains) becomes one line on
-    stderr and exit status 2.
+    Bad configuration (a ValueError while the node is made: the records' checks,
+    :class:`NodeConfigError`) becomes one line on stderr and exit status 2; else the
+    code is 0, or what ``exit_code(node)`` says at the end. An exception while spinning
+    is a bug and ends the process with its traceback.
     """
     rclpy.init(args=args)
     node = None
     code = 0
     try:
-        node = make_node()
-        rclpy.spin(node)
-    except config_errors as e:
-        print(f'{prog}: error: {e}', file=sys.stderr)
-        code = 2
+        try:
+            node = make_node()
+        except ValueError as e:
+            print(f'{prog}: error: {e}', file=sys.stderr)
+            code = 2
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
         pass
     finally:
         if node is not None:
+            if code == 0 and exit_code is not None:
+                code = exit_code(node)
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def declare_record(node: Node, cls: type[R]) -> R:
+    """One ROS parameter per field of the frozen dataclass ``cls`` (fields made by
+    :func:`ntv_bag.params.param`), declared with its descriptor; returns the record of
+    the values given, which validates them.
+
+    Raises
+    ------
+    ValueError
+        The record refuses a value, or rclpy does (out of range, wrong type:
+        :class:`NodeConfigError`), with the parameter's name.
+    """
+    values = {}
+    for f in fields(cls):                                       # type: ignore[arg-type]
+        d = ParameterDescriptor(description=f.metadata['description'],
+                                read_only=not f.metadata.get('runtime', False))
+        if 'range' in f.metadata:
+            lo, hi = f.metadata['range']
+            if isinstance(f.default, int):
+                d.integer_range = [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
+            else:
+                d.floating_point_range = [FloatingPointRange(from_value=float(lo),
+                                                             to_value=float(hi), step=0.0)]
+        try:
+            values[f.name] = node.declare_parameter(f.name, f.default, d).value
+        except ParameterException as exc:
+            raise NodeConfigError(f'parameter {f.name}: {exc}') from None
+    return cls(**values)
+
+
+def on_set_record(node: Node, current: Callable[[], R], apply: Callable[[R], None]) -> None:
+    """``ros2 param set`` of a field of the record ``current()`` builds the new record
+    (its checks) and hands it to ``apply`` (which may refuse too, with a ValueError);
+    refused with the one-line reason otherwise. rclpy itself refuses read-only fields
+    and values outside the declared range."""
+    names = {f.name for f in fields(current())}                # type: ignore[arg-type]
+
+    def callback(params: list) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in names}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            apply(replace(current(), **changes))                # type: ignore[type-var]
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(callback)
+
+
+def diagnostics(node: Node, name: str, hardware_id: str, level: int, message: str,
+                values: Mapping[str, Any]) -> DiagnosticArray:
+    """One ``/diagnostics`` array of a node's status (levels: ntv_bag.input_guard)."""
+    st = DiagnosticStatus(name=name, hardware_id=hardware_id, level=bytes([level]),
+                          message=message)
+    st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    arr = DiagnosticArray(status=[st])
+    arr.header.stamp = node.get_clock().now().to_msg()
+    return arr
 
 
 @contextmanager

@@ -13,3 +13,9 @@ tilt_controller_node:
     aw_time_s: 0.1
     input_timeout_s: 0.5       # no odom / steering / ground forces for this long -> safe hold
     min_phase_margin_deg: 20.0
+    input_sync_s: 0.0          # s, wall wait for the other inputs of a potentiometer stamp
+    # input checks and health (ntv_bag.input_guard.InputParams, the same in every node)
+    stamp_tolerance_s: 1.0     # s, a stamp this far from its stream's relation to the clock is refused
+    stale_warn_s: 0.5          # s without a message on an input: WARN on /diagnostics
+    stale_error_s: 2.0         # s without a message on an input: ERROR (the controller: safe hold)
+    max_reject_fraction: 0.1   # rejected share of the messages between two reports above which WARN

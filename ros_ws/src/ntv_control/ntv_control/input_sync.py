@@ -1,4 +1,4 @@
-"""How the controller reads the time of an input, and which inputs of a stamp are due.
+"""How the controller node takes its messages: stamps, joints, which inputs are due.
 
 Both the node and the offline loop (:mod:`.offline`) read stamps through
 :func:`header_s`, so a stale input is judged on the same float in both. With
@@ -6,22 +6,40 @@ Both the node and the offline loop (:mod:`.offline`) read stamps through
 :class:`InputSync` finds no other input of stamp t missing (steering; ground forces for
 ``zero_torque``; odometry when one is due at t: the first ever, and then on the grid of
 the odometry stamps seen).
+
+:class:`ControllerInputs` is the node's message handling without rclpy: each message (or
+a mapping of its fields) with the node's clock; an invalid stamp, one the stream's
+:class:`~ntv_bag.input_guard.StampGate` refuses, or a JointState without its joint is
+rejected and counted; the values go to the :class:`~.laws.TiltController` core, which
+bounds them by their physical envelopes.
 """
 from __future__ import annotations
 
+from collections import Counter
 from typing import Any
 
+from ntv_bag.input_guard import InputParams, StampGate, get_field, stamp_of
 from ntv_bag.stamps import NS_PER_S, header_ns
+from ntv_control.laws import Command, TiltController
+
+TOPICS = {'potentiometer': '/ntv/tilt/potentiometer', 'steering': '/ntv/steering',
+          'odom': '/ntv/odom', 'ground_forces': '/ntv/ground_forces'}
+JOINTS = {'potentiometer': 'tilt_joint', 'steering': 'steering_joint'}
+
+
+def ns_s(ns: int) -> float:
+    """A stamp in ns as the controller reads it, s.
+
+    sec + nanosec * 1e-9, not ns * 1e-9: the two round differently in the last bit, and
+    the controller has always read its stamps this way.
+    """
+    sec, nanosec = divmod(ns, NS_PER_S)
+    return sec + nanosec * 1e-9
 
 
 def header_s(msg: Any) -> float:
-    """A message's header stamp in s (a message, or its fields as a mapping).
-
-    sec + nanosec * 1e-9, not header_ns * 1e-9: the two round differently in the last
-    bit, and the controller has always read its stamps this way.
-    """
-    sec, nanosec = divmod(header_ns(msg), NS_PER_S)
-    return sec + nanosec * 1e-9
+    """A message's header stamp in s (a message, or its fields as a mapping)."""
+    return ns_s(header_ns(msg))
 
 
 class InputSync:
@@ -55,6 +73,15 @@ class InputSync:
         r = (ns - last) % self.odom_period_ns
         return min(r, self.odom_period_ns - r) <= self.GRID_TOL_NS
 
+    def forget(self, name: str) -> None:
+        """Drop the stamps kept of input ``name`` (its source's clock moved)."""
+        if name == 'steering':
+            self.steering_ns = -1
+        elif name == 'ground_forces':
+            self.forces_ns = -1
+        elif name == 'odom':
+            self.odom_ns, self.odom_period_ns = [], None
+
     def missing(self, ns: int) -> list[str]:
         out = []
         if self.steering_ns < ns:
@@ -64,3 +91,92 @@ class InputSync:
         if self.odom_due(ns):
             out.append('odom')
         return out
+
+
+class ControllerInputs:
+    """The controller node's inputs without rclpy: checked, then handed to ``core``.
+
+    ``on_<input>(msg, now_ns)`` takes one message (or a mapping of its fields) received
+    at ``now_ns`` on the node's clock. The potentiometer is not answered here:
+    :meth:`potentiometer` returns its stamp and theta_d (or None, rejected), and the node
+    answers it (:meth:`answer`) when the input sync allows.
+    """
+
+    def __init__(self, core: TiltController, sync: InputSync, params: InputParams) -> None:
+        self.core = core
+        self.sync = sync
+        self._gates = {name: StampGate(params.stamp_tolerance_s) for name in TOPICS}
+        self.rejected: Counter[str] = Counter()
+        self.received = 0
+        self.restarts = 0
+
+    def rejected_total(self) -> int:
+        return sum(self.rejected.values()) + sum(self.core.rejected.values())
+
+    def _stamp(self, name: str, msg: Any, now_ns: int) -> int | None:
+        self.received += 1
+        stamp = stamp_of(msg)
+        if stamp is None:
+            self.rejected[f'{name}_stamp_invalid'] += 1
+            return None
+        verdict = self._gates[name].admit(stamp, now_ns)
+        if not verdict.accepted:
+            self.rejected[f'{name}_{verdict.reason}'] += 1
+            return None
+        if verdict.reset:
+            self.restarts += 1
+            self.core.forget(name)
+            self.sync.forget(name)
+        return stamp
+
+    def _joint(self, name: str, msg: Any) -> float | None:
+        """The position of the input's joint, named in the message, else None (counted)."""
+        try:
+            names, positions = list(get_field(msg, 'name')), list(get_field(msg, 'position'))
+        except (TypeError, KeyError, AttributeError):
+            names, positions = [], []
+        joint = JOINTS[name]
+        if joint in names and len(positions) == len(names):
+            return positions[names.index(joint)]
+        self.rejected[f'{name}_joint_missing'] += 1
+        return None
+
+    def on_odom(self, msg: Any, now_ns: int) -> None:
+        stamp = self._stamp('odom', msg, now_ns)
+        if stamp is not None:
+            self.core.on_odom(ns_s(stamp), _number(msg, 'twist.twist.linear.x'))
+            self.sync.on_odom(stamp)
+
+    def on_steering(self, msg: Any, now_ns: int) -> None:
+        stamp = self._stamp('steering', msg, now_ns)
+        delta = None if stamp is None else self._joint('steering', msg)
+        if stamp is not None and delta is not None:
+            self.core.on_steering(ns_s(stamp), delta)
+            self.sync.steering_ns = max(self.sync.steering_ns, stamp)
+
+    def on_forces(self, msg: Any, now_ns: int) -> None:
+        stamp = self._stamp('ground_forces', msg, now_ns)
+        if stamp is not None:
+            self.core.on_ground_forces(ns_s(stamp), _number(msg, 'acceleration.y'),
+                                       _number(msg, 'acceleration.z'))
+            self.sync.forces_ns = max(self.sync.forces_ns, stamp)
+
+    def potentiometer(self, msg: Any, now_ns: int) -> tuple[int, float] | None:
+        """(stamp ns, theta_d) of a potentiometer message to answer, or None."""
+        stamp = self._stamp('potentiometer', msg, now_ns)
+        theta = None if stamp is None else self._joint('potentiometer', msg)
+        return None if stamp is None or theta is None else (stamp, theta)
+
+    def answer(self, stamp_ns: int, theta: float, silent: tuple[str, ...] = ()
+               ) -> Command | None:
+        """The command of an accepted potentiometer sample (None: the core rejects it);
+        ``silent``: law inputs the node's clock finds stale."""
+        return self.core.on_potentiometer(ns_s(stamp_ns), theta, silent)
+
+
+def _number(msg: Any, path: str) -> float:
+    """A numeric field as a float (NaN when it is none: the core rejects it)."""
+    try:
+        return float(get_field(msg, path))
+    except (TypeError, ValueError, KeyError, AttributeError, OverflowError):
+        return float('nan')

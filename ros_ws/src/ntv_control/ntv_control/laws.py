@@ -38,9 +38,12 @@ margins as loop_analysis computes them.
 """
 from __future__ import annotations
 
+from collections import Counter
+from collections.abc import Collection
 from dataclasses import dataclass
 import math
 
+from ntv_bag.input_guard import out_of_envelope
 from ntv_control.errors import GainError
 from ntv_control.pi import TiltGains, TiltPI
 
@@ -114,8 +117,12 @@ class TiltController:
     ``zero_torque``) go stale after ``input_timeout_s`` of their stamps; then the mode is
     HOLD: the last target is held and the PI loop keeps balancing the body on it (zero
     torque would let the inverted pendulum fall onto a limiter). When the input returns,
-    tracking resumes through the rate limit, so without a jump.
+    tracking resumes through the rate limit, so without a jump. An input outside its
+    physical envelope (:data:`ntv_bag.input_guard.ENVELOPES`) is rejected and counted by
+    reason, never used: no finite message can make a law overflow.
     """
+
+    INPUTS = ('potentiometer', 'odom', 'steering', 'ground_forces')
 
     def __init__(self, config: ControllerConfig, gains: TiltGains) -> None:
         if gains.angle_limit_rad > config.tilt_limit_rad:
@@ -130,29 +137,47 @@ class TiltController:
         self.held_target = 0.0
         self.counts = {'rejected_inputs': 0, 'hold_entries': 0, 'commands': 0,
                        'saturated': 0}
+        self.rejected: Counter[str] = Counter()
         self.mode = MODE_TRACKING
         self.last: Command | None = None
 
     # -- inputs ---------------------------------------------------------------------------
-    def _finite(self, *v: float) -> bool:
-        if all(math.isfinite(x) for x in v):
-            return True
+    def _reject(self, reason: str) -> bool:
+        self.rejected[reason] += 1
         self.counts['rejected_inputs'] += 1
         return False
 
+    def _valid(self, name: str, topic: str, t_s: float, **values: float) -> bool:
+        if not math.isfinite(t_s):
+            return self._reject(f'{name}_non_finite')
+        reason = out_of_envelope(topic, values)
+        return True if reason is None else self._reject(f'{name}_{reason}')
+
     def on_odom(self, t_s: float, speed_mps: float) -> None:
-        if self._finite(t_s, speed_mps):
-            self.speed = (t_s, speed_mps)
+        if self._valid('odom', '/ntv/odom', t_s, speed=speed_mps):
+            self.speed = (t_s, float(speed_mps))
 
     def on_steering(self, t_s: float, delta_rad: float) -> None:
-        if self._finite(t_s, delta_rad):
-            self.delta = (t_s, delta_rad)
+        if self._valid('steering', '/ntv/steering', t_s, position=delta_rad):
+            self.delta = (t_s, float(delta_rad))
 
     def on_ground_forces(self, t_s: float, a_y_mps2: float, a_z_mps2: float) -> None:
-        if self._finite(t_s, a_y_mps2, a_z_mps2) and a_z_mps2 > 1.0:
-            self.accel = (t_s, a_y_mps2, a_z_mps2)
-        elif math.isfinite(a_z_mps2) and a_z_mps2 <= 1.0:
-            self.counts['rejected_inputs'] += 1
+        if not self._valid('ground_forces', '/ntv/ground_forces', t_s,
+                           acceleration_y=a_y_mps2, acceleration_z=a_z_mps2):
+            return
+        if a_z_mps2 <= 1.0:          # no load on the tires: no lean to balance
+            self._reject('ground_forces_no_load')
+            return
+        self.accel = (t_s, float(a_y_mps2), float(a_z_mps2))
+
+    def forget(self, name: str) -> None:
+        """Drop what is stored of input ``name`` (:attr:`INPUTS`): its source's clock
+        moved (a restarted publisher), so its stamps start again."""
+        if name == 'potentiometer':
+            self.t_prev = None
+        else:
+            setattr(self, {'odom': 'speed', 'steering': 'delta',
+                           'ground_forces': 'accel'}[name], None)
 
     def set_gains(self, gains: TiltGains) -> None:
         if gains.angle_limit_rad > self.config.tilt_limit_rad:
@@ -162,10 +187,17 @@ class TiltController:
 
     def stale_inputs(self, now_s: float) -> list[str]:
         """Names of the law's inputs older than the timeout at ``now_s``."""
-        c = self.config
-        need = {'steering': (('odom', self.speed), ('steering', self.delta)),
-                'zero_torque': (('ground_forces', self.accel),), 'off': ()}[c.law]
-        return [name for name, v in need if v is None or now_s - v[0] > c.input_timeout_s]
+        return [name for name, v in self._law_inputs()
+                if v is None or now_s - v[0] > self.config.input_timeout_s]
+
+    def _law_inputs(self) -> tuple[tuple[str, tuple[float, ...] | None], ...]:
+        return {'steering': (('odom', self.speed), ('steering', self.delta)),
+                'zero_torque': (('ground_forces', self.accel),),
+                'off': ()}[self.config.law]
+
+    def law_input_names(self) -> tuple[str, ...]:
+        """The inputs the law reads besides the potentiometer."""
+        return tuple(name for name, _ in self._law_inputs())
 
     def _target(self) -> float:
         c = self.config
@@ -176,15 +208,19 @@ class TiltController:
         return zero_torque_tilt(self.accel[1], self.accel[2])
 
     # -- output ---------------------------------------------------------------------------
-    def on_potentiometer(self, t_s: float, theta_rad: float) -> Command | None:
-        """The command for this potentiometer sample (None for a rejected sample)."""
-        if not self._finite(t_s, theta_rad) or abs(theta_rad) > 1.0:
-            if math.isfinite(theta_rad):
-                self.counts['rejected_inputs'] += 1
+    def on_potentiometer(self, t_s: float, theta_rad: float,
+                         silent: Collection[str] = ()) -> Command | None:
+        """The command for this potentiometer sample (None for a rejected sample).
+
+        ``silent``: law inputs the node has not heard for too long on its own clock;
+        they put the loop in safe hold as a stale stamp does.
+        """
+        if not self._valid('potentiometer', '/ntv/tilt/potentiometer', t_s,
+                           position=theta_rad):
             return None
         c = self.config
         if self.t_prev is not None and t_s <= self.t_prev:
-            self.counts['rejected_inputs'] += 1              # out of order or repeated
+            self._reject('potentiometer_stamp_not_increasing')   # out of order or repeated
             return None
         dt = 0.01 if self.t_prev is None else min(t_s - self.t_prev, 0.1)
         self.t_prev = t_s
@@ -196,7 +232,8 @@ class TiltController:
             self.pi.reset()
             cmd = Command(t_s, 0.0, theta_rad, 0.0, 0.0, c.law, MODE_OFF, p2)
         else:
-            stale = self.stale_inputs(t_s)
+            stale = self.stale_inputs(t_s) + [n for n in silent
+                                               if n in self.law_input_names()]
             if stale:
                 if self.mode != MODE_HOLD:
                     self.counts['hold_entries'] += 1

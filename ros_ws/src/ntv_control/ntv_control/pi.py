@@ -26,24 +26,29 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from ntv_bag.params import check_ranges, param
 from ntv_control.errors import GainError, InputError
-from ntv_estimation.params import check_ranges, param
+
+
+def gain(default: float, description: str, lo: float, hi: float) -> float:
+    """A gain field: a node parameter that ``ros2 param set`` may change while running."""
+    return param(default, description, lo, hi, runtime=True)
 
 
 @dataclass(frozen=True)
 class TiltGains:
     """Gains and limits of the tilt loop, each a node parameter; validated on construction."""
 
-    kp_nm_per_rad: float = param(2000.0, 'proportional gain on theta_d, N m/rad', 0.0, 1e6)
-    ki_nm_per_rad_s: float = param(2000.0, 'integral gain, N m/(rad s)', 0.0, 1e6)
-    kd_nm_s_per_rad: float = param(
+    kp_nm_per_rad: float = gain(2000.0, 'proportional gain on theta_d, N m/rad', 0.0, 1e6)
+    ki_nm_per_rad_s: float = gain(2000.0, 'integral gain, N m/(rad s)', 0.0, 1e6)
+    kd_nm_s_per_rad: float = gain(
         330.0, 'rate feedback on the differentiated potentiometer, N m s/rad', 0.0, 1e6)
-    rate_filter_hz: float = param(25.0, 'low-pass of the theta_d rate, Hz', 0.5, 49.0)
-    max_torque_nm: float = param(1000.0, 'torque command limit, N m', 1.0, 3000.0)
-    max_rate_radps: float = param(1.2, 'target rate limit, rad/s', 0.01, 20.0)
-    angle_limit_rad: float = param(
+    rate_filter_hz: float = gain(25.0, 'low-pass of the theta_d rate, Hz', 0.5, 49.0)
+    max_torque_nm: float = gain(1000.0, 'torque command limit, N m', 1.0, 3000.0)
+    max_rate_radps: float = gain(1.2, 'target rate limit, rad/s', 0.01, 20.0)
+    angle_limit_rad: float = gain(
         0.33, 'target angle limit, rad (at most the tilt limiters)', 0.0, 1.0)
-    aw_time_s: float = param(0.1, 'anti-windup back-calculation time, s', 0.001, 10.0)
+    aw_time_s: float = gain(0.1, 'anti-windup back-calculation time, s', 0.001, 10.0)
 
     def __post_init__(self) -> None:
         check_ranges(self, GainError)

@@ -12,6 +12,9 @@ ntv_estimator:
     rate_hz: 100.0          # Hz, nominal IMU rate
     a_y_min_mps2: 0.5       # m/s^2, below: STATUS_NO_LOAD, all forces zero
     stale_timeout_s: 0.2    # s
-    max_accel_mps2: 150.0   # m/s^2, 3DM-GX1 range is 49 m/s^2
-    max_rate_radps: 20.0    # rad/s, 3DM-GX1 range is 5.2 rad/s
-    max_tilt_rad: 1.0       # rad, the tilt limiters stop at 0.35 rad
+    # the physical envelopes of the inputs are fixed: ntv_bag.input_guard.ENVELOPES
+    # input checks and health (ntv_bag.input_guard.InputParams, the same in every node)
+    stamp_tolerance_s: 1.0     # s, a stamp this far from its stream's relation to the clock is refused
+    stale_warn_s: 0.5          # s without a message on an input: WARN on /diagnostics
+    stale_error_s: 2.0         # s without a message on an input: ERROR (the controller: safe hold)
+    max_reject_fraction: 0.1   # rejected share of the messages between two reports above which WARN

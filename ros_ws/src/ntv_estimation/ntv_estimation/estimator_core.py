@@ -1,33 +1,40 @@
 """The estimator node's core, without ROS: parameters, input checks, pairing, counting.
 
-``estimator_node`` feeds it from DDS and the offline closed loop (ntv_control.offline)
-from the simulator's messages, so both estimate the same samples.
+``estimator_node`` feeds it from DDS (:meth:`EstimatorCore.on_imu`, :meth:`on_tilt`:
+whole messages, or mappings of their fields, with the node's clock) and the offline
+closed loop (ntv_control.offline) from the simulator's messages (:meth:`add_imu`,
+:meth:`add_tilt`: stamps and values), so both estimate the same samples.
 
 Pairing: the two IMU streams are matched by header stamp; a stamp is estimated as soon
 as both IMUs have it, or, when one stream skipped it (its next stamp is already newer),
 with that stream's latest earlier sample. theta_d is the latest potentiometer sample at
 or before the stamp. One estimate per estimated stamp, carrying that stamp.
 
-Rejected inputs are counted by reason: non-finite values, absurd magnitudes, stamps that
-go backwards or repeat (per stream), a partner stream that is stale (its newest sample
-older than ``stale_timeout_s`` before the stamp), and samples that arrive after their
-stamp was already estimated.
+Rejected inputs are counted by reason: values outside their physical envelope
+(:data:`ntv_bag.input_guard.ENVELOPES`: non-finite, bad quaternion, absurd rate,
+acceleration or tilt), an invalid stamp, a stamp far from the stream's relation to the
+node's clock (``stamp_ahead``, ``stamp_behind``: :class:`~ntv_bag.input_guard.StampGate`;
+it never becomes the reference), stamps that go backwards or repeat (per stream), a
+partner stream that is stale (its newest sample older than ``stale_timeout_s`` before the
+stamp), and samples that arrive after their stamp was already estimated. When a stream's
+clock really moved (the gate re-anchors it: a restarted source), the pairing and the
+filter start again (``restarts``), so no single message can stop the estimator.
 """
 from __future__ import annotations
 
 from collections import Counter, deque
-from collections.abc import Mapping
 from dataclasses import dataclass
 import math
-import operator
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from ntv_bag.input_guard import InputParams, StampGate, norm, out_of_envelope, stamp_of
+from ntv_bag.input_guard import get_field as msg_field
+from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import seconds_ns
 from ntv_estimation.errors import ConfigError
-from ntv_estimation.params import check_ranges, param
 from ntv_estimation.pipeline import EstimatorConfig, OnlineEstimator, OnlineSample
 
 Array = npt.NDArray[np.float64]
@@ -53,10 +60,6 @@ class NodeParams:
         0.5, 'm/s^2, vertical specific force below which all forces are zero', 0.01, 9.0)
     stale_timeout_s: float = param(
         0.2, 's, a partner stream older than this rejects the sample', 0.01, 10.0)
-    max_accel_mps2: float = param(
-        150.0, 'm/s^2, larger specific-force magnitudes are rejected', 10.0, 1000.0)
-    max_rate_radps: float = param(20.0, 'rad/s, larger angular rates are rejected', 1.0, 100.0)
-    max_tilt_rad: float = param(1.0, 'rad, larger |theta_d| readings are rejected', 0.1, 1.5)
 
     def __post_init__(self) -> None:
         check_ranges(self, ConfigError)
@@ -78,41 +81,120 @@ _IMU_FIELDS = (('orientation', 'xyzw'), ('angular_velocity', 'xyz'),
 def imu_row(msg: Any) -> Array:
     """A sensor_msgs/Imu (the message, or its fields as a mapping) as the estimator's
     (10,) row [qx, qy, qz, qw, wx, wy, wz, fx, fy, fz]."""
-    get: Any = operator.getitem if isinstance(msg, Mapping) else getattr
-    return np.array([get(get(msg, name), c) for name, axes in _IMU_FIELDS for c in axes],
-                    dtype=float)
+    return np.array([msg_field(msg, f'{name}.{c}') for name, axes in _IMU_FIELDS
+                     for c in axes], dtype=float)
 
 
-def check_imu(row: Array, p: NodeParams) -> str | None:
-    """Reason to reject an IMU sample, or None."""
-    if not np.all(np.isfinite(row)):
-        return 'non_finite'
-    qn = float(np.linalg.norm(row[:4]))
-    if not 0.5 < qn < 1.5:
-        return 'bad_quaternion'
-    if np.linalg.norm(row[4:7]) > p.max_rate_radps:
-        return 'absurd_rate'
-    if np.linalg.norm(row[7:10]) > p.max_accel_mps2:
-        return 'absurd_accel'
-    return None
+def tilt_value(names: list[str], positions: list[float]) -> float | None:
+    """theta_d of a potentiometer JointState: the position of ``tilt_joint``, else the
+    first (None when there is none)."""
+    k = names.index('tilt_joint') if 'tilt_joint' in names else 0
+    if k >= len(positions):
+        return None
+    try:
+        return float(positions[k])
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def imu_reason(row: Array) -> str | None:
+    """Reason to reject an IMU row by its envelope (:data:`ENVELOPES`), or None."""
+    return out_of_envelope('/ntv/imu/chassis', {
+        'orientation_norm': norm(row[:4]), 'angular_velocity_norm': norm(row[4:7]),
+        'linear_acceleration_norm': norm(row[7:10])})
+
+
+STREAMS = {'chassis': '/ntv/imu/chassis', 'body': '/ntv/imu/body',
+           'tilt': '/ntv/tilt/potentiometer'}
 
 
 class EstimatorCore:
     """Pairing, validation and counting of the input streams (stamps in ns)."""
 
-    def __init__(self, params: NodeParams) -> None:
+    def __init__(self, params: NodeParams, inputs: InputParams | None = None) -> None:
         self.params = params
-        self.estimator = OnlineEstimator(params.estimator_config(), params.vehicle_data or None)
         self.rejected: Counter[str] = Counter()
         self.status_counts: Counter[int] = Counter()
+        self.received = 0
         self.published = 0
+        self.restarts = 0
         self._stale_ns = seconds_ns(params.stale_timeout_s)
+        tolerance = (inputs or InputParams()).stamp_tolerance_s
+        self._gates = {s: StampGate(tolerance) for s in STREAMS}
+        self.estimator = OnlineEstimator(params.estimator_config(), params.vehicle_data or None)
+        self._start()
+
+    def _start(self) -> None:
+        """The pairing and the filter from scratch (at start, and when a clock moved)."""
+        self.estimator.reset()
         self._last_stamp = {'chassis': -1, 'body': -1, 'tilt': -1}
         self._hist: dict[str, deque[tuple[int, Array]]] = {
             'chassis': deque(maxlen=64), 'body': deque(maxlen=64)}
         self._tilt: deque[tuple[int, float]] = deque(maxlen=64)
         self._pending: dict[int, dict[str, Array]] = {}
         self._done = -1
+
+    # -- whole messages, with the node's clock (estimator_node) ------------------------
+    def on_imu(self, stream: str, msg: Any, now_ns: int) -> Ready:
+        """One sensor_msgs/Imu (or a mapping of its fields) of ``stream`` ('chassis',
+        'body') received at ``now_ns`` on the node's clock; returns the estimates now
+        ready."""
+        self.received += 1
+        try:
+            row = imu_row(msg)
+        except (TypeError, ValueError, KeyError, AttributeError, OverflowError):
+            row = np.full(10, np.nan)
+        if not self._imu_ok(stream, row):
+            return []
+        stamp = self._admit(stream, msg, now_ns)
+        return [] if stamp is None else self.add_imu(stream, stamp, row)
+
+    def on_tilt(self, msg: Any, now_ns: int) -> Ready:
+        """One potentiometer sensor_msgs/JointState (or a mapping of its fields)."""
+        self.received += 1
+        try:
+            names, positions = list(msg_field(msg, 'name')), list(msg_field(msg, 'position'))
+        except (TypeError, KeyError, AttributeError):
+            names, positions = [], []
+        if self._tilt_ok(names, positions) is None:
+            return []
+        stamp = self._admit('tilt', msg, now_ns)
+        return [] if stamp is None else self.add_tilt(stamp, names, positions)
+
+    def _admit(self, stream: str, msg: Any, now_ns: int) -> int | None:
+        """The message's stamp if its stream's gate lets it in (restarting the pairing
+        when the gate re-anchors), else None (counted)."""
+        stamp = stamp_of(msg)
+        if stamp is None:
+            self.rejected[f'{stream}_stamp_invalid'] += 1
+            return None
+        verdict = self._gates[stream].admit(stamp, now_ns)
+        if not verdict.accepted:
+            self.rejected[f'{stream}_{verdict.reason}'] += 1
+            return None
+        if verdict.reset:
+            self.restarts += 1
+            self._start()
+        return stamp
+
+    # -- stamps and values (the offline loop; the node after the checks above) --------
+    def _imu_ok(self, stream: str, row: Array) -> bool:
+        reason = imu_reason(row)
+        if reason is not None:
+            self.rejected[f'{stream}_{reason}'] += 1
+        return reason is None
+
+    def _tilt_ok(self, names: list[str], positions: list[float]) -> float | None:
+        """theta_d of the sample if it is within its envelope, else None (counted)."""
+        v = tilt_value(names, positions)
+        if v is None:
+            self.rejected['tilt_empty'] += 1
+            return None
+        reason = out_of_envelope('/ntv/tilt/potentiometer', {'position': v})
+        if reason is not None:
+            self.rejected[f'tilt_{reason}'] += 1
+            return None
+        return v
 
     def _stamp_ok(self, stream: str, stamp: int) -> bool:
         if stamp <= self._last_stamp[stream]:
@@ -123,21 +205,8 @@ class EstimatorCore:
     def add_tilt(self, stamp: int, names: list[str], positions: list[float]) -> Ready:
         """Store one potentiometer sample; returns the estimates now ready (IMU samples
         that were waiting for the theta_d of their own stamp)."""
-        if len(positions) < 1:
-            self.rejected['tilt_empty'] += 1
-            return []
-        k = names.index('tilt_joint') if 'tilt_joint' in names else 0
-        if k >= len(positions):
-            self.rejected['tilt_empty'] += 1
-            return []
-        v = float(positions[k])
-        if not math.isfinite(v):
-            self.rejected['tilt_non_finite'] += 1
-            return []
-        if abs(v) > self.params.max_tilt_rad:
-            self.rejected['tilt_absurd'] += 1
-            return []
-        if not self._stamp_ok('tilt', stamp):
+        v = self._tilt_ok(names, positions)
+        if v is None or not self._stamp_ok('tilt', stamp):
             return []
         self._last_stamp['tilt'] = stamp
         self._tilt.append((stamp, v))
@@ -145,11 +214,7 @@ class EstimatorCore:
 
     def add_imu(self, stream: str, stamp: int, row: Array) -> Ready:
         """Store one IMU sample; returns the estimates now ready."""
-        reason = check_imu(row, self.params)
-        if reason is not None:
-            self.rejected[f'{stream}_{reason}'] += 1
-            return []
-        if not self._stamp_ok(stream, stamp):
+        if not self._imu_ok(stream, row) or not self._stamp_ok(stream, stamp):
             return []
         self._last_stamp[stream] = stamp
         if stamp <= self._done:

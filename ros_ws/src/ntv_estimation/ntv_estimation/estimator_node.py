@@ -1,29 +1,33 @@
 """ROS 2 node: both IMUs and the theta_d potentiometer in, /ntv/ground_forces out.
 
-The ROS glue of :mod:`.estimator_core` (pairing, rejection and counting rules there):
-parameters, subscriptions, one GroundForces per estimated stamp carrying that stamp, and
-the rejection counts by reason on /diagnostics at 1 Hz.
+The ROS glue of :mod:`.estimator_core` (envelopes, stamp gate, pairing, rejection and
+counting rules there): parameters (:class:`~.estimator_core.NodeParams` and the shared
+:class:`ntv_bag.input_guard.InputParams`, each checked at start and on ``ros2 param
+set``), subscriptions, one GroundForces per estimated stamp carrying that stamp, and the
+node's health on /diagnostics at 1 Hz: the levels of :mod:`ntv_bag.input_guard` from the
+node's steady clock, WARN also while estimates come out singular.
 """
 from __future__ import annotations
 
-from dataclasses import fields
 import sys
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 
-from ntv_bag.node_main import spin_node
-from ntv_bag.stamps import header_ns, ns_fields
+from ntv_bag.input_guard import WARN, InputHealth, InputParams
+from ntv_bag.node_main import declare_record, diagnostics, on_set_record, spin_node
+from ntv_bag.stamps import ns_fields
 from ntv_estimation import ground_forces as gf
-from ntv_estimation.estimator_core import EstimatorCore, NodeParams, Ready, imu_row
+from ntv_estimation.estimator_core import STREAMS, EstimatorCore, NodeParams, Ready
 from ntv_estimation.pipeline import OnlineSample
 from ntv_msgs.msg import GroundForces
 
-PARAMS = fields(NodeParams)
+STATUS_NAMES = {gf.STATUS_OK: 'ok', gf.STATUS_TIRE_LIFTED: 'tire_lifted',
+                gf.STATUS_NO_LOAD: 'no_load', gf.STATUS_SINGULAR: 'singular'}
 
 
 def to_message(stamp_ns: int, s: OnlineSample, frame_id: str, method: str
@@ -55,17 +59,13 @@ def to_message(stamp_ns: int, s: OnlineSample, frame_id: str, method: str
 class EstimatorNode(Node):
     def __init__(self) -> None:
         super().__init__('ntv_estimator')
-        for f in PARAMS:
-            d = ParameterDescriptor(description=f.metadata['description'])
-            if 'range' in f.metadata:
-                lo, hi = f.metadata['range']
-                d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi,
-                                                             step=0.0)]
-            self.declare_parameter(f.name, f.default, d)
-        values = {f.name: self.get_parameter(f.name).value for f in PARAMS}
-        self.params = NodeParams(**values)
-        self.add_on_set_parameters_callback(self._on_set)
-        self.core = EstimatorCore(self.params)
+        self.params = declare_record(self, NodeParams)
+        inputs = declare_record(self, InputParams)
+        self.core = EstimatorCore(self.params, inputs)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.health = InputHealth(STREAMS.values(), inputs, self._steady_s())
+        on_set_record(self, lambda: self.health.params, self._set_inputs)
+        self._singular_reported = 0
         self.pub = self.create_publisher(GroundForces, '/ntv/ground_forces', 50)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_subscription(Imu, '/ntv/imu/chassis', lambda m: self._imu('chassis', m),
@@ -74,23 +74,23 @@ class EstimatorNode(Node):
                                  qos_profile_sensor_data)
         self.create_subscription(JointState, '/ntv/tilt/potentiometer', self._tilt,
                                  qos_profile_sensor_data)
-        self.create_timer(1.0, self._diagnostics)
+        self.create_timer(1.0, self._diagnostics, clock=self.steady)
         self.get_logger().info(f'estimator ready: method {self.params.method}, '
                                f'geometry {self.params.geometry}')
 
-    def _on_set(self, params: list) -> SetParametersResult:
-        names = {f.name for f in PARAMS}
-        for p in params:
-            if p.name in names:
-                return SetParametersResult(
-                    successful=False, reason=f'{p.name}: restart the node to change it')
-        return SetParametersResult(successful=True)
+    def _steady_s(self) -> float:
+        return self.steady.now().nanoseconds * 1e-9
+
+    def _set_inputs(self, new: InputParams) -> None:
+        self.health.params = new
 
     def _tilt(self, msg: JointState) -> None:
-        self._publish(self.core.add_tilt(header_ns(msg), list(msg.name), list(msg.position)))
+        self.health.received(STREAMS['tilt'], self._steady_s())
+        self._publish(self.core.on_tilt(msg, self.get_clock().now().nanoseconds))
 
     def _imu(self, stream: str, msg: Imu) -> None:
-        self._publish(self.core.add_imu(stream, header_ns(msg), imu_row(msg)))
+        self.health.received(STREAMS[stream], self._steady_s())
+        self._publish(self.core.on_imu(stream, msg, self.get_clock().now().nanoseconds))
 
     def _publish(self, ready: Ready) -> None:
         for stamp, sample in ready:
@@ -104,33 +104,24 @@ class EstimatorNode(Node):
 
     def _diagnostics(self) -> None:
         c = self.core
-        st = DiagnosticStatus()
-        st.name = 'ntv_estimation: ground force estimator'
-        st.hardware_id = 'ipm'
         rejected = sum(c.rejected.values())
+        h = self.health.report(self._steady_s(), c.received, rejected)
         singular = c.status_counts[gf.STATUS_SINGULAR]
-        ok = rejected == 0 and singular == 0
-        st.level = DiagnosticStatus.OK if ok else DiagnosticStatus.WARN
-        st.message = f'published {c.published}, rejected {rejected}, singular {singular}'
-        values = [KeyValue(key='published', value=str(c.published)),
-                  KeyValue(key='rejected_total', value=str(rejected)),
-                  KeyValue(key='method', value=self.params.method)]
-        values += [KeyValue(key=f'rejected_{k}', value=str(v))
-                   for k, v in sorted(c.rejected.items())]
-        names = {gf.STATUS_OK: 'ok', gf.STATUS_TIRE_LIFTED: 'tire_lifted',
-                 gf.STATUS_NO_LOAD: 'no_load', gf.STATUS_SINGULAR: 'singular'}
-        values += [KeyValue(key=f'status_{names[k]}', value=str(c.status_counts[k]))
-                   for k in names]
-        st.values = values
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [st]
-        self.diag_pub.publish(arr)
+        level, message = h.level, h.message
+        if singular > self._singular_reported and level < WARN:
+            level, message = WARN, f'{singular - self._singular_reported} singular estimates'
+        self._singular_reported = singular
+        values = {'published': c.published, 'received': c.received,
+                  'rejected_total': rejected, 'restarts': c.restarts,
+                  'method': self.params.method, 'stale_inputs': ','.join(h.stale),
+                  **{f'rejected_{k}': v for k, v in sorted(c.rejected.items())},
+                  **{f'status_{n}': c.status_counts[k] for k, n in STATUS_NAMES.items()}}
+        self.diag_pub.publish(diagnostics(self, 'ntv_estimation: ground force estimator',
+                                          'ipm', level, message, values))
 
 
 def main(args: list[str] | None = None) -> int:
-    # config_errors=(): a bad parameter ends the node with its traceback, as it always has
-    return spin_node('estimator_node', EstimatorNode, args, config_errors=())
+    return spin_node('estimator_node', EstimatorNode, args)
 
 
 if __name__ == '__main__':

@@ -340,6 +340,10 @@ class OnlineEstimator:
     def __init__(self, config: EstimatorConfig | None = None,
                  data_path: str | None = None) -> None:
         self.core = Estimator(config, data_path)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the filters' state: the next sample starts a new record."""
         c = self.core.config
         self.lowpass = LowPass(4, c.cutoff_hz, c.rate_hz, c.filter_order)
         self.kalman = SignalKalman(c.kalman, c.rate_hz)

@@ -18,3 +18,11 @@ sim_node:
     exit_at_end: false         # shut down when the run ends
     wait_for_subscribers: 0    # start once /ntv/imu/chassis has this many subscribers
     lockstep: false            # tilt controller: step only when the command of the sample came
+    lockstep_timeout_s: 2.0    # s, lockstep: wall wait for a command before zero torque
+    lockstep_start_timeout_s: 30.0  # s, lockstep: wall wait for the controller at start
+    lockstep_settle_s: 0.5     # s, lockstep: wall wait after the controller is matched
+    # input checks and health (ntv_bag.input_guard.InputParams, the same in every node)
+    stamp_tolerance_s: 1.0     # s, a stamp this far from its stream's relation to the clock is refused
+    stale_warn_s: 0.5          # s without a message on an input: WARN on /diagnostics
+    stale_error_s: 2.0         # s without a message on an input: ERROR (the controller: safe hold)
+    max_reject_fraction: 0.1   # rejected share of the messages between two reports above which WARN

@@ -63,6 +63,10 @@ class Effect:
         out = self.defaults()
         for k, v in params.items():
             if k == 'seed':
+                whole = isinstance(v, int) or (isinstance(v, float) and v.is_integer())
+                if isinstance(v, bool) or not whole or v < 0:
+                    raise ValueError(f'effect {self.name}.seed: expected a whole number '
+                                     f'>= 0, got {v!r}')
                 out[k] = int(v)
                 continue
             try:

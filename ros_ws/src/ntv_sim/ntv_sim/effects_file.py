@@ -97,18 +97,41 @@ def load(path: str | Path, library: tuple[str, ...] = ()) -> EffectsSpec:
     plugins = []
     for k, entry in enumerate(data.get('plugins') or []):
         fn, params = _load_function(entry, f'plugins[{k}]', p.parent)
-        plugins.append(lambda t, q, qd, _fn=fn, _p=params: _fn(t, q, qd, _p))
+        plugins.append(_plugin(fn, params, f'plugins[{k}] ({entry["function"]})'))
     road = None
     if data.get('road_profile') is not None:
-        fn, params = _load_function(data['road_profile'], 'road_profile', p.parent)
+        entry = data['road_profile']
+        fn, params = _load_function(entry, 'road_profile', p.parent)
+        road = _road(fn, params, f'road_profile ({entry["function"]})')
+    return EffectsSpec(tuple(effects), tuple(plugins), road, data)
 
-        def road(s: Any, tire: str, _fn: Callable[..., Any] = fn, _p: dict = params) -> Any:
-            s = np.asarray(s, float)
+
+def _user_error(where: str, exc: Exception, at: str) -> EffectsFileError:
+    """A user's function raised: one line that names it, where, and what it raised."""
+    return EffectsFileError(f'{where} raised {exc.__class__.__name__} {at}: {exc}')
+
+
+def _plugin(fn: Callable[..., Any], params: dict,
+            where: str) -> Callable[[float, Any, Any], Any]:
+    def plugin(t: float, q: Any, qd: Any) -> Any:
+        try:
+            return fn(t, q, qd, params)
+        except Exception as exc:  # a user's function: whatever it raises is bad input
+            raise _user_error(where, exc, f'at t = {t:.3f} s') from None
+    return plugin
+
+
+def _road(fn: Callable[..., Any], params: dict, where: str) -> Callable[[Any, str], Any]:
+    def road(s: Any, tire: str) -> Any:
+        s = np.asarray(s, float)
+        try:
             try:
-                out = np.asarray(_fn(s, tire, _p), float)
+                out = np.asarray(fn(s, tire, params), float)
             except (TypeError, ValueError):   # e.g. math.sin on an array
                 out = np.empty(0)
             if out.shape != s.shape:   # a scalar-only user function: call it per point
-                out = np.array([float(_fn(float(x), tire, _p)) for x in s.ravel()])
-            return out.reshape(s.shape)
-    return EffectsSpec(tuple(effects), tuple(plugins), road, data)
+                out = np.array([float(fn(float(x), tire, params)) for x in s.ravel()])
+        except Exception as exc:  # a user's function: whatever it raises is bad input
+            raise _user_error(where, exc, f'for tire {tire}') from None
+        return out.reshape(s.shape)
+    return road

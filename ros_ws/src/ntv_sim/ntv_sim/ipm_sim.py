@@ -39,9 +39,11 @@ import numpy.typing as npt
 from scipy import signal
 
 from ntv_sim.course import Slalom, SteadyTurn
+from ntv_sim.effects_file import EffectsFileError
 from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
+from ntv_sim.validity import RunStatus, first_departure, static_rollover_angle
 
 Array = npt.NDArray[np.float64]
 TILT_MODES = ('none', 'driver', 'controller')
@@ -330,11 +332,15 @@ class _Outputs:
 class IpmSimulator:
     """The IPM roll-plane model on its course, advanced one sensor sample at a time.
 
-    Made by :func:`make_simulator`. ``run()`` integrates the whole run in one compiled
-    call when nothing needs Python in the loop (tilt ``none``/``driver`` without
-    plugins); ``advance(torque_cmd)`` steps one sensor period, for the ROS node and the
-    closed tilt loop.
+    Made by :func:`make_simulator`. ``run()`` integrates the whole run in compiled calls
+    of ``CHUNK_SAMPLES`` each when nothing needs Python in the loop (tilt
+    ``none``/``driver`` without plugins); ``advance(torque_cmd)`` steps one sensor
+    period, for the ROS node and the closed tilt loop. Either ends the run at the first
+    sample the model cannot represent (:mod:`ntv_sim.validity`): :attr:`status` says
+    what and when, and the motion stops there.
     """
+
+    CHUNK_SAMPLES = 100          # 1 s at 100 Hz between checks of the model's validity
 
     def __init__(self, setup: RunSetup, motor: TiltMotor | None = None,
                  state: tuple[Array, Array] | None = None) -> None:
@@ -359,19 +365,36 @@ class IpmSimulator:
         self.q, self.qd = state if state is not None else self._rest_state()
         self.k = 0                                        # samples taken so far
         self.max_violation = 0.0
+        self.status = RunStatus()
+        height = float(ipm_model.mass_centre(model, self.q)[1] - np.mean(d.road_y[0]))
+        self.rollover_angle_rad = static_rollover_angle(
+            0.5 * float(model.data['layout']['track_w_m']), height)
         self._out = _Outputs()
         self._record(0)
+        self._check(0)
+
+    @property
+    def done(self) -> bool:
+        """The run is over: at its end, or where the model stopped holding."""
+        return self.k >= self.config.n_samples or not self.status.ok
 
     def _rest_state(self) -> tuple[Array, Array]:
         """The static equilibrium under the inputs at t = 0, lifted by the mean road
         height under the tires, at rest."""
         d = self.setup.drive
         n3 = self.model.q0.size
-        eq = ipm_model.equilibrium(self.model, float(d.theta[0, 0]), 0.0, self.q_extra,
-                                   float(d.lateral[0]))
-        lift = np.zeros(n3)
-        lift[1::3] = float(np.mean(d.road_y[0]))
-        q, _, _ = mb.project(eq.q + lift, np.zeros(n3), d.theta[0], self.rows, 3)
+        try:
+            eq = ipm_model.equilibrium(self.model, float(d.theta[0, 0]), 0.0, self.q_extra,
+                                       float(d.lateral[0]))
+            lift = np.zeros(n3)
+            lift[1::3] = float(np.mean(d.road_y[0]))
+            q, _, _ = mb.project(eq.q + lift, np.zeros(n3), d.theta[0], self.rows, 3)
+        except ValueError as exc:
+            heights = ', '.join(f'{n} {h:.3g} m' for n, h in
+                                zip(self.model.tire_names, d.road_y[0]))
+            raise ipm_model.ModelDataError(
+                f'no static equilibrium at t = 0 under these inputs (theta_d '
+                f'{d.theta[0, 0]:.3g} rad, road under {heights}): {exc}') from None
         return q, np.zeros(n3)
 
     # -- stepping -------------------------------------------------------------------------
@@ -383,8 +406,9 @@ class IpmSimulator:
             for fn in self.plugins:
                 f = np.asarray(fn(t, q, qd), float)
                 if f.shape != q.shape or not np.all(np.isfinite(f)):
-                    raise ValueError(f'force plugin returned {f.shape} values or a non-finite '
-                                     f'one; expected {q.shape[0]} finite generalised forces')
+                    raise EffectsFileError(
+                        f'force plugin returned {f.shape} values or a non-finite one at t = '
+                        f'{t:.3f} s; expected {q.shape[0]} finite generalised forces')
                 extra = extra + f
         tb = self.tables
         return mb.Inputs(tb.road_y[g], tb.road_yd[g], tb.lateral[g], tb.torque[g], extra)
@@ -410,27 +434,68 @@ class IpmSimulator:
             torque[g] = x[0]
         self.motor_state = x
 
+    def _lost_rank(self, exc: ValueError) -> None:
+        """A kernel found the constraints singular in the step to sample k + 1."""
+        t = (self.k + 1) / self.config.sample_rate_hz
+        g = 2 * (self.k + 1) * self.config.steps_per_sample
+        road = ', '.join(f'{n} {h:.3g} m' for n, h in
+                         zip(self.model.tire_names, self.tables.road_y[g]))
+        self.status = RunStatus(
+            'left_model_validity', t, f'no configuration meets the joints, the tilt and the '
+            f'road any more (the constraints lost rank: {exc}); theta_d '
+            f'{self.tables.theta[g, 0]:.3g} rad, road under {road}')
+
+    def _check(self, start: int) -> None:
+        """End the run at the first sample from ``start`` on that departs from the model."""
+        o = self._out
+        b1 = int(self.model.tilt_bodies[0])
+        q = np.array(o.q[start:])
+        found = first_departure((start + np.arange(q.shape[0])) / self.config.sample_rate_hz,
+                                q[:, 3 * b1 + 2], np.array(o.fn[start:]),
+                                self.rollover_angle_rad, 'the chassis m_b1',
+                                tuple(self.model.side_tires), self.model.tire_names)
+        if found is None:
+            return
+        i, self.status = found
+        keep = start + i + 1
+        for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
+            del arrs[keep:]
+        self.k = keep - 1
+
     def advance(self, torque_cmd: float = 0.0) -> None:
         """Integrate one sensor period; ``torque_cmd`` (N m) drives the tilt motor."""
         cfg = self.config
-        if self.k >= cfg.n_samples:
+        if self.done:
             raise RuntimeError('the run is over')
         n = cfg.steps_per_sample
         g0 = 2 * self.k * n
         if cfg.tilt == 'controller':
             self._set_motor(g0, 2 * n, torque_cmd)
-        if self.plugins:
-            self._advance_python(g0, n)
-        else:
-            run = mb.integrate(self.q, self.qd, cfg.dt_s, n, n,
-                               self.tables.window(slice(g0, g0 + 2 * n + 1)), self.q_extra,
-                               self.rows, self.forces)
-            self.q, self.qd = run.q, run.qd
-            self.max_violation = max(self.max_violation, run.max_violation)
+        try:
+            if self.plugins:
+                q, qd, viol = self._advance_python(g0, n)
+            else:
+                run = mb.integrate(self.q, self.qd, cfg.dt_s, n, n,
+                                   self.tables.window(slice(g0, g0 + 2 * n + 1)),
+                                   self.q_extra, self.rows, self.forces)
+                q, qd, viol = run.q, run.qd, run.max_violation
+            q_prev, qd_prev = self.q, self.qd
+            self.q, self.qd = q, qd
+            try:
+                self._record(g0 + 2 * n)
+            except ValueError:
+                self.q, self.qd = q_prev, qd_prev
+                raise
+        except EffectsFileError:
+            raise
+        except ValueError as exc:                  # the kernels raise only on lost rank
+            self._lost_rank(exc)
+            return
+        self.max_violation = max(self.max_violation, viol)
         self.k += 1
-        self._record(g0 + 2 * n)
+        self._check(self.k)
 
-    def _advance_python(self, g0: int, n: int) -> None:
+    def _advance_python(self, g0: int, n: int) -> tuple[Array, Array, float]:
         """RK4 + projection with Python force plugins evaluated at every stage."""
         theta = self.tables.theta
 
@@ -438,37 +503,50 @@ class IpmSimulator:
             return mb.accelerations(qq, vv, theta[gi], self.rows, self.forces,
                                     self._inputs(gi, qq, vv))[0]
         q, qd = self.q, self.qd
+        worst = 0.0
         for step in range(n):
             g = g0 + 2 * step
             q, qd = rk4_step(acc, q, qd, g, self.config.dt_s)
             q, qd, viol = mb.project(q, qd, theta[g + 2], self.rows, 2)
-            self.max_violation = max(self.max_violation, float(viol))
-        self.q, self.qd = q, qd
+            worst = max(worst, float(viol))
+        return q, qd, worst
 
     def run(self) -> VehicleMotion:
-        """Integrate to the end (tilt none/driver) and return the motion."""
+        """Integrate to the end (tilt none/driver), or to where the model stops holding,
+        and return the motion."""
         cfg = self.config
         if cfg.tilt == 'controller':
             raise ValueError('tilt controller needs a torque per sample: use advance()')
-        if self.plugins:
-            while self.k < cfg.n_samples:
-                self.advance()
-            return self.motion()
         n = cfg.steps_per_sample
-        remaining = cfg.n_samples - self.k
-        g0 = 2 * self.k * n
-        sl = slice(g0, g0 + 2 * remaining * n + 1)
-        run = mb.integrate(self.q, self.qd, cfg.dt_s, remaining * n, n, self.tables.window(sl),
-                           self.q_extra, self.rows, self.forces)
-        self.q, self.qd = run.q, run.qd
-        self.max_violation = max(self.max_violation, run.max_violation)
         o = self._out
-        for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd), (o.qdd, run.sample_qdd),
-                          (o.lam, run.sample_lam), (o.fn, run.sample_fn),
-                          (o.fl, run.sample_fl)):
-            arrs.extend(new[1:])
-        o.torque.extend(self.tables.torque[sl][2 * n::2 * n])
-        self.k = cfg.n_samples
+        while not self.done:
+            if self.plugins:
+                self.advance()
+                continue
+            m = min(self.CHUNK_SAMPLES, cfg.n_samples - self.k)
+            g0 = 2 * self.k * n
+            sl = slice(g0, g0 + 2 * m * n + 1)
+            try:
+                run = mb.integrate(self.q, self.qd, cfg.dt_s, m * n, n,
+                                   self.tables.window(sl), self.q_extra, self.rows,
+                                   self.forces)
+            except ValueError:
+                # the rank was lost in this chunk: step it sample by sample to say where
+                for _ in range(m):
+                    if self.done:
+                        break
+                    self.advance()
+                continue
+            self.q, self.qd = run.q, run.qd
+            self.max_violation = max(self.max_violation, run.max_violation)
+            for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd),
+                              (o.qdd, run.sample_qdd), (o.lam, run.sample_lam),
+                              (o.fn, run.sample_fn), (o.fl, run.sample_fl)):
+                arrs.extend(new[1:])
+            o.torque.extend(self.tables.torque[sl][2 * n::2 * n])
+            start = self.k + 1
+            self.k += m
+            self._check(start)
         return self.motion()
 
     # -- outputs --------------------------------------------------------------------------
@@ -531,7 +609,8 @@ class IpmSimulator:
             tire_names=m.tire_names, tire_normal_force=fn,
             tire_lateral_force=np.array(o.fl[start:]), tilt_torque=tilt_torque,
             lateral_acceleration=self.tables.lateral[g] / m.total_mass,
-            max_constraint_violation=float(self.max_violation), extra=extra)
+            max_constraint_violation=float(self.max_violation), extra=extra,
+            status=self.status)
 
     def _steering(self, s: Array) -> Array:
         """Front steering angle that tracks the path: kinematic delta = atan(L kappa)."""

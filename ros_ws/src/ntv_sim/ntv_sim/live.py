@@ -8,14 +8,18 @@ messages that ``ntv sim`` writes into a bag for the same request.
 """
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Iterator
+import math
 from typing import Any
 
 import numpy as np
 
+from ntv_bag.input_guard import InputParams, StampGate, get_field, out_of_envelope, stamp_of
 from ntv_sim import topics
 from ntv_sim.run import RunRequest, ipm_simulator, load_effects, noise_covariance, simulate_run
 from ntv_sim.sensors import models as sensors
+from ntv_sim.validity import RunStatus
 
 Message = tuple[str, float, dict[str, Any]]
 
@@ -49,7 +53,18 @@ class LiveRun:
 
     @property
     def done(self) -> bool:
+        """Every sample published, or the model stopped holding (:attr:`status`)."""
+        if self.sim is not None and not self.sim.status.ok:
+            return self.k > self.sim.k
         return self.k >= self.n_samples
+
+    @property
+    def status(self) -> RunStatus:
+        """How the run ends (``ok`` while it holds; see :mod:`ntv_sim.validity`)."""
+        if self.sim is not None:
+            return self.sim.status
+        assert self.result is not None
+        return self.result.motion.status
 
     @property
     def max_constraint_violation(self) -> float:
@@ -62,6 +77,8 @@ class LiveRun:
         if self.sim is not None:
             if self.k > 0:
                 self.sim.advance(torque_cmd)
+                if self.done:                  # the step left the model: nothing to publish
+                    return []
             sub = self.sim.motion(start=self.k)
             imus, tilt, steer = sensors.apply_errors(sub, self.errors, self.spec, start=self.k)
             streams = sensors.SensorStreams(
@@ -83,3 +100,53 @@ class LiveRun:
         if self.truth:
             yield topics.truth_message(motion, i)
 
+
+
+class CommandInput:
+    """sim_node's /ntv/tilt/command without rclpy: the torque to apply, or why not.
+
+    A command is rejected and counted when its torque is outside its envelope
+    (:data:`ntv_bag.input_guard.ENVELOPES`) or its stamp is invalid or refused by the
+    stream's :class:`~ntv_bag.input_guard.StampGate`; in ``lockstep`` the stamp must be
+    the awaited one instead (else ``foreign_stamp``). An accepted command holds for
+    ``timeout_s`` of wall time.
+    """
+
+    def __init__(self, params: InputParams, timeout_s: float, lockstep: bool = False) -> None:
+        self.gate = StampGate(params.stamp_tolerance_s)
+        self.timeout_s = timeout_s
+        self.lockstep = lockstep
+        self.rejected: Counter[str] = Counter()
+        self.received = 0
+        self.torque = 0.0
+        self.wall_s = -math.inf
+
+    def on_command(self, msg: Any, now_ns: int, wall_s: float,
+                   awaited_ns: int | None = None) -> bool:
+        """Take one TiltCommand (or a mapping of its fields) received at ``now_ns`` on
+        the node's clock, ``wall_s`` on its steady clock; True if accepted.
+        ``awaited_ns``: lockstep, the stamp of the command due (None: none is due)."""
+        self.received += 1
+        try:
+            torque = float(get_field(msg, 'torque'))
+        except (TypeError, ValueError, KeyError, AttributeError, OverflowError):
+            torque = math.nan
+        reason = out_of_envelope('/ntv/tilt/command', {'torque': torque})
+        stamp = stamp_of(msg)
+        if reason is None and stamp is None:
+            reason = 'stamp_invalid'
+        elif reason is None and self.lockstep:
+            reason = None if stamp == awaited_ns else 'foreign_stamp'
+        elif reason is None:
+            reason = self.gate.admit(stamp, now_ns).reason
+        if reason is not None:
+            self.rejected[reason] += 1
+            return False
+        self.torque = torque
+        self.wall_s = wall_s
+        return True
+
+    def fresh(self, wall_s: float, real_time_factor: float) -> bool:
+        """The last accepted command is recent enough to apply (its timeout stretched
+        when the simulation runs slower than real time)."""
+        return wall_s - self.wall_s <= self.timeout_s * max(1.0, 1.0 / real_time_factor)

@@ -12,15 +12,22 @@ import time
 
 import numpy as np
 
+from ntv_bag.input_guard import ENVELOPES
 from ntv_sim import effects_file, ipm_sim
 from ntv_sim.effects import EFFECT_NAMES, Effect, apply_sensor_effects, split
 from ntv_sim.model import ipm
 from ntv_sim.model.motion import VehicleMotion
 from ntv_sim.sensors import models as sensors
+from ntv_sim.validity import RunStatus, first_departure
 
 MODELS = {'ipm': ('slalom',), 'trike': ('elk', 'turn'),
           'flue': ('accelerate', 'steer', 'accelerate_steer')}
 DEFAULT_SPEED = {'ipm': 8.0, 'trike': 60 / 3.6, 'flue': 15.0}
+# The odometry's physical envelope: no narrow tilting vehicle runs faster.
+MAX_SPEED_MPS = ENVELOPES['/ntv/odom']['speed'].hi
+# Assumed: 30 min of sim time; the input tables of a run at 1 ms steps then take about
+# 0.3 GB (the longest run anything here needs is the 10-min soak).
+MAX_DURATION_S = 1800.0
 
 
 @dataclass(frozen=True)
@@ -42,11 +49,17 @@ class RunRequest:
         if self.scenario not in MODELS[self.model]:
             raise ValueError(f'unknown scenario {self.scenario!r} for model {self.model}: '
                              f'expected one of {", ".join(MODELS[self.model])}')
-        if not (np.isfinite(self.speed_mps) and self.speed_mps >= 0):
-            raise ValueError(f'speed must be >= 0 m/s, got {self.speed_mps}')
+        if not (np.isfinite(self.speed_mps) and 0 <= self.speed_mps <= MAX_SPEED_MPS):
+            raise ValueError(f'speed must be in [0, {MAX_SPEED_MPS:g}] m/s, got '
+                             f'{self.speed_mps}')
         if self.duration_s is not None and not (np.isfinite(self.duration_s)
-                                                and self.duration_s > 0):
-            raise ValueError(f'duration must be > 0 s, got {self.duration_s}')
+                                                and 0 < self.duration_s <= MAX_DURATION_S):
+            raise ValueError(f'duration must be in (0, {MAX_DURATION_S:g}] s, got '
+                             f'{self.duration_s}')
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f'seed must be a whole number >= 0, got {self.seed!r}')
+        if not (np.isfinite(self.sample_rate_hz) and 1 <= self.sample_rate_hz <= 1000):
+            raise ValueError(f'sample rate must be in [1, 1000] Hz, got {self.sample_rate_hz}')
         if self.model != 'ipm' and self.effects_path is not None:
             raise ValueError('--effects applies to the ipm roll-plane model only')
 
@@ -121,7 +134,25 @@ def simulate_run(req: RunRequest, ipm_data: str | None = None) -> RunResult:
         motion = flue.simulate(flue.load_params(), req.scenario, req.speed_mps,
                                duration_s=req.duration_s, sample_rate_hz=req.sample_rate_hz,
                                mirror=req.mirror)
+    motion = _ended(motion)
     streams = sensors.measure(motion, rng=np.random.default_rng(req.seed), noise=req.noise)
     streams = apply_sensor_effects(streams, fx.sensor)
     return RunResult(req, motion, streams, time.perf_counter() - t0,
                      noise_covariance(req.sample_rate_hz, req.noise))
+
+
+def _ended(motion: VehicleMotion) -> VehicleMotion:
+    """The trike's and the Flue's run ended where the model stops holding: the trike
+    fallen (state T4), a state that is no longer finite (the IPM ends its own runs)."""
+    if motion.model == 'ipm':
+        return motion
+    rate = 1.0 / float(motion.t[1] - motion.t[0]) if motion.t.size > 1 else 1.0
+    found = first_departure(motion.t, motion.body_roll[:, 0], motion.tire_normal_force,
+                            np.inf, motion.body_names[0])
+    transitions = motion.extra.get('transitions', [])
+    fall = next((tr['t'] for tr in transitions if tr['to'] == 'T4'), None)   # type: ignore
+    if fall is not None and (found is None or motion.t[found[0]] > fall):
+        i = min(int(np.ceil(float(fall) * rate - 1e-9)), motion.t.size - 1)
+        found = (i, RunStatus('rolled_over', float(motion.t[i]),
+                              'the trike fell (state T4: the body reached its fall angle)'))
+    return motion if found is None else motion.until(found[0] + 1, found[1])

@@ -4,8 +4,15 @@ Publishes the contract's IMU, potentiometer, steering, odometry and truth topics
 sensor rate, stamped with sim time; real time by default, faster with
 ``real_time_factor``; with ``publish_clock`` it also drives ``/clock`` so nodes with
 ``use_sim_time`` follow the simulation. In ``tilt: controller`` mode the torque comes from
-``/ntv/tilt/command``; a command that is non-finite, absurd or stale is rejected, counted
-and reported on ``/diagnostics``, and the motor is then commanded zero torque.
+``/ntv/tilt/command`` (:class:`ntv_sim.live.CommandInput`): a command outside its
+envelope or with a bad stamp is rejected and counted; without a fresh one the motor is
+commanded zero torque; both are reported on ``/diagnostics``.
+
+A run that leaves what its model represents (rolled over, left the model's validity:
+:mod:`ntv_sim.validity`) ends at that sample: ``/diagnostics`` turns ERROR with the
+status, its time and reason, and with ``exit_at_end`` the node exits with status 3.
+Every parameter is checked at start (one line, exit 2); none changes at run time (``ros2
+param set`` is refused: read-only).
 
 ``lockstep`` (tilt: controller only): after publishing sample k the node waits for the
 /ntv/tilt/command stamped with sample k's stamp (the controller stamps each command with
@@ -20,32 +27,33 @@ endpoints to match. Without ``lockstep`` nothing changes.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
 import sys
 import time
 from typing import Any
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 
-from ntv_bag.node_main import spin_node
-from ntv_bag.stamps import seconds_ns, stamp_ns
+from ntv_bag.input_guard import ERROR, OK, WARN, InputHealth, InputParams
+from ntv_bag.node_main import declare_record, diagnostics, spin_node
+from ntv_bag.params import check_ranges, param
+from ntv_bag.stamps import seconds_ns
 from ntv_msgs.msg import TiltCommand, VehicleTruth
-from ntv_sim.live import LiveRun
-from ntv_sim.run import DEFAULT_SPEED, MODELS, RunRequest
+from ntv_sim.live import CommandInput, LiveRun
+from ntv_sim.run import DEFAULT_SPEED, MAX_DURATION_S, MAX_SPEED_MPS, MODELS, RunRequest
 from ntv_sim.topics import stamp
 
 TOPIC_TYPES = {'/ntv/imu/chassis': Imu, '/ntv/imu/body': Imu,
                '/ntv/tilt/potentiometer': JointState, '/ntv/steering': JointState,
                '/ntv/odom': Odometry, '/ntv/sim/truth': VehicleTruth}
 SENSOR_TOPICS = ('/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer')
-MAX_TORQUE_NM = 3000.0        # a command beyond 10x the motor's limit is not a command
+COMMAND_TOPIC = '/ntv/tilt/command'
+EXIT_LEFT_MODEL = 3               # exit_at_end: the run rolled over or left the model
 
 
 def fill(msg: Any, fields: dict[str, Any]) -> Any:
@@ -62,42 +70,51 @@ def fill(msg: Any, fields: dict[str, Any]) -> Any:
 
 @dataclass(frozen=True)
 class SimNodeConfig:
-    model: str
-    scenario: str
-    speed_mps: float
-    tilt: str
-    duration_s: float
-    seed: int
-    noise: bool
-    effects_file: str
-    sample_rate_hz: float
-    real_time_factor: float
-    publish_clock: bool
-    publish_truth: bool
-    command_timeout_s: float
-    exit_at_end: bool
-    wait_for_subscribers: int = 0
-    lockstep: bool = False
-    lockstep_timeout_s: float = 2.0
-    lockstep_start_timeout_s: float = 30.0
-    lockstep_settle_s: float = 0.5
+    """sim_node's parameters (read-only), validated on construction."""
+
+    model: str = param('ipm', 'vehicle model: ipm, trike, flue')
+    scenario: str = param('', "scenario (default: the model's first)")
+    speed_mps: float = param(-1.0, f'forward speed, m/s, in [0, {MAX_SPEED_MPS:g}] '
+                             '(-1: the model default)')
+    tilt: str = param('driver', 'ipm tilt at J_r,d: none, driver, controller')
+    duration_s: float = param(0.0, 'run length, s (0: the scenario default)', 0.0,
+                              MAX_DURATION_S)
+    seed: int = param(0, 'seed of the sensor errors', 0, 2 ** 31 - 1)
+    noise: bool = param(True, 'sensor noise, bias and quantisation on')
+    effects_file: str = param('', 'effects YAML (CONTRACT.md), or empty')
+    sample_rate_hz: float = param(100.0, 'sensor rate, Hz', 1.0, 1000.0)
+    real_time_factor: float = param(1.0, 'sim seconds per wall second', 0.01, 1000.0)
+    publish_clock: bool = param(False, 'publish /clock from sim time')
+    publish_truth: bool = param(True, 'publish /ntv/sim/truth')
+    command_timeout_s: float = param(0.1, 'tilt command older than this is stale, s',
+                                     0.001, 10.0)
+    exit_at_end: bool = param(False, 'shut down when the run ends')
+    wait_for_subscribers: int = param(0, 'start the run once /ntv/imu/chassis (or the '
+                                      'first sensor topic) has this many subscribers',
+                                      0, 1000)
+    lockstep: bool = param(False, 'tilt controller: wait for the command of sample k (same '
+                           'stamp) before stepping to k+1')
+    lockstep_timeout_s: float = param(2.0, 'lockstep: wall wait for a command before zero '
+                                      'torque, s', 0.001, 60.0)
+    lockstep_start_timeout_s: float = param(30.0, 'lockstep: wall wait for the controller '
+                                            'at start, s', 0.001, 600.0)
+    lockstep_settle_s: float = param(0.5, 'lockstep: wall wait after the controller is '
+                                     'matched, s', 0.0, 60.0)
 
     def __post_init__(self) -> None:
-        for name in ('lockstep_timeout_s', 'lockstep_start_timeout_s'):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be > 0, got {v}')
-        if not (math.isfinite(self.lockstep_settle_s) and self.lockstep_settle_s >= 0):
-            raise ValueError(f'lockstep_settle_s must be >= 0, got {self.lockstep_settle_s}')
-        if not (self.real_time_factor > 0 and math.isfinite(self.real_time_factor)):
-            raise ValueError(f'real_time_factor must be > 0, got {self.real_time_factor}')
-        if not self.command_timeout_s > 0:
-            raise ValueError(f'command_timeout_s must be > 0, got {self.command_timeout_s}')
+        check_ranges(self, ValueError)
+        if self.speed_mps != -1.0 and not 0.0 <= self.speed_mps <= MAX_SPEED_MPS:
+            raise ValueError(f'speed_mps must be in [0, {MAX_SPEED_MPS:g}] m/s (or -1 for '
+                             f'the model default), got {self.speed_mps}')
+        self.request()                     # model, scenario, tilt, ...
 
     def request(self) -> RunRequest:
+        if self.model not in MODELS:
+            raise ValueError(f'unknown model {self.model!r}: expected one of '
+                             f'{", ".join(MODELS)}')
         return RunRequest(model=self.model, scenario=self.scenario or MODELS[self.model][0],
                           speed_mps=(self.speed_mps if self.speed_mps >= 0
-                                     else DEFAULT_SPEED.get(self.model, 8.0)),
+                                     else DEFAULT_SPEED[self.model]),
                           tilt=self.tilt, duration_s=self.duration_s or None, seed=self.seed,
                           noise=self.noise, effects_path=self.effects_file or None,
                           sample_rate_hz=self.sample_rate_hz)
@@ -107,41 +124,8 @@ class SimNode(Node):
     def __init__(self) -> None:
         super().__init__('sim_node')
 
-        def param(name: str, default: Any, text: str, lo: float | None = None,
-                  hi: float | None = None) -> Any:
-            d = ParameterDescriptor(description=text)
-            if lo is not None:
-                d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-            return self.declare_parameter(name, default, d).value
-        self.cfg = SimNodeConfig(
-            model=param('model', 'ipm', 'vehicle model: ipm, trike, flue'),
-            scenario=param('scenario', '', "scenario (default: the model's first)"),
-            speed_mps=param('speed_mps', -1.0, 'forward speed, m/s (-1: the model default)'),
-            tilt=param('tilt', 'driver', 'ipm tilt at J_r,d: none, driver, controller'),
-            duration_s=param('duration_s', 0.0, 'run length, s (0: the scenario default)'),
-            seed=param('seed', 0, 'seed of the sensor errors'),
-            noise=param('noise', True, 'sensor noise, bias and quantisation on'),
-            effects_file=param('effects_file', '', 'effects YAML (CONTRACT.md), or empty'),
-            sample_rate_hz=param('sample_rate_hz', 100.0, 'sensor rate, Hz', 1.0, 1000.0),
-            real_time_factor=param('real_time_factor', 1.0, 'sim seconds per wall second',
-                                   0.01, 1000.0),
-            publish_clock=param('publish_clock', False, 'publish /clock from sim time'),
-            publish_truth=param('publish_truth', True, 'publish /ntv/sim/truth'),
-            command_timeout_s=param('command_timeout_s', 0.1,
-                                    'tilt command older than this is stale, s', 0.001, 10.0),
-            exit_at_end=param('exit_at_end', False, 'shut down when the run ends'),
-            wait_for_subscribers=param('wait_for_subscribers', 0,
-                                       'start the run once /ntv/imu/chassis (or the first '
-                                       'sensor topic) has this many subscribers'),
-            lockstep=param('lockstep', False, 'tilt controller: wait for the command of '
-                           'sample k (same stamp) before stepping to k+1'),
-            lockstep_timeout_s=param('lockstep_timeout_s', 2.0, 'lockstep: wall wait for a '
-                                     'command before zero torque, s', 0.001, 60.0),
-            lockstep_start_timeout_s=param('lockstep_start_timeout_s', 30.0,
-                                           'lockstep: wall wait for the controller at '
-                                           'start, s', 0.001, 600.0),
-            lockstep_settle_s=param('lockstep_settle_s', 0.5, 'lockstep: wall wait after '
-                                    'the controller is matched, s', 0.0, 60.0))
+        self.cfg = declare_record(self, SimNodeConfig)
+        inputs = declare_record(self, InputParams)
         self.run = LiveRun(self.cfg.request(), truth=self.cfg.publish_truth)
         self.pubs = {}
         for topic, typ in TOPIC_TYPES.items():
@@ -152,51 +136,47 @@ class SimNode(Node):
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
                           if self.cfg.publish_clock else None)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.cmd_sub = self.create_subscription(TiltCommand, '/ntv/tilt/command',
+        self.cmd_sub = self.create_subscription(TiltCommand, COMMAND_TOPIC,
                                                 self.on_command, 10)
-        self.torque = 0.0
-        self.command_wall = -math.inf
-        self.rejected = {'non_finite': 0, 'absurd': 0, 'stale': 0}
         self.lockstep = self.cfg.lockstep and self.run.req.tilt == 'controller'
-        self.lock = {'timeouts': 0, 'wait_wall_s': 0.0, 'max_wait_wall_s': 0.0,
-                     'foreign_stamp': 0}
+        self.commands = CommandInput(inputs, self.cfg.command_timeout_s, self.lockstep)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.health = InputHealth([COMMAND_TOPIC] if self.run.req.tilt == 'controller'
+                                  else [], inputs, self._steady_s())
+        self.zero_torque_steps = 0       # steps without a fresh command (controller mode)
+        self._reported = (0, 0, 0)       # samples, zero-torque steps, lockstep timeouts
+        self.lock = {'timeouts': 0, 'wait_wall_s': 0.0, 'max_wait_wall_s': 0.0}
         self.lock_started = not self.lockstep    # endpoints matched (lockstep only)
         self.lock_matched_wall: float | None = None
         self.wait_stamp_ns: int | None = None    # stamp of the sample whose command is due
         self.wait_wall = 0.0
         self.lock_torque: float | None = None
         self.published = 0
+        self.published_by_topic: dict[str, int] = {}
         self.end_wall: float | None = None        # when the run ended (exit_at_end)
         self.wall_start = time.monotonic()
-        steady = Clock(clock_type=ClockType.STEADY_TIME)
         period = 1.0 / (self.cfg.sample_rate_hz * self.cfg.real_time_factor)
         self.next_deadline = time.monotonic()
         self.period = period
         # lockstep steps from on_command; the timer only keeps deadlines and timeouts
         tick = max(period / 4, 0.001) if self.lockstep else period / 4
-        self.timer = self.create_timer(tick, self.on_tick, clock=steady)
-        self.create_timer(1.0, self.on_diagnostics, clock=steady)
+        self.timer = self.create_timer(tick, self.on_tick, clock=self.steady)
+        self.create_timer(1.0, self.on_diagnostics, clock=self.steady)
         self.get_logger().info(
             f'{self.run.req.model} {self.run.req.scenario} at {self.run.req.speed_mps:g} m/s, '
             f'tilt {self.run.req.tilt}, {self.run.n_samples} samples at '
             f'{self.cfg.sample_rate_hz:g} Hz, x{self.cfg.real_time_factor:g} real time')
 
+    def _steady_s(self) -> float:
+        return self.steady.now().nanoseconds * 1e-9
+
     def on_command(self, msg: TiltCommand) -> None:
-        if not math.isfinite(msg.torque):
-            self.rejected['non_finite'] += 1
-            return
-        if abs(msg.torque) > MAX_TORQUE_NM:
-            self.rejected['absurd'] += 1
-            return
-        self.torque = float(msg.torque)
-        self.command_wall = time.monotonic()
-        if self.lockstep:
-            ns = stamp_ns(msg.header.stamp)
-            if self.wait_stamp_ns is not None and ns == self.wait_stamp_ns:
-                self.lock_torque = float(msg.torque)
-                self.lockstep_tick()
-            else:
-                self.lock['foreign_stamp'] += 1      # late (after a timeout) or not ours
+        self.health.received(COMMAND_TOPIC, self._steady_s())
+        accepted = self.commands.on_command(msg, self.get_clock().now().nanoseconds,
+                                            time.monotonic(), self.wait_stamp_ns)
+        if accepted and self.lockstep:
+            self.lock_torque = self.commands.torque
+            self.lockstep_tick()
 
     def _lockstep_ready(self, now: float) -> bool:
         """Endpoints matched (or the start timeout passed) and the settle time over."""
@@ -260,6 +240,7 @@ class SimNode(Node):
             if pub is not None:
                 pub.publish(fill(TOPIC_TYPES[topic](), fields))
                 self.published += 1
+                self.published_by_topic[topic] = self.published_by_topic.get(topic, 0) + 1
         if self.clock_pub is not None and messages:
             self.clock_pub.publish(fill(ClockMsg(), {'clock': stamp(messages[0][1])}))
 
@@ -273,6 +254,10 @@ class SimNode(Node):
             self.end_wall = time.monotonic()
         elif time.monotonic() - self.end_wall >= 0.5:
             raise SystemExit(0)
+
+    def exit_code(self) -> int:
+        """The process's exit status at the end: 3 when the run left its model."""
+        return 0 if self.run.status.ok else EXIT_LEFT_MODEL
 
     def on_tick(self) -> None:
         if self.lockstep:
@@ -290,41 +275,55 @@ class SimNode(Node):
             self.next_deadline += self.period
             torque = 0.0
             if self.run.req.tilt == 'controller':
-                fresh = (now - self.command_wall) <= self.cfg.command_timeout_s * max(
-                    1.0, 1.0 / self.cfg.real_time_factor)
-                if fresh:
-                    torque = self.torque
+                if self.commands.fresh(now, self.cfg.real_time_factor):
+                    torque = self.commands.torque
                 elif self.run.k > 0:
-                    self.rejected['stale'] += 1
+                    self.zero_torque_steps += 1
             self._publish(self.run.step(torque))
         self._finish()
 
     def on_diagnostics(self) -> None:
-        st = DiagnosticStatus(name='ntv_sim: sim_node', hardware_id=self.run.req.model)
-        problems = sum(self.rejected.values()) + self.lock['timeouts']
-        st.level = DiagnosticStatus.WARN if problems else DiagnosticStatus.OK
-        st.message = ('run complete' if self.run.done else 'running') + (
-            f', {sum(self.rejected.values())} tilt commands rejected'
-            if sum(self.rejected.values()) else '') + (
-            f', {self.lock["timeouts"]} lockstep timeouts (zero torque)'
-            if self.lock['timeouts'] else '')
-        values = {'samples': self.run.k, 'messages_published': self.published,
-                  'max_constraint_violation': self.run.max_constraint_violation,
-                  **{f'rejected_{k}': v for k, v in self.rejected.items()}}
+        """Health at 1 Hz: ERROR once the run left its model; WARN for stale or rejected
+        commands, steps without a fresh command or lockstep timeouts beyond the bound
+        (controller mode); else OK."""
+        run, cmd = self.run, self.commands
+        rejected = sum(cmd.rejected.values())
+        h = self.health.report(self._steady_s(), cmd.received, rejected)
+        samples, zero, timeouts = self._reported
+        self._reported = (run.k, self.zero_torque_steps, self.lock['timeouts'])
+        steps = max(1, run.k - samples)
+        share = (self.zero_torque_steps - zero) / steps
+        level, message = OK, 'run complete' if run.done else 'running'
+        if not run.status.ok:
+            level, message = ERROR, run.status.line()
+        elif not run.done and h.level != OK:
+            level, message = h.level, f'{message}; {h.message}'
+        elif not run.done and self.lock['timeouts'] > timeouts:
+            level = WARN
+            message += f', {self.lock["timeouts"] - timeouts} lockstep timeouts (zero torque)'
+        elif not run.done and share > self.health.params.max_reject_fraction:
+            level = WARN
+            message += f', {share:.0%} of the last steps without a fresh command (zero torque)'
+        values: dict[str, Any] = {
+            'samples': run.k, 'messages_published': self.published,
+            **{f'published_{t}': n for t, n in sorted(self.published_by_topic.items())},
+            'max_constraint_violation': run.max_constraint_violation,
+            **run.status.as_dict(), 'commands_received': cmd.received,
+            'zero_torque_steps': self.zero_torque_steps,
+            **{f'rejected_{k}': v for k, v in sorted(cmd.rejected.items())}}
         if self.lockstep:
-            n = max(1, self.run.k - 1)
+            n = max(1, run.k - 1)
             values.update(lockstep_timeouts=self.lock['timeouts'],
-                          lockstep_foreign_stamps=self.lock['foreign_stamp'],
+                          lockstep_foreign_stamps=cmd.rejected['foreign_stamp'],
                           lockstep_mean_wait_ms=f'{1e3 * self.lock["wait_wall_s"] / n:.3f}',
                           lockstep_max_wait_ms=f'{1e3 * self.lock["max_wait_wall_s"]:.3f}')
-        st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = self.get_clock().now().to_msg()
-        self.diag_pub.publish(arr)
+        self.diag_pub.publish(diagnostics(self, 'ntv_sim: sim_node', run.req.model, level,
+                                          message, values))
 
 
 def main(args: list[str] | None = None) -> int:
-    return spin_node('sim_node', SimNode, args)
+    return spin_node('sim_node', SimNode, args,
+                     exit_code=lambda node: node.exit_code())   # type: ignore[attr-defined]
 
 
 if __name__ == '__main__':

@@ -1,9 +1,16 @@
-"""``ntv sim``: offline forward simulation into a bag (CONTRACT.md)."""
+"""``ntv sim``: offline forward simulation into a bag (CONTRACT.md).
+
+A run that leaves what its model represents (:mod:`ntv_sim.validity`: rolled over, or
+left the model's validity) ends there; the bag holds the run up to that sample, the JSON
+says ``status``, ``status_t_s`` and ``status_reason``, and the exit status is 3 unless
+``--allow-rollover``.
+"""
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
+import sys
 
 import numpy as np
 
@@ -34,6 +41,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--storage', default='mcap', choices=('mcap', 'sqlite3'))
     p.add_argument('--out', required=True, help='bag directory to create')
     p.add_argument('--json', default=None, help='write the summary JSON here')
+    p.add_argument('--allow-rollover', action='store_true',
+                   help='exit 0 also when the run rolls over or leaves the model (the JSON '
+                        'says so in status)')
     p.set_defaults(func=run)
 
 
@@ -59,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         'max_constraint_violation': m.max_constraint_violation,
         'max_abs_roll_rad': {n: float(np.abs(m.body_roll[:, i]).max())
                              for i, n in enumerate(m.body_names)},
-        'messages': counts,
+        'messages': counts, **m.status.as_dict(),
     }
     if 'transitions' in m.extra:
         summary['transitions'] = m.extra['transitions']
@@ -93,7 +103,7 @@ def _closed_loop(args: argparse.Namespace, req: RunRequest) -> int:
         'real_time_factor': float((t[-1] - t[0]) / wall),
         'max_constraint_violation': live.max_constraint_violation,
         'max_abs_roll_rad': {'m_b1': float(roll[0]), 'm_b2': float(roll[1])},
-        'messages': counts,
+        'messages': counts, **live.status.as_dict(),
     }
     return _report(args, req, summary)
 
@@ -105,4 +115,8 @@ def _report(args: argparse.Namespace, req: RunRequest, summary: dict) -> int:
     rolls = ', '.join(f'{k} {v:.4f}' for k, v in summary['max_abs_roll_rad'].items())
     print(f'{req.model} {req.scenario} at {req.speed_mps:g} m/s: {summary["duration_s"]:.2f} s '
           f'simulated in {summary["wall_s"]:.2f} s; max |roll| rad: {rolls}; bag {args.out}')
-    return 0
+    if summary['status'] == 'ok':
+        return 0
+    print(f'ntv sim: {summary["status"]} at t = {summary["status_t_s"]:.2f} s: '
+          f'{summary["status_reason"]}', file=sys.stderr)
+    return 0 if args.allow_rollover else 3

@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, replace
 import hashlib
+import math
 from pathlib import Path
 from typing import Any
 
@@ -159,6 +160,23 @@ class IpmModel:
     @property
     def tilt_limit_rad(self) -> float:
         return float(self.data['tilt_limit_rad'])
+
+    def check_tilt(self, theta_d: float) -> float:
+        """``theta_d`` if it is within the tilt limiters, else a ModelDataError with the
+        range (no equilibrium exists beyond them: the body rests on a limiter)."""
+        lim = self.tilt_limit_rad
+        if not (math.isfinite(theta_d) and -lim <= theta_d <= lim):
+            raise ModelDataError(f"theta_d {theta_d} rad is outside the tilt limiter's range "
+                                 f'[{-lim}, {lim}] rad (vehicle data tilt_limit_rad)')
+        return theta_d
+
+    @property
+    def side_tires(self) -> list[int]:
+        """The tires off the centre line (the side wheels W2, W3), by their rim points at
+        the Table III positions."""
+        x = self.q0[3 * self.tr_b] + self.tr_s[:, 0]
+        half = 0.5 * float(self.data['layout']['track_w_m'])
+        return [i for i in range(len(self.tire_names)) if abs(x[i]) > 0.25 * half]
 
     def with_body(self, name: str, mass_kg: float | None = None,
                   inertia_kgm2: float | None = None) -> IpmModel:

@@ -9,10 +9,12 @@ y left, z up. Roll is positive when the body leans to its right (rotation about 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 import numpy.typing as npt
+
+from ntv_sim.validity import RunStatus
 
 Array = npt.NDArray[np.float64]
 
@@ -57,3 +59,18 @@ class VehicleMotion:
     lateral_acceleration: Array     # (N,) m/s^2, path lateral acceleration, + left
     max_constraint_violation: float = 0.0
     extra: dict[str, object] = field(default_factory=dict)  # model-specific results
+    status: RunStatus = field(default_factory=RunStatus)    # how the run ended
+
+    def until(self, n: int, status: RunStatus) -> VehicleMotion:
+        """The first ``n`` samples, ended with ``status`` (a run that stopped there)."""
+        size = self.t.size
+
+        def cut(v: object) -> object:
+            return v[:n] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == size else v
+        changes: dict[str, object] = {
+            f.name: cut(getattr(self, f.name)) for f in fields(self)
+            if f.name not in ('imus', 'extra', 'status')}
+        changes['imus'] = tuple(BodyMotion(b.name, *(cut(a) for a in (
+            b.orientation_rpy, b.angular_velocity, b.acceleration))) for b in self.imus)
+        changes['extra'] = {k: cut(v) for k, v in self.extra.items()}
+        return replace(self, **changes, status=status)
