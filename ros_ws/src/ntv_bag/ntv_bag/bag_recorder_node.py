@@ -13,8 +13,12 @@ profiles are stored in the bag so a replay restores them.
 
 Crash safety: the MCAP chunks are small and closed, the file flushed and
 ``metadata.yaml`` refreshed every ``flush_every_s`` (0.5 s), so after a SIGKILL the bag
-opens with everything but the last half second. SIGINT and SIGTERM finish the bag
-cleanly: pending messages are taken, the summary written, the counts checked.
+opens with everything but the last half second (and ``ntv bag repair`` makes it complete
+for every reader). SIGINT and SIGTERM finish the bag cleanly: pending messages are taken,
+the summary written, the counts checked. A write error (a full disk, a file-size limit)
+stops the recording: the bag is made complete in place with what reached the disk
+(:func:`ntv_bag.repair.repair`), the report (``--json``) says ``error`` and what the bag
+holds, and the exit status is 3.
 
 Usage: ``ros2 run ntv_bag bag_recorder --out BAG [--topics T ...] [--storage S]`` or
 ``ntv record --out BAG ...`` (the same code).
@@ -75,10 +79,11 @@ class BagRecorder(Node):
         self.wanted = list(topics) if topics else list(CONTRACT_TOPICS)
         self.received: dict[str, int] = defaultdict(int)
         self.written: dict[str, int] = defaultdict(int)
+        self.write_error: OSError | None = None     # the first write that failed
         self._subs = {}
         self.create_timer(discovery_period_s, self.discover)
         # Refresh the on-disk state also while no message comes (metadata.yaml, chunk).
-        self.create_timer(bag.flush_every_s or 0.5, bag.flush)
+        self.create_timer(bag.flush_every_s or 0.5, self._flush)
         self._subscribe_contract_topics()
         self.discover()
 
@@ -146,8 +151,22 @@ class BagRecorder(Node):
 
     def _on_message(self, topic: str, data: bytes) -> None:
         self.received[topic] += 1
-        self.bag.write_raw(topic, self.get_clock().now().nanoseconds, data)
+        if self.write_error is not None:
+            return
+        try:
+            self.bag.write_raw(topic, self.get_clock().now().nanoseconds, data)
+        except OSError as exc:
+            self.write_error = exc
+            return
         self.written[topic] += 1
+
+    def _flush(self) -> None:
+        if self.write_error is not None:
+            return
+        try:
+            self.bag.flush()
+        except OSError as exc:
+            self.write_error = exc
 
 
 def record(options: RecordOptions, ros_args: list[str] | None = None) -> dict[str, Any]:
@@ -169,8 +188,16 @@ def record(options: RecordOptions, ros_args: list[str] | None = None) -> dict[st
             executor.add_node(node)
             print(f'ntv record: recording to {options.out} ({options.storage})',
                   file=sys.stderr, flush=True)
-            while not stop:
+            while not stop and node.write_error is None:
                 executor.spin_once(timeout_sec=0.05)
+            if node.write_error is not None:
+                fixed = bag.close_after_error()
+                return {'bag': str(options.out), 'storage': options.storage,
+                        'error': f'writing the bag failed: {node.write_error}; the bag was '
+                                 f'made complete with what reached the disk',
+                        'messages': fixed['messages'], 'received': dict(node.received),
+                        'repair': fixed, 'subscribed': sorted(
+                            t for t, s in node._subs.items() if s is not None)}
             # Drain: what DDS delivered before the signal is still in the reader queues.
             quiet_until = time.monotonic() + 0.3
             last = sum(node.received.values())

@@ -29,3 +29,8 @@ class BagWriteError(ValueError):
 
 class BagRecoveredWarning(UserWarning):
     """A damaged bag was read: only the messages before the damage were returned."""
+
+
+class BagStorageError(OSError):
+    """The storage refused a write (a full disk, a file-size limit): sqlite3's errors as
+    an OSError, like the MCAP file's own."""

@@ -170,15 +170,26 @@ def report_main(prog: str, label: str, description: str,
 
     ROS arguments (``--ros-args ...``) pass to rclpy as ``run``'s second argument, the
     others are the node's options. The report is printed as the node's verb prints it
-    (:func:`print_report`, ``--json``); bad input is one line on stderr and exit 2.
+    (:func:`print_report`, ``--json``); bad input is one line on stderr and exit 2; a
+    report with an ``error`` (the work stopped short, e.g. the disk filled) is printed,
+    the error repeated on stderr, and the exit status is 3 (:func:`report_code`).
     """
     argv = sys.argv if argv is None else argv
     parser = argparse.ArgumentParser(prog=prog, description=description)
     add_arguments(parser)
     args = parser.parse_args(remove_ros_args(argv)[1:])
     try:
-        print_report(label, run(args, argv), args.json)
+        report = run(args, argv)
+        print_report(label, report, args.json)
     except (ValueError, OSError) as exc:
         print(f'{prog}: error: {exc}', file=sys.stderr)
         return 2
-    return 0
+    return report_code(prog, report)
+
+
+def report_code(prog: str, report: dict[str, Any]) -> int:
+    """Exit status of a finished report: 3 (and the error on stderr) if it has one."""
+    if 'error' not in report:
+        return 0
+    print(f'{prog}: {report["error"]}', file=sys.stderr)
+    return 3

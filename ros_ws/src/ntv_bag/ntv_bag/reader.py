@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
+import hashlib
 from pathlib import Path
 from typing import Any
 import warnings
@@ -42,7 +43,7 @@ class _Storage:
     reindexed: bool = False
 
 
-def _storage_files(path: Path) -> tuple[str, list[Path], bool]:
+def storage_files(path: Path) -> tuple[str, list[Path], bool]:
     """Storage plugin, files and whether metadata.yaml was missing (reindexed).
 
     Why not rosbags' Reader for metadata.yaml: it raises on a missing or unusable file,
@@ -88,7 +89,7 @@ def _storage_files(path: Path) -> tuple[str, list[Path], bool]:
 
 def _load_storage(path: str | Path) -> _Storage:
     path = Path(path)
-    storage, files, reindexed = _storage_files(path)
+    storage, files, reindexed = storage_files(path)
     conns: dict[int, Connection] = {}
     messages: list[tuple[int, int, bytes]] = []
     damage = None
@@ -256,3 +257,36 @@ def bag_info(path: str | Path) -> dict[str, Any]:
         'duration_s': (end - start) * 1e-9, 'topics': topics, 'damage': st.damage,
         'reindexed': st.reindexed,
     }
+
+
+@dataclass(frozen=True)
+class BagIdentity:
+    """What makes two bag paths the same recording."""
+
+    files: frozenset[Path]          # the storage files, resolved (links, ``..``, ``/``)
+    digests: frozenset[str]         # sha256 of each storage file's content
+
+
+def bag_identity(path: str | Path) -> BagIdentity:
+    """The storage files of a bag (a directory, or a bare .mcap / .db3) and their content."""
+    _, files, _ = storage_files(Path(path))
+    resolved = frozenset(f.resolve() for f in files)
+    digests = set()
+    for f in resolved:
+        h = hashlib.sha256()
+        with f.open('rb') as stream:
+            for block in iter(lambda: stream.read(1 << 20), b''):
+                h.update(block)
+        digests.add(h.hexdigest())
+    return BagIdentity(resolved, frozenset(digests))
+
+
+def same_recording(a: BagIdentity, b: BagIdentity) -> str | None:
+    """Why two bags are the same recording (one storage file under two names, or a
+    copy of it), or None."""
+    shared = a.files & b.files
+    if shared:
+        return f'both read the storage file {sorted(shared)[0]}'
+    if a.digests & b.digests:
+        return 'their storage files have the same content (a copy)'
+    return None

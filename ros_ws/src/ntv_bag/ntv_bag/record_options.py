@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+import math
 from pathlib import Path
 
 
@@ -34,7 +35,7 @@ class RecordOptions:
     flush_period_s: float = 0.5
 
     def __post_init__(self) -> None:
-        if self.flush_period_s <= 0:
+        if not (math.isfinite(self.flush_period_s) and self.flush_period_s > 0):
             raise ValueError(f'--flush-period must be > 0 s, got {self.flush_period_s}')
 
     @classmethod

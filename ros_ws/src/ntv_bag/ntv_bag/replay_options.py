@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
+import math
 from pathlib import Path
 
 
@@ -49,12 +50,16 @@ class ReplayOptions:
     delay_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not self.rate > 0:
+        if not (math.isfinite(self.rate) and self.rate > 0):
             raise ValueError(f'--rate must be > 0, got {self.rate}')
-        if self.start_offset_s < 0:
-            raise ValueError(f'--start-offset must be >= 0 s, got {self.start_offset_s}')
-        if self.clock and not self.clock_rate_hz > 0:
+        for name, v in (('--start-offset', self.start_offset_s),
+                        ('--wait-timeout', self.wait_timeout_s), ('--delay', self.delay_s)):
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f'{name} must be >= 0 s, got {v}')
+        if self.clock and not (math.isfinite(self.clock_rate_hz) and self.clock_rate_hz > 0):
             raise ValueError(f'--clock-rate must be > 0 Hz, got {self.clock_rate_hz}')
+        if self.wait_subscribers < 0:
+            raise ValueError(f'--wait-subscribers must be >= 0, got {self.wait_subscribers}')
 
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> ReplayOptions:

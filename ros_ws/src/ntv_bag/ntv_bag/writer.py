@@ -31,8 +31,8 @@ Writing, the API the simulator uses::
 """
 from __future__ import annotations
 
-from io import StringIO
 from pathlib import Path
+import sqlite3
 import time
 from types import TracebackType
 from typing import Any, cast
@@ -42,11 +42,11 @@ from mcap.writer import Writer as McapWriter
 from rosbags.interfaces import Connection as RosbagsConnection
 from rosbags.interfaces import ConnectionExtRosbag2, MessageDefinitionFormat, Qos
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
-from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
-from ruamel.yaml import YAML
 
-from ntv_bag.errors import BagWriteError
+from ntv_bag import repair
+from ntv_bag.errors import BagStorageError, BagWriteError
+from ntv_bag.metadata import dump_metadata, topic_entry
 from ntv_bag.qos import qos_profile
 from ntv_bag.reader import bag_info
 from ntv_bag.recovery import STORAGES
@@ -130,17 +130,6 @@ def _mcap_plugin(chunk_bytes: int) -> type[McapStorage]:
             super().__init__(path, compression, chunk_bytes)
 
     return Sized
-
-
-def _topic_entry(conn: RosbagsConnection, count: int) -> dict[str, Any]:
-    """A topic in ``metadata.yaml``, as rosbags' Writer.close() writes it."""
-    ext = cast(ConnectionExtRosbag2, conn.ext)
-    return {'topic_metadata': {
-        'name': conn.topic, 'type': conn.msgtype,
-        'serialization_format': ext.serialization_format,
-        'offered_qos_profiles': dump_qos_v9(ext.offered_qos_profiles),
-        'type_description_hash': conn.digest},
-        'message_count': count}
 
 
 class BagWriter:
@@ -270,7 +259,10 @@ class BagWriter:
         conn = self._conns.get(topic)
         if conn is None:
             raise BagWriteError(f'write to {topic} before add_topic')
-        self._writer.write(conn, int(t_ns), data)
+        try:
+            self._writer.write(conn, int(t_ns), data)
+        except sqlite3.Error as exc:
+            raise BagStorageError(f'{self.path}: {exc}') from exc
         self.counts[topic] += 1
         if (self.flush_every_s is not None
                 and time.monotonic() - self._last_flush >= self.flush_every_s):
@@ -288,9 +280,29 @@ class BagWriter:
         if isinstance(storage, McapStorage):
             storage.flush()
         elif isinstance(storage, Sqlite3Writer):
-            storage.conn.commit()
+            try:
+                storage.conn.commit()
+            except sqlite3.Error as exc:
+                raise BagStorageError(f'{self.path}: {exc}') from exc
         self._write_metadata()
         self._last_flush = time.monotonic()
+
+    def close_after_error(self) -> dict[str, Any]:
+        """After a write error (a full disk, a file-size limit): the storage closed as it
+        is, then made complete in place by :func:`ntv_bag.repair.repair` (everything up to
+        its last intact chunk); returns the repair's report (``messages``: what the bag
+        holds)."""
+        self._closed = True
+        storage = self._writer.storage
+        try:
+            if isinstance(storage, McapStorage):
+                storage.bio.close()
+            elif isinstance(storage, Sqlite3Writer):
+                storage.conn.rollback()
+                storage.conn.close()
+        except (OSError, sqlite3.Error):   # the buffer that failed fails again: let it go
+            pass
+        return repair.repair(self.path)
 
     def close(self, expected: dict[str, int] | None = None, check: bool = True
               ) -> dict[str, int]:
@@ -329,38 +341,14 @@ class BagWriter:
         return dict(self.counts)
 
     def _write_metadata(self) -> None:
-        """Write ``metadata.yaml`` as rosbags' Writer.close() would, with current counts.
-
-        Why ours, and before the end: rosbags writes ``metadata.yaml`` only on close and
-        the mcap library knows nothing of it, but a reader must tell the storage plugin
-        and file name of a bag whose recorder was killed (the data themselves are
-        recovered from the file).
-        """
+        """``metadata.yaml`` as rosbags' Writer.close() would write it, with the counts
+        so far (:func:`ntv_bag.metadata.dump_metadata`)."""
         w = self._writer
         name = w.storage.path.name if w.storage else f'{self.path.name}.mcap'
         total = sum(self.counts.values())
-        start = w.min_timestamp if total else 0
-        duration = max(0, w.max_timestamp - w.min_timestamp) if total else 0
-        info = {
-            'version': 9,
-            'storage_identifier': self.storage,
-            'relative_file_paths': [name],
-            'duration': {'nanoseconds': duration},
-            'starting_time': {'nanoseconds_since_epoch': start},
-            'message_count': total,
-            'topics_with_message_count': [
-                _topic_entry(c, self.counts[t]) for t, c in self._conns.items()],
-            'compression_format': '',
-            'compression_mode': '',
-            'files': [{'path': name, 'starting_time': {'nanoseconds_since_epoch': start},
-                       'duration': {'nanoseconds': duration}, 'message_count': total}],
-            'custom_data': None,
-            'ros_distro': 'rosbags',
-        }
-        yaml = YAML(typ='safe')
-        yaml.default_flow_style = False
-        out = StringIO()
-        yaml.dump({'rosbag2_bagfile_information': info}, out)
-        tmp = self.path / 'metadata.yaml.tmp'
-        tmp.write_text(out.getvalue(), encoding='utf-8')
-        tmp.replace(self.path / 'metadata.yaml')
+        topics = [topic_entry(t, c.msgtype,
+                               cast(ConnectionExtRosbag2, c.ext).offered_qos_profiles,
+                               c.digest, self.counts[t]) for t, c in self._conns.items()]
+        dump_metadata(self.path, self.storage, [name], topics,
+                       w.min_timestamp if total else 0,
+                       max(0, w.max_timestamp - w.min_timestamp) if total else 0)

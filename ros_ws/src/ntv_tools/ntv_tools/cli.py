@@ -13,7 +13,7 @@ VERB_MODULES: tuple[str, ...] = (
     'ntv_tools.verb_equilibrium', 'ntv_tools.verb_sim', 'ntv_tools.verb_forces',
     'ntv_tools.verb_compare', 'ntv_tools.verb_bench',
     'ntv_tools.verb_record', 'ntv_tools.verb_replay', 'ntv_tools.verb_rollover',
-    'ntv_tools.verb_gap', 'ntv_tools.verb_check')
+    'ntv_tools.verb_gap', 'ntv_tools.verb_check', 'ntv_tools.verb_bag')
 
 # Errors that mean bad input or a bad file, not a bug: one line on stderr, exit 2.
 # (python-control's and the project's own errors subclass ValueError.)

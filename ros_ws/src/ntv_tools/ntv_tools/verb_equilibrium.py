@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 from ntv_sim.model import ipm
@@ -27,7 +28,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     model = ipm.load(args.data)
-    e = ipm.equilibrium(model, args.theta_d, args.road_height)
+    if not math.isfinite(args.road_height):
+        raise ValueError(f'--road-height must be finite, got {args.road_height}')
+    e = ipm.equilibrium(model, model.check_tilt(args.theta_d), args.road_height)
     gaps = ipm.joint_gaps(model)
     out = {
         'model': args.model, 'theta_d_rad': args.theta_d, 'road_height_m': args.road_height,

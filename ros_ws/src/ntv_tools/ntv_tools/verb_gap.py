@@ -45,14 +45,20 @@ def _pool(workers: int) -> ProcessPoolExecutor | None:
 def run_diagnose(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from ntv_bag.reader import bag_identity, same_recording
     from ntv_gap import diagnose as dg
     from ntv_gap import report
     from ntv_gap.runs import load_run
     for path in list(args.fit) + list(args.holdout):
         if not Path(path).exists():
             raise ValueError(f'bag {path} does not exist')
-    if set(args.fit) & set(args.holdout):
-        raise ValueError('a bag cannot be both a fit and a held-out run')
+    ids = {p: bag_identity(p) for p in list(args.fit) + list(args.holdout)}
+    for f in args.fit:
+        for h in args.holdout:
+            why = same_recording(ids[f], ids[h])
+            if why:
+                raise ValueError(f'--fit {f} and --holdout {h} are the same recording ({why}): '
+                                 f'a held-out run must never be fitted')
     fit = [load_run(p) for p in args.fit]
     hold = [load_run(p) for p in args.holdout]
     total = dg.expected_sims(len(fit) + len(hold))

@@ -24,4 +24,4 @@ def run(args: argparse.Namespace) -> int:
     from ntv_bag import bag_recorder_node, node_main
     report = bag_recorder_node.record(record_options.RecordOptions.from_args(args))
     node_main.print_report('ntv record', report, args.json)
-    return 0
+    return node_main.report_code('ntv record', report)

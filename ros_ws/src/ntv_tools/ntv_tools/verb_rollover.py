@@ -23,9 +23,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ntv_control import rollover
     from ntv_sim.model import ipm
-    theta = args.theta_d
-    if theta is None:
-        theta = float(ipm.load(args.data).data['tilt_limit_rad'])
+    model = ipm.load(args.data)
+    theta = model.tilt_limit_rad if args.theta_d is None else model.check_tilt(args.theta_d)
     geo = rollover.geometry_from_model(args.data)
     out = rollover.thresholds(theta, geo)
     summary = {**out, 'theta_d_rad': theta, 'model': args.model,

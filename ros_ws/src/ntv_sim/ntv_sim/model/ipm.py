@@ -166,8 +166,9 @@ class IpmModel:
         range (no equilibrium exists beyond them: the body rests on a limiter)."""
         lim = self.tilt_limit_rad
         if not (math.isfinite(theta_d) and -lim <= theta_d <= lim):
-            raise ModelDataError(f"theta_d {theta_d} rad is outside the tilt limiter's range "
-                                 f'[{-lim}, {lim}] rad (vehicle data tilt_limit_rad)')
+            raise ModelDataError(f'theta_d {theta_d} rad: expected a finite angle within the '
+                                 f"tilt limiter's range [{-lim}, {lim}] rad (vehicle data "
+                                 f'tilt_limit_rad)')
         return theta_d
 
     @property

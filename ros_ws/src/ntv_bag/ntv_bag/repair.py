@@ -1,0 +1,264 @@
+"""Making a damaged bag complete again, in place (``ntv bag repair``; the recorder after a
+write error).
+
+A recorder killed with SIGKILL, or cut by a full disk, leaves an MCAP file without its
+summary and footer (the project's reader and the mcap stream reader read it; the plain
+rosbags ``Reader`` refuses it: "File end magic is invalid"), or an sqlite3 database with a
+hot journal, and a ``metadata.yaml`` that may be stale. As ``ros2 bag reindex`` rebuilds
+``metadata.yaml`` from the storage, :func:`repair` also rebuilds the storage's own end:
+
+* MCAP: every record up to the end of the last intact chunk and its message indexes is
+  kept as it is; the rest (a cut record, a chunk whose CRC fails, and everything after
+  it: what :mod:`ntv_bag.recovery` cannot read either) is cut off, and the data-end
+  record, the summary (schemas, channels, statistics, chunk indexes, summary offsets) and
+  the footer are written after it. No copy is made, so it works on a full disk: when even
+  the summary does not fit, the last chunk is given up and the summary tried again.
+* sqlite3: the hot journal is rolled back in the database itself (the last committed
+  transaction).
+
+Then ``metadata.yaml`` is written from what the storage holds.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from io import BytesIO
+from pathlib import Path
+import sqlite3
+import struct
+from typing import Any
+import zlib
+
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    MessageIndex,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.writer import MCAP0_MAGIC
+
+from ntv_bag.errors import BagReadError, BagWriteError
+from ntv_bag.metadata import write_metadata
+from ntv_bag.reader import storage_files
+from ntv_bag.recovery import MCAP_MAGIC, read_mcap, read_sqlite
+
+
+@dataclass
+class _Group:
+    """A chunk and the message indexes after it (or a record outside chunks)."""
+
+    end: int                                    # file offset after the group
+    index: ChunkIndex | None = None
+    counts: Counter[int] = field(default_factory=Counter)
+    times: tuple[int, int] | None = None        # (first, last) log time
+    channels: set[int] = field(default_factory=set)   # channels with messages in it
+    indexed: set[int] = field(default_factory=set)    # channels with a message index
+
+
+@dataclass(frozen=True)
+class Repair:
+    """What :func:`repair` did to one storage file."""
+
+    file: str
+    was_complete: bool
+    damage: str | None          # what was wrong (None: only the end was missing)
+    bytes_dropped: int          # cut off the damaged end
+    chunks_dropped: int         # intact chunks given up for lack of space
+
+
+def _scan(data: bytes) -> tuple[list[_Group], dict[int, Schema], dict[int, Channel],
+                                 list[MetadataIndex], bool, str | None]:
+    """The intact groups of an MCAP file, its schemas and channels, whether it was
+    complete (a valid summary and footer after the data end), and the damage."""
+    stream = BytesIO(data)
+    records = StreamReader(stream, emit_chunks=True).records
+    groups: list[_Group] = []
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    meta: list[MetadataIndex] = []
+    summary = False                 # past the data end: only the footer matters
+    while True:
+        start = stream.tell()
+        try:
+            record = next(records)
+            inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else []
+        except StopIteration:
+            return groups, schemas, channels, meta, False, 'no footer'
+        except Exception as exc:  # every failure of a stream read is damage (recovery.py)
+            end_of_file = stream.tell() >= len(data)
+            return groups, schemas, channels, meta, False, (
+                None if end_of_file else f'{type(exc).__name__} at byte {start}: {exc}')
+        end = stream.tell()
+        if isinstance(record, Footer):
+            return groups, schemas, channels, meta, True, None
+        if summary or isinstance(record, DataEnd):
+            # the summary after it repeats what was read; complete if the footer holds
+            summary = True
+            continue
+        if isinstance(record, Header):
+            groups.append(_Group(end))
+        elif isinstance(record, Chunk):
+            g = _Group(end, ChunkIndex(
+                message_start_time=record.message_start_time,
+                message_end_time=record.message_end_time, chunk_start_offset=start,
+                chunk_length=end - start, message_index_offsets={}, message_index_length=0,
+                compression=record.compression, compressed_size=len(record.data),
+                uncompressed_size=record.uncompressed_size))
+            for r in inner:
+                _take(r, g, schemas, channels)
+            groups.append(g)
+        elif isinstance(record, MessageIndex) and groups and groups[-1].index is not None:
+            g = groups[-1]
+            g.index.message_index_offsets[record.channel_id] = start   # type: ignore[union-attr]
+            g.index.message_index_length = end - (g.index.chunk_start_offset  # type: ignore
+                                                  + g.index.chunk_length)     # type: ignore
+            g.indexed.add(record.channel_id)
+            g.end = end
+        elif isinstance(record, Metadata):
+            meta.append(MetadataIndex(offset=start, length=end - start, name=record.name))
+            groups.append(_Group(end))
+        else:
+            g = _Group(end)
+            _take(record, g, schemas, channels)
+            groups.append(g)
+
+
+def _take(record: Any, g: _Group, schemas: dict[int, Schema],
+          channels: dict[int, Channel]) -> None:
+    if isinstance(record, Schema):
+        schemas[record.id] = record
+    elif isinstance(record, Channel):
+        channels[record.id] = record
+    elif isinstance(record, Message):
+        g.counts[record.channel_id] += 1
+        g.channels.add(record.channel_id)
+        t = record.log_time
+        g.times = (t, t) if g.times is None else (min(g.times[0], t), max(g.times[1], t))
+
+
+def _tail(groups: list[_Group], schemas: dict[int, Schema], channels: dict[int, Channel],
+          meta: list[MetadataIndex]) -> bytes:
+    """Data end, summary, footer and magic for a file that ends after ``groups``."""
+    summary_start = groups[-1].end + 9 + 4          # after the DataEnd record
+    out = RecordBuilder()
+    DataEnd(0).write(out)                           # 0: data section CRC not computed
+    summary = RecordBuilder()
+    offsets = []
+
+    def group(opcode: int, items: list[Any]) -> None:
+        begin = summary.count
+        for item in items:
+            item.write(summary)
+        offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
+                                     group_length=summary.count - begin))
+    counts: Counter[int] = Counter()
+    times = [g.times for g in groups if g.times is not None]
+    for g in groups:
+        counts.update(g.counts)
+    chunks = [g.index for g in groups if g.index is not None]
+    group(Opcode.SCHEMA, list(schemas.values()))
+    group(Opcode.CHANNEL, list(channels.values()))
+    group(Opcode.STATISTICS, [Statistics(
+        message_count=sum(counts.values()), schema_count=len(schemas),
+        channel_count=len(channels), attachment_count=0, metadata_count=len(meta),
+        chunk_count=len(chunks),
+        message_start_time=min(t[0] for t in times) if times else 0,
+        message_end_time=max(t[1] for t in times) if times else 0,
+        channel_message_counts=dict(counts))])
+    group(Opcode.CHUNK_INDEX, chunks)
+    group(Opcode.METADATA_INDEX, meta)
+    offset_start = summary_start + summary.count
+    for o in offsets:
+        o.write(summary)
+    body = summary.end()
+    crc = zlib.crc32(body)
+    crc = zlib.crc32(struct.pack('<BQQQ', Opcode.FOOTER, 8 + 8 + 4, summary_start,
+                                 offset_start), crc)
+    Footer(summary_start=summary_start, summary_offset_start=offset_start,
+           summary_crc=crc).write(out)
+    head = out.end()
+    return head[:13] + body + head[13:] + MCAP0_MAGIC
+
+
+def finish_mcap(path: Path) -> Repair:
+    """Make one MCAP storage file complete in place (see the module docstring)."""
+    data = path.read_bytes()
+    if not data.startswith(MCAP_MAGIC):
+        raise BagReadError(f'{path}: expected an MCAP file (magic {MCAP_MAGIC!r}), got '
+                           f'{data[:8]!r}')
+    groups, schemas, channels, meta, complete, damage = _scan(data)
+    if complete:
+        return Repair(path.name, True, None, 0, 0)
+    if groups and groups[-1].index is not None and groups[-1].channels - groups[-1].indexed:
+        groups.pop()                   # its message indexes were cut: give the chunk up
+    if not groups:
+        raise BagReadError(f'{path}: no intact MCAP header: nothing to repair')
+    keep = groups[-1].end
+    dropped = 0
+    with path.open('r+b') as f:
+        while True:
+            try:
+                f.truncate(groups[-1].end)
+                f.seek(groups[-1].end)
+                f.write(_tail(groups, schemas, channels, meta))
+                f.flush()
+                break
+            except OSError as exc:
+                if len(groups) <= 1:
+                    raise BagWriteError(f'{path}: no room for the summary even without any '
+                                        f'chunk: {exc}') from None
+                groups.pop()                       # no room: give the last group up
+                dropped += 1
+    return Repair(path.name, False, damage, len(data) - keep, dropped)
+
+
+def finish_sqlite(path: Path) -> Repair:
+    """Roll an sqlite3 database back to its last committed transaction, in place."""
+    journal = path.with_name(path.name + '-journal')
+    hot = journal.exists() or path.with_name(path.name + '-wal').exists()
+    try:
+        db = sqlite3.connect(str(path))
+        try:
+            db.execute('SELECT count(*) FROM messages').fetchone()   # rolls a hot journal back
+        finally:
+            db.close()
+    except sqlite3.DatabaseError as exc:
+        raise BagReadError(f'{path}: expected an SQLite rosbag2 database, got: {exc}') from None
+    return Repair(path.name, not hot, None if not hot else 'hot journal rolled back', 0, 0)
+
+
+def repair(path: str | Path) -> dict[str, Any]:
+    """Make the bag at ``path`` (a rosbag2 directory) complete: its storage files
+    finished in place, ``metadata.yaml`` written from them; returns the report."""
+    bag = Path(path)
+    if not bag.is_dir():
+        raise BagReadError(f'{bag}: expected a rosbag2 bag directory, got '
+                           f'{"a file" if bag.exists() else "no such path"}')
+    storage, files, reindexed = storage_files(bag)
+    done = [finish_mcap(f) if storage == 'mcap' else finish_sqlite(f) for f in files]
+    content = [read_mcap(f) if storage == 'mcap' else read_sqlite(f) for f in files]
+    report: dict[str, Any] = {
+        'bag': str(bag), 'storage': storage, 'metadata_was_missing': reindexed,
+        'complete_before': all(r.was_complete for r in done) and not reindexed,
+        'files': [asdict(r) for r in done]}
+    try:
+        report['messages'] = write_metadata(bag, storage, files, content)
+        report['metadata_rebuilt'] = True
+    except OSError as exc:           # no room even for metadata.yaml: the storage is whole
+        report['metadata_rebuilt'] = False
+        report['metadata_error'] = str(exc)
+        report['messages'] = {c.connections[cid].topic: n for c in content
+                              for cid, n in Counter(m[0] for m in c.messages).items()}
+    return report
