@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 import subprocess
 import tempfile
+import time
 
 import pytest
 
@@ -86,3 +87,139 @@ def compiled_kernels(ws_env, tmp_path_factory):
     out = tmp_path_factory.mktemp('warmup') / 'bag'
     subprocess.run(['ntv', 'sim', '--duration', '0.2', '--out', str(out)], env=ws_env,
                    check=True, capture_output=True, timeout=600)
+
+
+NODE_EXES = {'sim_node': ('ntv_sim', 'sim_node'),
+             'estimator_node': ('ntv_estimation', 'estimator_node'),
+             'tilt_controller_node': ('ntv_control', 'tilt_controller_node')}
+
+
+class RosGraph:
+    """A test's own rclpy context and node: publish hand-made messages, collect topics,
+    start node processes (killed at the end)."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        self.env = env
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node('ntv_test_graph', context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.procs: list[subprocess.Popen] = []
+        self._pubs: dict[str, object] = {}
+
+    # -- processes -------------------------------------------------------------------
+    def start(self, name: str, *ros_args: str) -> subprocess.Popen:
+        p = subprocess.Popen([str(node_path(name)), '--ros-args', *ros_args], env=self.env,
+                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        self.procs.append(p)
+        return p
+
+    # -- topics ----------------------------------------------------------------------
+    def publish(self, topic: str, msg: object) -> None:
+        from rclpy.qos import qos_profile_sensor_data
+        if topic not in self._pubs:
+            sensor = topic in ('/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer',
+                               '/ntv/steering', '/ntv/odom', '/ntv/ground_forces')
+            self._pubs[topic] = self.node.create_publisher(
+                type(msg), topic, qos_profile_sensor_data if sensor else 10)
+        self._pubs[topic].publish(msg)
+
+    def collect(self, msg_type: type, topic: str, sensor: bool = False) -> list:
+        from rclpy.qos import qos_profile_sensor_data
+        got: list = []
+        self.node.create_subscription(msg_type, topic, got.append,
+                                      qos_profile_sensor_data if sensor else 1000)
+        return got
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
+
+    def wait_for(self, predicate, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.spin(0.05)
+        return predicate()
+
+    @staticmethod
+    def diag(arrays: list, name_part: str) -> list:
+        """The DiagnosticStatus entries of collected /diagnostics arrays whose name has
+        ``name_part``, in arrival order: (level int, message, {key: value})."""
+        out = []
+        for arr in arrays:
+            for st in arr.status:
+                if name_part in st.name:
+                    level = st.level[0] if isinstance(st.level, bytes) else int(st.level)
+                    out.append((level, st.message, {kv.key: kv.value for kv in st.values}))
+        return out
+
+    def close(self) -> None:
+        import rclpy
+        for p in self.procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait(timeout=20)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def ros_graph(ws_env):
+    """A :class:`RosGraph` on this session's domain; its node processes die with it."""
+    g = RosGraph(ws_env)
+    try:
+        yield g
+    finally:
+        g.close()
+
+
+def node_path(name: str) -> Path:
+    """The installed executable of a node (``ros2 run`` layout)."""
+    pkg, exe = NODE_EXES[name]
+    return WS_INSTALL / pkg / 'lib' / pkg / exe
+
+
+@pytest.fixture(scope='session')
+def node_exe():
+    """:func:`node_path`: the executable of a node by name."""
+    return node_path
+
+
+def stamp_msg(msg, stamp_ns: int):
+    """``msg`` with its header stamp set to ``stamp_ns``."""
+    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return msg
+
+
+@pytest.fixture(scope='session')
+def make_msg():
+    """Builders of the contract's input messages (rclpy types), by topic."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu, JointState
+
+    def imu(stamp_ns: int, accel_z: float = 9.81, rate_x: float = 0.0):
+        m = Imu()
+        m.orientation.w = 1.0
+        m.angular_velocity.x = float(rate_x)
+        m.linear_acceleration.z = float(accel_z)
+        return stamp_msg(m, stamp_ns)
+
+    def joint(stamp_ns: int, name: str, value: float):
+        m = JointState()
+        m.name = [name]
+        m.position = [float(value)]
+        return stamp_msg(m, stamp_ns)
+
+    def odom(stamp_ns: int, speed: float):
+        m = Odometry()
+        m.twist.twist.linear.x = float(speed)
+        m.pose.pose.orientation.w = 1.0
+        return stamp_msg(m, stamp_ns)
+    return {'imu': imu, 'joint': joint, 'odom': odom}

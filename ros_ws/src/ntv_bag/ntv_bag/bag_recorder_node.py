@@ -48,6 +48,7 @@ from ntv_bag.writer import BagWriter
 # Local history of the recorder's subscriptions: only this process's queue (DDS matching
 # does not look at it), deep enough that a slow moment of the executor drops nothing.
 _SUB_DEPTH = 1000
+_DRAIN_S = 2.0
 
 
 def message_class(msgtype: str):
@@ -198,10 +199,13 @@ def record(options: RecordOptions, ros_args: list[str] | None = None) -> dict[st
                         'messages': fixed['messages'], 'received': dict(node.received),
                         'repair': fixed, 'subscribed': sorted(
                             t for t, s in node._subs.items() if s is not None)}
-            # Drain: what DDS delivered before the signal is still in the reader queues.
+            # Drain: what DDS delivered before the signal is still in the reader queues;
+            # until 0.3 s pass without a message, at most _DRAIN_S (publishers that go on
+            # publishing never fall quiet)
             quiet_until = time.monotonic() + 0.3
+            drain_end = time.monotonic() + _DRAIN_S
             last = sum(node.received.values())
-            while time.monotonic() < quiet_until:
+            while time.monotonic() < min(quiet_until, drain_end):
                 executor.spin_once(timeout_sec=0.02)
                 now = sum(node.received.values())
                 if now != last:

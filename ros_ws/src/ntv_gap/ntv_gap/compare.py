@@ -66,8 +66,15 @@ def compare(path: str | Path, zero_phase: bool = False) -> Comparison:
     imus = {i.name: i for i in s.imus}
     if set(imus) != {'chassis', 'body'}:
         raise ValueError(f'{path}: the IPM verification needs both IMUs, found {sorted(imus)}')
-    est = pipeline.estimate_bag_arrays(s.t, bag_arrays.imu_rows(imus['chassis']),
-                                       bag_arrays.imu_rows(imus['body']), s.tilt,
+    rows = {k: bag_arrays.imu_rows(imus[k]) for k in ('chassis', 'body')}
+    for topic, values in (('/ntv/imu/chassis', rows['chassis']), ('/ntv/imu/body', rows['body']),
+                          ('/ntv/tilt/potentiometer', s.tilt), ('/ntv/odom', s.odom_speed)):
+        bad = ~np.isfinite(np.asarray(values, float).reshape(len(values), -1)).all(axis=1)
+        if bad.any():
+            raise ValueError(f'{path}: {topic} has {int(bad.sum())} non-finite samples of '
+                             f'{bad.size} (the first at t = {s.t[np.argmax(bad)]:.2f} s); the '
+                             f'verification needs every sample finite')
+    est = pipeline.estimate_bag_arrays(s.t, rows['chassis'], rows['body'], s.tilt,
                                        method='paper', zero_phase=zero_phase)
     model = ipm.load()
     speed = float(np.mean(s.odom_speed))
@@ -76,6 +83,9 @@ def compare(path: str | Path, zero_phase: bool = False) -> Comparison:
     lateral = np.interp(t_half, s.t, est.force[:, :, 1].sum(1))
     motion = ipm_sim.make_simulator(model, cfg, inputs={
         'theta': ipm_sim.sampled_tilt(s.t, est.theta_d, t_half), 'lateral': lateral}).run()
+    if not motion.status.ok:
+        raise ValueError(f'{path}: the roll model driven by these inputs '
+                         f'{motion.status.line()}')
     measured = np.column_stack([rpy_quaternion(imus[k].orientation)[:, 0]
                                 for k in ('chassis', 'body')])
     return Comparison(Path(path).name, s.t, measured, motion.body_roll[:measured.shape[0]],
