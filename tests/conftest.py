@@ -13,6 +13,7 @@ import subprocess
 import tempfile
 import time
 
+from hypothesis import HealthCheck, settings
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -30,6 +31,12 @@ os.environ.pop('ROS_LOCALHOST_ONLY', None)
 # rcl logging needs a writable log directory (it fails at rclpy.init() without HOME);
 # a per-session one also keeps test runs out of ~/.ros/log.
 os.environ.setdefault('ROS_LOG_DIR', tempfile.mkdtemp(prefix='ntv-test-ros-log-'))
+
+# Property-based tests (hypothesis): the same generated cases on every run (seeded), no
+# example database in the tree; each test sets its own max_examples and deadline.
+settings.register_profile('ntv', derandomize=True, database=None, suppress_health_check=[
+    HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much])
+settings.load_profile('ntv')
 
 
 def _sourced_env() -> dict[str, str]:

@@ -279,7 +279,9 @@ class InputHealth:
             return ', '.join(f'{t} {"never received" if t not in self.seen else "silent"} '
                              f'{now_s - self.last_seen[t]:.1f} s' for t in topics)
         if errors:
-            return Health(ERROR, f'no input: {named(errors)}', warns)
+            rest = tuple(t for t in warns if t not in errors)
+            return Health(ERROR, f'no input: {named(errors)}'
+                          + (f'; stale input: {named(rest)}' if rest else ''), warns)
         if warns:
             return Health(WARN, f'stale input: {named(warns)}', warns)
         if n > 0 and n_rej / n > p.max_reject_fraction:

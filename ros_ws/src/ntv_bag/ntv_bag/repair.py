@@ -46,7 +46,7 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader, get_chunk_data_stream
 from mcap.writer import MCAP0_MAGIC
 
 from ntv_bag.errors import BagReadError, BagWriteError
@@ -63,8 +63,22 @@ class _Group:
     index: ChunkIndex | None = None
     counts: Counter[int] = field(default_factory=Counter)
     times: tuple[int, int] | None = None        # (first, last) log time
-    channels: set[int] = field(default_factory=set)   # channels with messages in it
-    indexed: set[int] = field(default_factory=set)    # channels with a message index
+    # the chunk's messages per channel: (log time, offset in the uncompressed records)
+    entries: dict[int, list[tuple[int, int]]] = field(default_factory=dict)
+
+    def reindex(self) -> bytes:
+        """The chunk's message index records, rebuilt from its content; the group now
+        ends after them (a killed writer may have cut them)."""
+        assert self.index is not None
+        chunk_end = self.index.chunk_start_offset + self.index.chunk_length
+        out = RecordBuilder()
+        self.index.message_index_offsets = {}
+        for channel_id in sorted(self.entries):
+            self.index.message_index_offsets[channel_id] = chunk_end + out.count
+            MessageIndex(channel_id=channel_id, records=self.entries[channel_id]).write(out)
+        self.index.message_index_length = out.count
+        self.end = chunk_end + out.count
+        return out.end()
 
 
 @dataclass(frozen=True)
@@ -93,7 +107,7 @@ def _scan(data: bytes) -> tuple[list[_Group], dict[int, Schema], dict[int, Chann
         start = stream.tell()
         try:
             record = next(records)
-            inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else []
+            inner = _chunk_records(record) if isinstance(record, Chunk) else []
         except StopIteration:
             return groups, schemas, channels, meta, False, 'no footer'
         except Exception as exc:  # every failure of a stream read is damage (recovery.py)
@@ -102,7 +116,7 @@ def _scan(data: bytes) -> tuple[list[_Group], dict[int, Schema], dict[int, Chann
                 None if end_of_file else f'{type(exc).__name__} at byte {start}: {exc}')
         end = stream.tell()
         if isinstance(record, Footer):
-            return groups, schemas, channels, meta, True, None
+            return groups, schemas, channels, meta, _intact_end(data, start, record), None
         if summary or isinstance(record, DataEnd):
             # the summary after it repeats what was read; complete if the footer holds
             summary = True
@@ -116,15 +130,16 @@ def _scan(data: bytes) -> tuple[list[_Group], dict[int, Schema], dict[int, Chann
                 chunk_length=end - start, message_index_offsets={}, message_index_length=0,
                 compression=record.compression, compressed_size=len(record.data),
                 uncompressed_size=record.uncompressed_size))
-            for r in inner:
+            for offset, r in inner:
                 _take(r, g, schemas, channels)
+                if isinstance(r, Message):
+                    g.entries.setdefault(r.channel_id, []).append((r.log_time, offset))
             groups.append(g)
         elif isinstance(record, MessageIndex) and groups and groups[-1].index is not None:
             g = groups[-1]
             g.index.message_index_offsets[record.channel_id] = start   # type: ignore[union-attr]
             g.index.message_index_length = end - (g.index.chunk_start_offset  # type: ignore
                                                   + g.index.chunk_length)     # type: ignore
-            g.indexed.add(record.channel_id)
             g.end = end
         elif isinstance(record, Metadata):
             meta.append(MetadataIndex(offset=start, length=end - start, name=record.name))
@@ -135,6 +150,39 @@ def _scan(data: bytes) -> tuple[list[_Group], dict[int, Schema], dict[int, Chann
             groups.append(g)
 
 
+def _intact_end(data: bytes, footer_at: int, footer: Footer) -> bool:
+    """The footer at ``footer_at`` ends the file with the magic, and the summary it
+    points to has the CRC it states (0: not computed)."""
+    end = footer_at + 1 + 8 + 20
+    if data[end:] != MCAP0_MAGIC:
+        return False
+    if footer.summary_crc == 0:
+        return True
+    start = footer.summary_start or footer_at
+    crc = zlib.crc32(data[start:footer_at])
+    crc = zlib.crc32(data[footer_at:footer_at + 1 + 8 + 16], crc)
+    return crc == footer.summary_crc
+
+
+def _chunk_records(chunk: Chunk) -> list[tuple[int, Any]]:
+    """The schema, channel and message records of a chunk with their offsets in its
+    uncompressed data (what a message index points to); raises if its CRC fails."""
+    stream, length = get_chunk_data_stream(chunk, validate_crc=True)
+    out: list[tuple[int, Any]] = []
+    while stream.count < length:
+        offset = stream.count
+        opcode, size = stream.read1(), stream.read8()
+        if opcode == Opcode.MESSAGE:
+            out.append((offset, Message.read(stream, size)))
+        elif opcode == Opcode.SCHEMA:
+            out.append((offset, Schema.read(stream)))
+        elif opcode == Opcode.CHANNEL:
+            out.append((offset, Channel.read(stream)))
+        else:
+            stream.read(size)
+    return out
+
+
 def _take(record: Any, g: _Group, schemas: dict[int, Schema],
           channels: dict[int, Channel]) -> None:
     if isinstance(record, Schema):
@@ -143,7 +191,6 @@ def _take(record: Any, g: _Group, schemas: dict[int, Schema],
         channels[record.id] = record
     elif isinstance(record, Message):
         g.counts[record.channel_id] += 1
-        g.channels.add(record.channel_id)
         t = record.log_time
         g.times = (t, t) if g.times is None else (min(g.times[0], t), max(g.times[1], t))
 
@@ -201,8 +248,6 @@ def finish_mcap(path: Path) -> Repair:
     groups, schemas, channels, meta, complete, damage = _scan(data)
     if complete:
         return Repair(path.name, True, None, 0, 0)
-    if groups and groups[-1].index is not None and groups[-1].channels - groups[-1].indexed:
-        groups.pop()                   # its message indexes were cut: give the chunk up
     if not groups:
         raise BagReadError(f'{path}: no intact MCAP header: nothing to repair')
     keep = groups[-1].end
@@ -210,9 +255,13 @@ def finish_mcap(path: Path) -> Repair:
     with path.open('r+b') as f:
         while True:
             try:
-                f.truncate(groups[-1].end)
-                f.seek(groups[-1].end)
-                f.write(_tail(groups, schemas, channels, meta))
+                last = groups[-1]
+                start = (last.index.chunk_start_offset + last.index.chunk_length
+                         if last.index is not None else last.end)
+                indexes = last.reindex() if last.index is not None else b''
+                f.truncate(start)
+                f.seek(start)
+                f.write(indexes + _tail(groups, schemas, channels, meta))
                 f.flush()
                 break
             except OSError as exc:

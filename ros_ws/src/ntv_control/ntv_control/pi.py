@@ -97,8 +97,8 @@ class TiltPI:
         g = self.gains
         if self.theta_prev is None:
             self.theta_prev = theta_rad
-            if self.r is None:
-                self.r = theta_rad                # start where the body is: no step
+            if self.r is None:                    # start where the body is: no step
+                self.r = min(max(theta_rad, -g.angle_limit_rad), g.angle_limit_rad)
         r, r_dot = self.limited_target(target_rad, dt_s)
         raw_rate = (theta_rad - self.theta_prev) / dt_s
         self.theta_prev = theta_rad
