@@ -6,7 +6,9 @@ exactly what the nodes run.
 
 * :data:`ENVELOPES`: for each contract topic a node reads, the physical bound of every
   number it uses, declared once here with its unit and where it comes from. A value
-  outside (or not finite) is rejected and counted, never raised (:func:`out_of_envelope`).
+  outside (or not finite) is rejected and counted, never raised (:func:`out_of_envelope`
+  for one message in a node, :func:`envelope_reasons` for a recording read offline by
+  ``ntv_ingest``: both reject the same samples for the same reason).
 * :class:`StampGate`, one per input stream: a stamp far ahead of or behind the stream's
   own relation to the node's clock is rejected without becoming the reference; a stream
   whose clock really moved (a restarted source) is re-anchored after ``CONFIRM``
@@ -35,6 +37,9 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 import math
 from typing import Any
+
+import numpy as np
+import numpy.typing as npt
 
 from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import NS_PER_S
@@ -105,7 +110,8 @@ ENVELOPES: dict[str, dict[str, Limit]] = {
         '(about 45 deg); keeps tan(delta) below 1.6', 'absurd')},
     '/ntv/odom': {'speed': Limit(
         -70.0, 70.0, 'm/s', 'assumed: 250 km/h, beyond any narrow tilting vehicle (the IPM '
-        'rolls over on the slalom far below it)', 'absurd_speed')},
+        'rolls over on the slalom far below it)', 'absurd_speed'),
+        'orientation_norm': _IMU['orientation_norm']},      # the pose, read offline
     '/ntv/ground_forces': {'acceleration_y': _ACCEL, 'acceleration_z': _ACCEL},
     '/ntv/tilt/command': {'torque': Limit(
         -3000.0, 3000.0, 'N m', "3x the tilt motor's limit (ntv_sim.ipm_sim.TiltMotor, "
@@ -113,25 +119,59 @@ ENVELOPES: dict[str, dict[str, Limit]] = {
 }
 
 
-def out_of_envelope(topic: str, values: Mapping[str, float]) -> str | None:
-    """Why the quantities ``values`` of one message on ``topic`` are rejected, or None.
-
-    ``non_finite`` before any bound; then the reason of the first limit not held.
-    """
-    numbers = []
-    for name, value in values.items():
-        try:
-            v = float(value)
-        except (TypeError, ValueError, OverflowError):
-            return 'non_finite'
-        if not math.isfinite(v):
-            return 'non_finite'
-        numbers.append((name, v))
+def envelope_reasons(topic: str, quantities: Mapping[str, Any]) -> list[str]:
+    """Per sample, why it is rejected on ``topic`` ('' to keep it): ``non_finite`` when a
+    quantity is no finite number, else the reason of the first limit (in the order
+    :data:`ENVELOPES` declares them) not held. ``quantities``: name -> one value (a
+    message online) or one value per sample (a recording offline, ``ntv_ingest``)."""
     limits = ENVELOPES[topic]
-    for name, v in numbers:
-        if not limits[name].holds(v):
-            return limits[name].reason
-    return None
+    cols = {name: _floats(v) for name, v in quantities.items()}
+    n = max((c.size for c in cols.values()), default=0)
+    reasons = [''] * n
+    with np.errstate(invalid='ignore'):
+        finite = np.ones(n, bool)
+        for c in cols.values():
+            finite &= np.isfinite(c)
+        tests = [('non_finite', ~finite)] + [
+            (lim.reason, ~((cols[name] >= lim.lo) & (cols[name] <= lim.hi)))
+            for name, lim in limits.items() if name in cols]
+    for reason, bad in tests:
+        for i in np.flatnonzero(bad):
+            reasons[i] = reasons[i] or reason
+    return reasons
+
+
+def out_of_envelope(topic: str, values: Mapping[str, Any]) -> str | None:
+    """Why the quantities ``values`` of one message on ``topic`` are rejected, or None
+    (:func:`envelope_reasons` of one sample)."""
+    return envelope_reasons(topic, values)[0] or None
+
+
+def _floats(value: Any) -> npt.NDArray[np.float64]:
+    """A value or a sequence as a float array; what is no number becomes NaN."""
+    try:
+        return np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError, OverflowError):
+        return np.array([math.nan])
+
+
+def norms(rows: Any) -> npt.NDArray[np.float64]:
+    """The Euclidean norm of each row (no overflow for a huge finite row); NaN for a row
+    with a value that is not finite."""
+    r = np.asarray(rows, dtype=float)
+    r = r.reshape(-1, r.shape[-1] if r.ndim else 1)
+    n = np.abs(r[:, 0])
+    for k in range(1, r.shape[1]):
+        n = np.hypot(n, r[:, k])
+    return np.where(np.isfinite(r).all(axis=1), n, math.nan)
+
+
+def imu_quantities(rows: Any) -> dict[str, npt.NDArray[np.float64]]:
+    """The enveloped quantities of (N, 10) IMU rows [qx, qy, qz, qw, wx, wy, wz, fx, fy,
+    fz]: the norms of orientation, angular velocity and specific force."""
+    r = np.asarray(rows, dtype=float).reshape(-1, 10)
+    return {'orientation_norm': norms(r[:, :4]), 'angular_velocity_norm': norms(r[:, 4:7]),
+            'linear_acceleration_norm': norms(r[:, 7:10])}
 
 
 def get_field(msg: Any, path: str) -> Any:
@@ -156,15 +196,6 @@ def stamp_of(msg: Any) -> int | None:
     if sec < 0 or not 0 <= nanosec < NS_PER_S:
         return None
     return sec * NS_PER_S + nanosec
-
-
-def norm(values: Iterable[Any]) -> float:
-    """Euclidean norm; NaN when a value is no finite number (the envelope rejects it)."""
-    try:
-        total = math.fsum(float(v) ** 2 for v in values)
-    except (TypeError, ValueError, OverflowError):
-        return math.nan
-    return math.sqrt(total) if math.isfinite(total) else math.nan
 
 
 @dataclass(frozen=True)

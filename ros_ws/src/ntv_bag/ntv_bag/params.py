@@ -39,5 +39,6 @@ def check_ranges(record: Any, error: type[Exception]) -> None:
             raise error(f'{f.name} must be {kind.__name__}, got {v!r}')
         if 'range' in f.metadata:
             lo, hi = f.metadata['range']
-            if not (math.isfinite(v) and lo <= v <= hi):
+            x = float(getattr(record, f.name))
+            if not (math.isfinite(x) and lo <= x <= hi):
                 raise error(f'{f.name} must be in [{lo}, {hi}], got {v}')

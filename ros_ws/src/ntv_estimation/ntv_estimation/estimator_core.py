@@ -18,7 +18,8 @@ it never becomes the reference), stamps that go backwards or repeat (per stream)
 partner stream that is stale (its newest sample older than ``stale_timeout_s`` before the
 stamp), and samples that arrive after their stamp was already estimated. When a stream's
 clock really moved (the gate re-anchors it: a restarted source), the pairing and the
-filter start again (``restarts``), so no single message can stop the estimator.
+filter start again (``restarts``), so no single message can stop the estimator. A
+recording read offline (``ntv_ingest.samples``) is checked against the same envelopes.
 """
 from __future__ import annotations
 
@@ -30,12 +31,20 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ntv_bag.input_guard import InputParams, StampGate, norm, out_of_envelope, stamp_of
+from ntv_bag.input_guard import (
+    InputParams,
+    StampGate,
+    imu_quantities,
+    out_of_envelope,
+    stamp_of,
+)
 from ntv_bag.input_guard import get_field as msg_field
 from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import seconds_ns
 from ntv_estimation.errors import ConfigError
 from ntv_estimation.pipeline import EstimatorConfig, OnlineEstimator, OnlineSample
+from ntv_sim.vehicle import Vehicle
+from ntv_sim.vehicle import load as load_vehicle
 
 Array = npt.NDArray[np.float64]
 Ready = list[tuple[int, OnlineSample]]      # (stamp ns, estimate) of the stamps now done
@@ -52,10 +61,10 @@ class NodeParams:
     side_lever: str = param(
         'l_ob', "side-wheel pitch lever in (F7), (F8), (F11): 'l_ob' or 'l_c'")
     frame_id: str = param('base_link', 'frame_id of the published GroundForces')
-    vehicle_data: str = param('', 'vehicle YAML file; empty: ntv_sim data/ipm.yaml')
+    vehicle_file: str = param('', "vehicle file (geometry, IMU mounting, potentiometer "
+                                  "calibration, IMU rate); empty: the paper's IPM tables")
     cutoff_hz: float = param(
         3.0, 'Hz, low-pass cutoff of the paper method (seed 000: 3 Hz)', 0.1, 20.0)
-    rate_hz: float = param(100.0, 'Hz, nominal IMU rate (filter design)', 1.0, 2000.0)
     a_y_min_mps2: float = param(
         0.5, 'm/s^2, vertical specific force below which all forces are zero', 0.01, 9.0)
     stale_timeout_s: float = param(
@@ -65,12 +74,20 @@ class NodeParams:
         check_ranges(self, ConfigError)
         if not self.frame_id:
             raise ConfigError('frame_id must not be empty')
-        self.estimator_config()                  # validates method, geometry, ...
+        self.estimator_config(self.load_vehicle())    # validates method, geometry, the file
 
-    def estimator_config(self) -> EstimatorConfig:
+    def load_vehicle(self) -> Vehicle:
+        try:
+            return load_vehicle(self.vehicle_file or None)
+        except ValueError as exc:
+            raise ConfigError(f'vehicle_file: {exc}') from None
+
+    def estimator_config(self, vehicle: Vehicle) -> EstimatorConfig:
+        """The estimator's configuration; its filters are designed for the IMU rate of
+        the vehicle file."""
         return EstimatorConfig(method=self.method, geometry=self.geometry,
                                mass_centre=self.mass_centre, side_lever=self.side_lever,
-                               cutoff_hz=self.cutoff_hz, rate_hz=self.rate_hz,
+                               cutoff_hz=self.cutoff_hz, rate_hz=vehicle.rate_hz,
                                a_y_min_mps2=self.a_y_min_mps2)
 
 
@@ -99,9 +116,7 @@ def tilt_value(names: list[str], positions: list[float]) -> float | None:
 
 def imu_reason(row: Array) -> str | None:
     """Reason to reject an IMU row by its envelope (:data:`ENVELOPES`), or None."""
-    return out_of_envelope('/ntv/imu/chassis', {
-        'orientation_norm': norm(row[:4]), 'angular_velocity_norm': norm(row[4:7]),
-        'linear_acceleration_norm': norm(row[7:10])})
+    return out_of_envelope('/ntv/imu/chassis', imu_quantities(row))
 
 
 STREAMS = {'chassis': '/ntv/imu/chassis', 'body': '/ntv/imu/body',
@@ -121,7 +136,8 @@ class EstimatorCore:
         self._stale_ns = seconds_ns(params.stale_timeout_s)
         tolerance = (inputs or InputParams()).stamp_tolerance_s
         self._gates = {s: StampGate(tolerance) for s in STREAMS}
-        self.estimator = OnlineEstimator(params.estimator_config(), params.vehicle_data or None)
+        vehicle = params.load_vehicle()
+        self.estimator = OnlineEstimator(params.estimator_config(vehicle), vehicle)
         self._start()
 
     def _start(self) -> None:

@@ -1,4 +1,4 @@
-"""A run advanced one sensor sample at a time, for ``sim_node`` (plain Python, no rclpy).
+"""A run advanced one sensor sample at a time, for ``sim_node`` (plain Python: no ROS graph).
 
 With the IPM in ``tilt: controller`` mode the model is stepped online, so a tilt
 controller closes the loop through ``/ntv/tilt/command``; every other run is computed at
@@ -30,9 +30,11 @@ class LiveRun:
     def __init__(self, req: RunRequest, truth: bool = True) -> None:
         self.req = req
         self.truth = truth
-        self.spec = sensors.load_spec()
+        v = req.load_vehicle()
+        self.spec = v.sensors
+        self.rate_hz = rate = req.rate_hz(v)
         self.k = 0
-        self._odom_every = max(1, int(round(req.sample_rate_hz / float(self.spec['odom_rate_hz']))))
+        self._odom_every = max(1, int(round(rate / float(self.spec['odom']['rate_hz']))))
         if req.model == 'ipm' and req.tilt == 'controller':
             fx = load_effects(req)
             if fx.sensor:
@@ -46,10 +48,10 @@ class LiveRun:
             self.result = simulate_run(req)
             self.n_samples = self.result.motion.t.size
         # streamed runs carry their readings already; online runs draw the errors up front
-        self.errors = (sensors.SensorErrors.draw(self.n_samples, 2, req.sample_rate_hz,
-                                                 self.spec, np.random.default_rng(req.seed))
+        self.errors = (sensors.SensorErrors.draw(self.n_samples, 2, rate, self.spec,
+                                                 np.random.default_rng(req.seed))
                        if req.noise and self.sim is not None else None)
-        self.covariance = noise_covariance(req.sample_rate_hz, req.noise)
+        self.covariance = noise_covariance(rate, req.noise, self.spec)
 
     @property
     def done(self) -> bool:
@@ -137,7 +139,7 @@ class CommandInput:
             reason = 'stamp_invalid'
         elif reason is None and self.lockstep:
             reason = None if stamp == awaited_ns else 'foreign_stamp'
-        elif reason is None:
+        elif reason is None and stamp is not None:
             reason = self.gate.admit(stamp, now_ns).reason
         if reason is not None:
             self.rejected[reason] += 1

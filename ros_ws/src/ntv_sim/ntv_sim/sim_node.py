@@ -82,7 +82,7 @@ class SimNodeConfig:
     seed: int = param(0, 'seed of the sensor errors', 0, 2 ** 31 - 1)
     noise: bool = param(True, 'sensor noise, bias and quantisation on')
     effects_file: str = param('', 'effects YAML (CONTRACT.md), or empty')
-    sample_rate_hz: float = param(100.0, 'sensor rate, Hz', 1.0, 1000.0)
+    sample_rate_hz: float = param(0.0, "sensor rate, Hz (0: the vehicle file's)", 0.0, 1000.0)
     real_time_factor: float = param(1.0, 'sim seconds per wall second', 0.01, 1000.0)
     publish_clock: bool = param(False, 'publish /clock from sim time')
     publish_truth: bool = param(True, 'publish /ntv/sim/truth')
@@ -100,6 +100,7 @@ class SimNodeConfig:
                                             'at start, s', 0.001, 600.0)
     lockstep_settle_s: float = param(0.5, 'lockstep: wall wait after the controller is '
                                      'matched, s', 0.0, 60.0)
+    vehicle_file: str = param('', "vehicle file (YAML; '': the paper's IPM tables)")
 
     def __post_init__(self) -> None:
         check_ranges(self, ValueError)
@@ -117,7 +118,8 @@ class SimNodeConfig:
                                      else DEFAULT_SPEED[self.model]),
                           tilt=self.tilt, duration_s=self.duration_s or None, seed=self.seed,
                           noise=self.noise, effects_path=self.effects_file or None,
-                          sample_rate_hz=self.sample_rate_hz)
+                          sample_rate_hz=self.sample_rate_hz or None,
+                          vehicle_path=self.vehicle_file or None)
 
 
 class SimNode(Node):
@@ -155,7 +157,7 @@ class SimNode(Node):
         self.published_by_topic: dict[str, int] = {}
         self.end_wall: float | None = None        # when the run ended (exit_at_end)
         self.wall_start = time.monotonic()
-        period = 1.0 / (self.cfg.sample_rate_hz * self.cfg.real_time_factor)
+        period = 1.0 / (self.run.rate_hz * self.cfg.real_time_factor)
         self.next_deadline = time.monotonic()
         self.period = period
         # lockstep steps from on_command; the timer only keeps deadlines and timeouts
@@ -165,7 +167,7 @@ class SimNode(Node):
         self.get_logger().info(
             f'{self.run.req.model} {self.run.req.scenario} at {self.run.req.speed_mps:g} m/s, '
             f'tilt {self.run.req.tilt}, {self.run.n_samples} samples at '
-            f'{self.cfg.sample_rate_hz:g} Hz, x{self.cfg.real_time_factor:g} real time')
+            f'{self.run.rate_hz:g} Hz, x{self.cfg.real_time_factor:g} real time')
 
     def _steady_s(self) -> float:
         return self.steady.now().nanoseconds * 1e-9

@@ -14,18 +14,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                     'theta_d (default: the tilt limiter angle of the vehicle data).')
     p.add_argument('--model', default='ipm', choices=('ipm',))
     p.add_argument('--theta-d', type=float, default=None,
-                   help='lean angle, rad (default: tilt_limit_rad of ipm.yaml)')
-    p.add_argument('--data', default=None, help='ipm vehicle data YAML (default: the tables)')
+                   help='lean angle, rad (default: tilt_limit_rad of the vehicle file)')
+    p.add_argument('--vehicle', default=None, metavar='FILE',
+                   help="vehicle file (default: the paper's tables)")
     p.add_argument('--json', default=None, help='write the JSON here')
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ntv_control import rollover
-    from ntv_sim.model import ipm
-    model = ipm.load(args.data)
+    from ntv_sim import vehicle
+    model = vehicle.load(args.vehicle).model
     theta = model.tilt_limit_rad if args.theta_d is None else model.check_tilt(args.theta_d)
-    geo = rollover.geometry_from_model(args.data)
+    geo = rollover.geometry_from_model(args.vehicle)
     out = rollover.thresholds(theta, geo)
     summary = {**out, 'theta_d_rad': theta, 'model': args.model,
                'ordering_a11_holds': bool(out['whole_car_tilt'] > out['half_car_tilt']

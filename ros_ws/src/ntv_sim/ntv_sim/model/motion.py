@@ -10,6 +10,7 @@ y left, z up. Roll is positive when the body leans to its right (rotation about 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -23,8 +24,9 @@ Array = npt.NDArray[np.float64]
 class BodyMotion:
     """Kinematics of one IMU mounting point, sampled at the times ``t`` of the motion.
 
-    ``orientation_rpy`` is roll, pitch, yaw (rad) of the body relative to the
-    gravity-aligned world frame (yaw measured from the world x axis, ZYX convention).
+    ``orientation_rpy`` is roll, pitch, yaw (rad) of the sensor frame (the body's frame
+    turned by the IMU's mounting) relative to the gravity-aligned world frame (yaw
+    measured from the world x axis, ZYX convention).
     ``angular_velocity`` (rad/s) and ``acceleration`` (m/s^2, inertial acceleration of the
     mounting point, gravity NOT included) are expressed in the world frame; the IMU model
     rotates them into the sensor frame and adds gravity to form specific force.
@@ -65,9 +67,9 @@ class VehicleMotion:
         """The first ``n`` samples, ended with ``status`` (a run that stopped there)."""
         size = self.t.size
 
-        def cut(v: object) -> object:
+        def cut(v: Any) -> Any:
             return v[:n] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == size else v
-        changes: dict[str, object] = {
+        changes: dict[str, Any] = {
             f.name: cut(getattr(self, f.name)) for f in fields(self)
             if f.name not in ('imus', 'extra', 'status')}
         changes['imus'] = tuple(BodyMotion(b.name, *(cut(a) for a in (
