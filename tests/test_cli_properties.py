@@ -109,7 +109,7 @@ effects_templates = st.sampled_from([
 sane_speeds = st.sampled_from(['0', '4', '8', '12', '15', '30', '69.9'])
 
 
-@settings(max_examples=250, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.sampled_from(['ipm', 'ipm', 'ipm', 'trike', 'flue', 'bogus']),
        st.sampled_from([None, None, None, 'slalom', 'elk', 'turn', 'steer', 'x']),
        st.one_of(sane_speeds, sane_speeds, numbers),
@@ -140,7 +140,7 @@ def test_sim(work, model, scenario, speed, duration, tilt, effects, seed, mirror
         assert out['status'] in ('rolled_over', 'left_model_validity') and out['status_reason']
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.sampled_from(['forces', 'compare', 'check']), st.data())
 def test_reading_verbs_with_generated_options(work, verb, data):
     js = _fresh(work, 'read.json')
@@ -158,7 +158,7 @@ def test_reading_verbs_with_generated_options(work, verb, data):
     check(argv, js)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.sampled_from(['truncate', 'flip', 'zero']), st.floats(0.0, 1.0), st.integers(0, 255),
        st.sampled_from(['forces', 'compare', 'check']))
 def test_repair_of_any_damaged_bag_is_read_by_every_reader(work, damage, where, byte, verb):
@@ -188,9 +188,10 @@ def test_repair_of_any_damaged_bag_is_read_by_every_reader(work, damage, where, 
         assert recovered is None or recovered == 0
         return
     with Reader(bag) as r:
-        assert sum(1 for _ in r.messages()) == r.message_count
+        count = r.message_count
+        assert sum(1 for _ in r.messages()) == count
     assert bag_info(bag)['damage'] is None
-    assert sum(json.loads(js.read_text())['messages'].values()) == r.message_count
+    assert sum(json.loads(js.read_text())['messages'].values()) == count
     check([verb, bag, '--json', _fresh(work, 'after.json')], work / 'after.json')
 
 

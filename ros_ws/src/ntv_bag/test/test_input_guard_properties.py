@@ -33,7 +33,7 @@ PERIOD = 10_000_000
 TOL_S = 1.0
 
 
-@settings(max_examples=2000, deadline=None)
+@settings(max_examples=2500, deadline=None)
 @given(st.sampled_from(sorted(ENVELOPES)), st.data())
 def test_envelope_accepts_exactly_finite_values_in_their_limits(topic, data):
     limits = ENVELOPES[topic]
@@ -59,7 +59,7 @@ jitters = st.lists(st.integers(0, 50_000_000), min_size=1, max_size=8)   # up to
 offsets = st.integers(-2 ** 61, 2 ** 61)
 
 
-@settings(max_examples=2000, deadline=None)
+@settings(max_examples=3000, deadline=None)
 @given(rates, jitters, offsets, st.integers(1, 58), st.sampled_from([1, -1]),
        st.integers(int(1.05 * TOL_S * NS), 10 ** 7 * NS))
 def test_gate_rejects_one_far_stamp_and_keeps_the_stream(rate, jitter, offset, at, sign, far):
@@ -100,7 +100,7 @@ def test_gate_reanchors_a_restarted_source(rate, jitter, offset, jump):
     assert all(v.accepted for v in verdicts[StampGate.CONFIRM:]), verdicts
 
 
-@settings(max_examples=1500, deadline=None)
+@settings(max_examples=2500, deadline=None)
 @given(st.lists(st.floats(0.0, 5.0), min_size=1, max_size=4), st.floats(0.0, 6.0),
        st.integers(0, 500), st.integers(0, 500))
 def test_health_levels(silences, now_after, received, rejected):

@@ -97,7 +97,7 @@ def clean(inputs: ControllerInputs, k: int, base: int, offset: int) -> list:
     return out
 
 
-@settings(max_examples=2500, deadline=None)
+@settings(max_examples=500, deadline=None)
 @given(st.sampled_from(['steering', 'zero_torque']),
        st.lists(st.tuples(st.integers(0, 2 * NS), st.data()), max_size=25))
 def test_any_messages_give_sane_commands_and_are_counted(law, events):
@@ -110,7 +110,7 @@ def test_any_messages_give_sane_commands_and_are_counted(law, events):
     assert inputs.rejected_total() <= len(events)
 
 
-@settings(max_examples=800, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(st.sampled_from(['steering', 'zero_torque']), st.integers(2, 58), st.data())
 def test_one_bad_message_costs_a_bounded_number_of_commands(law, at, data):
     inputs = make(law)

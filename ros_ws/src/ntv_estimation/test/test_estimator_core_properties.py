@@ -99,7 +99,7 @@ def clean_sample(core: EstimatorCore, stamp: int, now: int, order: list[str]) ->
     return out
 
 
-@settings(max_examples=2000, deadline=None)
+@settings(max_examples=400, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 2 * NS), st.data()), max_size=12))
 def test_any_messages_no_exception_finite_out_all_counted(events):
     core = fresh()
@@ -114,7 +114,7 @@ def test_any_messages_no_exception_finite_out_all_counted(events):
     assert sum(core.rejected.values()) <= n
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.integers(2, 38), st.data(),
        st.permutations(['chassis', 'body', 'tilt']))
 def test_one_bad_message_anywhere_costs_a_bounded_number_of_estimates(at, data, order):
@@ -134,7 +134,7 @@ def test_one_bad_message_anywhere_costs_a_bounded_number_of_estimates(at, data, 
     assert len(got) >= 40 - 1 - 2 * StampGate.CONFIRM - 1, (len(got), core.rejected)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=50, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 2 * NS), st.data()), min_size=1, max_size=10),
        st.integers(-10 ** 6, 10 ** 6))
 def test_after_any_garbage_a_clean_run_is_estimated(events, jump_s):

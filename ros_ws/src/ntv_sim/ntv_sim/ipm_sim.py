@@ -408,8 +408,9 @@ class IpmSimulator:
         d = setup.drive
         self.q_extra = bank_forces(model, d.bank_rad)
         # the torque table is the one the run writes: the tilt motor's, sample by sample
+        # (filled now, not lazily mapped zeros: a live run's memory stays flat)
         self.tables = mb.InputTables(d.theta, d.road_y, d.road_yd, d.lateral,
-                                     np.zeros(d.t.size))
+                                     np.full(d.t.size, 0.0))
         self.motor_state = np.zeros(2)                   # tau, tau'
         self.q, self.qd = state if state is not None else self._rest_state()
         self.k = 0                                        # samples taken so far
@@ -419,6 +420,7 @@ class IpmSimulator:
         self.rollover_angle_rad = static_rollover_angle(
             0.5 * float(model.data['layout']['track_w_m']), height)
         self._out = _Outputs()
+        self._base = 0                 # the sample _out starts at (see forget)
         self._record(0)
         self._check(0)
 
@@ -498,9 +500,9 @@ class IpmSimulator:
         """End the run at the first sample from ``start`` on that departs from the model."""
         o = self._out
         b1 = int(self.model.tilt_bodies[0])
-        q = np.array(o.q[start:])
+        q = np.array(o.q[start - self._base:])
         found = first_departure((start + np.arange(q.shape[0])) / self.config.sample_rate_hz,
-                                q[:, 3 * b1 + 2], np.array(o.fn[start:]),
+                                q[:, 3 * b1 + 2], np.array(o.fn[start - self._base:]),
                                 self.rollover_angle_rad, 'the chassis m_b1',
                                 tuple(self.model.side_tires), self.model.tire_names)
         if found is None:
@@ -508,8 +510,19 @@ class IpmSimulator:
         i, self.status = found
         keep = start + i + 1
         for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
-            del arrs[keep:]
+            del arrs[keep - self._base:]
         self.k = keep - 1
+
+    def forget(self, before: int) -> None:
+        """Drop the recorded samples before ``before``: a live run publishes each sample
+        once, so its memory stays flat over any duration; :meth:`motion` then starts at
+        ``before`` or later."""
+        drop = before - self._base
+        if drop > 0:
+            o = self._out
+            for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
+                del arrs[:drop]
+            self._base = before
 
     def advance(self, torque_cmd: float = 0.0) -> None:
         """Integrate one sensor period; ``torque_cmd`` (N m) drives the tilt motor."""
@@ -603,8 +616,11 @@ class IpmSimulator:
         """The motion sampled so far (from sample ``start``), as a :class:`VehicleMotion`."""
         m = self.model
         o = self._out
-        q, qd, qdd = np.array(o.q[start:]), np.array(o.qd[start:]), np.array(o.qdd[start:])
-        lam = np.array(o.lam[start:])
+        if start < self._base:
+            raise ValueError(f'samples before {self._base} were dropped (forget)')
+        i0 = start - self._base
+        q, qd, qdd = np.array(o.q[i0:]), np.array(o.qd[i0:]), np.array(o.qdd[i0:])
+        lam = np.array(o.lam[i0:])
         n = q.shape[0]
         cfg = self.config
         index = start + np.arange(n)
@@ -624,17 +640,17 @@ class IpmSimulator:
             k = slice(3 * m.body(mount.body), 3 * m.body(mount.body) + 3)
             imus.append(imu_motion(mount, q[:, k], qd[:, k][:, 2], qdd[:, k], heading,
                                    yaw_rate, yaw_acc, bank))
-        fn = np.array(o.fn[start:])
+        fn = np.array(o.fn[i0:])
         tilt = roll[:, 1] - roll[:, 0]
         # (4)-(5) at every sample in one compiled call each (reaction() per sample)
         j2 = ipm_model.reaction_history(m, q, lam, 'J2', 'm_b1')[:, :2].reshape(n, 2)
         tilt_torque = (ipm_model.reaction_history(
             m, q, lam, m.joint_names[-1], m.body_names[m.tilt_bodies[0]])[:, 2]
                        if cfg.tilt != 'controller'
-                       else -np.array(o.torque[start:]))
+                       else -np.array(o.torque[i0:]))
         extra = {'q': q, 'qd': qd, 'qdd': qdd, 'lam': lam,
                  'j2_reaction_on_m_b1': j2,              # paper frame [F_x, F_y], N
-                 'motor_torque': np.array(o.torque[start:]),
+                 'motor_torque': np.array(o.torque[i0:]),
                  'phase': self.course.phase(s),
                  'tilt_mode': cfg.tilt, 'speed_mps': v}
         return VehicleMotion(
@@ -643,7 +659,7 @@ class IpmSimulator:
             speed=np.full(n, v), position=np.column_stack([x, y]), yaw=heading,
             body_names=('m_b1', 'm_b2'), body_roll=roll, body_roll_rate=roll_rate,
             tire_names=m.tire_names, tire_normal_force=fn,
-            tire_lateral_force=np.array(o.fl[start:]), tilt_torque=tilt_torque,
+            tire_lateral_force=np.array(o.fl[i0:]), tilt_torque=tilt_torque,
             lateral_acceleration=self.tables.lateral[g] / m.total_mass,
             max_constraint_violation=float(self.max_violation), extra=extra,
             status=self.status)

@@ -82,6 +82,7 @@ class LiveRun:
                 if self.done:                  # the step left the model: nothing to publish
                     return []
             sub = self.sim.motion(start=self.k)
+            self.sim.forget(self.k)            # published once: keep no history
             imus, tilt, steer = sensors.apply_errors(sub, self.errors, self.spec, start=self.k)
             streams = sensors.SensorStreams(
                 t=sub.t, imus=imus, tilt=tilt, steering=steer, odom_t=sub.t,
