@@ -4,14 +4,15 @@
     source ros_ws/install/setup.bash && .venv/bin/python tools/soak.py --minutes 10
 
 Starts ``ntv record`` (the contract topics), estimator_node, tilt_controller_node and
-sim_node (IPM slalom at 8 m/s, tilt by the controller, real time, ``exit_at_end``) on a
-domain of its own (loopback), and listens to /diagnostics. sim_node runs in ``lockstep``
-as in ``make demo`` (the command of sample k before sample k+1, at most real time): free
+sim_node (IPM slalom at 8 m/s, tilt by the controller, ``exit_at_end``) on a domain of
+its own (loopback), and listens to /diagnostics. sim_node runs in ``lockstep`` as in
+``make demo`` (the command of sample k before sample k+1, at most real time): free
 running, the commands' DDS delay on a loaded 2-core machine rolls the IPM over within
 about 1 s (measured; the offline loop with 10 samples of command delay rolls over at
-2.2 s, ``ntv_control.offline.run_closed_loop(delay_samples=10)``). The run lasts ``--minutes`` of sim time;
-then the estimator and the controller get 3 s to report their final counts, they and the
-recorder are stopped with SIGINT, and the bag is read back.
+2.2 s, ``ntv_control.offline.run_closed_loop(delay_samples=10)``). The run lasts
+``--minutes`` of sim time (``sim_s_per_wall_s`` says how close to real time it ran);
+then the estimator and the controller get 3 s to report their final counts, they and
+the recorder are stopped with SIGINT, and the bag is read back.
 
 Measured and judged (exit 0 when all hold, 1 otherwise, the numbers as JSON on stdout
 and in ``--json``):
@@ -23,9 +24,9 @@ and in ``--json``):
   the mean of the last minute over the mean of the second minute (the first is start-up:
   imports, kernels, DDS discovery), under 5 %;
 * health: every /diagnostics report from 5 s after the sim's first sample until its run
-  ends (its 'run complete' report) is OK (before: the nodes start in sequence and each reports its inputs 'never
-  received' until the sim runs; after: the sim stopped, the others say so). Every report
-  is counted by node, phase and level.
+  ends (its 'run complete' report) is OK (before: the nodes start in sequence and each
+  reports its inputs 'never received' until the sim runs; after: the sim stopped, the
+  others say so). Every report is counted by node, phase and level.
 """
 from __future__ import annotations
 
@@ -80,8 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.update(ROS_DOMAIN_ID=env['ROS_DOMAIN_ID'],
                       ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
 
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
+    import rclpy
     from rclpy.executors import SingleThreadedExecutor
 
     from ntv_bag.reader import bag_info
