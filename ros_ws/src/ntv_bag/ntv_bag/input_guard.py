@@ -215,10 +215,14 @@ class StampGate:
 
     The reference is the offset stamp - clock of the stream's newest accepted sample; it
     follows every accepted sample, so a drifting or faster clock (a replay at ``--rate``,
-    a sender's clock 0.5 % fast) is tracked. A stamp whose offset departs from the
-    reference by more than ``tolerance_s`` is rejected (``stamp_ahead``, ``stamp_behind``)
-    and leaves the reference as it was. A stamp no newer than the newest is let through
-    (the caller judges the order). ``CONFIRM`` departures in a row that agree with each
+    a sender's clock 0.5 % fast) is tracked. A stamp whose offset is ahead of the
+    reference by more than ``tolerance_s`` is rejected (``stamp_ahead``) and leaves the
+    reference as it was; so is one behind it that is no newer than the stream's newest
+    (``stamp_behind``). A newer stamp behind the reference is taken: the stream was
+    silent or slowed for longer than the tolerance (a paused simulator, a lockstep wait
+    for a lost message), which a stamp can show only after the node's clock went on. A
+    stamp no newer than the newest, within the tolerance, is let through (the caller
+    judges the order). ``CONFIRM`` departures in a row that agree with each
     other (increasing stamps, offsets within the tolerance) mean the source's clock moved
     -- a restarted simulator, a first sample that was the bad one -- and become the new
     reference (:attr:`Admission.reset`).
@@ -241,7 +245,7 @@ class StampGate:
             return _ACCEPT
         ahead = offset - self._offset > self.tol_ns
         behind = self._offset - offset > self.tol_ns
-        if not (ahead or behind) and stamp_ns > self._newest:
+        if not ahead and stamp_ns > self._newest:
             self._anchor(stamp_ns, offset)
             return _ACCEPT
         if self._run:

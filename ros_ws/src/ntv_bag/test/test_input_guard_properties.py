@@ -3,9 +3,10 @@
 * :func:`out_of_envelope` never raises and accepts exactly the finite values inside the
   declared limits;
 * :class:`StampGate`: on a stream whose clock runs at any rate against the node's (a
-  replay at 0.2x .. 5x, a clock 0.5 % fast) with delivery jitter, every sample is
-  accepted; one stamp far off (ahead or behind, by more than the tolerance) inserted
-  anywhere is rejected and leaves the reference alone; a first sample that is the bad
+  replay at 0.2x .. 5x, a clock 0.5 % fast) with delivery jitter, or that pauses for any
+  time (a lockstep wait), every sample is accepted; one stamp far off (ahead, or behind
+  and older than the stream) inserted anywhere is rejected and leaves the reference
+  alone; a first sample that is the bad
   one costs at most ``CONFIRM`` samples; a source restarted on a new clock is
   re-anchored after ``CONFIRM`` samples;
 * :class:`InputHealth`: ERROR exactly when an input was silent longer than
@@ -67,9 +68,29 @@ def test_gate_rejects_one_far_stamp_and_keeps_the_stream(rate, jitter, offset, a
     clean = _stream(60, rate, jitter, 10 ** 6 * NS, 10 ** 6 * NS + offset)
     for k, (stamp, now) in enumerate(clean):
         if k == at:
-            bad = gate.admit(stamp + sign * far + 60 * PERIOD * (sign > 0), now)
-            assert not bad.accepted and bad.reason in ('stamp_ahead', 'stamp_behind')
+            bad_stamp = stamp + sign * far + 60 * PERIOD * (sign > 0)
+            bad = gate.admit(bad_stamp, now)
+            if sign > 0:
+                assert not bad.accepted and bad.reason == 'stamp_ahead'
+            else:       # older than the stream's newest: rejected here or by the order check
+                assert bad_stamp < stamp - PERIOD
+                assert not bad.accepted or not bad.reset
         v = gate.admit(stamp, now)
+        assert v.accepted and not v.reset, (k, v)
+
+
+@settings(max_examples=1000, deadline=None)
+@given(jitters, offsets, st.lists(st.tuples(st.integers(1, 58), st.integers(0, 10 ** 4 * NS)),
+                                  max_size=5))
+def test_gate_takes_a_stream_that_paused_for_any_time(jitter, offset, pauses):
+    # a paused simulator, a lockstep step that waited for a lost command: the node's
+    # clock goes on while the stamps do not; every sample after the pause is taken
+    gate = StampGate(TOL_S)
+    waits = dict(pauses)
+    clock = 10 ** 6 * NS + offset
+    for k, (stamp, now) in enumerate(_stream(60, 1.0, jitter, 10 ** 6 * NS, 0)):
+        clock += waits.get(k, 0)
+        v = gate.admit(stamp, now + clock)
         assert v.accepted and not v.reset, (k, v)
 
 
