@@ -132,11 +132,15 @@ def test_forces_json_against_truth(ws_env, sim_bag, tmp_path):
 
 def test_trike_elk_through_the_cli(ws_env, tmp_path):
     out = tmp_path / 'trike.json'
+    # the paper's ELK at 60 km/h ends in the fall (T4): a run that rolls over exits 3
+    # unless --allow-rollover, and says when
     ntv(ws_env, 'sim', '--model', 'trike', '--scenario', 'elk', '--speed', 60 / 3.6,
-        '--out', tmp_path / 'bag', '--json', out)
+        '--allow-rollover', '--out', tmp_path / 'bag', '--json', out)
     d = json.loads(out.read_text())
     assert [(x['from'], x['to']) for x in d['transitions']][:3] == [
         ('T2', 'T3'), ('T3', 'T2'), ('T2', 'T1')]
+    assert d['status'] == 'rolled_over' and d['transitions'][-1]['to'] == 'T4'
+    assert d['status_t_s'] == pytest.approx(d['transitions'][-1]['t'], abs=0.011)
     assert set(d['max_abs_roll_rad']) == {'body'}
     assert '/ntv/imu/body' in d['messages'] and '/ntv/imu/chassis' not in d['messages']
 

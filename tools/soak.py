@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     t_first: float | None = None
     t_end: float | None = None
     next_rss = time.monotonic()
-    deadline = time.monotonic() + duration + 120.0
+    deadline = time.monotonic() + 3.0 * duration + 120.0    # lockstep may run slower
     while time.monotonic() < deadline:
         spin(0.2)
         now = time.monotonic()
