@@ -135,7 +135,11 @@ def _closed_loop(law: str, with_estimator: bool) -> dict:
         for _ in range(20):
             ex.spin_once(timeout_sec=0.05)
         got['sim_wall_s'] = time.monotonic() - t0
-        assert sim.poll() == 0, 'sim_node did not finish the slalom in time'
+        if sim.poll() is None:
+            sim.send_signal(2)
+            out = sim.communicate(timeout=10)[0]
+            pytest.fail(f'sim_node did not finish the slalom in time: {out[-3000:]}')
+        assert sim.returncode == 0, sim.stdout.read()[-3000:]
     finally:
         ex.shutdown()
         node.destroy_node()
@@ -196,9 +200,13 @@ def _check(got: dict, law: str) -> None:
     assert rms < RMS_BOUND_RAD[law], f'theta_d RMS error {rms:.4f} rad'
     if law == 'steering':
         # the odom gap: safe hold on /diagnostics and on the commands, then recovery
-        # (zero_torque does not use odom; its hold is exercised offline)
-        assert any('tilt_controller' in n and 'safe hold' in msg and lvl in (1, b'\x01')
-                   for n, lvl, msg in got['diag'])         # WARN
+        # (zero_torque does not use odom; its hold is exercised offline). WARN at least;
+        # ERROR when the odometry is also silent for stale_error_s on the node's steady
+        # clock (the lockstep loop waits input_sync_s for each odometry sample due in the
+        # gap: 1 s of sim time is about 5 s of wall time)
+        assert any('tilt_controller' in n and 'safe hold' in msg
+                   and lvl in (1, 2, b'\x01', b'\x02')
+                   for n, lvl, msg in got['diag'])
         hold_t = t_cmd[(mode == 2) & (t_cmd > 1.0)]
         assert hold_t.size and GAP[0] + 0.45 < hold_t.min() < GAP[0] + 0.6
         assert hold_t.max() < GAP[1] + 0.1

@@ -167,11 +167,9 @@ class ControllerInputs:
         theta = None if stamp is None else self._joint('potentiometer', msg)
         return None if stamp is None or theta is None else (stamp, theta)
 
-    def answer(self, stamp_ns: int, theta: float, silent: tuple[str, ...] = ()
-               ) -> Command | None:
-        """The command of an accepted potentiometer sample (None: the core rejects it);
-        ``silent``: law inputs the node's clock finds stale."""
-        return self.core.on_potentiometer(ns_s(stamp_ns), theta, silent)
+    def answer(self, stamp_ns: int, theta: float) -> Command | None:
+        """The command of an accepted potentiometer sample (None: the core rejects it)."""
+        return self.core.on_potentiometer(ns_s(stamp_ns), theta)
 
 
 def _number(msg: Any, path: str) -> float:

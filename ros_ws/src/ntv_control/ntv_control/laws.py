@@ -39,7 +39,6 @@ margins as loop_analysis computes them.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Collection
 from dataclasses import dataclass
 import math
 
@@ -208,12 +207,13 @@ class TiltController:
         return zero_torque_tilt(self.accel[1], self.accel[2])
 
     # -- output ---------------------------------------------------------------------------
-    def on_potentiometer(self, t_s: float, theta_rad: float,
-                         silent: Collection[str] = ()) -> Command | None:
+    def on_potentiometer(self, t_s: float, theta_rad: float) -> Command | None:
         """The command for this potentiometer sample (None for a rejected sample).
 
-        ``silent``: law inputs the node has not heard for too long on its own clock;
-        they put the loop in safe hold as a stale stamp does.
+        Safe hold follows the stamps only (:meth:`stale_inputs`), never a wall or steady
+        clock: a command is then the same whatever the speed of the loop (a lockstep
+        simulator slower than real time, a replay at any rate), as the offline loop
+        computes it.
         """
         if not self._valid('potentiometer', '/ntv/tilt/potentiometer', t_s,
                            position=theta_rad):
@@ -232,8 +232,7 @@ class TiltController:
             self.pi.reset()
             cmd = Command(t_s, 0.0, theta_rad, 0.0, 0.0, c.law, MODE_OFF, p2)
         else:
-            stale = self.stale_inputs(t_s) + [n for n in silent
-                                               if n in self.law_input_names()]
+            stale = self.stale_inputs(t_s)
             if stale:
                 if self.mode != MODE_HOLD:
                     self.counts['hold_entries'] += 1

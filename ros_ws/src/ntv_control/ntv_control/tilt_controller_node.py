@@ -21,10 +21,12 @@ Inputs are checked by :class:`.input_sync.ControllerInputs` (stamps against the 
 clock, joints) and the core (physical envelopes): a bad message is rejected and counted,
 never raised. Health (/diagnostics, the levels of :mod:`ntv_bag.input_guard`) comes from
 the node's steady clock: an input silent for ``stale_warn_s`` is WARN, for
-``stale_error_s`` ERROR, each named; a law input silent for ``stale_error_s`` also puts
-the loop in safe hold (as a stale stamp does after ``input_timeout_s``), and the safe hold
-is WARN at least. Every parameter is checked at start (one line, exit 2) and on ``ros2
-param set`` (refused with the reason): the gains also against the loop analysis.
+``stale_error_s`` ERROR, each named. The safe hold itself follows the stamps (a law
+input whose stamp trails the potentiometer's by ``input_timeout_s``), not this clock: a
+loop slower than real time (lockstep under load) must give the commands the offline loop
+gives. The safe hold is WARN at least. Every parameter is checked at start (one line,
+exit 2) and on ``ros2 param set`` (refused with the reason): the gains also against the
+loop analysis.
 """
 from __future__ import annotations
 
@@ -170,10 +172,7 @@ class TiltControllerNode(Node):
         self._try_release()
 
     def _answer(self, stamp_ns: int, theta: float) -> None:
-        p = self.health.params
-        silent = tuple(name for name in self.core.law_input_names()
-                       if TOPICS[name] in self.health.stale(self._steady_s(), p.stale_error_s))
-        cmd = self.inputs.answer(stamp_ns, theta, silent)
+        cmd = self.inputs.answer(stamp_ns, theta)
         if cmd is None:
             return
         out = TiltCommand()
