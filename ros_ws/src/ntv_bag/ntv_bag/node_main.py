@@ -51,7 +51,8 @@ def spin_node(prog: str, make_node: Callable[[], Node], args: list[str] | None =
     Bad configuration (a ValueError while the node is made: the records' checks,
     :class:`NodeConfigError`) becomes one line on stderr and exit status 2; else the
     code is 0, or what ``exit_code(node)`` says at the end. An exception while spinning
-    is a bug and ends the process with its traceback.
+    is a bug and ends the process with its traceback, unless the context was already
+    shut down (a signal during a wait).
     """
     rclpy.init(args=args)
     node = None
@@ -66,6 +67,13 @@ def spin_node(prog: str, make_node: Callable[[], Node], args: list[str] | None =
             rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
         pass
+    except Exception:
+        # SIGINT shuts the context down under a running wait or callback; rclpy then
+        # raises from inside it (RCLError "context is invalid", a pybind11 conversion
+        # error of the wait set): that is the shutdown, not a bug. With the context
+        # still up it is a bug and keeps its traceback.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             if code == 0 and exit_code is not None:
