@@ -33,7 +33,7 @@ the parameters of :class:`InputParams`, the same in every node.
 """
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, MutableMapping
 from dataclasses import dataclass
 import math
 from typing import Any
@@ -266,6 +266,23 @@ class StampGate:
         self._offset = offset
         self._newest = stamp_ns
         self._run.clear()
+
+
+def admit_message(gate: StampGate, stream: str, msg: Any, now_ns: int,
+                  rejected: MutableMapping[str, int]) -> tuple[int | None, bool]:
+    """A node's stamp check of one message: its stamp if valid and ``gate`` lets it in,
+    else None with the reason counted in ``rejected`` (``<stream>_stamp_invalid``,
+    ``<stream>_<gate's reason>``); and whether the gate took it as the stream's new
+    reference (the caller then forgets what it kept of the stream)."""
+    stamp = stamp_of(msg)
+    if stamp is None:
+        rejected[f'{stream}_stamp_invalid'] += 1
+        return None, False
+    verdict = gate.admit(stamp, now_ns)
+    if not verdict.accepted:
+        rejected[f'{stream}_{verdict.reason}'] += 1
+        return None, False
+    return stamp, verdict.reset
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections import Counter
 from typing import Any
 
-from ntv_bag.input_guard import InputParams, StampGate, get_field, stamp_of
+from ntv_bag.input_guard import InputParams, StampGate, admit_message, get_field
 from ntv_bag.stamps import NS_PER_S, header_ns
 from ntv_control.laws import Command, TiltController
 
@@ -115,15 +115,8 @@ class ControllerInputs:
 
     def _stamp(self, name: str, msg: Any, now_ns: int) -> int | None:
         self.received += 1
-        stamp = stamp_of(msg)
-        if stamp is None:
-            self.rejected[f'{name}_stamp_invalid'] += 1
-            return None
-        verdict = self._gates[name].admit(stamp, now_ns)
-        if not verdict.accepted:
-            self.rejected[f'{name}_{verdict.reason}'] += 1
-            return None
-        if verdict.reset:
+        stamp, reset = admit_message(self._gates[name], name, msg, now_ns, self.rejected)
+        if reset:
             self.restarts += 1
             self.core.forget(name)
             self.sync.forget(name)

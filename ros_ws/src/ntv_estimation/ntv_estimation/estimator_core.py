@@ -34,9 +34,9 @@ import numpy.typing as npt
 from ntv_bag.input_guard import (
     InputParams,
     StampGate,
+    admit_message,
     imu_quantities,
     out_of_envelope,
-    stamp_of,
 )
 from ntv_bag.input_guard import get_field as msg_field
 from ntv_bag.params import check_ranges, param
@@ -180,15 +180,8 @@ class EstimatorCore:
     def _admit(self, stream: str, msg: Any, now_ns: int) -> int | None:
         """The message's stamp if its stream's gate lets it in (restarting the pairing
         when the gate re-anchors), else None (counted)."""
-        stamp = stamp_of(msg)
-        if stamp is None:
-            self.rejected[f'{stream}_stamp_invalid'] += 1
-            return None
-        verdict = self._gates[stream].admit(stamp, now_ns)
-        if not verdict.accepted:
-            self.rejected[f'{stream}_{verdict.reason}'] += 1
-            return None
-        if verdict.reset:
+        stamp, reset = admit_message(self._gates[stream], stream, msg, now_ns, self.rejected)
+        if reset:
             self.restarts += 1
             self._start()
         return stamp
