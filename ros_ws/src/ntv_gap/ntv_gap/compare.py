@@ -79,6 +79,9 @@ def compare(rec: Recording, v: vehicle.Vehicle | None = None, zero_phase: bool =
     lateral = np.interp(t_half, s.t, est.force[:, :, 1].sum(1))
     motion = ipm_sim.make_simulator(v.model, cfg, inputs={
         'theta': ipm_sim.sampled_tilt(s.t, est.theta_d, t_half), 'lateral': lateral}).run()
+    if not motion.status.ok:
+        raise ValueError(f'{rec.path}: the roll model driven by these inputs '
+                         f'{motion.status.line()}')
     frames = mounting.frames(v)
     measured = np.column_stack([
         rpy_quaternion(frames[k].body_rows(pipeline.imu_array(imus[k]))[:, :4])[:, 0]

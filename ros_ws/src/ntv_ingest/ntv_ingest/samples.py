@@ -1,25 +1,23 @@
 """Messages -> arrays, with the bad samples rejected and counted as the online node does.
 
 A sample is rejected, with one reason (the first that applies), when
-- ``non_finite``: a value used is NaN or Inf;
-- ``bad_quaternion``: an orientation quaternion's norm is outside
-  ``estimator_core.QUATERNION_NORM`` (0.5, 1.5) (an all-zero quaternion too: REP 145's
-  "no orientation");
-- ``absurd_rate``, ``absurd_accel``, ``absurd_tilt``: a magnitude beyond the online
-  estimator node's limits (its parameters ``max_rate_radps``, ``max_accel_mps2``,
-  ``max_tilt_rad`` at their defaults);
 - ``joint_missing``: a JointState without the joint (or without its position);
+- ``non_finite``: a value used is NaN or Inf;
+- a quantity is outside its topic's physical envelope, the one the nodes apply
+  (:data:`ntv_bag.input_guard.ENVELOPES`, :func:`~ntv_bag.input_guard.envelope_reasons`):
+  ``bad_quaternion`` (an orientation's norm outside [0.5, 1.5], an all-zero quaternion
+  too: REP 145's "no orientation"), ``absurd_rate``, ``absurd_accel`` (IMU),
+  ``absurd`` (potentiometer, steering), ``absurd_speed`` (odometry);
 - ``duplicate_stamp``, ``stamp_out_of_order``: in arrival order, the samples kept are the
   longest run of strictly increasing stamps (so one stamp far in the future costs one
   sample, not every sample until time catches up); each other sample is a duplicate
   when a kept sample has its stamp, else out of order.
 
-The IMU and potentiometer tests are the estimator node's own
-(:func:`ntv_estimation.estimator_core.imu_reasons`, its limits): offline and online reject
-the same samples. Where the two differ: the node sees one sample at a time, so a stamp
-that is not newer than the stream's last is dropped (a stamp far in the future costs it
-every sample until time catches up), and it reads a JointState's ``tilt_joint``, else
-its first joint (here: ``--tilt-joint``, else ``tilt_joint``, else the only joint).
+Offline and online reject the same samples by value. Where the two differ: the node
+sees one sample at a time and judges a stamp against its own clock (a stamp far from it
+is rejected, :class:`ntv_bag.input_guard.StampGate`; one not newer than the stream's
+last is dropped), and it reads a JointState's ``tilt_joint``, else its first joint
+(here: ``--tilt-joint``, else ``tilt_joint``, else the only joint).
 
 Stamps are integer nanoseconds: the header stamp when the topic sets them (any nonzero
 header stamp), else the bag's log time.
@@ -34,14 +32,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from ntv_bag.input_guard import envelope_reasons, imu_quantities, norms
 from ntv_bag.stamps import header_ns
-from ntv_estimation.estimator_core import (
-    MAX_TILT_RAD,
-    bad_quaternion,
-    first_reasons,
-    imu_reasons,
-    non_finite,
-)
 from ntv_ingest import topics
 from ntv_ingest.errors import TopicError
 
@@ -83,12 +75,19 @@ def _odom_rows(msgs: list[Message]) -> Array:
                      for _, m in msgs], dtype=float).reshape(-1, 8)
 
 
+def first_of(*reasons: list[str]) -> list[str]:
+    """Per sample the first non-empty reason of the lists (each one per sample)."""
+    return [next((r for r in rs if r), '') for rs in zip(*reasons)]
+
+
 def check_odom(rows: Array) -> list[str]:
-    """Reason to reject each odometry row (``ODOM_COLUMNS``)."""
-    with np.errstate(invalid='ignore'):
-        return first_reasons(rows.shape[0], [
-            ('non_finite', non_finite(rows)),
-            ('bad_quaternion', bad_quaternion(rows[:, 2:6]))])
+    """Reason to reject each odometry row (``ODOM_COLUMNS``): a value not finite, the
+    speed or the pose's orientation outside the envelope."""
+    finite = [''] * rows.shape[0]
+    for i in np.flatnonzero(~np.isfinite(rows).all(axis=1)):
+        finite[i] = 'non_finite'
+    return first_of(finite, envelope_reasons(topics.ODOM, {
+        'speed': rows[:, 6], 'orientation_norm': norms(rows[:, 2:6])}))
 
 
 def choose_joint(topic: str, source: str, msgs: list[Message], asked: str | None) -> str | None:
@@ -110,7 +109,7 @@ def choose_joint(topic: str, source: str, msgs: list[Message], asked: str | None
                      f'one to read with {option} NAME')
 
 
-def joint_rows(msgs: list[Message], joint: str | None, limit: float | None
+def joint_rows(msgs: list[Message], joint: str | None, topic: str
                ) -> tuple[Array, list[str]]:
     """(N, 1) positions of ``joint`` and the reason to reject each."""
     x = np.full(len(msgs), np.nan)
@@ -122,11 +121,8 @@ def joint_rows(msgs: list[Message], joint: str | None, limit: float | None
             x[i] = float(m.position[k])
         else:
             missing[i] = True
-    with np.errstate(invalid='ignore'):
-        tests = [('joint_missing', missing), ('non_finite', ~missing & ~np.isfinite(x))]
-        if limit is not None:
-            tests.append(('absurd_tilt', np.abs(x) > limit))
-    return x[:, None], first_reasons(x.size, tests)
+    return x[:, None], first_of(['joint_missing' if b else '' for b in missing],
+                                envelope_reasons(topic, {'position': x}))
 
 
 def increasing(stamps: IntArray) -> npt.NDArray[np.bool_]:
@@ -164,12 +160,12 @@ def read_samples(topic: str, source: str, msgs: list[Message],
     rows: Array
     if topic in topics.IMU_NAMES:
         rows = _imu_rows(msgs)
-        reasons = imu_reasons(rows)
+        reasons = envelope_reasons(topic, imu_quantities(rows))
     elif topic == topics.ODOM:
         rows = _odom_rows(msgs)
         reasons = check_odom(rows)
     else:
-        rows, reasons = joint_rows(msgs, joint, MAX_TILT_RAD if topic == topics.POT else None)
+        rows, reasons = joint_rows(msgs, joint, topic)
     ok = np.array([not r for r in reasons], bool)
     valid = np.flatnonzero(ok)
     order_ok = increasing(stamps[valid])
