@@ -8,7 +8,6 @@
   <license>Apache-2.0</license>
 
   <exec_depend>ntv_bag</exec_depend>
-  <exec_depend>ntv_estimation</exec_depend>
   <exec_depend>ntv_sim</exec_depend>
 
   <exec_depend>python3-numpy</exec_depend>

@@ -355,6 +355,10 @@ class OnlineEstimator:
     def __init__(self, config: EstimatorConfig | None = None,
                  vehicle: vh.Vehicle | None = None) -> None:
         self.core = Estimator(config, vehicle)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the filters' state: the next sample starts a new record."""
         c = self.core.config
         self.lowpass = LowPass(4, c.cutoff_hz, c.rate_hz, c.filter_order)
         self.kalman = SignalKalman(c.kalman, c.rate_hz)

@@ -38,10 +38,10 @@ import numpy as np
 import numpy.typing as npt
 from scipy import optimize, stats
 
+from ntv_ingest import noise
 from ntv_sim import effects as fx
 from ntv_sim import replay
 from ntv_sim.model import ipm
-from ntv_sim.run import RunRequest, simulate_run
 from ntv_sim.sensors import models as sensors
 from ntv_sim.vehicle import Vehicle
 
@@ -70,6 +70,7 @@ MC_SEED = 12345              # the Monte Carlo residual of run k: seed MC_SEED +
 # (correlation 0.98-0.99), the mass error's 1.00-1.05 x (was 0.86-0.98 x); a tilt law's
 # content above 3 Hz is small (notes/gap.md, "Errors in variables").
 SENSITIVITY_CUTOFF_HZ = 3.0
+GD_DECADES = 10.0            # the road's level is searched over this many decades below its bound
 
 
 # ----------------------------------------------------------------- simulation tasks
@@ -118,13 +119,16 @@ def run_tasks(tasks: list[SimTask], pool: Executor | None, progress: Progress | 
 class DataSet:
     """Fit and held-out runs with their nominal predictions and whitened blocks;
     ``denoised``: the nominal replay on denoised inputs (``SENSITIVITY_CUTOFF_HZ``), the
-    base of every candidate's change."""
+    base of every candidate's change; ``noise``: the sensors' levels estimated from the
+    runs, of which the floor's Monte Carlo is made (``spec``)."""
 
     fit_runs: list[replay.MeasuredRun]
     hold_runs: list[replay.MeasuredRun]
     fit: list[rs.Block]
     hold: list[rs.Block]
     denoised: dict[str, sensors.SensorStreams]
+    noise: noise.NoiseEstimate
+    spec: dict[str, Any]
 
     @property
     def all_runs(self) -> list[replay.MeasuredRun]:
@@ -139,47 +143,56 @@ def _trim(run: replay.MeasuredRun, sig: Array) -> Array:
     return sig[rs.trim_slice(run.streams.t)]
 
 
-def _nominal_task(task: tuple[replay.MeasuredRun, int]
+NOMINAL_SIMS = 3             # per run: nominal, nominal on denoised inputs, the Monte Carlo's
+
+
+def _nominal_task(task: tuple[replay.MeasuredRun, int, dict[str, Any]]
                   ) -> tuple[sensors.SensorStreams, Array, sensors.SensorStreams]:
     """Nominal prediction, one Monte Carlo residual of the sensor chain and the nominal
-    replay on denoised inputs."""
-    run, seed = task
+    replay on denoised inputs.
+
+    The floor's Monte Carlo is the run's own manoeuvre: the nominal model driven by what
+    the run measured, on inputs denoised at ``SENSITIVITY_CUTOFF_HZ`` (a smooth tilt and
+    path, as a real run's are: driven by the replay's own 8 Hz inputs, the Monte Carlo
+    truth would carry the measured noise, and its replay would filter it twice, which puts
+    the difference of the two filters into the floor, up to 4x the IMU noise at 8-25 Hz),
+    is measured by the sensor chain with the levels estimated from the runs (``spec``)
+    and replayed like the real run; the residual is what a perfect model leaves."""
+    run, seed, spec = task
     pred, _ = replay.predict(run)
-    denoised, _ = replay.predict(run, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
-    # the floor of the method: a nominal simulation of the same manoeuvre (speed, tilt
-    # mode, length), measured by the sensor chain and replayed like the real run
-    rate = 1.0 / float(run.streams.t[1] - run.streams.t[0])
-    req = RunRequest(speed_mps=float(run.speed_mps), tilt='driver' if run.tilted else 'none',
-                     duration_s=float(run.streams.t[-1] + 1.0 / rate), seed=seed, noise=True,
-                     sample_rate_hz=rate, vehicle_path=run.vehicle.path_text)
-    sim = simulate_run(req)
-    mc_run = replay.from_streams(run.name + '_mc', sim.streams, run.vehicle)
-    mc_pred, _ = replay.predict(mc_run)
-    return pred, rs.signals(sim.streams) - rs.signals(mc_pred), denoised
+    denoised, smooth = replay.predict(run, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
+    mc_streams = sensors.measure(smooth, spec=spec, rng=np.random.default_rng(seed))
+    mc_pred, _ = replay.predict(replay.from_streams(run.name + '_mc', mc_streams, run.vehicle))
+    return pred, rs.signals(mc_streams) - rs.signals(mc_pred), denoised
 
 
 def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredRun],
             pool: Executor | None = None, progress: Progress | None = None) -> DataSet:
-    """The data set of a diagnosis: per run the nominal prediction, the floor from the
-    Monte Carlo residuals (pooled over runs) and the whitened block (4 simulations a run)."""
+    """The data set of a diagnosis: the sensors' noise levels from the runs, per run the
+    nominal prediction, the floor from the Monte Carlo residuals (pooled over runs) and
+    the whitened block (``NOMINAL_SIMS`` simulations a run). The runs' vehicle gives the
+    model and IMU mountings, and its sensors' levels are the noise estimate's prior."""
     runs = fit_runs + hold_runs
     if len({r.vehicle.key for r in runs}) > 1:
         raise ValueError('the runs of a diagnosis are runs of one vehicle: they were read '
                          'with different vehicle files')
-    tasks = [(r, MC_SEED + k) for k, r in enumerate(runs)]
+    v = runs[0].vehicle
+    est = noise.estimate([r.streams for r in runs], v.sensors)
+    spec = est.spec(v.sensors)
+    tasks = [(r, MC_SEED + k, spec) for k, r in enumerate(runs)]
     if pool is None:
         outs = [_nominal_task(t) for t in tasks]
     else:
         outs = list(pool.map(_nominal_task, tasks))
     if progress:
-        progress(4 * len(runs))
-    rate = 1.0 / float(runs[0].streams.t[1] - runs[0].streams.t[0])
+        progress(NOMINAL_SIMS * len(runs))
+    rate = runs[0].rate_hz
     mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res, _) in zip(runs, outs)]
-    floor = rs.Floor.from_residuals(mc, rate, runs[0].vehicle.sensors['imu'])
+    floor = rs.Floor.from_residuals(mc, rate, spec)
     blocks = [rs.make_block(r, r.streams, p, floor, m) for r, (p, _, _), m in zip(runs, outs, mc)]
     denoised = {r.name: dn for r, (_, _, dn) in zip(runs, outs)}
     nf = len(fit_runs)
-    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised)
+    return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised, est, spec)
 
 
 # ---------------------------------------------------------------------- the results
@@ -601,7 +614,8 @@ class Fitter:
         lo, hi, typ = self._bounds(effect)
         sims0 = self.sims
         gd_name, c_name = (p.name for p in fx.LIBRARY[effect].params)
-        outs = self._sim_many([(d.all_runs, [(effect, {gd_name: typ[0], c_name: c,
+        probe = typ[0]
+        outs = self._sim_many([(d.all_runs, [(effect, {gd_name: probe, c_name: c,
                                                         'seed': 7})], None)
                                for c in (1.0, 0.0)])
         spectra = []                                   # per kind, per block: per unit Gd
@@ -611,7 +625,7 @@ class Fitter:
                 dz = b.whiten(p - b.predicted)
                 f = rs.freqs(b.n, b.rate_hz)
                 edges = rs.smooth_edges(b.rate_hz)
-                sp = rs.expand(rs.band_mean(np.abs(dz) ** 2, f, edges), f, edges) / typ[0]
+                sp = rs.expand(rs.band_mean(np.abs(dz) ** 2, f, edges), f, edges) / probe
                 sp[0] = 0.0
                 per.append(sp)
             spectra.append(per)
@@ -632,12 +646,24 @@ class Fitter:
                                          method='bounded', options={'xatol': 1e-3})
             return (float(r.x), float(r.fun)) if r.fun < dev(gd, 0.0) else (0.0, dev(gd, 0.0))
 
+        log_hi = float(np.log10(hi[0]))
+        grid = np.linspace(log_hi - GD_DECADES, log_hi, int(GD_DECADES * 8) + 1)
+
         def best_gd(c: float) -> tuple[float, float]:
-            r = optimize.minimize_scalar(lambda g: dev(g, c), bounds=(0.0, hi[0]),
-                                         method='bounded', options={'xatol': 1e-4 * typ[0]})
-            return (float(r.x), float(r.fun)) if r.fun < dev(0.0, c) else (0.0, dev(0.0, c))
-        # coordinate descent from c = 0.5 (the deviance is smooth and nearly separable)
-        c, gd = 0.5, 0.0
+            # in log Gd, bracketed on a grid first: a blind road of 1e-8 m^3 is 1e-4 of the
+            # typical level, and below its level the deviance is flat, where a search on
+            # Gd itself (tolerance 1e-4 x typical) stopped at its first probe
+            devs = [dev(10.0 ** lg, c) for lg in grid]
+            k = int(np.argmin(devs))
+            lo_, hi_ = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+            r = optimize.minimize_scalar(lambda lg: dev(10.0 ** lg, c), bounds=(lo_, hi_),
+                                         method='bounded', options={'xatol': 1e-3})
+            gd = float(10.0 ** r.x)
+            return (gd, float(r.fun)) if r.fun < dev(0.0, c) else (0.0, dev(0.0, c))
+        # coordinate descent from the best of three coherences (the deviance is smooth and
+        # nearly separable)
+        c = min((0.0, 0.5, 1.0), key=lambda cc: best_gd(cc)[1])
+        gd = 0.0
         for _ in range(4):
             gd, _ = best_gd(c)
             if gd <= 0:
@@ -655,7 +681,7 @@ class Fitter:
                     out.append(end)
                     continue
                 out.append(float(optimize.brentq(lambda v: prof(v) - d0 - crit, x0, end,
-                                                 xtol=1e-6 * (hi_ - lo_) + 1e-12 * typ[0]))
+                                                 xtol=1e-4 * max(abs(x0), 1e-6 * (hi_ - lo_))))
                            if end != x0 else x0)
             return sorted(out)
         ci = {gd_name: interval(lambda v: best_c(v)[1], gd, 0.0, float(hi[0])),
@@ -664,8 +690,8 @@ class Fitter:
         g_all = g_of(gd, c, range(nf + len(d.hold)))
         # a realisation of the fitted road: the simulated responses scaled to (Gd, c)
         # (independent road components add in power)
-        real = [np.sqrt(gd * c / typ[0]) * (pc - b.predicted)
-                + np.sqrt(gd * (1 - c) / typ[0]) * (pi - b.predicted)
+        real = [np.sqrt(gd * c / probe) * (pc - b.predicted)
+                + np.sqrt(gd * (1 - c) / probe) * (pi - b.predicted)
                 for b, pc, pi in zip(d.all_blocks, outs[0], outs[1])]
         chi_fit = float(sum(np.sum(zz[i] / (1 + g_all[i])) for i in fit_idx))
         chi_hold = float(sum(np.sum(zz[i] / (1 + g_all[i])) for i in hold_idx))
@@ -723,7 +749,7 @@ def tolerance_columns(fitter: Fitter, cal_raw: Sequence[Sequence[Array]] | None
     ([column][fit run]), and their prior variances (the same for every candidate)."""
     d = fitter.d
     nf = len(d.fit)
-    cols = nm.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None)
+    cols = nm.columns(d.fit, [c[:nf] for c in cal_raw] if cal_raw else None, d.spec)
     jac = [[blk.whiten(parts[b]) if b in parts else np.zeros(blk.floor_var.shape, complex)
             for b, blk in enumerate(d.fit)] for _, parts in cols]
     return jac, np.array([sd for sd, _ in cols]) ** 2

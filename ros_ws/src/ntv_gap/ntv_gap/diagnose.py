@@ -45,7 +45,7 @@ def expected_sims(n_runs: int) -> int:
     """The simulations of a diagnosis of ``n_runs`` runs (the progress bar's total)."""
     dyn = [n for n in fx.LIBRARY if n not in cd.CHEAP]
     per = sum(len(fx.LIBRARY[n].params) * n_runs + cd.MAX_ITER * n_runs for n in dyn)
-    return 4 * n_runs + per + len(cd.CALIBRATION) * n_runs
+    return cd.NOMINAL_SIMS * n_runs + per + len(cd.CALIBRATION) * n_runs
 
 
 def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.MeasuredRun],
@@ -53,7 +53,8 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
              hold_info: Sequence[RunInfo] | None = None,
              pool: Executor | None = None, progress: cd.Progress | None = None,
              effects: Sequence[str] | None = None, baseline: bool = True) -> Diagnosis:
-    """Where, which and how far, for measured runs against the nominal model."""
+    """Where, which and how far, for measured runs against the nominal model of the
+    runs' vehicle file (its tables, IMU mountings and sensor levels)."""
     if not fit_runs:
         raise ValueError('the diagnosis needs at least one fit run')
     if not hold_runs:
@@ -71,7 +72,7 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     where = rs.where(data.all_blocks, fit_info + hold_info)
     where['cells'] = rs.cell_tests(data.all_blocks)
     fitter = cd.Fitter(data, pool, progress)
-    fitter.sims = 4 * len(names)
+    fitter.sims = cd.NOMINAL_SIMS * len(names)
     fitted = [fitter.fit(name) for name in (effects or fx.EFFECT_NAMES)]
     t2 = time.perf_counter()
     bins = fitter.fit_bins + fitter.hold_bins
@@ -90,7 +91,7 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
         calibration = cd.calibration_fit(fitter, jf, jh)
     nuisance = cd.tolerance_columns(fitter, fitter.cal_raw)
     # the null model: nominal within its stated tolerance (null_model.py)
-    refitted = nm.refit(data.all_blocks, fitter.cal_raw)
+    refitted = nm.refit(data.all_blocks, fitter.cal_raw, data.spec)
     where['cells_null_model'] = nm.null_cells(data.all_blocks, refitted)
     # the results: intervals widened by the tolerance; a random candidate's cell tests
     fits = []

@@ -27,17 +27,16 @@ class RunInfo:
     path: str
     speed_mps: float
     tilt: str              # 'driver' (tilted) or 'none'
-    mirrored: bool         # the course turned right first
+    mirrored: bool         # the run turned right first
     duration_s: float
 
 
 def info(name: str, path: str, run: replay.MeasuredRun) -> RunInfo:
-    s = run.streams
-    # the course's first arc turns left (yaw rate > 0) unless mirrored
-    first = np.argmax(np.abs(s.odom_yaw_rate) > 0.5 * np.abs(s.odom_yaw_rate).max())
-    mirrored = bool(s.odom_yaw_rate[first] < 0)
-    return RunInfo(name, path, run.speed_mps, 'driver' if run.tilted else 'none', mirrored,
-                   float(s.t[-1]))
+    # the first turn (half the largest yaw rate) is to the right: the paper's slalom mirrored
+    r = run.yaw_rate
+    first = np.argmax(np.abs(r) > 0.5 * np.abs(r).max())
+    return RunInfo(name, path, run.speed_mps, 'driver' if run.tilted else 'none',
+                   bool(r[first] < 0), float(run.streams.t[-1]))
 
 
 def from_recording(rec: Recording, v: Vehicle | None = None

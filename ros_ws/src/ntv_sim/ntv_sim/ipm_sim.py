@@ -2,9 +2,12 @@ r"""Forward simulation of the IPM roll-plane model through the slalom (seed 000 
 
 The roll-plane model of :mod:`ntv_sim.model.ipm` is driven by
 
-* the path: the vehicle runs the slalom of :mod:`ntv_sim.course` at a constant speed v;
-  the ground's lateral (centripetal) force m v^2 kappa(s) is shared among the tires in
-  proportion to their normal forces, the paper's own friction assumption (F12)-(F19);
+* the path: the vehicle runs the slalom of :mod:`ntv_sim.course` at a constant speed v,
+  or a path given as speed and yaw rate over time (a measured run: the replay); the
+  ground's lateral (centripetal) force m v r (= m v^2 kappa(s) on a course) is shared
+  among the tires in proportion to their normal forces, the paper's own friction
+  assumption (F12)-(F19); the IMUs read the bodies' motion carried along the path
+  (:func:`imu_motion`);
 * the tilt at J_r,d, by mode:
   ``none``        theta_d = 0 (the "without tilting" runs, Figs. 19, 21, 23, 25);
   ``driver``      theta_d follows the lean that balances the lateral acceleration, with a
@@ -32,7 +35,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -40,9 +43,12 @@ from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from ntv_sim.course import Slalom, SteadyTurn
+from ntv_sim.effects_file import EffectsFileError
 from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
+from ntv_sim.sensors.models import RPY
+from ntv_sim.validity import RunStatus, first_departure, static_rollover_angle
 
 Array = npt.NDArray[np.float64]
 TILT_MODES = ('none', 'driver', 'controller')
@@ -142,14 +148,15 @@ class TiltMotor:
 DRIVER_GRID_S = 1e-4          # the driver model is solved on its own fine grid
 
 
-def driver_tilt(model: ipm_model.IpmModel, course: Slalom | SteadyTurn, speed: float,
+def driver_tilt(model: ipm_model.IpmModel, lateral_mps2: Callable[[Array], Array],
                 t: Array) -> Array:
     """theta_d, theta_d', theta_d'' of the assumed driver at the (uniform) times ``t``.
 
-    theta* = -atan(v^2 kappa(s + v t_p) / g), clipped at the tilt limiters, through a
-    critically damped second-order lag. The lag is solved on its own fixed 0.1 ms grid
-    (exact ZOH discretisation) and read off at ``t``, so the driver is the same whatever
-    the integration step; theta'' follows from the lag's equation at ``t``.
+    theta* = -atan(a(t + t_p) / g), a the path's lateral acceleration (+ left) as a
+    function of time, clipped at the tilt limiters, through a critically damped
+    second-order lag. The lag is solved on its own fixed 0.1 ms grid (exact ZOH
+    discretisation) and read off at ``t``, so the driver is the same whatever the
+    integration step; theta'' follows from the lag's equation at ``t``.
     """
     d = model.data['driver']
     limit = float(model.data['tilt_limit_rad'])
@@ -157,9 +164,7 @@ def driver_tilt(model: ipm_model.IpmModel, course: Slalom | SteadyTurn, speed: f
     preview = float(d['preview_s'])
 
     def target(tt: Array) -> Array:
-        s = speed * (tt + preview)
-        return np.clip(-np.arctan(speed ** 2 * course.curvature(s) / model.gravity),
-                       -limit, limit)
+        return np.clip(-np.arctan(lateral_mps2(tt + preview) / model.gravity), -limit, limit)
     fine = np.arange(0.0, float(t[-1]) + 2 * DRIVER_GRID_S, DRIVER_GRID_S)
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     b = np.array([[0.0], [w * w]])
@@ -191,10 +196,16 @@ def sampled_tilt(t: Array, theta: Array, t_half: Array) -> Array:
 
 @dataclass(frozen=True)
 class DriveInputs:
-    """What drives one run, on its half-step grid (:attr:`RunConfig.t_half`)."""
+    """What drives one run, on its half-step grid (:attr:`RunConfig.t_half`): the path the
+    vehicle follows (speed, yaw rate and what integrates from them) and the roll-plane
+    inputs."""
 
     t: Array                 # (2n+1,) s
-    s: Array                 # (2n+1,) distance along the course, m
+    s: Array                 # (2n+1,) distance along the path, m
+    speed: Array             # (2n+1,) forward speed, m/s
+    yaw_rate: Array          # (2n+1,) rad/s, + turning left
+    heading: Array           # (2n+1,) rad, from the world x axis
+    xy: Array                # (2n+1, 2) world position of the path point, m
     theta: Array             # (2n+1, 3) theta_d, theta_d', theta_d'' at J_r,d
     lateral: Array           # (2n+1,) total lateral ground force, N
     road_y: Array            # (2n+1, nt) road height under each tire, paper y, m
@@ -208,7 +219,6 @@ class RunSetup:
 
     model: ipm_model.IpmModel
     config: RunConfig
-    course: Slalom | SteadyTurn
     drive: DriveInputs
     strut_friction_n: Array | None = None      # Coulomb friction of each suspension
     plugins: tuple[PluginFn, ...] = ()         # Python force elements (CONTRACT.md)
@@ -221,32 +231,66 @@ def slalom_course(model: ipm_model.IpmModel, mirror: bool = False) -> Slalom:
                   float(c['transition_m']))
 
 
+def _cumtrapz(y: Array, t: Array) -> Array:
+    return np.concatenate([[0.0], np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))])
+
+
+INPUT_KEYS = ('theta', 'lateral', 'speed', 'yaw_rate')
+
+
 def scenario_drive(model: ipm_model.IpmModel, config: RunConfig, course: Slalom | SteadyTurn,
                    inputs: Mapping[str, Array]) -> DriveInputs:
-    """The drive of the scenario on a flat, level road: theta_d by the tilt mode and the
-    path's lateral force m v^2 kappa(s), each unless ``inputs`` gives it (``theta``
-    (2n+1, 3), ``lateral`` (2n+1,): the tables of a measured run)."""
+    """The drive of the scenario on a flat, level road.
+
+    The path: ``course`` at the constant speed of ``config`` unless ``inputs`` give the
+    path as ``speed`` and ``yaw_rate`` (a measured run; heading and position then
+    integrate from them, from heading 0 at the origin). The roll-plane inputs: theta_d by
+    the tilt mode and the path's lateral force m v r, each unless ``inputs`` gives it
+    (``theta`` (2n+1, 3), ``lateral`` (2n+1,)). Every table is on the half-step grid."""
     t = config.t_half
-    s = config.speed_mps * t
     given: dict[str, Array] = {}
     for key, value in inputs.items():
-        if key not in ('theta', 'lateral'):
-            raise ValueError(f'unknown input table {key!r}')
+        if key not in INPUT_KEYS:
+            raise ValueError(f'unknown input table {key!r} (expected one of '
+                             f'{", ".join(INPUT_KEYS)})')
         expect = (t.size, 3) if key == 'theta' else t.shape
         value = np.asarray(value, float)
         if value.shape != expect or not np.all(np.isfinite(value)):
             raise ValueError(f'input {key}: expected finite values of shape {expect}, '
                              f'got {value.shape}')
         given[key] = value.copy()
+    if ('speed' in given) != ('yaw_rate' in given):
+        raise ValueError('a measured path needs both input tables speed and yaw_rate')
+    if 'speed' in given:
+        speed, yaw_rate = given['speed'], given['yaw_rate']
+        s = _cumtrapz(speed, t)
+        heading = _cumtrapz(yaw_rate, t)
+        xy = np.column_stack([_cumtrapz(speed * np.cos(heading), t),
+                              _cumtrapz(speed * np.sin(heading), t)])
+
+        def lateral_mps2(tt: Array) -> Array:
+            return np.interp(tt, t, speed * yaw_rate)
+    else:
+        v = config.speed_mps
+        speed = np.full(t.size, v)
+        s = v * t
+        yaw_rate = speed * course.curvature(s)
+        x, y, heading = course.pose(s)
+        xy = np.column_stack([x, y])
+
+        def lateral_mps2(tt: Array) -> Array:
+            # exact at any time (the driver's own grid), not read off this run's grid
+            return v * v * course.curvature(v * tt)
     theta = given.get('theta')
     if theta is None:
-        theta = (driver_tilt(model, course, config.speed_mps, t) if config.tilt == 'driver'
+        theta = (driver_tilt(model, lateral_mps2, t) if config.tilt == 'driver'
                  else np.zeros((t.size, 3)))
     lateral = given.get('lateral')
     if lateral is None:
-        lateral = model.total_mass * config.speed_mps ** 2 * course.curvature(s)
+        lateral = model.total_mass * speed * yaw_rate
     nt = len(model.tire_names)
-    return DriveInputs(t, s, theta, lateral, np.zeros((t.size, nt)), np.zeros((t.size, nt)))
+    return DriveInputs(t, s, speed, yaw_rate, heading, xy, theta, lateral,
+                       np.zeros((t.size, nt)), np.zeros((t.size, nt)))
 
 
 def with_road(setup: RunSetup, road: RoadFn) -> RunSetup:
@@ -254,7 +298,6 @@ def with_road(setup: RunSetup, road: RoadFn) -> RunSetup:
     by central differences along s."""
     eps = 1e-4
     d = setup.drive
-    v = setup.config.speed_mps
     road_y = np.zeros_like(d.road_y)
     road_yd = np.zeros_like(d.road_yd)
     for w, name in enumerate(setup.model.tire_names):
@@ -265,7 +308,7 @@ def with_road(setup: RunSetup, road: RoadFn) -> RunSetup:
             raise ValueError(f'road profile for {name}: expected finite heights '
                              f'of shape {d.s.shape}, got {y.shape}')
         road_y[:, w] = y
-        road_yd[:, w] = dy * v
+        road_yd[:, w] = dy * d.speed
     return replace(setup, drive=replace(d, road_y=road_y, road_yd=road_yd))
 
 
@@ -293,7 +336,7 @@ def make_simulator(model: ipm_model.IpmModel, config: RunConfig, *,
     setup in turn; the simulator is made from the result. ``state``: (q, q') at t = 0
     instead of the static equilibrium at rest."""
     course = course or slalom_course(model, config.mirror)
-    setup = RunSetup(model, config, course, scenario_drive(model, config, course, inputs or {}),
+    setup = RunSetup(model, config, scenario_drive(model, config, course, inputs or {}),
                      plugins=tuple(plugins))
     if road is not None:
         setup = with_road(setup, road)
@@ -321,54 +364,6 @@ def rk4_step(acc: AccelFn, q: Array, qd: Array, g: int, h: float) -> tuple[Array
             qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4))
 
 
-def _curvature_rate(course: Slalom | SteadyTurn, s: Array, eps_m: float = 1e-3) -> Array:
-    """d kappa / ds (1/m^2) by a central difference: exact on the piecewise-linear
-    curvature of the clothoids except within ``eps_m`` of their knots."""
-    return (course.curvature(s + eps_m) - course.curvature(s - eps_m)) / (2 * eps_m)
-
-
-def _nearest_branch(angle: Array, near: Array) -> Array:
-    """``angle`` plus the multiple of 2 pi that brings it nearest ``near``."""
-    return angle + 2 * np.pi * np.round((near - angle) / (2 * np.pi))
-
-
-def imu_motion(mount: ipm_model.ImuMount, q_body: Array, w: Array, qdd_body: Array,
-               heading: Array, yaw_rate: Array, yaw_acc: Array, bank_rad: float = 0.0
-               ) -> BodyMotion:
-    """Kinematics of an IMU mounted on a body of the roll-plane model, in the world frame.
-
-    The body's frame R = Rz(heading) Rx(bank + psi) (REP 103 axes, roll psi of the body
-    about the path's forward axis e_f, + leaning right); its angular velocity
-    omega = psi' e_f + r z and acceleration alpha = psi'' e_f + psi' r (z x e_f) + r' z
-    (r the path's yaw rate v kappa, r' = v^2 dkappa/ds). The body's mass centre moves as
-    the model says (paper x lateral, y up, in the road frame rolled by the bank; nothing
-    along the path at constant speed); the mounting point s = R p (``position_m``) moves
-    with the rigid body: a = a_c + alpha x s + omega x (omega x s). The sensor's frame is
-    R R_mount (``orientation_xyzw``). ``q_body``, ``qdd_body``: (N, 3) x, y, psi and their
-    second derivatives; ``w``: (N,) psi'.
-    """
-    n = q_body.shape[0]
-    psi, al = q_body[:, 2], qdd_body[:, 2]
-    ch, sh = np.cos(heading), np.sin(heading)
-    zeros, ones = np.zeros(n), np.ones(n)
-    e_f = np.column_stack([ch, sh, zeros])
-    e_z = np.column_stack([zeros, zeros, ones])
-    omega = w[:, None] * e_f + yaw_rate[:, None] * e_z
-    alpha = (al[:, None] * e_f + (w * yaw_rate)[:, None] * np.column_stack([-sh, ch, zeros])
-             + yaw_acc[:, None] * e_z)
-    body = Rotation.from_euler('xyz', np.column_stack([psi + bank_rad, zeros, heading]))
-    s = body.apply(mount.position_m)
-    cb, sb = np.cos(bank_rad), np.sin(bank_rad)
-    lat = cb * qdd_body[:, 0] - sb * qdd_body[:, 1]
-    up = sb * qdd_body[:, 0] + cb * qdd_body[:, 1]
-    acc = (np.column_stack([-sh * lat, ch * lat, up]) + np.cross(alpha, s)
-           + np.cross(omega, np.cross(omega, s)))
-    rpy = (body * mount.rotation).as_euler('xyz')
-    rpy[:, 0] = _nearest_branch(rpy[:, 0], psi + bank_rad)
-    rpy[:, 2] = _nearest_branch(rpy[:, 2], heading)
-    return BodyMotion(mount.name, rpy, omega, acc)
-
-
 # ----------------------------------------------------------------------- the simulator
 
 @dataclass
@@ -385,18 +380,21 @@ class _Outputs:
 class IpmSimulator:
     """The IPM roll-plane model on its course, advanced one sensor sample at a time.
 
-    Made by :func:`make_simulator`. ``run()`` integrates the whole run in one compiled
-    call when nothing needs Python in the loop (tilt ``none``/``driver`` without
-    plugins); ``advance(torque_cmd)`` steps one sensor period, for the ROS node and the
-    closed tilt loop.
+    Made by :func:`make_simulator`. ``run()`` integrates the whole run in compiled calls
+    of ``CHUNK_SAMPLES`` each when nothing needs Python in the loop (tilt
+    ``none``/``driver`` without plugins); ``advance(torque_cmd)`` steps one sensor
+    period, for the ROS node and the closed tilt loop. Either ends the run at the first
+    sample the model cannot represent (:mod:`ntv_sim.validity`): :attr:`status` says
+    what and when, and the motion stops there.
     """
+
+    CHUNK_SAMPLES = 100          # 1 s at 100 Hz between checks of the model's validity
 
     def __init__(self, setup: RunSetup, motor: TiltMotor | None = None,
                  state: tuple[Array, Array] | None = None) -> None:
         self.setup = setup
         self.model = model = setup.model
         self.config = config = setup.config
-        self.course = setup.course
         self.plugins = setup.plugins
         self.motor = motor or TiltMotor()
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)
@@ -408,25 +406,44 @@ class IpmSimulator:
         d = setup.drive
         self.q_extra = bank_forces(model, d.bank_rad)
         # the torque table is the one the run writes: the tilt motor's, sample by sample
+        # (filled now, not lazily mapped zeros: a live run's memory stays flat)
         self.tables = mb.InputTables(d.theta, d.road_y, d.road_yd, d.lateral,
-                                     np.zeros(d.t.size))
+                                     np.full(d.t.size, 0.0))
         self.motor_state = np.zeros(2)                   # tau, tau'
         self.q, self.qd = state if state is not None else self._rest_state()
         self.k = 0                                        # samples taken so far
         self.max_violation = 0.0
+        self.status = RunStatus()
+        height = float(ipm_model.mass_centre(model, self.q)[1] - np.mean(d.road_y[0]))
+        self.rollover_angle_rad = static_rollover_angle(
+            0.5 * float(model.data['layout']['track_w_m']), height)
         self._out = _Outputs()
+        self._base = 0                 # the sample _out starts at (see forget)
         self._record(0)
+        self._check(0)
+
+    @property
+    def done(self) -> bool:
+        """The run is over: at its end, or where the model stopped holding."""
+        return self.k >= self.config.n_samples or not self.status.ok
 
     def _rest_state(self) -> tuple[Array, Array]:
         """The static equilibrium under the inputs at t = 0, lifted by the mean road
         height under the tires, at rest."""
         d = self.setup.drive
         n3 = self.model.q0.size
-        eq = ipm_model.equilibrium(self.model, float(d.theta[0, 0]), 0.0, self.q_extra,
-                                   float(d.lateral[0]))
-        lift = np.zeros(n3)
-        lift[1::3] = float(np.mean(d.road_y[0]))
-        q, _, _ = mb.project(eq.q + lift, np.zeros(n3), d.theta[0], self.rows, 3)
+        try:
+            eq = ipm_model.equilibrium(self.model, float(d.theta[0, 0]), 0.0, self.q_extra,
+                                       float(d.lateral[0]))
+            lift = np.zeros(n3)
+            lift[1::3] = float(np.mean(d.road_y[0]))
+            q, _, _ = mb.project(eq.q + lift, np.zeros(n3), d.theta[0], self.rows, 3)
+        except ValueError as exc:
+            heights = ', '.join(f'{n} {h:.3g} m' for n, h in
+                                zip(self.model.tire_names, d.road_y[0]))
+            raise ipm_model.ModelDataError(
+                f'no static equilibrium at t = 0 under these inputs (theta_d '
+                f'{d.theta[0, 0]:.3g} rad, road under {heights}): {exc}') from None
         return q, np.zeros(n3)
 
     # -- stepping -------------------------------------------------------------------------
@@ -438,8 +455,9 @@ class IpmSimulator:
             for fn in self.plugins:
                 f = np.asarray(fn(t, q, qd), float)
                 if f.shape != q.shape or not np.all(np.isfinite(f)):
-                    raise ValueError(f'force plugin returned {f.shape} values or a non-finite '
-                                     f'one; expected {q.shape[0]} finite generalised forces')
+                    raise EffectsFileError(
+                        f'force plugin returned {f.shape} values or a non-finite one at t = '
+                        f'{t:.3f} s; expected {q.shape[0]} finite generalised forces')
                 extra = extra + f
         tb = self.tables
         return mb.Inputs(tb.road_y[g], tb.road_yd[g], tb.lateral[g], tb.torque[g], extra)
@@ -465,27 +483,79 @@ class IpmSimulator:
             torque[g] = x[0]
         self.motor_state = x
 
+    def _lost_rank(self, exc: ValueError) -> None:
+        """A kernel found the constraints singular in the step to sample k + 1."""
+        t = (self.k + 1) / self.config.sample_rate_hz
+        g = 2 * (self.k + 1) * self.config.steps_per_sample
+        road = ', '.join(f'{n} {h:.3g} m' for n, h in
+                         zip(self.model.tire_names, self.tables.road_y[g]))
+        self.status = RunStatus(
+            'left_model_validity', t, f'no configuration meets the joints, the tilt and the '
+            f'road any more (the constraints lost rank: {exc}); theta_d '
+            f'{self.tables.theta[g, 0]:.3g} rad, road under {road}')
+
+    def _check(self, start: int) -> None:
+        """End the run at the first sample from ``start`` on that departs from the model."""
+        o = self._out
+        b1 = int(self.model.tilt_bodies[0])
+        q = np.array(o.q[start - self._base:])
+        found = first_departure((start + np.arange(q.shape[0])) / self.config.sample_rate_hz,
+                                q[:, 3 * b1 + 2], np.array(o.fn[start - self._base:]),
+                                self.rollover_angle_rad, 'the chassis m_b1',
+                                tuple(self.model.side_tires), self.model.tire_names)
+        if found is None:
+            return
+        i, self.status = found
+        keep = start + i + 1
+        for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
+            del arrs[keep - self._base:]
+        self.k = keep - 1
+
+    def forget(self, before: int) -> None:
+        """Drop the recorded samples before ``before``: a live run publishes each sample
+        once, so its memory stays flat over any duration; :meth:`motion` then starts at
+        ``before`` or later."""
+        drop = before - self._base
+        if drop > 0:
+            o = self._out
+            for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
+                del arrs[:drop]
+            self._base = before
+
     def advance(self, torque_cmd: float = 0.0) -> None:
         """Integrate one sensor period; ``torque_cmd`` (N m) drives the tilt motor."""
         cfg = self.config
-        if self.k >= cfg.n_samples:
+        if self.done:
             raise RuntimeError('the run is over')
         n = cfg.steps_per_sample
         g0 = 2 * self.k * n
         if cfg.tilt == 'controller':
             self._set_motor(g0, 2 * n, torque_cmd)
-        if self.plugins:
-            self._advance_python(g0, n)
-        else:
-            run = mb.integrate(self.q, self.qd, cfg.dt_s, n, n,
-                               self.tables.window(slice(g0, g0 + 2 * n + 1)), self.q_extra,
-                               self.rows, self.forces)
-            self.q, self.qd = run.q, run.qd
-            self.max_violation = max(self.max_violation, run.max_violation)
+        try:
+            if self.plugins:
+                q, qd, viol = self._advance_python(g0, n)
+            else:
+                run = mb.integrate(self.q, self.qd, cfg.dt_s, n, n,
+                                   self.tables.window(slice(g0, g0 + 2 * n + 1)),
+                                   self.q_extra, self.rows, self.forces)
+                q, qd, viol = run.q, run.qd, run.max_violation
+            q_prev, qd_prev = self.q, self.qd
+            self.q, self.qd = q, qd
+            try:
+                self._record(g0 + 2 * n)
+            except ValueError:
+                self.q, self.qd = q_prev, qd_prev
+                raise
+        except EffectsFileError:
+            raise
+        except ValueError as exc:                  # the kernels raise only on lost rank
+            self._lost_rank(exc)
+            return
+        self.max_violation = max(self.max_violation, viol)
         self.k += 1
-        self._record(g0 + 2 * n)
+        self._check(self.k)
 
-    def _advance_python(self, g0: int, n: int) -> None:
+    def _advance_python(self, g0: int, n: int) -> tuple[Array, Array, float]:
         """RK4 + projection with Python force plugins evaluated at every stage."""
         theta = self.tables.theta
 
@@ -493,37 +563,50 @@ class IpmSimulator:
             return mb.accelerations(qq, vv, theta[gi], self.rows, self.forces,
                                     self._inputs(gi, qq, vv))[0]
         q, qd = self.q, self.qd
+        worst = 0.0
         for step in range(n):
             g = g0 + 2 * step
             q, qd = rk4_step(acc, q, qd, g, self.config.dt_s)
             q, qd, viol = mb.project(q, qd, theta[g + 2], self.rows, 2)
-            self.max_violation = max(self.max_violation, float(viol))
-        self.q, self.qd = q, qd
+            worst = max(worst, float(viol))
+        return q, qd, worst
 
     def run(self) -> VehicleMotion:
-        """Integrate to the end (tilt none/driver) and return the motion."""
+        """Integrate to the end (tilt none/driver), or to where the model stops holding,
+        and return the motion."""
         cfg = self.config
         if cfg.tilt == 'controller':
             raise ValueError('tilt controller needs a torque per sample: use advance()')
-        if self.plugins:
-            while self.k < cfg.n_samples:
-                self.advance()
-            return self.motion()
         n = cfg.steps_per_sample
-        remaining = cfg.n_samples - self.k
-        g0 = 2 * self.k * n
-        sl = slice(g0, g0 + 2 * remaining * n + 1)
-        run = mb.integrate(self.q, self.qd, cfg.dt_s, remaining * n, n, self.tables.window(sl),
-                           self.q_extra, self.rows, self.forces)
-        self.q, self.qd = run.q, run.qd
-        self.max_violation = max(self.max_violation, run.max_violation)
         o = self._out
-        for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd), (o.qdd, run.sample_qdd),
-                          (o.lam, run.sample_lam), (o.fn, run.sample_fn),
-                          (o.fl, run.sample_fl)):
-            arrs.extend(new[1:])
-        o.torque.extend(self.tables.torque[sl][2 * n::2 * n])
-        self.k = cfg.n_samples
+        while not self.done:
+            if self.plugins:
+                self.advance()
+                continue
+            m = min(self.CHUNK_SAMPLES, cfg.n_samples - self.k)
+            g0 = 2 * self.k * n
+            sl = slice(g0, g0 + 2 * m * n + 1)
+            try:
+                run = mb.integrate(self.q, self.qd, cfg.dt_s, m * n, n,
+                                   self.tables.window(sl), self.q_extra, self.rows,
+                                   self.forces)
+            except ValueError:
+                # the rank was lost in this chunk: step it sample by sample to say where
+                for _ in range(m):
+                    if self.done:
+                        break
+                    self.advance()
+                continue
+            self.q, self.qd = run.q, run.qd
+            self.max_violation = max(self.max_violation, run.max_violation)
+            for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd),
+                              (o.qdd, run.sample_qdd), (o.lam, run.sample_lam),
+                              (o.fn, run.sample_fn), (o.fl, run.sample_fl)):
+                arrs.extend(new[1:])
+            o.torque.extend(self.tables.torque[sl][2 * n::2 * n])
+            start = self.k + 1
+            self.k += m
+            self._check(start)
         return self.motion()
 
     # -- outputs --------------------------------------------------------------------------
@@ -531,51 +614,125 @@ class IpmSimulator:
         """The motion sampled so far (from sample ``start``), as a :class:`VehicleMotion`."""
         m = self.model
         o = self._out
-        q, qd, qdd = np.array(o.q[start:]), np.array(o.qd[start:]), np.array(o.qdd[start:])
-        lam = np.array(o.lam[start:])
+        if start < self._base:
+            raise ValueError(f'samples before {self._base} were dropped (forget)')
+        i0 = start - self._base
+        q, qd, qdd = np.array(o.q[i0:]), np.array(o.qd[i0:]), np.array(o.qdd[i0:])
+        lam = np.array(o.lam[i0:])
         n = q.shape[0]
         cfg = self.config
         index = start + np.arange(n)
         t = index / cfg.sample_rate_hz
         g = index * 2 * cfg.steps_per_sample
-        v = cfg.speed_mps
-        s = v * t
-        x, y, heading = self.course.pose(s)
-        yaw_rate = v * self.course.curvature(s)
+        d = self.setup.drive
+        path = PathSamples(d.speed[g], np.gradient(d.speed, d.t)[g], d.yaw_rate[g],
+                           np.gradient(d.yaw_rate, d.t)[g], d.heading[g])
         b1, b2 = m.tilt_bodies
         roll = q[:, [3 * b1 + 2, 3 * b2 + 2]]
         roll_rate = qd[:, [3 * b1 + 2, 3 * b2 + 2]]
-        yaw_acc = v * v * _curvature_rate(self.course, s)
-        bank = self.setup.drive.bank_rad
-        imus = []
-        for mount in m.imus:
-            k = slice(3 * m.body(mount.body), 3 * m.body(mount.body) + 3)
-            imus.append(imu_motion(mount, q[:, k], qd[:, k][:, 2], qdd[:, k], heading,
-                                   yaw_rate, yaw_acc, bank))
-        fn = np.array(o.fn[start:])
+        imus = tuple(imu_motion(m, mount, q, qd, qdd, path, d.bank_rad) for mount in m.imus)
+        fn = np.array(o.fn[i0:])
         tilt = roll[:, 1] - roll[:, 0]
         # (4)-(5) at every sample in one compiled call each (reaction() per sample)
         j2 = ipm_model.reaction_history(m, q, lam, 'J2', 'm_b1')[:, :2].reshape(n, 2)
         tilt_torque = (ipm_model.reaction_history(
             m, q, lam, m.joint_names[-1], m.body_names[m.tilt_bodies[0]])[:, 2]
                        if cfg.tilt != 'controller'
-                       else -np.array(o.torque[start:]))
+                       else -np.array(o.torque[i0:]))
         extra = {'q': q, 'qd': qd, 'qdd': qdd, 'lam': lam,
                  'j2_reaction_on_m_b1': j2,              # paper frame [F_x, F_y], N
-                 'motor_torque': np.array(o.torque[start:]),
-                 'phase': self.course.phase(s),
-                 'tilt_mode': cfg.tilt, 'speed_mps': v}
+                 'motor_torque': np.array(o.torque[i0:]), 'tilt_mode': cfg.tilt}
+        wheelbase = float(m.data['layout']['wheelbase_m'])
+        # front steering angle that tracks the path: kinematic delta = atan(L kappa)
+        curvature = path.yaw_rate / np.maximum(path.speed, MIN_STEER_SPEED_MPS)
         return VehicleMotion(
-            model='ipm', t=t, imus=tuple(imus), tilt_angle=tilt,
-            tilt_rate=roll_rate[:, 1] - roll_rate[:, 0], steering=self._steering(s),
-            speed=np.full(n, v), position=np.column_stack([x, y]), yaw=heading,
+            model='ipm', t=t, imus=imus, tilt_angle=tilt,
+            tilt_rate=roll_rate[:, 1] - roll_rate[:, 0],
+            steering=np.arctan(wheelbase * curvature), speed=path.speed,
+            position=d.xy[g], yaw=path.heading,
             body_names=('m_b1', 'm_b2'), body_roll=roll, body_roll_rate=roll_rate,
             tire_names=m.tire_names, tire_normal_force=fn,
-            tire_lateral_force=np.array(o.fl[start:]), tilt_torque=tilt_torque,
+            tire_lateral_force=np.array(o.fl[i0:]), tilt_torque=tilt_torque,
             lateral_acceleration=self.tables.lateral[g] / m.total_mass,
-            max_constraint_violation=float(self.max_violation), extra=extra)
+            max_constraint_violation=float(self.max_violation), extra=extra,
+            status=self.status)
 
-    def _steering(self, s: Array) -> Array:
-        """Front steering angle that tracks the path: kinematic delta = atan(L kappa)."""
-        wheelbase = float(self.model.data['layout']['wheelbase_m'])
-        return np.arctan(wheelbase * self.course.curvature(s))
+
+MIN_STEER_SPEED_MPS = 0.1     # below it the kinematic steering angle is that of 0.1 m/s
+
+
+class PathSamples(NamedTuple):
+    """The path at the sample times: speed (m/s), its rate (m/s^2), yaw rate (rad/s), its
+    rate (rad/s^2), heading (rad)."""
+
+    speed: Array
+    accel: Array
+    yaw_rate: Array
+    yaw_accel: Array
+    heading: Array
+
+
+def imu_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, q: Array, qd: Array,
+               qdd: Array, path: PathSamples, bank_rad: float = 0.0) -> BodyMotion:
+    r"""World-frame kinematics of an IMU: its body's roll-plane motion carried along the
+    path, the sensor frame turned by its mounting (vehicle file ``imus``: ``position_m``
+    in the body frame from its mass centre, ``orientation_xyzw``).
+
+    The path frame H (x forward, y left, z up, level) moves with the path point O and
+    turns at the yaw rate r; O's acceleration is the path's, (v', v r, 0) in H. The
+    roll-plane model drives its bodies with the lateral ground force m v r along the road
+    (paper x), so the motion of the sensor point P relative to O is the model's: its
+    paper-frame acceleration (r_b'' + alpha x s - w^2 s, s the mounting point turned by
+    the body's roll psi) less the path's v r, in the road frame, which a bank rolls about
+    the forward axis. P sits at u = (forward_m, u_y, u_z) in H (u_y: its lateral place
+    less the system mass centre's, rolled by the bank like its height u_z), so
+
+        a = O'' + R_bank (a_paper - (v r, 0)) + 2 omega_H x u' + omega_H' x u
+              + omega_H x (omega_H x u),           omega_H = r z
+        a_x = v' - 2 r u_y' - r' u_y - r^2 u_x,   a_y = v r + [R_bank ...]_y + r' u_x - r^2 u_y
+
+    (without a bank, a_y is the paper-x acceleration plus the yaw terms); for two points of
+    one body the difference is the rigid-body transfer alpha x s + omega x (omega x s),
+    omega = (psi', 0, r), alpha = (psi'', psi' r, r'). Angular velocity: the body's roll
+    rate about the forward axis plus r about the vertical. The sensor frame is the body's
+    (roll psi + bank, heading) turned by the mounting's quaternion.
+    """
+    b = model.body(mount.body)
+    n = q.shape[0]
+    px, py = mount.paper_point
+    psi, w, al = q[:, 3 * b + 2], qd[:, 3 * b + 2], qdd[:, 3 * b + 2]
+    c, sn = np.cos(psi), np.sin(psi)
+    sx, sy = c * px - sn * py, sn * px + c * py
+    # paper-frame acceleration of the mounting point: r'' + alpha x s - w^2 s
+    ax = qdd[:, 3 * b] - al * sy - w * w * sx
+    ay = qdd[:, 3 * b + 1] + al * sx - w * w * sy
+    r, rd = path.yaw_rate, path.yaw_accel
+    v_r = path.speed * r
+    # the road frame (paper x lateral-left, y up) is rolled by the bank about the forward
+    # axis
+    cb, sb = np.cos(bank_rad), np.sin(bank_rad)
+    lat = v_r + cb * (ax - v_r) - sb * ay
+    up = sb * (ax - v_r) + cb * ay
+    m = model.mass
+    rel = q[:, 3 * b] + sx - q[:, 0::3] @ m / m.sum()
+    rel_d = qd[:, 3 * b] - w * sy - qd[:, 0::3] @ m / m.sum()
+    height, height_d = q[:, 3 * b + 1] + sy, qd[:, 3 * b + 1] + w * sx
+    u_y = cb * rel - sb * height
+    u_yd = cb * rel_d - sb * height_d
+    u_x = float(mount.position_m[0])
+    a_fwd = path.accel - 2 * r * u_yd - rd * u_y - r * r * u_x
+    lat = lat + rd * u_x - r * r * u_y
+    ch, sh = np.cos(path.heading), np.sin(path.heading)
+    acc = np.column_stack([ch * a_fwd - sh * lat, sh * a_fwd + ch * lat, up])
+    omega = np.column_stack([ch * w, sh * w, r])
+    body = Rotation.from_euler(RPY, np.column_stack([psi + bank_rad, np.zeros(n),
+                                                     path.heading]))
+    rpy = (body * mount.rotation).as_euler(RPY)
+    rpy[:, 0] = _nearest_branch(rpy[:, 0], psi + bank_rad)
+    rpy[:, 2] = _nearest_branch(rpy[:, 2], path.heading)
+    return BodyMotion(mount.name, rpy, omega, acc)
+
+
+def _nearest_branch(angle: Array, near: Array) -> Array:
+    """``angle`` plus the multiple of 2 pi that brings it nearest ``near``."""
+    return angle + 2 * np.pi * np.round((near - angle) / (2 * np.pi))

@@ -121,8 +121,10 @@ def test_the_default_mounting_keeps_the_roll_plane_readings():
     m = _motion(vehicle.load(), 100.0)
     imu = sensors.ideal_imu(m.imus[1])
     lat = imu.linear_acceleration[:, 1]
-    roll = ipm_sim.imu_motion(vehicle.load().model.imu('body'),
-                              m.extra['q'][:, 3:6], m.extra['qd'][:, 5], m.extra['qdd'][:, 3:6],
-                              m.yaw, np.zeros_like(m.yaw), np.zeros_like(m.yaw))
+    zero = np.zeros_like(m.yaw)
+    model = vehicle.load().model
+    roll = ipm_sim.imu_motion(model, model.imu('body'), m.extra['q'], m.extra['qd'],
+                              m.extra['qdd'], ipm_sim.PathSamples(m.speed, zero, zero, zero,
+                                                                  m.yaw))
     planar = sensors.ideal_imu(roll).linear_acceleration[:, 1]
     assert np.max(np.abs(lat - planar)) < 0.01 * np.sqrt(np.mean(lat ** 2))

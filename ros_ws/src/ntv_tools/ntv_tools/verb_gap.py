@@ -67,14 +67,20 @@ def _bags(paths: list[str]) -> list[str]:
 def run_diagnose(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from ntv_bag.reader import bag_identity, same_recording
     from ntv_gap import diagnose as dg
     from ntv_gap import report
     from ntv_gap.runs import from_recording
     from ntv_sim import vehicle
     from ntv_tools import reading
     args.fit, args.holdout = _bags(args.fit), _bags(args.holdout)
-    if set(args.fit) & set(args.holdout):
-        raise ValueError('a bag cannot be both a fit and a held-out run')
+    ids = {p: bag_identity(p) for p in list(args.fit) + list(args.holdout)}
+    for f in args.fit:
+        for h in args.holdout:
+            why = same_recording(ids[f], ids[h])
+            if why:
+                raise ValueError(f'--fit {f} and --holdout {h} are the same recording ({why}): '
+                                 f'a held-out run must never be fitted')
     opts = options.from_args(args)
     v = vehicle.load(opts.vehicle)
     fit = [from_recording(reading.read(p, opts, 'gap'), v) for p in args.fit]

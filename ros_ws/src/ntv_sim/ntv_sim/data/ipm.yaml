@@ -188,6 +188,7 @@ sensors:
     orientation_accuracy_rad: 0.00873 # data sheet: +/-0.5 deg static accuracy, modelled as a slow error (Gauss-Markov)
     orientation_error_tau_s: 5.0      # assumed: correlation time of the orientation error (the drift-correction time constant of the sensor's own filter)
     orientation_resolution_rad: 0.001745  # data sheet: 0.1 deg
+    orientation_noise_rad: 0.0        # assumed: no white orientation noise beyond the resolution (the sheet states none); a recording's own level: ntv_ingest.noise
   potentiometer:
     rate_hz: 100.0                    # CONTRACT.md
     offset_rad: 0.0                   # calibration: reading = offset_rad + gain * theta_d (assumed exact for the paper's vehicle)
@@ -200,3 +201,5 @@ sensors:
     resolution_rad: 0.000384
   odom:
     rate_hz: 50.0                     # CONTRACT.md
+    speed_noise_mps: 0.0              # assumed: the simulated odometry is exact (white noise per sample); a recording's own level: ntv_ingest.noise
+    yaw_rate_noise_radps: 0.0         # assumed: as the speed
