@@ -3,20 +3,20 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data: null
   duration:
-    nanoseconds: 9979826867
+    nanoseconds: 9934864672
   files:
   - duration:
-      nanoseconds: 9979826867
+      nanoseconds: 9934864672
     message_count: 5473
     path: 6.9_driver.mcap
     starting_time:
-      nanoseconds_since_epoch: 1696152000170307128
+      nanoseconds_since_epoch: 1696152000222698786
   message_count: 5473
   relative_file_paths:
   - 6.9_driver.mcap
   ros_distro: rosbags
   starting_time:
-    nanoseconds_since_epoch: 1696152000170307128
+    nanoseconds_since_epoch: 1696152000222698786
   storage_identifier: mcap
   topics_with_message_count:
   - message_count: 991
@@ -35,14 +35,6 @@ rosbag2_bagfile_information:
       type: ntv_msgs/msg/VehicleTruth
       type_description_hash: 
         RIHS01_e5cfae6aff1cbc09e6a05d22af4b4e051fbce98f237161dadd7767e502f03575
-  - message_count: 996
-    topic_metadata:
-      name: /vehicle/steering_angle
-      offered_qos_profiles: []
-      serialization_format: cdr
-      type: sensor_msgs/msg/JointState
-      type_description_hash: 
-        RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
   - message_count: 498
     topic_metadata:
       name: /vehicle/odom
@@ -51,6 +43,14 @@ rosbag2_bagfile_information:
       type: nav_msgs/msg/Odometry
       type_description_hash: 
         RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
+  - message_count: 996
+    topic_metadata:
+      name: /vehicle/steering_angle
+      offered_qos_profiles: []
+      serialization_format: cdr
+      type: sensor_msgs/msg/JointState
+      type_description_hash: 
+        RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e
   - message_count: 996
     topic_metadata:
       name: /vehicle/lean_pot

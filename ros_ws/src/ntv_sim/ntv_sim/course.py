@@ -14,6 +14,12 @@ The paper's tangent arcs make the curvature jump, which no driven vehicle can fo
 steering angle would have to jump too). The arcs are therefore joined by clothoids of
 length ``transition_m`` centred on the junctions: the curvature ramps linearly there, the
 heading change of every arc is kept, and the course stays within millimetres of (14)-(16).
+
+A vehicle does not follow even a clothoid's corners: its tires build their lateral force
+over a relaxation length, so the curvature it drives is the course's smoothed in distance
+(``relaxation_m``: the sd of a Gaussian; 0 keeps the clothoids exact). Without it the yaw
+acceleration v^2 dkappa/ds steps at every corner, and an IMU ahead of its body's mass
+centre reads the step (u_x r') as content above 8 Hz that no vehicle has.
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
+from scipy.special import ndtr
 
 Array = npt.NDArray[np.float64]
 
@@ -33,8 +40,12 @@ class Slalom:
     lead_in_m: float = 15.0
     mirror: bool = False
     transition_m: float = 2.0
+    relaxation_m: float = 0.0
 
     def __post_init__(self) -> None:
+        if not 0 <= self.relaxation_m < self.transition_m + 1.0:
+            raise ValueError(f'course relaxation_m must be in [0, transition_m + 1 m), got '
+                             f'{self.relaxation_m}')
         if not 0 <= self.transition_m < self.arc_length_m:
             raise ValueError(f'course transition_m must be in [0, arc length), got '
                              f'{self.transition_m}')
@@ -75,23 +86,36 @@ class Slalom:
                 np.array([0.0, k, k, -k, -k, 0.0]))
 
     def curvature(self, s: Array) -> Array:
-        """kappa(s), 1/m, + turning left (piecewise linear through the clothoids)."""
-        xs, ks = self._knots()
+        """kappa(s), 1/m, + turning left: piecewise linear through the clothoids, smoothed
+        by the Gaussian of sd ``relaxation_m`` (exactly: each corner of slope change c
+        at x_i adds c E[(s - x_i - sd Z)+] = c (d Phi(d / sd) + sd phi(d / sd)),
+        d = s - x_i; each jump J adds J Phi(d / sd))."""
+        ss = np.asarray(s, float)
+        sd = self.relaxation_m
         if self.transition_m == 0:
             s1, s2, s3 = self.phase_edges_m
-            ss = np.asarray(s, float)
-            k = (np.where((ss >= s1) & (ss < s2), 1.0, 0.0)
-                 - np.where((ss >= s2) & (ss < s3), 1.0, 0.0)) / self.radius_m
+            jumps = ((s1, 1.0), (s2, -2.0), (s3, 1.0))
+            step = ((lambda d: ndtr(d / sd)) if sd > 0
+                    else (lambda d: np.where(d >= 0, 1.0, 0.0)))
+            k = sum(j * step(ss - x) for x, j in jumps) / self.radius_m
+        elif sd == 0:
+            k = np.interp(ss, *self._knots())
         else:
-            k = np.interp(np.asarray(s, float), xs, ks)
+            xs, ks = self._knots()
+            slopes = np.concatenate([[0.0], np.diff(ks) / np.diff(xs), [0.0]])
+            k = np.zeros_like(ss)
+            for x, c in zip(xs, np.diff(slopes)):
+                d = (ss - x) / sd
+                k = k + c * sd * (d * ndtr(d) + np.exp(-0.5 * d * d) / np.sqrt(2 * np.pi))
         return -k if self.mirror else k
 
     @cached_property
     def _track(self) -> tuple[Array, Array, Array, Array]:
         """Heading and position on a 1 cm grid over the curved part (trapezoid in s)."""
         s1, _, s3 = self.phase_edges_m
-        start = s1 - self.transition_m
-        grid = np.arange(start, s3 + self.transition_m + 0.01, 0.01)
+        margin = self.transition_m + 6 * self.relaxation_m     # the smoothing's tails
+        start = s1 - margin
+        grid = np.arange(start, s3 + margin + 0.01, 0.01)
         k = self.curvature(grid) * (-1.0 if self.mirror else 1.0)
         heading = np.concatenate([[0.0], np.cumsum(0.5 * (k[1:] + k[:-1]) * np.diff(grid))])
         c, sn = np.cos(heading), np.sin(heading)

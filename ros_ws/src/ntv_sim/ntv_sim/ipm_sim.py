@@ -228,7 +228,7 @@ def slalom_course(model: ipm_model.IpmModel, mirror: bool = False) -> Slalom:
     """The slalom of the vehicle data's ``course``."""
     c = model.data['course']
     return Slalom(float(c['radius_m']), float(c['offset_m']), float(c['lead_in_m']), mirror,
-                  float(c['transition_m']))
+                  float(c['transition_m']), float(c['relaxation_m']))
 
 
 def _cumtrapz(y: Array, t: Array) -> Array:

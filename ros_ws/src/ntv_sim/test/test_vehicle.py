@@ -80,9 +80,9 @@ def test_mounting_moves_the_readings_as_a_rigid_body():
     # Two mountings on m_b2: their accelerations differ by d^2/dt^2 of R(t) (p_B - p_A),
     # R(t) the body's attitude; the second derivative is taken numerically from the
     # attitude at 1 kHz (roll from the model's coordinates, heading the integral of
-    # v kappa: independent of the formula in ipm_sim.imu_motion), away from the
-    # clothoids' knots, where the yaw acceleration steps and a second difference cannot
-    # follow. Rotated mountings read R_m^T of the same vectors.
+    # v kappa: independent of the formula in ipm_sim.imu_motion) over the whole run after
+    # the start (the driven curvature is smooth: course.py, relaxation_m). Rotated
+    # mountings read R_m^T of the same vectors.
     doc = _full()
     doc['imus'][1]['position_m'] = [0.35, -0.08, 0.12]
     q_m = Rotation.from_euler('xyz', [0.05, -0.04, 0.08])
@@ -98,9 +98,7 @@ def test_mounting_moves_the_readings_as_a_rigid_body():
     d = attitude.apply(np.array([0.35, -0.08, 0.12]) - np.array([0.0, 0.0, -0.1605]))
     dd = (d[2:] - 2 * d[1:-1] + d[:-2]) / dt ** 2
     got = (b.acceleration - a.acceleration)[1:-1]
-    kink = np.abs(np.diff(kappa, 2)) > 1e-9
-    near = np.convolve(kink, np.ones(21), 'same') > 0
-    use = ~near & (ma.t[1:-1] > 0.5)
+    use = ma.t[1:-1] > 0.5
     scale = np.sqrt(np.mean(got[use] ** 2))
     assert scale > 0.05 and use.sum() > 5000
     assert np.sqrt(np.mean((got - dd)[use] ** 2)) < 2e-3 * scale

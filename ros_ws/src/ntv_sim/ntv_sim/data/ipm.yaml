@@ -141,6 +141,7 @@ course:
   offset_m: 4.0               # source: section V, "d = 4 m"
   transition_m: 2.0           # assumed: clothoids of 2 m join the tangent arcs (curvature cannot jump; at 8 m/s the steering turns at ~0.15 rad/s through them)
   lead_in_m: 15.0             # assumed: straight before the first arc, long enough for the 3 Hz filter to settle (> 1.9 s at 8 m/s)
+  relaxation_m: 0.45          # assumed: the path's curvature is the course's smoothed by a Gaussian of this sd in distance, the tires' lateral relaxation length (0.3-0.6 m for scooter tires); a vehicle cannot follow the clothoids' corners (course.py)
   speeds_mps: [4.7, 5.5, 6.9, 8.0]   # source: section VI
   duration_s: 20.0            # assumed: lead-in, both arcs (<= 4.3 s at 4.7 m/s), and a lead-out in which the roll settles
 
