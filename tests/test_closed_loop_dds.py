@@ -50,6 +50,7 @@ INPUT_SYNC_S = 0.1
 RMS_BOUND_RAD = {'steering': 0.030, 'zero_torque': 0.035}
 AGREE_THETA_RAD = 1e-9
 AGREE_TORQUE_NM = 1e-6
+SIM_DEADLINE_S = 180.0
 
 
 def _env() -> dict:
@@ -129,7 +130,9 @@ def _closed_loop(law: str, with_estimator: bool) -> dict:
                            '-p', f'real_time_factor:={REAL_TIME_FACTOR}'], env)
         procs.append(sim)
         t0 = time.monotonic()
-        deadline = t0 + 50
+        # the lockstep sim takes 23-29 s idle (notes/control.md), over 50 s on CI cores
+        # shared with the rest of the suite: the bound is for a hang, not for speed
+        deadline = t0 + SIM_DEADLINE_S
         while time.monotonic() < deadline and sim.poll() is None:
             ex.spin_once(timeout_sec=0.05)
         for _ in range(20):

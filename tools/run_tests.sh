@@ -27,5 +27,11 @@ done
 
 # importlib mode: several packages have test files of the same name
 # (test_package_layout.py) and ROS test dirs have no __init__.py.
+# One worker per core (NTV_TEST_WORKERS overrides; 0: in this process), whole files per
+# worker: a file's module fixtures (the diagnoses, the recordings) are computed once, and
+# each worker has its own ROS_DOMAIN_ID (tests/conftest.py), so DDS tests do not meet.
+# Most of a serial run waits on node processes and DDS, so two workers on two cores
+# take about half the time.
+workers="${NTV_TEST_WORKERS:-$(nproc)}"
 exec "$root/.venv/bin/python" -m pytest --rootdir "$root" --import-mode=importlib \
-    --timeout=900 -ra "${test_dirs[@]}" "$@"
+    --timeout=900 -ra -n "$workers" --dist loadfile "${test_dirs[@]}" "$@"

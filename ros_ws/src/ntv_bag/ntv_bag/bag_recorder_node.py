@@ -145,6 +145,9 @@ class BagRecorder(Node):
                 self.get_logger().error(f'not recording {topic}: {exc}')
                 self._subs[topic] = None
                 continue
+            except OSError as exc:     # the new topic's schema did not reach the disk
+                self.write_error = exc
+                return
             self._subs[topic] = self.create_subscription(
                 cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
             self.get_logger().info(f'recording {topic} ({msgtype}, '
