@@ -97,7 +97,7 @@ class Slalom:
             jumps = ((s1, 1.0), (s2, -2.0), (s3, 1.0))
             step = ((lambda d: ndtr(d / sd)) if sd > 0
                     else (lambda d: np.where(d >= 0, 1.0, 0.0)))
-            k = sum(j * step(ss - x) for x, j in jumps) / self.radius_m
+            k = sum((j * step(ss - x) for x, j in jumps), np.zeros_like(ss)) / self.radius_m
         elif sd == 0:
             k = np.interp(ss, *self._knots())
         else:

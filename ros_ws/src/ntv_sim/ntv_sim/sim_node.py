@@ -53,6 +53,8 @@ TOPIC_TYPES = {'/ntv/imu/chassis': Imu, '/ntv/imu/body': Imu,
                '/ntv/odom': Odometry, '/ntv/sim/truth': VehicleTruth}
 SENSOR_TOPICS = ('/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer')
 COMMAND_TOPIC = '/ntv/tilt/command'
+# free-running: samples stepped in one timer tick at most (0.05 s of sim time at 100 Hz)
+MAX_LAG_STEPS = 5
 EXIT_LEFT_MODEL = 3               # exit_at_end: the run rolled over or left the model
 
 
@@ -146,6 +148,7 @@ class SimNode(Node):
         self.health = InputHealth([COMMAND_TOPIC] if self.run.req.tilt == 'controller'
                                   else [], inputs, self._steady_s())
         self.zero_torque_steps = 0       # steps without a fresh command (controller mode)
+        self.schedule_restarts = 0       # times the node fell behind real time (free-running)
         self._reported = (0, 0, 0)       # samples, zero-torque steps, lockstep timeouts
         self.lock = {'timeouts': 0, 'wait_wall_s': 0.0, 'max_wait_wall_s': 0.0}
         self.lock_started = not self.lockstep    # endpoints matched (lockstep only)
@@ -272,8 +275,13 @@ class SimNode(Node):
             if first.get_subscription_count() < self.cfg.wait_for_subscribers:
                 self.next_deadline = now + 0.5       # then half a second to match the rest
                 return
-        # Absolute deadlines: the rate holds on average however the timer jitters.
-        while now >= self.next_deadline and not self.run.done:
+        # Absolute deadlines: the rate holds on average however the timer jitters. A node
+        # slower than real time (shared cores) does not catch up in one burst: that would
+        # starve its other callbacks (commands, /diagnostics); it steps what a tick allows
+        # and, more than MAX_LAG_STEPS behind, restarts the schedule (counted)
+        steps = 0
+        while now >= self.next_deadline and not self.run.done and steps < MAX_LAG_STEPS:
+            steps += 1
             self.next_deadline += self.period
             torque = 0.0
             if self.run.req.tilt == 'controller':
@@ -282,6 +290,9 @@ class SimNode(Node):
                 elif self.run.k > 0:
                     self.zero_torque_steps += 1
             self._publish(self.run.step(torque))
+        if now - self.next_deadline > MAX_LAG_STEPS * self.period:
+            self.next_deadline = now
+            self.schedule_restarts += 1
         self._finish()
 
     def on_diagnostics(self) -> None:
@@ -312,6 +323,7 @@ class SimNode(Node):
             'max_constraint_violation': run.max_constraint_violation,
             **run.status.as_dict(), 'commands_received': cmd.received,
             'zero_torque_steps': self.zero_torque_steps,
+            'schedule_restarts': self.schedule_restarts,
             **{f'rejected_{k}': v for k, v in sorted(cmd.rejected.items())}}
         if self.lockstep:
             n = max(1, run.k - 1)
