@@ -33,7 +33,9 @@ def test_plugin_and_road_profile_change_the_run(ws_env, tmp_path):
         out[name] = json.loads(j.read_text())
     from ntv_ingest.recording import read_recording
     truth = {name: read_recording(tmp_path / name).truth for name in out}
-    lead_in = (truth['nominal']['t'] > 1.0) & (truth['nominal']['t'] < 2.5)   # straight
+    # straight: the first clothoid starts at 14 m (2.55 s), its curvature smoothed over
+    # the tires' relaxation length (ipm.yaml course.relaxation_m) from ~12.5 m (2.3 s)
+    lead_in = (truth['nominal']['t'] > 1.0) & (truth['nominal']['t'] < 2.0)
     # a steady +30 N m roll torque on m_b2 leans the straight-running vehicle to the right
     shift = (truth['effects']['body_roll'][lead_in].mean(0)
              - truth['nominal']['body_roll'][lead_in].mean(0))
