@@ -215,7 +215,7 @@ def _simulate(req: Any) -> tuple[Any, Any, Any, Any]:
     from ntv_sim.sensors import models as sensors
     feeder = MessageFeeder(TiltController(default_config('steering', req.vehicle_path),
                                           TiltGains()))
-    live = LiveRun(req)
+    live = LiveRun(req, keep_history=True)
     torque, target = 0.0, []
     while not live.done:
         cmd = feeder.feed_sample(live.step(torque))

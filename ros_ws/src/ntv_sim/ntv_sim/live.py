@@ -27,9 +27,13 @@ Message = tuple[str, float, dict[str, Any]]
 class LiveRun:
     """Produces the messages of one run, sample by sample."""
 
-    def __init__(self, req: RunRequest, truth: bool = True) -> None:
+    def __init__(self, req: RunRequest, truth: bool = True, keep_history: bool = False
+                 ) -> None:
+        """``keep_history``: the simulator keeps every sample, for ``sim.motion()`` of the
+        whole run at the end (a live node keeps none: its memory stays flat)."""
         self.req = req
         self.truth = truth
+        self.keep_history = keep_history
         v = req.load_vehicle()
         self.spec = v.sensors
         self.rate_hz = rate = req.rate_hz(v)
@@ -84,7 +88,8 @@ class LiveRun:
                 if self.done:                  # the step left the model: nothing to publish
                     return []
             sub = self.sim.motion(start=self.k)
-            self.sim.forget(self.k)            # published once: keep no history
+            if not self.keep_history:
+                self.sim.forget(self.k)        # published once: keep no history
             imus, tilt, steer = sensors.apply_errors(sub, self.errors, self.spec, start=self.k)
             streams = sensors.SensorStreams(
                 t=sub.t, imus=imus, tilt=tilt, steering=steer, odom_t=sub.t,
