@@ -39,6 +39,11 @@ settings.register_profile('ntv', derandomize=True, database=None, suppress_healt
 settings.load_profile('ntv')
 
 
+def pytest_configure(config):
+    config.addinivalue_line('markers', 'timing: a wall-clock bound; tools/run_tests.sh runs '
+                                       'these alone, after the parallel pass')
+
+
 def _sourced_env() -> dict[str, str]:
     """The environment of `source ros_ws/install/setup.bash`, on top of os.environ."""
     setup_bash = WS_INSTALL / 'setup.bash'

@@ -253,6 +253,7 @@ def _cpu_times() -> tuple[int, int]:
 # The bound is 2 ms beyond a plain sleeper's p99 in the same seconds: this VM stalls now
 # and then (a 20 ms stall once in nine quiet runs, the player late too). Reruns: a stall
 # the sleeper happens not to share.
+@pytest.mark.timing
 @pytest.mark.flaky(reruns=2)
 def test_replay_timing_jitter(tmp_path, ws_env, venv_python):
     n = 500  # 5 s at 100 Hz

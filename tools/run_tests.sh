@@ -31,7 +31,16 @@ done
 # worker: a file's module fixtures (the diagnoses, the recordings) are computed once, and
 # each worker has its own ROS_DOMAIN_ID (tests/conftest.py), so DDS tests do not meet.
 # Most of a serial run waits on node processes and DDS, so two workers on two cores
-# take about half the time.
+# take about half the time. Tests marked `timing` (wall-clock jitter bounds) then run
+# alone: beside a busy worker they measure the other worker, not the code.
 workers="${NTV_TEST_WORKERS:-$(nproc)}"
-exec "$root/.venv/bin/python" -m pytest --rootdir "$root" --import-mode=importlib \
-    --timeout=900 -ra -n "$workers" --dist loadfile "${test_dirs[@]}" "$@"
+pytest=("$root/.venv/bin/python" -m pytest --rootdir "$root" --import-mode=importlib
+        --timeout=900 -ra)
+status=0
+"${pytest[@]}" -n "$workers" --dist loadfile -m "not timing" "${test_dirs[@]}" "$@" || status=$?
+timing=0
+"${pytest[@]}" -p no:xdist -m timing "${test_dirs[@]}" "$@" || timing=$?
+# 5: no test selected in that pass (e.g. -k naming tests of the other)
+[[ $status -eq 5 ]] && status=0
+[[ $timing -eq 5 ]] && timing=0
+exit $(( status > timing ? status : timing ))

@@ -173,6 +173,18 @@ class BagRecorder(Node):
             self.write_error = exc
 
 
+def spin_once(executor: SingleThreadedExecutor, node: BagRecorder, timeout_s: float) -> None:
+    """One callback; an OSError from any of them is the recording's write error: the
+    callbacks write the bag and nothing else, and a full disk or a file-size limit that
+    fails one write fails the next (seen once in a fresh clone's suite: EFBIG escaping
+    a callback, exit 2 instead of a complete bag)."""
+    try:
+        executor.spin_once(timeout_sec=timeout_s)
+    except OSError as exc:
+        if node.write_error is None:
+            node.write_error = exc
+
+
 def record(options: RecordOptions, ros_args: list[str] | None = None) -> dict[str, Any]:
     """Record until SIGINT/SIGTERM; return the report (messages written per topic, ...).
 
@@ -193,7 +205,18 @@ def record(options: RecordOptions, ros_args: list[str] | None = None) -> dict[st
             print(f'ntv record: recording to {options.out} ({options.storage})',
                   file=sys.stderr, flush=True)
             while not stop and node.write_error is None:
-                executor.spin_once(timeout_sec=0.05)
+                spin_once(executor, node, 0.05)
+            # Drain: what DDS delivered before the signal is still in the reader queues;
+            # until 0.3 s pass without a message, at most _DRAIN_S (publishers that go on
+            # publishing never fall quiet)
+            quiet_until = time.monotonic() + 0.3
+            drain_end = time.monotonic() + _DRAIN_S
+            last = sum(node.received.values())
+            while node.write_error is None and time.monotonic() < min(quiet_until, drain_end):
+                spin_once(executor, node, 0.02)
+                now = sum(node.received.values())
+                if now != last:
+                    last, quiet_until = now, time.monotonic() + 0.3
             if node.write_error is not None:
                 fixed = bag.close_after_error()
                 return {'bag': str(options.out), 'storage': options.storage,
@@ -202,17 +225,6 @@ def record(options: RecordOptions, ros_args: list[str] | None = None) -> dict[st
                         'messages': fixed['messages'], 'received': dict(node.received),
                         'repair': fixed, 'subscribed': sorted(
                             t for t, s in node._subs.items() if s is not None)}
-            # Drain: what DDS delivered before the signal is still in the reader queues;
-            # until 0.3 s pass without a message, at most _DRAIN_S (publishers that go on
-            # publishing never fall quiet)
-            quiet_until = time.monotonic() + 0.3
-            drain_end = time.monotonic() + _DRAIN_S
-            last = sum(node.received.values())
-            while time.monotonic() < min(quiet_until, drain_end):
-                executor.spin_once(timeout_sec=0.02)
-                now = sum(node.received.values())
-                if now != last:
-                    last, quiet_until = now, time.monotonic() + 0.3
             received = dict(node.received)
             written = bag.close(expected=received)
             return {'bag': str(options.out), 'storage': options.storage, 'messages': written,
