@@ -4,7 +4,7 @@ DDS traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) and each
 session gets its own ROS_DOMAIN_ID, so parallel runs on one machine (two checkouts,
 CI next to a developer) do not hear each other. Both are put into os.environ when this
 file is loaded, before any test starts rclpy, so in-process nodes and every child
-process inherit them. tools/run_tests.sh passes tests/ first, which makes pytest load
+process inherit them. tools/run_tests.sh passes tests/ as a path, which makes pytest load
 this file at start-up for the whole run, ros_ws/src/*/test included.
 """
 import os

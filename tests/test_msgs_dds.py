@@ -101,9 +101,25 @@ def test_ntv_help_lists_the_verbs(ws_env, venv_python):
 
 
 def test_every_verb_has_help(ws_env, venv_python):
-    for verb in _registered_verbs(ws_env, venv_python):
-        res = _run(['ntv', verb, '--help'], ws_env)
-        assert res.returncode == 0, f'ntv {verb} --help: {res.stderr}'
+    # every verb's help in one interpreter of the workspace (each `ntv` start costs ~3 s;
+    # the console script itself is the test above)
+    code = (
+        'import contextlib, io, sys\n'
+        'from ntv_tools import cli\n'
+        'for verb in sys.argv[1:]:\n'
+        '    out = io.StringIO()\n'
+        '    try:\n'
+        '        with contextlib.redirect_stdout(out):\n'
+        '            code = cli.main([verb, "--help"])\n'
+        '    except SystemExit as exc:\n'
+        '        code = exc.code\n'
+        '    ok = code in (0, None) and out.getvalue().startswith("usage: ntv " + verb)\n'
+        '    print(verb, "ok" if ok else f"exit {code}: {out.getvalue()[:200]!r}")\n')
+    verbs = _registered_verbs(ws_env, venv_python)
+    res = _run([venv_python, '-c', code, *verbs], ws_env)
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.splitlines()
+    assert len(lines) == len(verbs) and all(line.endswith(' ok') for line in lines), res.stdout
 
 
 def test_ntv_bad_verb_is_one_line_exit_2(ws_env):

@@ -16,9 +16,11 @@ set +u
 source ros_ws/install/setup.bash
 set -u
 
-test_dirs=(tests)
+# The gap diagnosis's tests first: they are the longest files, and a worker that takes
+# one last runs alone at the end while the other idles.
+test_dirs=(ros_ws/src/ntv_gap/test tests)
 for d in ros_ws/src/*/test; do
-    [[ -d "$d" ]] && test_dirs+=("$d")
+    [[ -d "$d" && "$d" != ros_ws/src/ntv_gap/test ]] && test_dirs+=("$d")
 done
 
 # Static checks first (ruff.toml, mypy.ini): they take seconds and name the line.
