@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import asdict, dataclass, field
+import errno
 from io import BytesIO
 from pathlib import Path
 import sqlite3
@@ -252,7 +253,9 @@ def finish_mcap(path: Path) -> Repair:
         raise BagReadError(f'{path}: no intact MCAP header: nothing to repair')
     keep = groups[-1].end
     dropped = 0
-    with path.open('r+b') as f:
+    # unbuffered: a write the disk refused must not stay in a buffer that closing the
+    # file writes again (EFBIG from the close, after the loop had found room)
+    with path.open('r+b', buffering=0) as f:
         while True:
             try:
                 last = groups[-1]
@@ -261,8 +264,10 @@ def finish_mcap(path: Path) -> Repair:
                 indexes = last.reindex() if last.index is not None else b''
                 f.truncate(start)
                 f.seek(start)
-                f.write(indexes + _tail(groups, schemas, channels, meta))
-                f.flush()
+                tail = indexes + _tail(groups, schemas, channels, meta)
+                written = f.write(tail)
+                if written != len(tail):     # a file-size limit cuts a write short first
+                    raise OSError(errno.EFBIG, f'{written} of {len(tail)} bytes written')
                 break
             except OSError as exc:
                 if len(groups) <= 1:
