@@ -80,11 +80,11 @@ class BagRecorder(Node):
         self.wanted = list(topics) if topics else list(CONTRACT_TOPICS)
         self.received: dict[str, int] = defaultdict(int)
         self.written: dict[str, int] = defaultdict(int)
-        self.write_error: OSError | None = None     # the first write that failed
+        self.write_error: OSError | None = None     # the first write that failed (spin_once)
         self._subs = {}
         self.create_timer(discovery_period_s, self.discover)
         # Refresh the on-disk state also while no message comes (metadata.yaml, chunk).
-        self.create_timer(bag.flush_every_s or 0.5, self._flush)
+        self.create_timer(bag.flush_every_s or 0.5, bag.flush)
         self._subscribe_contract_topics()
         self.discover()
 
@@ -145,9 +145,6 @@ class BagRecorder(Node):
                 self.get_logger().error(f'not recording {topic}: {exc}')
                 self._subs[topic] = None
                 continue
-            except OSError as exc:     # the new topic's schema did not reach the disk
-                self.write_error = exc
-                return
             self._subs[topic] = self.create_subscription(
                 cls, topic, lambda data, t=topic: self._on_message(t, data), qos, raw=True)
             self.get_logger().info(f'recording {topic} ({msgtype}, '
@@ -155,29 +152,15 @@ class BagRecorder(Node):
 
     def _on_message(self, topic: str, data: bytes) -> None:
         self.received[topic] += 1
-        if self.write_error is not None:
-            return
-        try:
-            self.bag.write_raw(topic, self.get_clock().now().nanoseconds, data)
-        except OSError as exc:
-            self.write_error = exc
-            return
+        self.bag.write_raw(topic, self.get_clock().now().nanoseconds, data)
         self.written[topic] += 1
-
-    def _flush(self) -> None:
-        if self.write_error is not None:
-            return
-        try:
-            self.bag.flush()
-        except OSError as exc:
-            self.write_error = exc
 
 
 def spin_once(executor: SingleThreadedExecutor, node: BagRecorder, timeout_s: float) -> None:
-    """One callback; an OSError from any of them is the recording's write error: the
-    callbacks write the bag and nothing else, and a full disk or a file-size limit that
-    fails one write fails the next (seen once in a fresh clone's suite: EFBIG escaping
-    a callback, exit 2 instead of a complete bag)."""
+    """One callback; an OSError from any of them (a message written, the periodic flush,
+    a topic added at discovery) is the recording's write error: the callbacks write the
+    bag and nothing else, and a full disk or a file-size limit that fails one write fails
+    the next. The loops of :func:`record` stop at the first."""
     try:
         executor.spin_once(timeout_sec=timeout_s)
     except OSError as exc:
