@@ -26,29 +26,25 @@ def _echo(x: np.ndarray) -> float:
     return float(x[0])
 
 
+def _timed(ex, arg: np.ndarray, n: int, t0: float) -> tuple[float, float]:
+    """Start-up (from ``t0`` through a warm-up of 10 tasks) and ms per task of ``n``."""
+    list(ex.map(_echo, [arg] * 10))
+    t1 = time.perf_counter()
+    list(ex.map(_echo, [arg] * n))
+    return t1 - t0, 1e3 * (time.perf_counter() - t1) / n
+
+
 def overhead(n: int) -> dict:
-    from distributed import Client, LocalCluster
+    from distributed import Client
     arg = np.zeros(34000)                                  # 272 kB
-    out = {}
+    out: dict = {'overhead_tasks': n}
     t0 = time.perf_counter()
     with ProcessPoolExecutor(2, mp_context=mp.get_context('fork')) as pool:
-        list(pool.map(_echo, [arg] * 10))
-        t1 = time.perf_counter()
-        list(pool.map(_echo, [arg] * n))
-        t2 = time.perf_counter()
-    out['pool_startup_s'] = t1 - t0
-    out['pool_per_task_ms'] = 1e3 * (t2 - t1) / n
+        out['pool_startup_s'], out['pool_per_task_ms'] = _timed(pool, arg, n, t0)
     t0 = time.perf_counter()
-    with LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None) as cluster, \
-            Client(cluster) as client:
-        ex = client.get_executor(pure=False)
-        list(ex.map(_echo, [arg] * 10))
-        t1 = time.perf_counter()
-        list(ex.map(_echo, [arg] * n))
-        t2 = time.perf_counter()
-    out['dask_startup_s'] = t1 - t0
-    out['dask_per_task_ms'] = 1e3 * (t2 - t1) / n
-    out['overhead_tasks'] = n
+    with _cluster(2) as cluster, Client(cluster) as client:
+        out['dask_startup_s'], out['dask_per_task_ms'] = _timed(
+            client.get_executor(pure=False), arg, n, t0)
     return out
 
 
