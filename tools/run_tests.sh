@@ -42,7 +42,8 @@ status=0
 "${pytest[@]}" -n "$workers" --dist loadfile -m "not timing" "${test_dirs[@]}" "$@" || status=$?
 timing=0
 "${pytest[@]}" -p no:xdist -m timing "${test_dirs[@]}" "$@" || timing=$?
-# 5: no test selected in that pass (e.g. -k naming tests of the other)
+# 5: no test selected in that pass (e.g. -k naming tests of the other); in both: 5
+if [[ $status -eq 5 && $timing -eq 5 ]]; then exit 5; fi
 [[ $status -eq 5 ]] && status=0
 [[ $timing -eq 5 ]] && timing=0
 exit $(( status > timing ? status : timing ))
