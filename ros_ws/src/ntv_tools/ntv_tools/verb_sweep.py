@@ -27,8 +27,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument('--metric', required=True,
                    help='max_roll_rad, lift_off_s, rollover_margin, force_rms_error_n, '
                         'tilt_tracking_rms_rad')
-    p.add_argument('--out', required=True, metavar='DIR',
-                   help='runs.jsonl (streamed), sweep.json, sweep.csv, sweep.png')
+    p.add_argument('--out', default=None, metavar='DIR',
+                   help='runs.jsonl (streamed), sweep.json, sweep.csv, sweep.png '
+                        '(default: results/sweep/<grid file name>, from here)')
     p.add_argument('--json', default=None, help='also write the contract JSON here')
     p.add_argument('--plot-axes', nargs='+', default=None, metavar='AXIS',
                    help='one or two axes to plot over (default: the first swept ones)')
@@ -47,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     for a in axes:
         if a not in points[0]:
             raise ValueError(f'--plot-axes: {a} is not an axis of {args.grid}')
-    out = Path(args.out)
+    out = Path(args.out) if args.out else Path('results', 'sweep', Path(args.grid).stem)
     t0 = time.perf_counter()
     with fanout.executor(args.workers, args.scheduler) as pool, \
             tqdm(total=len(points), desc='ntv sweep', unit='run', disable=None,
