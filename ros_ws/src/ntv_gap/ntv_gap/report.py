@@ -83,11 +83,13 @@ def summary(d: Diagnosis) -> str:
                                for x in c['cells_beyond'][:3]))
     if d.data is not None:
         ch = d.data.noise.channels
+        shown = [k for k in ('chassis.accel_y', 'body.accel_z', 'chassis.gyro_x',
+                             'potentiometer') if k in ch and ch[k].prior_sd > 0]
         lines.append('noise (estimated / vehicle file): ' + ', '.join(
-            f'{k} x{ch[k].ratio:.2f}' for k in ('chassis.accel_y', 'body.accel_z',
-                                               'chassis.gyro_x', 'potentiometer')
-            if k in ch and ch[k].prior_sd > 0)
-            + f' ({next(iter(ch.values())).method})')
+            f'{k} x{ch[k].ratio:.2f}' + (f' ({ch[k].coherent_share:.0%} of its band was '
+                                         'vibration)' if ch[k].coherent_share > 0
+                                         and 'vibration' in ch[k].method else '')
+            for k in shown) + f' ({next(iter(ch.values())).method.split(",")[0]})')
     lines.append('which (held-out chi^2 decrease, z, shrink of the RMS beyond the floor):')
     for f in d.fits[:5]:
         ps = ', '.join(f'{k}={val:.4g} [{f.ci90[k][0]:.3g}, {f.ci90[k][1]:.3g}]'

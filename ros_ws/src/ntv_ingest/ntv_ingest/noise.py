@@ -6,23 +6,43 @@ vibration, another reading of the sheet, another unit) the level differs, by a f
 of the sensor model is estimated from the data, and the sheet (or a vehicle file's
 measured densities) is only the prior:
 
-* **where**: in standstill segments when the run has them (odometry speed below
+* **where**: in standstill segments when the runs have them (odometry speed below
   ``STANDSTILL_SPEED_MPS`` for at least ``STANDSTILL_MIN_S``: the vehicle does nothing,
   every reading is noise) from ``STANDSTILL_BAND_LOW_HZ``; otherwise in the band above
   the manoeuvre, ``NOISE_BAND_LOW_HZ`` up to ``NOISE_BAND_TOP`` of Nyquist: a driven
-  vehicle's path and tilt hold nothing there (the driver tilts below ~1.5 Hz, the path's
+  vehicle's path and tilt hold little there (the driver tilts below ~1.5 Hz, the path's
   lateral acceleration changes over clothoids of >= 0.25 s, and the replay's inputs are
-  low-passed at 8 Hz), so what a sensor reads there is its noise. What a real effect puts
-  there is read as noise too: a road's wheel-hop response (10-20 Hz) raises the estimated
-  level (notes/gap.md, "What a run must hold").
-* **how**: the median of the Hann-windowed periodogram over the band, over ln 2 (the
-  periodogram of white noise of variance s^2 per sample is s^2 times an exponential
-  variate; the median ignores a resonance peak or a spur that covers less than half the
-  band), i.e. the per-sample variance of the white part.
-* **prior**: the log level is the precision-weighted mean of the data's (variance of the
-  log of a median of n exponential variates is 1 / (n ln^2 2); a quarter of it for the
-  log of the sd, doubled for the Hann window's correlation of neighbouring bins) and the prior's
-  (``PRIOR_LOG_SD``, a factor 3 at 1 sd: assumed); with hundreds of bins the data decide.
+  low-passed at 8 Hz).
+* **the vehicle's vibration is not noise**: a rough road's wheel-hop response (10-20 Hz)
+  fills that band too (on the shipped test set the vertical accelerations hold 20x the
+  sheet's level there), and read as noise it raises the floor in every band and hides
+  the effects (notes/gap.md). The two are told apart by coherence: one sensor's noise
+  is independent of every other unit's, while the vehicle's motion reaches all of them.
+  So, run by run and in each frequency bin of ``SEGMENT_S`` segments, a channel's
+  Fourier coefficients are regressed on those of the other units' channels
+  (:func:`reference_channels`), and the level is what the regression leaves (the
+  *conditioned spectrum*, Bendat & Piersol, Random Data, ch. 7). In a band of noise only
+  the regression explains nothing and this is the plain level. Where the vibration
+  dominates, what is left also holds the references' own noise that the regression
+  carries in, |h|^2 N_ref for one reference (two sensors cannot tell whose noise it is):
+  the level is an upper bound, which keeps the floor from being too low. The regression
+  spends q degrees of freedom per run, so it is used only where more than
+  ``COHERENT_SHARE_USED`` of the band is coherent (the plain level > 1.15x the sensor's);
+  elsewhere (every null run measured) the plain level of the whole run is kept. Shipped test
+  set: vertical accelerations 2.0x the sheet (12.8x from the whole band), lateral 3.4x
+  and 1.9x (4.5x, 2.7x), roll rates 1.2x and 1.1x (1.5x); out-of-plane channels 1.0x.
+* **how**: per bin the residual power over its degrees of freedom (per run K segments
+  less q references, summed over runs; a Gamma variate of that shape), the median over
+  the band's bins over the Gamma's median (the median ignores a resonance peak or a spur
+  that covers less than half the band), i.e. the per-sample variance of the white part.
+  A run too short for a channel's references (K - q < ``MIN_RESIDUAL_DOF``): no
+  regression. The plain level (standstill segments, the odometry, a band of noise): the
+  median of the Hann-windowed periodogram of the whole run or segment over ln 2 (shape 1).
+* **prior**: the log level is the precision-weighted mean of the data's (the variance of
+  the log of a median of n variates is 1 / (4 n (m f(m))^2), m the median, f the density;
+  a quarter of it for the log of the sd, doubled for the Hann window's correlation of
+  neighbouring bins) and the prior's (``PRIOR_LOG_SD``, a factor 3 at 1 sd: assumed);
+  with hundreds of bins the data decide.
 
 Levels are reported per sample (the grid's rate) and, for the accelerometers and gyros,
 as densities (per sqrt(Hz): s / sqrt(rate / 2)), beside the prior's. :meth:`NoiseEstimate.spec`
@@ -36,6 +56,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from scipy import stats
 
 from ntv_sim.sensors.models import SensorStreams, imu_spec, rpy_quaternion
 
@@ -47,7 +68,10 @@ STANDSTILL_MIN_S = 2.0
 STANDSTILL_AVERAGE_S = 0.5
 STANDSTILL_BAND_LOW_HZ = 1.0
 PRIOR_LOG_SD = float(np.log(3.0))
-MIN_BINS = 16                    # fewer bins in the band: the prior alone
+MIN_BINS = 16                    # less information (bins x Gamma shape): the prior alone
+SEGMENT_S = 0.64                 # 64 samples at 100 Hz: 18 bins of 1.6 Hz from 12 to 40 Hz
+COHERENT_SHARE_USED = 0.25       # above: the plain level would be > 1.15x the sensor's
+MIN_RESIDUAL_DOF = 4             # a run's segments less references: fewer, no regression
 AXES = ('x', 'y', 'z')
 
 
@@ -61,6 +85,7 @@ class ChannelNoise:
     unit: str
     method: str               # 'standstill' | 'band above the manoeuvre' | 'prior'
     bins: int
+    coherent_share: float = 0.0   # of the band's power: the vehicle's motion, not noise
 
     @property
     def density(self) -> float:
@@ -81,7 +106,7 @@ class ChannelNoise:
                 'prior_density': self.prior_density,
                 'ratio': self.ratio if self.prior_sd > 0 else None,   # JSON has no inf
                 'unit': self.unit, 'rate_hz': self.rate_hz, 'method': self.method,
-                'bins': self.bins}
+                'bins': self.bins, 'coherent_share': self.coherent_share}
 
 
 @dataclass(frozen=True)
@@ -159,16 +184,68 @@ def standstill_segments(streams: SensorStreams) -> list[slice]:
             if (b - a) / rate >= STANDSTILL_MIN_S]
 
 
-def _posterior(var: float, bins: int, prior_sd: float) -> float:
-    """The level's sd per sample: data and prior combined in log."""
-    if bins < MIN_BINS or var <= 0:
+def _median_factor(shape: float) -> float:
+    """Median of a Gamma variate of this shape and mean 1 (shape 1: ln 2)."""
+    return float(stats.gamma.median(shape) / shape)
+
+
+def _posterior(var: float, bins: int, prior_sd: float, shape: float = 1.0) -> float:
+    """The level's sd per sample: data (a median over ``bins`` Gamma variates of this
+    shape) and prior combined in log."""
+    if bins * shape < MIN_BINS or var <= 0:
         return prior_sd
     if prior_sd <= 0:
         return float(np.sqrt(var))
-    w_data = 2.0 * bins * np.log(2.0) ** 2      # 1 / var(log sd) (module docstring)
+    m = stats.gamma.median(shape) / shape
+    mf = m * stats.gamma.pdf(m, shape, scale=1.0 / shape)
+    w_data = 8.0 * bins * mf ** 2               # 1 / var(log sd) (module docstring)
     w_prior = 1.0 / PRIOR_LOG_SD ** 2
     log_sd = (w_data * 0.5 * np.log(var) + w_prior * np.log(prior_sd)) / (w_data + w_prior)
     return float(np.exp(log_sd))
+
+
+def segment_spectra(x: Array, rate_hz: float, band_hz: tuple[float, float]) -> npt.NDArray:
+    """Fourier coefficients (segments x bins in ``band_hz``) of ``x`` cut into
+    non-overlapping ``SEGMENT_S`` segments (independent: no overlap), each with its linear
+    trend removed and a Hann window, scaled so that white noise of variance s^2 per sample
+    has mean power s^2 in every bin."""
+    n = max(8, int(round(SEGMENT_S * rate_hz)))
+    segs = np.asarray(x, float)[: x.size // n * n].reshape(-1, n)
+    k = np.arange(n, dtype=float)
+    if segs.shape[0]:
+        slope, icpt = np.polyfit(k, segs.T, 1)
+        segs = segs - np.outer(slope, k) - icpt[:, None]
+    w = np.hanning(n)
+    f = np.fft.rfftfreq(n, 1.0 / rate_hz)
+    spec = np.fft.rfft(segs * w, axis=1) / np.sqrt(float(np.sum(w * w)))
+    return spec[:, (f >= band_hz[0]) & (f <= band_hz[1])]
+
+
+def incoherent_levels(spectra: dict[str, list[npt.NDArray]], refs: dict[str, list[str]]
+                      ) -> dict[str, tuple[float, int, float]]:
+    """Per channel of ``refs``: (the per-sample variance of the part of its band that is
+    incoherent with its references, the bins, the Gamma shape of each bin's estimate);
+    see the module docstring. ``spectra``: every channel's :func:`segment_spectra` per
+    run (segments x bins). The regression is made run by run: a run's speed changes the
+    vehicle's response and a recording's clock offset its phases, so one transfer per
+    bin holds within a run, not across runs; each run's residual power keeps its K - q
+    degrees of freedom and the runs' are summed."""
+    out = {}
+    for key, rk in refs.items():
+        total = np.zeros(spectra[key][0].shape[1])
+        dof = 0
+        for r, y in enumerate(spectra[key]):
+            y = y.T                                                   # bins x K
+            if rk:
+                a = np.stack([spectra[ref][r].T for ref in rk], axis=-1)   # bins x K x q
+                aha = np.einsum('bkq,bkr->bqr', a.conj(), a)
+                h = np.linalg.solve(aha, np.einsum('bkq,bk->bq', a.conj(), y)[..., None])
+                y = y - np.einsum('bkq,bq->bk', a, h[..., 0])
+            total += np.sum(np.abs(y) ** 2, axis=1)
+            dof += y.shape[1] - len(rk)
+        power = total / dof
+        out[key] = (float(np.median(power) / _median_factor(dof)), power.size, float(dof))
+    return out
 
 
 def _gm_high_band(sigma: float, tau_s: float, rate_hz: float, f_hz: float) -> float:
@@ -216,6 +293,18 @@ def _imu_channel(i: int, what: str, j: int) -> Callable[[SensorStreams], Array]:
     return read
 
 
+def reference_channels(imus: tuple[str, ...]) -> dict[str, list[str]]:
+    """Per grid-rate channel, the channels its band is regressed on: those of every
+    other unit (the other IMUs' accelerometers and gyros, the potentiometer), whose
+    noise is independent of its own. An IMU's orientation is a target only: its filter
+    makes it from that IMU's gyros, and the gyros already stand for its motion."""
+    unit = {f'{n}.{q}_{a}': n for n in imus for q in ('accel', 'gyro') for a in AXES}
+    unit['potentiometer'] = 'potentiometer'
+    refs = {key: [r for r, u in unit.items() if u != own] for key, own in unit.items()}
+    refs.update({f'{n}.roll': [r for r, u in unit.items() if u != n] for n in imus})
+    return refs
+
+
 def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstimate:
     """The noise level of every channel, pooled over ``runs`` (the same sensors; see the
     module docstring); ``prior``: the sensor spec whose levels are the prior (data sheet
@@ -228,38 +317,65 @@ def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstim
     odom_rate = 1.0 / float(np.median(np.diff(odom[0].odom_t))) if odom else rate
     imus = tuple(i.name for i in first.imus)
     priors = prior_levels(prior, imus, rate)
-    # per run, the pieces of it the levels are read from, and how
-    pieces = []
-    for s in runs:
-        segs = standstill_segments(s)
-        if segs:
-            t0, t1 = s.t[[sl.start for sl in segs]], s.t[[sl.stop - 1 for sl in segs]]
-            pieces.append((segs, [(s.odom_t >= a) & (s.odom_t <= b) for a, b in zip(t0, t1)],
-                           (STANDSTILL_BAND_LOW_HZ, 'standstill')))
-        else:
-            pieces.append(([slice(None)], [np.ones(s.odom_t.size, bool)],
-                           (NOISE_BAND_LOW_HZ, 'band above the manoeuvre')))
-    channels: dict[str, ChannelNoise] = {}
-
-    def add(key: str, read: Callable[[SensorStreams], Array], r: float, on_odom: bool) -> None:
-        p_sd, unit = priors[key]
-        ords, methods = [], set()
-        for s, (segs, masks, (low, method)) in zip(runs, pieces):
-            x = np.asarray(read(s), float)
-            for part in (masks if on_odom else segs):
-                ords.append(band_periodogram(x[part], r, (low, NOISE_BAND_TOP * r / 2)))
-            methods.add(method)
-        p = np.concatenate(ords) if ords else np.zeros(0)
-        var = float(np.median(p) / np.log(2.0)) if p.size else 0.0
-        sd = _posterior(var, p.size, p_sd)
-        method = ' and '.join(sorted(methods)) if p.size >= MIN_BINS and var > 0 else 'prior'
-        channels[key] = ChannelNoise(sd, p_sd, r, unit, method, int(p.size))
+    grid: dict[str, Callable[[SensorStreams], Array]] = {}
     for i, name in enumerate(imus):
         for j, a in enumerate(AXES):
-            add(f'{name}.accel_{a}', _imu_channel(i, 'linear_acceleration', j), rate, False)
-            add(f'{name}.gyro_{a}', _imu_channel(i, 'angular_velocity', j), rate, False)
-        add(f'{name}.roll', _imu_channel(i, 'roll', 0), rate, False)
-    add('potentiometer', lambda s: s.tilt, rate, False)
-    add('odometry.speed', lambda s: s.odom_speed, odom_rate, True)
-    add('odometry.yaw_rate', lambda s: s.odom_yaw_rate, odom_rate, True)
+            grid[f'{name}.accel_{a}'] = _imu_channel(i, 'linear_acceleration', j)
+            grid[f'{name}.gyro_{a}'] = _imu_channel(i, 'angular_velocity', j)
+        grid[f'{name}.roll'] = _imu_channel(i, 'roll', 0)
+    grid['potentiometer'] = lambda s: s.tilt
+    odometry: dict[str, Callable[[SensorStreams], Array]] = {
+        'odometry.speed': lambda s: s.odom_speed, 'odometry.yaw_rate': lambda s: s.odom_yaw_rate}
+    channels: dict[str, ChannelNoise] = {}
+
+    def add(key: str, r: float, var: float, bins: int, shape: float, method: str,
+            coherent: float = 0.0) -> None:
+        p_sd, unit = priors[key]
+        sd = _posterior(var, bins, p_sd, shape)
+        used = bins * shape >= MIN_BINS and var > 0
+        channels[key] = ChannelNoise(sd, p_sd, r, unit, method if used else 'prior', bins,
+                                     coherent if used else 0.0)
+
+    def periodogram_level(key: str, read: Callable[[SensorStreams], Array], r: float,
+                          parts: list[list[Any]], low_hz: float, method: str,
+                          coherent: float = 0.0) -> None:
+        top = NOISE_BAND_TOP * r / 2
+        ords = [band_periodogram(np.asarray(read(s), float)[part], r, (low_hz, top))
+                for s, ps in zip(runs, parts) for part in ps]
+        p = np.concatenate(ords) if ords else np.zeros(0)
+        add(key, r, float(np.median(p) / np.log(2.0)) if p.size else 0.0, int(p.size), 1.0,
+            method, coherent)
+
+    still = [standstill_segments(s) for s in runs]
+    if any(still):
+        # at standstill every reading is noise: the runs' standstill segments, all bands
+        masks = [[(s.odom_t >= s.t[sl.start]) & (s.odom_t <= s.t[sl.stop - 1]) for sl in segs]
+                 for s, segs in zip(runs, still)]
+        for key, read in grid.items():
+            periodogram_level(key, read, rate, [list(x) for x in still],
+                              STANDSTILL_BAND_LOW_HZ, 'standstill')
+        for key, read in odometry.items():
+            periodogram_level(key, read, odom_rate, masks, STANDSTILL_BAND_LOW_HZ, 'standstill')
+        return NoiseEstimate(channels, imus)
+    band = (NOISE_BAND_LOW_HZ, NOISE_BAND_TOP * rate / 2)
+    spectra = {key: [segment_spectra(np.asarray(read(s), float), rate, band) for s in runs]
+               for key, read in grid.items()}
+    refs = reference_channels(imus)
+    segments = min(x.shape[0] for x in next(iter(spectra.values())))
+    # too short a run to regress on that many: the plain level
+    refs = {key: r if segments - len(r) >= MIN_RESIDUAL_DOF else [] for key, r in refs.items()}
+    plain = incoherent_levels(spectra, {key: [] for key in refs})
+    levels = incoherent_levels(spectra, refs)
+    whole = [[slice(None)] for _ in runs]
+    for key, (var, bins, shape) in levels.items():
+        share = float(np.clip(1.0 - var / plain[key][0], 0.0, 1.0)) if plain[key][0] > 0 else 0.0
+        if share > COHERENT_SHARE_USED:
+            add(key, rate, var, bins, shape, 'band above the manoeuvre, vibration removed',
+                share)
+        else:
+            periodogram_level(key, grid[key], rate, whole, NOISE_BAND_LOW_HZ,
+                              'band above the manoeuvre', share)
+    for key, read in odometry.items():
+        periodogram_level(key, read, odom_rate, whole, NOISE_BAND_LOW_HZ,
+                          'band above the manoeuvre')
     return NoiseEstimate(channels, imus)

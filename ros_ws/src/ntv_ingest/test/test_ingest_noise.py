@@ -1,5 +1,7 @@
 """The sensors' noise estimated from a recording (ntv_ingest.noise): on synthetic streams
 of known white-noise levels under a manoeuvre of large slow signals, and at standstill."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -78,3 +80,59 @@ def test_the_spec_of_the_estimate_makes_a_monte_carlo_of_those_levels():
     q = SHEET['potentiometer']['resolution_rad'] ** 2 / 12
     assert spec['potentiometer']['noise_rad'] == pytest.approx(np.sqrt(0.0015 ** 2 - q),
                                                                rel=0.15)
+
+
+def vibrating(sd, seed, gains):
+    """``streams(sd, seed)`` plus a vehicle vibration in the noise band: one random
+    12-40 Hz source (a rough road's wheel hop) reaching the channels of ``gains``
+    (channel -> amplitude, m/s^2 or rad/s RMS), each with its own delay of up to 2 ms, the
+    same in every run (the vehicle's: filters, the clock offset the ingestion leaves)."""
+    s = streams(sd, seed)
+    rng = np.random.default_rng(1000 + seed)
+    delays = np.random.default_rng(999).uniform(0.0, 0.002, len(gains))
+    n = s.t.size
+    spec = np.fft.rfft(rng.normal(size=n))
+    f = np.fft.rfftfreq(n, 1.0 / RATE)
+    spec[(f < 10.0) | (f > 45.0)] = 0.0
+    imus = list(s.imus)
+    for (key, rms), delay in zip(gains.items(), delays):
+        x = np.fft.irfft(spec * np.exp(-2j * np.pi * f * delay), n)
+        x *= rms / np.std(x)
+        name, what = key.split('.')
+        i = [m.name for m in imus].index(name)
+        field = 'linear_acceleration' if what.startswith('accel') else 'angular_velocity'
+        arr = getattr(imus[i], field).copy()
+        arr[:, 'xyz'.index(what[-1])] += x
+        imus[i] = dataclasses.replace(imus[i], **{field: arr})
+    return dataclasses.replace(s, imus=tuple(imus))
+
+
+def test_a_vibration_that_reaches_every_imu_is_not_read_as_noise():
+    # a road's wheel hop at 8-50x the noise (the shipped test set has 20x on accel_z)
+    # reaches the vertical and lateral accelerations and the roll rates of both IMUs
+    gains = {'chassis.accel_z': 1.0, 'body.accel_z': 0.8, 'chassis.accel_y': 0.4,
+             'body.accel_y': 0.5, 'chassis.gyro_x': 0.1, 'body.gyro_x': 0.12}
+    sheet = noise.prior_levels(SHEET, ('chassis', 'body'), RATE)
+    sd = {**{k: sheet[k][0] for k in gains}, **LEVELS}
+    runs = [vibrating(sd, k, gains) for k in range(4)]
+    est = noise.estimate(runs, SHEET)
+    plain = noise.estimate([streams(sd, seed=k) for k in range(4)], SHEET)
+    for key, g in gains.items():
+        c = est.channels[key]
+        # What a regression on the other unit's channels leaves of one source seen by
+        # all: the sensor's own noise N plus the references' noise it leaks in,
+        # g^2 / sum_j (g_j^2 / N_j) (the best combination of the references): an upper
+        # bound, never below the sensor's level. Sampling: 18 bins x 4 runs x (18
+        # segments - 7 references) degrees of freedom, ~2 % on the sd; 8 % is 4 sd.
+        other = [k for k in gains if k.split('.')[0] != key.split('.')[0]]
+        bound = np.sqrt(sd[key] ** 2 + g ** 2 / sum(gains[k] ** 2 / sd[k] ** 2 for k in other))
+        assert c.sd == pytest.approx(bound, rel=0.08), key
+        assert c.sd > 0.95 * sd[key], key
+        assert c.coherent_share > 0.95, key
+        # the same runs without the vibration: the plain level, so the regression itself
+        # does not bias it
+        assert plain.channels[key].sd == pytest.approx(sd[key], rel=0.1), key
+    # the channels the vibration does not reach read as without it
+    for key in ('chassis.roll', 'body.gyro_y', 'potentiometer'):
+        assert est.channels[key].sd == pytest.approx(plain.channels[key].sd, rel=0.1), key
+        assert est.channels[key].coherent_share < 0.2, key
