@@ -1,20 +1,29 @@
 """Benchmark of the IPM multibody kernel, measured side by side in one run.
 
-Figures (keys carry their unit):
+Figures (keys carry their unit), all on the 20 s slalom at 8 m/s with the driver's tilt:
 
-* ``sim_step_us``: one 1 ms RK4 step of :func:`ntv_sim.model.multibody.integrate`
-  (4 solves of (3) + projection), warm, from a 20 s slalom at 8 m/s;
-* ``sim_slalom_20s_wall_s``: the whole run, ``ipm_sim.make_simulator`` + ``run()`` (which
-  includes ``motion()``), and ``sim_real_time_factor`` = 20 s / that;
-* ``baseline_numpy_step_us``: the same step written plainly: the dense (3n + nc) system
-  (3) assembled with numpy and solved by ``numpy.linalg.solve`` at every stage, the
-  projection likewise dense (same model functions, called from Python);
-* ``mujoco_step_us``: ``mj_step`` of a comparable planar 8-body chain (the IPM masses and
-  inertias, a floating base on two slides and a hinge, seven hinges, 1 ms, RK4), or
-  ``None`` with ``mujoco_reason`` when the package is missing.
+* ``sim_kernel_real_time_factor``: simulated seconds per wall second of
+  :func:`ntv_sim.model.multibody.integrate` over the whole run in one call, at the default
+  step ``ipm_sim.DT_S`` (``sim_dt_s``); ``sim_step_us`` is that per step;
+* ``baseline_1ms_real_time_factor``: the same kernel at 1 ms, the step it ran at before
+  the step was chosen by measured accuracy (notes/speed.md): the previous configuration,
+  kept as the baseline; ``sim_kernel_vs_1ms`` the ratio;
+* ``mujoco_real_time_factor``: MuJoCo (from PyPI, when installed) on the same model as
+  pure MJCF (:mod:`ntv_sim.mujoco_ipm`), the run's inputs as a control sequence to
+  ``mujoco.rollout`` (one call into C), its default Euler integrator at 1 ms;
+  ``sim_kernel_vs_mujoco`` the ratio of real-time factors; ``None`` with
+  ``mujoco_reason`` when the package is missing;
+* ``sim_run_wall_s`` and ``sim_run_real_time_factor``: what ``ntv sim`` reports as
+  ``wall_s`` (``ntv_sim.run.simulate_run``: the scenario, the driver, the rest state, the
+  kernel, the motion, the sensor models); ``sim_run_overhead_fraction`` the share of it
+  spent outside the kernel;
+* ``baseline_numpy_step_us``: one step written plainly: the dense (3n + nc) system (3)
+  assembled with numpy and solved by ``numpy.linalg.solve`` at every stage, the
+  projection likewise dense (same model functions, called from Python), at the default
+  step; ``speedup_vs_numpy`` against ``sim_step_us``.
 
 Every figure is the median of ``repeats`` runs; the ratios are medians of the ratios of
-runs taken back to back, since these machines are noisy.
+runs taken back to back (interleaved), since these machines are noisy.
 """
 from __future__ import annotations
 
@@ -24,12 +33,16 @@ from typing import Any
 
 import numpy as np
 
-from ntv_sim import ipm_sim, vehicle
+from ntv_sim import ipm_sim, mujoco_ipm, vehicle
 from ntv_sim.model import ipm
 from ntv_sim.model import multibody as mb
+from ntv_sim.run import RunRequest, simulate_run
 
 SLALOM_SPEED_MPS = 8.0
 SLALOM_DURATION_S = 20.0
+PREVIOUS_DT_S = 1e-3          # the step before the choice by accuracy (the baseline)
+MUJOCO_DT_S = 1e-3
+MUJOCO_SETTLE_S = 2.0         # MuJoCo starts from Table III; it settles on its tires first
 
 
 def _times(fn: Callable[[], object], repeats: int) -> list[float]:
@@ -41,10 +54,12 @@ def _times(fn: Callable[[], object], repeats: int) -> list[float]:
     return out
 
 
-def _slalom_inputs(model: ipm.IpmModel) -> tuple[ipm_sim.IpmSimulator, tuple[Any, ...], int]:
+def _slalom_inputs(model: ipm.IpmModel, dt_s: float = ipm_sim.DT_S
+                   ) -> tuple[ipm_sim.IpmSimulator, tuple[Any, ...], int]:
     """The simulator of the benchmark's slalom, the arguments of its whole-run
     :func:`~ntv_sim.model.multibody.integrate` call and its number of steps."""
-    cfg = ipm_sim.RunConfig(SLALOM_SPEED_MPS, 'driver', duration_s=SLALOM_DURATION_S)
+    cfg = ipm_sim.RunConfig(SLALOM_SPEED_MPS, 'driver', duration_s=SLALOM_DURATION_S,
+                            dt_s=dt_s)
     sim = ipm_sim.make_simulator(model, cfg)
     n = cfg.steps_per_sample
     steps = cfg.n_samples * n
@@ -87,43 +102,31 @@ def _numpy_step(model: ipm.IpmModel, sim: ipm_sim.IpmSimulator) -> Callable[[Any
     return step
 
 
-def mujoco_chain_xml(model: ipm.IpmModel, dt_s: float = 1e-3) -> str:
-    """MJCF of a planar chain of the IPM's bodies (x-z plane, hinges about y)."""
-    inertia = np.asarray(model.inertia)
-    mass = np.asarray(model.mass)
-    link = 0.15
-    bodies = ''
-    close = ''
-    for k in range(model.n_bodies):
-        pos = '0 0 0.6' if k == 0 else f'{link} 0 0'
-        joints = ('<joint name="x" type="slide" axis="1 0 0"/>'
-                  '<joint name="z" type="slide" axis="0 0 1"/>'
-                  '<joint name="r0" type="hinge" axis="0 1 0"/>') if k == 0 else \
-            f'<joint name="r{k}" type="hinge" axis="0 1 0" damping="1"/>'
-        i = inertia[k]
-        bodies += (f'<body name="b{k}" pos="{pos}">{joints}'
-                   f'<inertial pos="{link / 2} 0 0" mass="{mass[k]}" '
-                   f'diaginertia="{i} {i} {i}"/>')
-        close += '</body>'
-    return (f'<mujoco model="ipm_chain"><option timestep="{dt_s}" integrator="RK4" '
-            f'gravity="0 0 -{model.gravity}"><flag contact="disable"/></option>'
-            f'<worldbody>{bodies}{close}</worldbody></mujoco>')
-
-
-def _mujoco_runner(model: ipm.IpmModel, steps: int) -> tuple[Callable[[], None] | None, str]:
-    """A closure running ``steps`` mj_step calls, and the version (or why not)."""
+def _mujoco_runner(model: ipm.IpmModel, sim: ipm_sim.IpmSimulator
+                   ) -> tuple[Callable[[], None] | None, str]:
+    """A closure rolling out the slalom in MuJoCo (module docstring), and the version
+    (or why not)."""
     try:
         import mujoco
+        from mujoco import rollout
     except ImportError as e:
         return None, f'mujoco not importable: {e}'
-    mjm = mujoco.MjModel.from_xml_string(mujoco_chain_xml(model))
+    mjm = mujoco.MjModel.from_xml_string(mujoco_ipm.ipm_mjcf(model, MUJOCO_DT_S, 'Euler'))
     data = mujoco.MjData(mjm)
+    for _ in range(int(round(MUJOCO_SETTLE_S / MUJOCO_DT_S))):
+        mujoco.mj_step(mjm, data)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(mjm, spec))
+    mujoco.mj_getState(mjm, data, state, spec)
+    steps = int(round(SLALOM_DURATION_S / MUJOCO_DT_S))
+    # the inputs at each step's start: theta_d (the tilt servo) and the lateral force
+    t = np.arange(steps) * MUJOCO_DT_S
+    d = sim.setup.drive
+    control = np.column_stack([np.interp(t, d.t, d.theta[:, 0]),
+                               np.interp(t, d.t, d.lateral)])[None]
 
     def run() -> None:
-        mujoco.mj_resetData(mjm, data)
-        data.qvel[2:] = 0.1
-        for _ in range(steps):
-            mujoco.mj_step(mjm, data)
+        rollout.rollout(mjm, data, state[None], control)
     run()
     return run, str(mujoco.__version__)
 
@@ -132,6 +135,7 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     """All figures, measured back to back in this process (see the module docstring)."""
     model = vehicle.load().model
     sim, args, steps = _slalom_inputs(model)
+    _, args_1ms, _ = _slalom_inputs(model, PREVIOUS_DT_S)
     mb.integrate(*args)                                    # warm (and compile if cold)
     step = _numpy_step(model, sim)
     numpy_steps = 100
@@ -142,36 +146,45 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
         for k in range(numpy_steps):
             q, qd = step(q, qd, 2 * k)
     numpy_run()
-    cfg = ipm_sim.RunConfig(SLALOM_SPEED_MPS, 'driver', duration_s=SLALOM_DURATION_S)
+    request = RunRequest(model='ipm', scenario='slalom', speed_mps=SLALOM_SPEED_MPS,
+                         tilt='driver', duration_s=SLALOM_DURATION_S)
 
     def whole() -> None:
-        ipm_sim.make_simulator(model, cfg).run()
+        simulate_run(request)
     whole()
-    mj_steps = 20000
-    mj_run, mj_info = _mujoco_runner(model, mj_steps)
-    ours, base, walls, mj = [], [], [], []
+    mj_run, mj_info = _mujoco_runner(model, sim)
+    ours, prev, walls, base, mj = [], [], [], [], []
     for _ in range(repeats):
-        ours.append(_times(lambda: mb.integrate(*args), 1)[0] / steps * 1e6)
-        base.append(_times(numpy_run, 1)[0] / numpy_steps * 1e6)
-        walls.append(_times(whole, 1)[0])
+        ours.append(_times(lambda: mb.integrate(*args), 1)[0])
+        prev.append(_times(lambda: mb.integrate(*args_1ms), 1)[0])
         if mj_run is not None:
-            mj.append(_times(mj_run, 1)[0] / mj_steps * 1e6)
-    ours_a, base_a = np.array(ours), np.array(base)
+            mj.append(_times(mj_run, 1)[0])
+        walls.append(_times(whole, 1)[0])
+        base.append(_times(numpy_run, 1)[0] / numpy_steps * 1e6)
+    ours_a, prev_a, walls_a = np.array(ours), np.array(prev), np.array(walls)
+    step_us = ours_a / steps * 1e6
     out: dict[str, Any] = {
-        'sim_step_us': float(np.median(ours_a)),
-        'sim_slalom_20s_wall_s': float(np.median(walls)),
-        'sim_real_time_factor': float(SLALOM_DURATION_S / np.median(walls)),
-        'baseline_numpy_step_us': float(np.median(base_a)),
-        'speedup_vs_numpy': float(np.median(base_a / ours_a)),
+        'sim_dt_s': float(sim.config.dt_s),
+        'sim_kernel_real_time_factor': float(SLALOM_DURATION_S / np.median(ours_a)),
+        'sim_step_us': float(np.median(step_us)),
+        'baseline_1ms_real_time_factor': float(SLALOM_DURATION_S / np.median(prev_a)),
+        'sim_kernel_vs_1ms': float(np.median(prev_a / ours_a)),
+        'sim_run_wall_s': float(np.median(walls_a)),
+        'sim_run_real_time_factor': float(SLALOM_DURATION_S / np.median(walls_a)),
+        'sim_run_overhead_fraction': float(np.median(1.0 - ours_a / walls_a)),
+        'baseline_numpy_step_us': float(np.median(base)),
+        'speedup_vs_numpy': float(np.median(np.array(base) / step_us)),
         'repeats': repeats,
     }
     if mj:
-        out['mujoco_step_us'] = float(np.median(mj))
-        out['ratio_vs_mujoco'] = float(np.median(ours_a / np.array(mj)))
+        mj_a = np.array(mj)
+        out['mujoco_real_time_factor'] = float(SLALOM_DURATION_S / np.median(mj_a))
+        out['sim_kernel_vs_mujoco'] = float(np.median(mj_a / ours_a))
         out['mujoco_version'] = mj_info
+        out['mujoco_setup'] = f'pure MJCF (ntv_sim.mujoco_ipm), Euler, {MUJOCO_DT_S} s, rollout'
     else:
-        out['mujoco_step_us'] = None
-        out['ratio_vs_mujoco'] = None
+        out['mujoco_real_time_factor'] = None
+        out['sim_kernel_vs_mujoco'] = None
         out['mujoco_reason'] = mj_info
     return out
 

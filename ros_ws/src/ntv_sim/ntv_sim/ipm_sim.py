@@ -26,10 +26,15 @@ A run goes one way, and :func:`make_simulator` is the one place that takes it::
 An effect changes the model or the inputs before the simulator exists; the simulator
 only reads its setup.
 
-The integration step is 1 ms by default (RK4 + projection, :mod:`.model.multibody`); the
-fastest mode of the model, a side wheel on its tire (k = 1.1e5 N/m on 8.6 kg plus the
-suspension), has omega ~ 125 rad/s, so omega h = 0.125: RK4 is accurate to ~1e-5 per
-period there and far from its stability limit (2.8).
+The integration step is :data:`DT_S` = 2.5 ms by default (RK4 + projection,
+:mod:`.model.multibody`), chosen by measured accuracy (notes/speed.md): against a 0.25 ms
+reference over the 20 s slalom at 8 m/s, the 2.5 ms run's largest errors are 3e-7 rad in
+roll, 4e-5 m/s^2 at the IMUs, 1.6e-3 N in a tire's normal force and 7e-3 N at J2, each
+below 1e-3 of what the sensors resolve or their noise per sample (0.1 deg, ~0.03 m/s^2);
+1 ms gave 9e-8 rad, 1e-5 m/s^2, 4e-4 N, 2e-3 N, at 2.5 times the cost. 5 ms would give
+1.6e-3 m/s^2 and 0.3 N (5 % of the accelerometer noise): not taken. The fastest mode of
+the model, a side wheel on its tire (k = 1.1e5 N/m on 8.6 kg plus the suspension), has
+omega ~ 125 rad/s, so omega h = 0.31: far inside RK4's stability limit (2.8).
 """
 from __future__ import annotations
 
@@ -57,9 +62,12 @@ RoadFn = Callable[[Array, str], Array]                 # (s, tire) -> road heigh
 AccelFn = Callable[[int, Array, Array], Array]         # (grid row, q, qd) -> q''
 
 
-def step_for(sample_rate_hz: float, nominal_s: float = 1e-3) -> float:
+DT_S = 2.5e-3      # the default integration step (module docstring: measured accuracy)
+
+
+def step_for(sample_rate_hz: float, nominal_s: float = DT_S) -> float:
     """The integration step nearest ``nominal_s`` that divides the sample period into a
-    whole number of steps (1 ms at 100 Hz; 1.005 ms for a sensor 0.5 % slow, 99.5 Hz)."""
+    whole number of steps (2.5 ms at 100 Hz; 2.51 ms for a sensor 0.5 % slow, 99.5 Hz)."""
     return 1.0 / (sample_rate_hz * max(1, round(1.0 / (sample_rate_hz * nominal_s))))
 
 
@@ -70,7 +78,7 @@ class RunConfig:
     speed_mps: float
     tilt: str = 'driver'
     duration_s: float = 20.0
-    dt_s: float = 1e-3
+    dt_s: float = DT_S
     sample_rate_hz: float = 100.0
     mirror: bool = False
     undamped: bool = False
@@ -92,11 +100,13 @@ class RunConfig:
                              f'number of steps of {self.dt_s} s')
 
     @classmethod
-    def for_record(cls, t: Array, speed_mps: float, dt_s: float = 1e-3) -> RunConfig:
+    def for_record(cls, t: Array, speed_mps: float, dt_s: float | None = None) -> RunConfig:
         """A run as long as a record sampled uniformly at ``t`` (from its first sample),
-        its tilt prescribed (the record's theta_d drives J_r,d)."""
-        return cls(speed_mps, 'driver', duration_s=float(t[-1] - t[0]), dt_s=dt_s,
-                   sample_rate_hz=1.0 / float(t[1] - t[0]))
+        its tilt prescribed (the record's theta_d drives J_r,d); ``dt_s`` defaults to
+        :func:`step_for` the record's rate."""
+        rate = 1.0 / float(t[1] - t[0])
+        return cls(speed_mps, 'driver', duration_s=float(t[-1] - t[0]),
+                   dt_s=step_for(rate) if dt_s is None else dt_s, sample_rate_hz=rate)
 
     @property
     def steps_per_sample(self) -> int:

@@ -24,8 +24,8 @@ MODELS = {'ipm': ('slalom',), 'trike': ('elk', 'turn'),
 DEFAULT_SPEED = {'ipm': 8.0, 'trike': 60 / 3.6, 'flue': 15.0}
 # The odometry's physical envelope: no narrow tilting vehicle runs faster.
 MAX_SPEED_MPS = ENVELOPES['/ntv/odom']['speed'].hi
-# Assumed: 30 min of sim time; the input tables of a run at 1 ms steps then take about
-# 0.3 GB (the longest run anything here needs is the 10-min soak).
+# Assumed: 30 min of sim time; the input tables of a run at 2.5 ms steps then take about
+# 0.13 GB (the longest run anything here needs is the 10-min soak).
 MAX_DURATION_S = 1800.0
 
 
@@ -127,7 +127,7 @@ def load_effects(req: RunRequest) -> RequestEffects:
 def ipm_simulator(req: RunRequest, fx: RequestEffects) -> ipm_sim.IpmSimulator:
     """The IPM simulator of a request: its vehicle file, the course's duration unless the
     request sets one, its sample rate (any: the integration step is the one nearest
-    1 ms that divides the sample period, :func:`ipm_sim.step_for`), the effects file's
+    ``ipm_sim.DT_S`` that divides the sample period, :func:`ipm_sim.step_for`), the effects file's
     dynamics effects, force plugins and road profile."""
     v = req.load_vehicle()
     model = v.model

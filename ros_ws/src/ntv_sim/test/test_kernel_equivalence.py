@@ -59,7 +59,8 @@ def test_one_step_matches_full_newton_projection(model):
     cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=4.0)
     sim = ipm_sim.make_simulator(model, cfg)
     q, qd = sim.q, sim.qd
-    for k in range(0, 4000, 7):
+    # every 7th step of the 4 s (the tables' length at whatever the default step is)
+    for k in range(0, cfg.n_samples * cfg.steps_per_sample, 7):
         step = mb.integrate(q, qd, cfg.dt_s, 1, 1, sim.tables.window(slice(2 * k, 2 * k + 3)),
                             sim.q_extra, sim.rows, sim.forces)
         q1, qd1 = step.q, step.qd
