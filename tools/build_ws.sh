@@ -55,4 +55,12 @@ cd "$root"
         -DBUILD_TESTING=OFF \
         --no-warn-unused-cli
 
+# Compile the numba kernels into their on-disk cache now, not in the first `ntv sim`
+# (the install is a fresh copy, whose cache numba does not have: ~1 min to compile).
+(
+    set +u
+    source "$ws/install/setup.bash"
+    "$venv/bin/python" -m ntv_sim.warm
+)
+
 echo "$want" > "$stamp"

@@ -44,7 +44,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
+from scipy import linalg
 from scipy.spatial.transform import Rotation
 
 from ntv_sim.course import Slalom, SteadyTurn
@@ -78,7 +78,7 @@ class RunConfig:
     speed_mps: float
     tilt: str = 'driver'
     duration_s: float = 20.0
-    dt_s: float = DT_S
+    dt_s: float = 0.0            # s; 0: the step nearest DT_S that divides the sample period
     sample_rate_hz: float = 100.0
     mirror: bool = False
     undamped: bool = False
@@ -90,23 +90,23 @@ class RunConfig:
             raise ValueError(f'tilt must be one of {", ".join(TILT_MODES)}, got {self.tilt!r}')
         if not (np.isfinite(self.duration_s) and self.duration_s > 0):
             raise ValueError(f'duration must be > 0 s, got {self.duration_s}')
+        if not (np.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
+            raise ValueError(f'sample rate must be > 0 Hz, got {self.sample_rate_hz}')
+        if self.dt_s == 0.0:
+            object.__setattr__(self, 'dt_s', step_for(self.sample_rate_hz))
         if not (0 < self.dt_s <= 0.01):
             raise ValueError(f'dt must be in (0, 0.01] s, got {self.dt_s}')
-        if not self.sample_rate_hz > 0:
-            raise ValueError(f'sample rate must be > 0 Hz, got {self.sample_rate_hz}')
         ratio = 1.0 / (self.sample_rate_hz * self.dt_s)
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f'the sample period 1/{self.sample_rate_hz} Hz must be a whole '
                              f'number of steps of {self.dt_s} s')
 
     @classmethod
-    def for_record(cls, t: Array, speed_mps: float, dt_s: float | None = None) -> RunConfig:
+    def for_record(cls, t: Array, speed_mps: float, dt_s: float = 0.0) -> RunConfig:
         """A run as long as a record sampled uniformly at ``t`` (from its first sample),
-        its tilt prescribed (the record's theta_d drives J_r,d); ``dt_s`` defaults to
-        :func:`step_for` the record's rate."""
-        rate = 1.0 / float(t[1] - t[0])
-        return cls(speed_mps, 'driver', duration_s=float(t[-1] - t[0]),
-                   dt_s=step_for(rate) if dt_s is None else dt_s, sample_rate_hz=rate)
+        its tilt prescribed (the record's theta_d drives J_r,d)."""
+        return cls(speed_mps, 'driver', duration_s=float(t[-1] - t[0]), dt_s=dt_s,
+                   sample_rate_hz=1.0 / float(t[1] - t[0]))
 
     @property
     def steps_per_sample(self) -> int:
@@ -149,10 +149,17 @@ class TiltMotor:
 
     def discretise(self, h: float) -> tuple[Array, Array]:
         w, z = self.natural_frequency_radps, self.damping_ratio
-        sys = signal.cont2discrete((np.array([[0, 1], [-w * w, -2 * z * w]]),
-                                    np.array([[0], [w * w]]), np.eye(2), np.zeros((2, 1))),
-                                   h, method='zoh')
-        return np.asarray(sys[0]), np.asarray(sys[1]).ravel()
+        ad, bd = zoh(np.array([[0, 1], [-w * w, -2 * z * w]]), np.array([[0], [w * w]]), h)
+        return ad, bd.ravel()
+
+
+def zoh(a: Array, b: Array, h: float) -> tuple[Array, Array]:
+    """Ad, Bd of x' = A x + B u with u held over h: the blocks of expm([[A, B], [0, 0]] h),
+    as ``scipy.signal.cont2discrete(..., method='zoh')`` computes them (scipy.signal is
+    not imported for it: its import takes about 1 s of every ``ntv sim``)."""
+    n, m = b.shape
+    ms = linalg.expm(h * np.block([[a, b], [np.zeros((m, n + m))]]))
+    return ms[:n, :n], ms[:n, n:]
 
 
 DRIVER_GRID_S = 1e-4          # the driver model is solved on its own fine grid
@@ -178,9 +185,8 @@ def driver_tilt(model: ipm_model.IpmModel, lateral_mps2: Callable[[Array], Array
     fine = np.arange(0.0, float(t[-1]) + 2 * DRIVER_GRID_S, DRIVER_GRID_S)
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     b = np.array([[0.0], [w * w]])
-    ad, bd, *_ = signal.cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), DRIVER_GRID_S,
-                                      method='zoh')
-    # the recurrence of signal.dlsim (C = I, x0 = 0), compiled: dlsim loops in Python
+    ad, bd = zoh(a, b, DRIVER_GRID_S)
+    # the recurrence of scipy.signal.dlsim (C = I, x0 = 0), compiled: dlsim loops in Python
     x = mb.zoh_response(np.ascontiguousarray(ad), np.ascontiguousarray(bd).ravel(),
                         np.ascontiguousarray(target(fine), dtype=float))
     th = np.interp(t, fine, x[:, 0])

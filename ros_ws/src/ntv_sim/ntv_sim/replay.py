@@ -83,7 +83,7 @@ def zero_phase_lowpass(x: Array, rate_hz: float, cutoff_hz: float = INPUT_CUTOFF
 
 
 def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]] = (),
-            model: ipm.IpmModel | None = None, dt_s: float | None = None,
+            model: ipm.IpmModel | None = None, dt_s: float = 0.0,
             input_cutoff_hz: float = INPUT_CUTOFF_HZ
             ) -> tuple[sensors.SensorStreams, VehicleMotion]:
     """The model's noise-free readings for ``run`` with the candidate effects added

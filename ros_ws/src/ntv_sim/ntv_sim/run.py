@@ -127,15 +127,14 @@ def load_effects(req: RunRequest) -> RequestEffects:
 def ipm_simulator(req: RunRequest, fx: RequestEffects) -> ipm_sim.IpmSimulator:
     """The IPM simulator of a request: its vehicle file, the course's duration unless the
     request sets one, its sample rate (any: the integration step is the one nearest
-    ``ipm_sim.DT_S`` that divides the sample period, :func:`ipm_sim.step_for`), the effects file's
-    dynamics effects, force plugins and road profile."""
+    ``ipm_sim.DT_S`` that divides the sample period, ``ipm_sim.RunConfig``), the effects
+    file's dynamics effects, force plugins and road profile."""
     v = req.load_vehicle()
     model = v.model
     duration = req.duration_s or float(model.data['course']['duration_s'])
     rate = req.rate_hz(v)
     cfg = ipm_sim.RunConfig(req.speed_mps, req.tilt, duration_s=duration,
-                            dt_s=ipm_sim.step_for(rate), sample_rate_hz=rate,
-                            mirror=req.mirror)
+                            sample_rate_hz=rate, mirror=req.mirror)
     spec = fx.spec
     return ipm_sim.make_simulator(model, cfg, plugins=spec.plugins if spec else (),
                                   road=spec.road if spec else None, dynamics=fx.dynamics)

@@ -16,7 +16,6 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from ntv_sim import vehicle
@@ -99,7 +98,10 @@ def _gauss_markov(rng: np.random.Generator, n: int, dims: int, sigma: float, tau
     e = np.zeros((n, dims))
     e[0] = rng.normal(0, sigma, dims)
     drive = rng.normal(0, sigma * np.sqrt(1 - a * a), (n, dims))
-    e[1:] = signal.lfilter([1.0], [1.0, -a], drive[1:], axis=0, zi=a * e[:1])[0]
+    # the recurrence in the order of operations scipy.signal.lfilter([1], [1, -a]) uses
+    # (same numbers; scipy.signal's import takes about 1 s of every ntv sim)
+    for k in range(1, n):
+        e[k] = drive[k] + a * e[k - 1]
     return e
 
 
