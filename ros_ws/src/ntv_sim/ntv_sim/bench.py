@@ -2,16 +2,21 @@
 
 Figures (keys carry their unit), all on the 20 s slalom at 8 m/s with the driver's tilt:
 
-* ``sim_kernel_real_time_factor``: simulated seconds per wall second of
-  :func:`ntv_sim.model.multibody.integrate` over the whole run in one call, at the default
-  step ``ipm_sim.DT_S`` (``sim_dt_s``); ``sim_step_us`` is that per step;
-* ``baseline_1ms_real_time_factor``: the same kernel at 1 ms, the step it ran at before
-  the step was chosen by measured accuracy (notes/speed.md): the previous configuration,
-  kept as the baseline; ``sim_kernel_vs_1ms`` the ratio;
+* ``sim_kernel_real_time_factor``: simulated seconds per wall second of the simulator's
+  kernel (:func:`ntv_sim.model.schur_code.kernel`: ``multibody.integrate`` with the Schur
+  factor unrolled) over the whole run in one call, at the default step ``ipm_sim.DT_S``
+  (``sim_dt_s``); ``sim_step_us`` is that per step;
+* ``baseline_generic_real_time_factor``: the previous kernel,
+  :func:`ntv_sim.model.multibody.integrate` (sparse loops over the pattern; the generated
+  one's template, kept as this baseline), at the same step; ``sim_kernel_vs_generic``;
+* ``baseline_1ms_real_time_factor``: the previous kernel at 1 ms, the step it ran at
+  before the step was chosen by measured accuracy (notes/speed.md): the previous
+  configuration as a whole; ``sim_kernel_vs_1ms``;
 * ``mujoco_real_time_factor``: MuJoCo (from PyPI, when installed) on the same model as
   pure MJCF (:mod:`ntv_sim.mujoco_ipm`), the run's inputs as a control sequence to
-  ``mujoco.rollout`` (one call into C), its default Euler integrator at 1 ms;
-  ``sim_kernel_vs_mujoco`` the ratio of real-time factors; ``None`` with
+  ``mujoco.rollout`` (one call into C), its default Euler integrator at 1 ms, and
+  ``mujoco_2ms_real_time_factor`` at MuJoCo's default 2 ms; ``sim_kernel_vs_mujoco`` and
+  ``sim_kernel_vs_mujoco_2ms`` the ratios of real-time factors; ``None`` with
   ``mujoco_reason`` when the package is missing;
 * ``sim_run_wall_s`` and ``sim_run_real_time_factor``: what ``ntv sim`` reports as
   ``wall_s`` (``ntv_sim.run.simulate_run``: the scenario, the driver, the rest state, the
@@ -34,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from ntv_sim import ipm_sim, mujoco_ipm, vehicle
-from ntv_sim.model import ipm
+from ntv_sim.model import ipm, schur_code
 from ntv_sim.model import multibody as mb
 from ntv_sim.run import RunRequest, simulate_run
 
@@ -42,6 +47,7 @@ SLALOM_SPEED_MPS = 8.0
 SLALOM_DURATION_S = 20.0
 PREVIOUS_DT_S = 1e-3          # the step before the choice by accuracy (the baseline)
 MUJOCO_DT_S = 1e-3
+MUJOCO_DEFAULT_DT_S = 2e-3    # MuJoCo's own default timestep
 MUJOCO_SETTLE_S = 2.0         # MuJoCo starts from Table III; it settles on its tires first
 
 
@@ -102,25 +108,25 @@ def _numpy_step(model: ipm.IpmModel, sim: ipm_sim.IpmSimulator) -> Callable[[Any
     return step
 
 
-def _mujoco_runner(model: ipm.IpmModel, sim: ipm_sim.IpmSimulator
+def _mujoco_runner(model: ipm.IpmModel, sim: ipm_sim.IpmSimulator, dt_s: float
                    ) -> tuple[Callable[[], None] | None, str]:
-    """A closure rolling out the slalom in MuJoCo (module docstring), and the version
-    (or why not)."""
+    """A closure rolling out the slalom in MuJoCo at step ``dt_s`` (module docstring), and
+    the version (or why not)."""
     try:
         import mujoco
         from mujoco import rollout
     except ImportError as e:
         return None, f'mujoco not importable: {e}'
-    mjm = mujoco.MjModel.from_xml_string(mujoco_ipm.ipm_mjcf(model, MUJOCO_DT_S, 'Euler'))
+    mjm = mujoco.MjModel.from_xml_string(mujoco_ipm.ipm_mjcf(model, dt_s, 'Euler'))
     data = mujoco.MjData(mjm)
-    for _ in range(int(round(MUJOCO_SETTLE_S / MUJOCO_DT_S))):
+    for _ in range(int(round(MUJOCO_SETTLE_S / dt_s))):
         mujoco.mj_step(mjm, data)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state = np.empty(mujoco.mj_stateSize(mjm, spec))
     mujoco.mj_getState(mjm, data, state, spec)
-    steps = int(round(SLALOM_DURATION_S / MUJOCO_DT_S))
+    steps = int(round(SLALOM_DURATION_S / dt_s))
     # the inputs at each step's start: theta_d (the tilt servo) and the lateral force
-    t = np.arange(steps) * MUJOCO_DT_S
+    t = np.arange(steps) * dt_s
     d = sim.setup.drive
     control = np.column_stack([np.interp(t, d.t, d.theta[:, 0]),
                                np.interp(t, d.t, d.lateral)])[None]
@@ -136,7 +142,9 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     model = vehicle.load().model
     sim, args, steps = _slalom_inputs(model)
     _, args_1ms, _ = _slalom_inputs(model, PREVIOUS_DT_S)
-    mb.integrate(*args)                                    # warm (and compile if cold)
+    kernel = schur_code.kernel(sim.rows)
+    kernel.integrate(*args)                                # warm (and compile if cold)
+    mb.integrate(*args)
     step = _numpy_step(model, sim)
     numpy_steps = 100
     q0, qd0 = sim.q.copy(), sim.qd.copy()
@@ -152,21 +160,27 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     def whole() -> None:
         simulate_run(request)
     whole()
-    mj_run, mj_info = _mujoco_runner(model, sim)
-    ours, prev, walls, base, mj = [], [], [], [], []
+    mj_run, mj_info = _mujoco_runner(model, sim, MUJOCO_DT_S)
+    mj2_run, _ = _mujoco_runner(model, sim, MUJOCO_DEFAULT_DT_S)
+    ours, gen, prev, walls, base, mj, mj2 = [], [], [], [], [], [], []
     for _ in range(repeats):
-        ours.append(_times(lambda: mb.integrate(*args), 1)[0])
+        ours.append(_times(lambda: kernel.integrate(*args), 1)[0])
+        gen.append(_times(lambda: mb.integrate(*args), 1)[0])
         prev.append(_times(lambda: mb.integrate(*args_1ms), 1)[0])
-        if mj_run is not None:
+        if mj_run is not None and mj2_run is not None:
             mj.append(_times(mj_run, 1)[0])
+            mj2.append(_times(mj2_run, 1)[0])
         walls.append(_times(whole, 1)[0])
         base.append(_times(numpy_run, 1)[0] / numpy_steps * 1e6)
-    ours_a, prev_a, walls_a = np.array(ours), np.array(prev), np.array(walls)
+    ours_a, gen_a, prev_a = np.array(ours), np.array(gen), np.array(prev)
+    walls_a = np.array(walls)
     step_us = ours_a / steps * 1e6
     out: dict[str, Any] = {
         'sim_dt_s': float(sim.config.dt_s),
         'sim_kernel_real_time_factor': float(SLALOM_DURATION_S / np.median(ours_a)),
         'sim_step_us': float(np.median(step_us)),
+        'baseline_generic_real_time_factor': float(SLALOM_DURATION_S / np.median(gen_a)),
+        'sim_kernel_vs_generic': float(np.median(gen_a / ours_a)),
         'baseline_1ms_real_time_factor': float(SLALOM_DURATION_S / np.median(prev_a)),
         'sim_kernel_vs_1ms': float(np.median(prev_a / ours_a)),
         'sim_run_wall_s': float(np.median(walls_a)),
@@ -177,14 +191,17 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
         'repeats': repeats,
     }
     if mj:
-        mj_a = np.array(mj)
+        mj_a, mj2_a = np.array(mj), np.array(mj2)
         out['mujoco_real_time_factor'] = float(SLALOM_DURATION_S / np.median(mj_a))
         out['sim_kernel_vs_mujoco'] = float(np.median(mj_a / ours_a))
+        out['mujoco_2ms_real_time_factor'] = float(SLALOM_DURATION_S / np.median(mj2_a))
+        out['sim_kernel_vs_mujoco_2ms'] = float(np.median(mj2_a / ours_a))
         out['mujoco_version'] = mj_info
-        out['mujoco_setup'] = f'pure MJCF (ntv_sim.mujoco_ipm), Euler, {MUJOCO_DT_S} s, rollout'
+        out['mujoco_setup'] = 'pure MJCF (ntv_sim.mujoco_ipm), Euler, rollout'
     else:
-        out['mujoco_real_time_factor'] = None
-        out['sim_kernel_vs_mujoco'] = None
+        for key in ('mujoco_real_time_factor', 'sim_kernel_vs_mujoco',
+                    'mujoco_2ms_real_time_factor', 'sim_kernel_vs_mujoco_2ms'):
+            out[key] = None
         out['mujoco_reason'] = mj_info
     return out
 

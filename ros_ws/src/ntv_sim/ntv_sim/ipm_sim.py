@@ -51,6 +51,7 @@ from ntv_sim.course import Slalom, SteadyTurn
 from ntv_sim.effects_file import EffectsFileError
 from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
+from ntv_sim.model import schur_code
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
 from ntv_sim.sensors.models import RPY
 from ntv_sim.validity import RunStatus, first_departure, static_rollover_angle
@@ -416,6 +417,8 @@ class IpmSimulator:
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)
         free = config.tilt == 'controller'
         self.rows = model.rows(free_tilt=free)
+        # multibody.integrate with the Schur factor of these rows unrolled (same numbers)
+        self._kernel = schur_code.kernel(self.rows)
         self.forces = model.force_elements(undamped=config.undamped,
                                            strut_friction_n=setup.strut_friction_n,
                                            tilt_stop=free)
@@ -551,9 +554,9 @@ class IpmSimulator:
             if self.plugins:
                 q, qd, viol = self._advance_python(g0, n)
             else:
-                run = mb.integrate(self.q, self.qd, cfg.dt_s, n, n,
-                                   self.tables.window(slice(g0, g0 + 2 * n + 1)),
-                                   self.q_extra, self.rows, self.forces)
+                run = self._kernel.integrate(self.q, self.qd, cfg.dt_s, n, n,
+                                             self.tables.window(slice(g0, g0 + 2 * n + 1)),
+                                             self.q_extra, self.rows, self.forces)
                 q, qd, viol = run.q, run.qd, run.max_violation
             q_prev, qd_prev = self.q, self.qd
             self.q, self.qd = q, qd
@@ -603,9 +606,9 @@ class IpmSimulator:
             g0 = 2 * self.k * n
             sl = slice(g0, g0 + 2 * m * n + 1)
             try:
-                run = mb.integrate(self.q, self.qd, cfg.dt_s, m * n, n,
-                                   self.tables.window(sl), self.q_extra, self.rows,
-                                   self.forces)
+                run = self._kernel.integrate(self.q, self.qd, cfg.dt_s, m * n, n,
+                                             self.tables.window(sl), self.q_extra,
+                                             self.rows, self.forces)
             except ValueError:
                 # the rank was lost in this chunk: step it sample by sample to say where
                 for _ in range(m):

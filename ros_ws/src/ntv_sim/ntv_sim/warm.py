@@ -3,8 +3,10 @@
 ``tools/build_ws.sh`` runs ``python -m ntv_sim.warm`` after each build: colcon installs a
 copy of the sources, which numba's cache does not recognise, so without this the first
 ``ntv sim`` after ``make setup`` compiles for about a minute (81 s measured on a loaded
-machine, against 8.6 s once cached; notes/speed.md). Each call below is the shortest run
-that reaches a kernel with the argument types the verbs give it.
+machine, against 8.6 s once cached; notes/speed.md), and the generated kernels of
+:mod:`ntv_sim.model.schur_code` (the IPM's driven and free-tilt topologies) take about
+30 s each more. Each call below is the shortest run that reaches a kernel with the
+argument types the verbs give it.
 """
 from __future__ import annotations
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from ntv_sim import ipm_sim, vehicle
-from ntv_sim.model import ipm
+from ntv_sim.model import ipm, schur_code
 from ntv_sim.model import multibody as mb
 
 
@@ -87,3 +87,29 @@ def test_equilibrium_cache_returns_copies(model):
     a.q[:] = 0.0
     b = ipm.equilibrium(model, road_height_m=-0.003)
     assert np.abs(b.q).max() > 0.1
+
+
+@pytest.mark.parametrize('tilt', ['driver', 'controller'])
+def test_generated_kernel_equals_the_sparse_kernel_to_the_bit(model, tilt):
+    # schur_code unrolls the factor and solves in the sparse loops' order of operations,
+    # so its integrate must give the same numbers exactly (driven and free tilt rows).
+    cfg = ipm_sim.RunConfig(8.0, tilt, duration_s=3.0)
+    sim = ipm_sim.make_simulator(model, cfg)
+    if tilt == 'controller':
+        sim.tables.torque[:] = 200.0 * np.sin(np.linspace(0.0, 9.0, sim.tables.torque.size))
+    steps = cfg.n_samples * cfg.steps_per_sample
+    args = (sim.q, sim.qd, cfg.dt_s, steps, cfg.steps_per_sample, sim.tables, sim.q_extra,
+            sim.rows, sim.forces)
+    a = mb.integrate(*args)
+    b = schur_code.kernel(sim.rows).integrate(*args)
+    assert np.abs(a.sample_q[:, 2::3]).max() > 0.01          # it moved
+    for name in a._fields:
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+def test_generated_kernel_is_one_module_per_topology(model):
+    assert schur_code.kernel(model.rows()) is schur_code.kernel(model.rows())
+    assert schur_code.kernel(model.rows()) is not schur_code.kernel(model.rows(True))
+    # the geometry is not part of the pattern: a moved mass centre shares the kernel
+    shifted = model.with_mass_centre_shift('m_b2', 0.02)
+    assert schur_code.kernel(shifted.rows()) is schur_code.kernel(model.rows())

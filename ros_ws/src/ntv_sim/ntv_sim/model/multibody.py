@@ -34,7 +34,10 @@ take cos/sin of each body once per evaluation, and factor the Schur complement w
 sparse Cholesky whose pattern and fill-reducing (minimum-degree) order are computed
 once per call of :func:`integrate` (:func:`_symbolic`): A_km is non-zero only when rows
 k and m share a body, and with the order that eliminates the parallel links and the
-fork slider first the factor needs ~230 multiply-adds instead of ~970 dense.
+fork slider first the factor needs ~230 multiply-adds instead of ~970 dense. The
+simulator runs :func:`integrate` as :mod:`.schur_code` generates it for its topology:
+the same source with that factor and the solves unrolled (the same numbers, the factor
+4-5x faster); the loops here are the template, the bench's baseline and the reference.
 
 Arguments: the kernels take named records (NamedTuples, which numba passes as structs):
 :class:`ConstraintRows` and :class:`ForceElements` describe the model,
