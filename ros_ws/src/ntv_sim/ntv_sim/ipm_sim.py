@@ -44,7 +44,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy import linalg
 from scipy.spatial.transform import Rotation
 
 from ntv_sim.course import Slalom, SteadyTurn
@@ -155,12 +154,30 @@ class TiltMotor:
 
 
 def zoh(a: Array, b: Array, h: float) -> tuple[Array, Array]:
-    """Ad, Bd of x' = A x + B u with u held over h: the blocks of expm([[A, B], [0, 0]] h),
-    as ``scipy.signal.cont2discrete(..., method='zoh')`` computes them (scipy.signal is
-    not imported for it: its import takes about 1 s of every ``ntv sim``)."""
+    """Ad, Bd of x' = A x + B u with u held over h: the blocks of exp([[A, B], [0, 0]] h),
+    as ``scipy.signal.cont2discrete(..., method='zoh')`` forms them (scipy.signal is not
+    imported for it: its import takes about 1 s of every ``ntv sim``)."""
     n, m = b.shape
-    ms = linalg.expm(h * np.block([[a, b], [np.zeros((m, n + m))]]))
+    ms = _expm(h * np.block([[a, b], [np.zeros((m, n + m))]]))
     return ms[:n, :n], ms[:n, n:]
+
+
+def _expm(x: Array) -> Array:
+    """exp(x) of a small matrix by scaling and squaring its Taylor series: scaled to
+    |x|_1 <= 1/2, 18 terms leave < 1e-22. (scipy.linalg.expm agrees to round-off, 1e-16
+    relative, but takes 10-25 ms on these 3 x 3 matrices, measured: most of a
+    simulator's set-up.)"""
+    norm = float(np.abs(x).sum(axis=0).max())
+    squarings = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    scaled = x / 2.0 ** squarings
+    term = np.eye(x.shape[0])
+    total = term.copy()
+    for k in range(1, 19):
+        term = term @ scaled / k
+        total = total + term
+    for _ in range(squarings):
+        total = total @ total
+    return total
 
 
 DRIVER_GRID_S = 1e-4          # the driver model is solved on its own fine grid
