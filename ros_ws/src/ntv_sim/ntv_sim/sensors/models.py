@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from ntv_sim import vehicle
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
+from ntv_sim.model.multibody import zoh_response
 
 Array = npt.NDArray[np.float64]
 GRAVITY = 9.81
@@ -98,10 +99,14 @@ def _gauss_markov(rng: np.random.Generator, n: int, dims: int, sigma: float, tau
     e = np.zeros((n, dims))
     e[0] = rng.normal(0, sigma, dims)
     drive = rng.normal(0, sigma * np.sqrt(1 - a * a), (n, dims))
-    # the recurrence in the order of operations scipy.signal.lfilter([1], [1, -a]) uses
-    # (same numbers; scipy.signal's import takes about 1 s of every ntv sim)
-    for k in range(1, n):
-        e[k] = drive[k] + a * e[k - 1]
+    # e_k = drive_k + a e_k-1, compiled, in the order of operations of
+    # scipy.signal.lfilter([1], [1, -a]) (same numbers; scipy.signal's import takes about
+    # 1 s of every ntv sim, a Python loop 6 ms a call): x_k+1 = a x_k + u_k from x_0 = 0
+    # with u = [e_0, drive_1, ..., drive_n-1, 0] gives e = x_1..x_n
+    ad, bd = np.full((1, 1), a), np.ones(1)
+    for j in range(dims):
+        u = np.concatenate([e[:1, j], drive[1:, j], [0.0]])
+        e[:, j] = zoh_response(ad, bd, u)[1:, 0]
     return e
 
 
