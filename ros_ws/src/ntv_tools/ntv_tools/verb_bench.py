@@ -16,8 +16,9 @@ from typing import Any
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         'bench', help='performance figures with same-run baselines',
-        description='Simulator step and real-time factor (vs a plain numpy augmented-DAE '
-                    'step and MuJoCo when installed), estimator per-sample cost and offline '
+        description='Simulator kernel and run real-time factors (vs the previous kernel, '
+                    'a plain numpy augmented-DAE step and, when installed, MuJoCo on the '
+                    'same IPM model as pure MJCF), estimator per-sample cost and offline '
                     'throughput (vs baselines), and the time of one gap diagnosis.')
     p.add_argument('--repeats', type=int, default=5, help='repeats per figure (median)')
     p.add_argument('--skip-gap', action='store_true', help='leave the gap diagnosis out')
