@@ -32,7 +32,8 @@ def test_epoch_stamps_make_a_grid_the_model_accepts(logger_bag, synth):
     assert t[0] == 0.0 and np.all(np.diff(t) == pytest.approx(0.01, abs=1e-12))
     cfg = ipm_sim.RunConfig(6.0, 'driver', duration_s=float(t[-1]),
                             sample_rate_hz=1.0 / float(t[1] - t[0]))
-    assert cfg.steps_per_sample == 10
+    # the nominal step fits the conditioned 100 Hz grid (10 steps when it was 1 ms)
+    assert cfg.dt_s == pytest.approx(ipm_sim.DT_S, rel=1e-9)
     assert abs(rec.t0_ns - synth.START_NS) < 1000              # integer ns, not float s
     rep = rec.report.topics[topics.CHASSIS]
     assert rep.rate_hz == pytest.approx(100.0001, rel=1e-8)

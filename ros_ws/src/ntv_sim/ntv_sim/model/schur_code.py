@@ -1,8 +1,9 @@
 r"""The kernel of :mod:`.multibody` with its Schur factor and solves as straight-line code.
 
-The pattern of A = Phi_q M^-1 Phi_q^T and of its Cholesky factor is fixed by the
-constraint topology (which rows, between which bodies: :func:`.multibody._symbolic`), not
-by the geometry or the masses. :func:`kernel` writes, for one topology, a module in which
+The pattern of A = Phi_q M^-1 Phi_q^T (the Schur complement of the augmented system (3),
+seed 000 III-C) and of its Cholesky factor is fixed by the constraint topology (which
+rows, between which bodies: :func:`.multibody._symbolic`), not by the geometry or the
+masses. :func:`kernel` writes, for one topology, a module in which
 ``_factor_into`` and ``_solve_factored`` are that factorisation and those two triangular
 solves unrolled (every index a literal, every operation in the order of the sparse loops,
 so the numbers are the same to the bit), followed by the source of
@@ -13,7 +14,7 @@ unrolled factor. Measured (notes/speed.md): the factor 4-5x faster than the spar
 numba caches a kernel by its file, and not at all when it takes a jitted function as an
 argument, hence a file per topology, named by the hash of its text (the topology and
 the kernel's source), in ``__pycache__/ntv_kernels`` beside this module; compiling one takes
-about 30 s (loaded machine), once per machine (``ntv_sim.warm`` does the IPM's two, driven
+30-60 s (loaded machine), once per machine (``ntv_sim.warm`` does the IPM's two, driven
 and free tilt, at set-up).
 """
 from __future__ import annotations
