@@ -26,10 +26,15 @@ A run goes one way, and :func:`make_simulator` is the one place that takes it::
 An effect changes the model or the inputs before the simulator exists; the simulator
 only reads its setup.
 
-The integration step is 1 ms by default (RK4 + projection, :mod:`.model.multibody`); the
-fastest mode of the model, a side wheel on its tire (k = 1.1e5 N/m on 8.6 kg plus the
-suspension), has omega ~ 125 rad/s, so omega h = 0.125: RK4 is accurate to ~1e-5 per
-period there and far from its stability limit (2.8).
+The integration step is :data:`DT_S` = 2.5 ms by default (RK4 + projection,
+:mod:`.model.multibody`), chosen by measured accuracy (notes/speed.md): against a 0.25 ms
+reference over the 20 s slalom at 8 m/s, the 2.5 ms run's largest errors are 3e-7 rad in
+roll, 4e-5 m/s^2 at the IMUs, 1.6e-3 N in a tire's normal force and 7e-3 N at J2, each
+below 1e-3 of what the sensors resolve or their noise per sample (0.1 deg, ~0.03 m/s^2);
+1 ms gave 9e-8 rad, 1e-5 m/s^2, 4e-4 N, 2e-3 N, at 2.5 times the cost. 5 ms would give
+1.6e-3 m/s^2 and 0.3 N (5 % of the accelerometer noise): not taken. The fastest mode of
+the model, a side wheel on its tire (k = 1.1e5 N/m on 8.6 kg plus the suspension), has
+omega ~ 125 rad/s, so omega h = 0.31: far inside RK4's stability limit (2.8).
 """
 from __future__ import annotations
 
@@ -39,13 +44,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy import signal
 from scipy.spatial.transform import Rotation
 
 from ntv_sim.course import Slalom, SteadyTurn
 from ntv_sim.effects_file import EffectsFileError
 from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
+from ntv_sim.model import schur_code
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
 from ntv_sim.sensors.models import RPY
 from ntv_sim.validity import RunStatus, first_departure, static_rollover_angle
@@ -57,9 +62,12 @@ RoadFn = Callable[[Array, str], Array]                 # (s, tire) -> road heigh
 AccelFn = Callable[[int, Array, Array], Array]         # (grid row, q, qd) -> q''
 
 
-def step_for(sample_rate_hz: float, nominal_s: float = 1e-3) -> float:
+DT_S = 2.5e-3      # the default integration step (module docstring: measured accuracy)
+
+
+def step_for(sample_rate_hz: float, nominal_s: float = DT_S) -> float:
     """The integration step nearest ``nominal_s`` that divides the sample period into a
-    whole number of steps (1 ms at 100 Hz; 1.005 ms for a sensor 0.5 % slow, 99.5 Hz)."""
+    whole number of steps (2.5 ms at 100 Hz; 2.51 ms for a sensor 0.5 % slow, 99.5 Hz)."""
     return 1.0 / (sample_rate_hz * max(1, round(1.0 / (sample_rate_hz * nominal_s))))
 
 
@@ -70,7 +78,7 @@ class RunConfig:
     speed_mps: float
     tilt: str = 'driver'
     duration_s: float = 20.0
-    dt_s: float = 1e-3
+    dt_s: float = 0.0            # s; 0: the step nearest DT_S that divides the sample period
     sample_rate_hz: float = 100.0
     mirror: bool = False
     undamped: bool = False
@@ -82,17 +90,19 @@ class RunConfig:
             raise ValueError(f'tilt must be one of {", ".join(TILT_MODES)}, got {self.tilt!r}')
         if not (np.isfinite(self.duration_s) and self.duration_s > 0):
             raise ValueError(f'duration must be > 0 s, got {self.duration_s}')
+        if not (np.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
+            raise ValueError(f'sample rate must be > 0 Hz, got {self.sample_rate_hz}')
+        if self.dt_s == 0.0:
+            object.__setattr__(self, 'dt_s', step_for(self.sample_rate_hz))
         if not (0 < self.dt_s <= 0.01):
             raise ValueError(f'dt must be in (0, 0.01] s, got {self.dt_s}')
-        if not self.sample_rate_hz > 0:
-            raise ValueError(f'sample rate must be > 0 Hz, got {self.sample_rate_hz}')
         ratio = 1.0 / (self.sample_rate_hz * self.dt_s)
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f'the sample period 1/{self.sample_rate_hz} Hz must be a whole '
                              f'number of steps of {self.dt_s} s')
 
     @classmethod
-    def for_record(cls, t: Array, speed_mps: float, dt_s: float = 1e-3) -> RunConfig:
+    def for_record(cls, t: Array, speed_mps: float, dt_s: float = 0.0) -> RunConfig:
         """A run as long as a record sampled uniformly at ``t`` (from its first sample),
         its tilt prescribed (the record's theta_d drives J_r,d)."""
         return cls(speed_mps, 'driver', duration_s=float(t[-1] - t[0]), dt_s=dt_s,
@@ -139,10 +149,35 @@ class TiltMotor:
 
     def discretise(self, h: float) -> tuple[Array, Array]:
         w, z = self.natural_frequency_radps, self.damping_ratio
-        sys = signal.cont2discrete((np.array([[0, 1], [-w * w, -2 * z * w]]),
-                                    np.array([[0], [w * w]]), np.eye(2), np.zeros((2, 1))),
-                                   h, method='zoh')
-        return np.asarray(sys[0]), np.asarray(sys[1]).ravel()
+        ad, bd = zoh(np.array([[0, 1], [-w * w, -2 * z * w]]), np.array([[0], [w * w]]), h)
+        return ad, bd.ravel()
+
+
+def zoh(a: Array, b: Array, h: float) -> tuple[Array, Array]:
+    """Ad, Bd of x' = A x + B u with u held over h: the blocks of exp([[A, B], [0, 0]] h),
+    as ``scipy.signal.cont2discrete(..., method='zoh')`` forms them (scipy.signal is not
+    imported for it: its import takes about 1 s of every ``ntv sim``)."""
+    n, m = b.shape
+    ms = _expm(h * np.block([[a, b], [np.zeros((m, n + m))]]))
+    return ms[:n, :n], ms[:n, n:]
+
+
+def _expm(x: Array) -> Array:
+    """exp(x) of a small matrix by scaling and squaring its Taylor series: scaled to
+    |x|_1 <= 1/2, 18 terms leave < 1e-22. (scipy.linalg.expm agrees to round-off, 1e-16
+    relative, but takes 10-25 ms on these 3 x 3 matrices, measured: most of a
+    simulator's set-up.)"""
+    norm = float(np.abs(x).sum(axis=0).max())
+    squarings = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
+    scaled = x / 2.0 ** squarings
+    term = np.eye(x.shape[0])
+    total = term.copy()
+    for k in range(1, 19):
+        term = term @ scaled / k
+        total = total + term
+    for _ in range(squarings):
+        total = total @ total
+    return total
 
 
 DRIVER_GRID_S = 1e-4          # the driver model is solved on its own fine grid
@@ -168,9 +203,8 @@ def driver_tilt(model: ipm_model.IpmModel, lateral_mps2: Callable[[Array], Array
     fine = np.arange(0.0, float(t[-1]) + 2 * DRIVER_GRID_S, DRIVER_GRID_S)
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     b = np.array([[0.0], [w * w]])
-    ad, bd, *_ = signal.cont2discrete((a, b, np.eye(2), np.zeros((2, 1))), DRIVER_GRID_S,
-                                      method='zoh')
-    # the recurrence of signal.dlsim (C = I, x0 = 0), compiled: dlsim loops in Python
+    ad, bd = zoh(a, b, DRIVER_GRID_S)
+    # the recurrence of scipy.signal.dlsim (C = I, x0 = 0), compiled: dlsim loops in Python
     x = mb.zoh_response(np.ascontiguousarray(ad), np.ascontiguousarray(bd).ravel(),
                         np.ascontiguousarray(target(fine), dtype=float))
     th = np.interp(t, fine, x[:, 0])
@@ -400,6 +434,8 @@ class IpmSimulator:
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)
         free = config.tilt == 'controller'
         self.rows = model.rows(free_tilt=free)
+        # multibody.integrate with the Schur factor of these rows unrolled (same numbers)
+        self._kernel = schur_code.kernel(self.rows)
         self.forces = model.force_elements(undamped=config.undamped,
                                            strut_friction_n=setup.strut_friction_n,
                                            tilt_stop=free)
@@ -535,9 +571,9 @@ class IpmSimulator:
             if self.plugins:
                 q, qd, viol = self._advance_python(g0, n)
             else:
-                run = mb.integrate(self.q, self.qd, cfg.dt_s, n, n,
-                                   self.tables.window(slice(g0, g0 + 2 * n + 1)),
-                                   self.q_extra, self.rows, self.forces)
+                run = self._kernel.integrate(self.q, self.qd, cfg.dt_s, n, n,
+                                             self.tables.window(slice(g0, g0 + 2 * n + 1)),
+                                             self.q_extra, self.rows, self.forces)
                 q, qd, viol = run.q, run.qd, run.max_violation
             q_prev, qd_prev = self.q, self.qd
             self.q, self.qd = q, qd
@@ -587,9 +623,9 @@ class IpmSimulator:
             g0 = 2 * self.k * n
             sl = slice(g0, g0 + 2 * m * n + 1)
             try:
-                run = mb.integrate(self.q, self.qd, cfg.dt_s, m * n, n,
-                                   self.tables.window(sl), self.q_extra, self.rows,
-                                   self.forces)
+                run = self._kernel.integrate(self.q, self.qd, cfg.dt_s, m * n, n,
+                                             self.tables.window(sl), self.q_extra,
+                                             self.rows, self.forces)
             except ValueError:
                 # the rank was lost in this chunk: step it sample by sample to say where
                 for _ in range(m):

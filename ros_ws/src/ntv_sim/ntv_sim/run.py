@@ -24,8 +24,8 @@ MODELS = {'ipm': ('slalom',), 'trike': ('elk', 'turn'),
 DEFAULT_SPEED = {'ipm': 8.0, 'trike': 60 / 3.6, 'flue': 15.0}
 # The odometry's physical envelope: no narrow tilting vehicle runs faster.
 MAX_SPEED_MPS = ENVELOPES['/ntv/odom']['speed'].hi
-# Assumed: 30 min of sim time; the input tables of a run at 1 ms steps then take about
-# 0.3 GB (the longest run anything here needs is the 10-min soak).
+# Assumed: 30 min of sim time; the input tables of a run at 2.5 ms steps then take about
+# 0.13 GB (the longest run anything here needs is the 10-min soak).
 MAX_DURATION_S = 1800.0
 
 
@@ -127,15 +127,14 @@ def load_effects(req: RunRequest) -> RequestEffects:
 def ipm_simulator(req: RunRequest, fx: RequestEffects) -> ipm_sim.IpmSimulator:
     """The IPM simulator of a request: its vehicle file, the course's duration unless the
     request sets one, its sample rate (any: the integration step is the one nearest
-    1 ms that divides the sample period, :func:`ipm_sim.step_for`), the effects file's
-    dynamics effects, force plugins and road profile."""
+    ``ipm_sim.DT_S`` that divides the sample period, ``ipm_sim.RunConfig``), the effects
+    file's dynamics effects, force plugins and road profile."""
     v = req.load_vehicle()
     model = v.model
     duration = req.duration_s or float(model.data['course']['duration_s'])
     rate = req.rate_hz(v)
     cfg = ipm_sim.RunConfig(req.speed_mps, req.tilt, duration_s=duration,
-                            dt_s=ipm_sim.step_for(rate), sample_rate_hz=rate,
-                            mirror=req.mirror)
+                            sample_rate_hz=rate, mirror=req.mirror)
     spec = fx.spec
     return ipm_sim.make_simulator(model, cfg, plugins=spec.plugins if spec else (),
                                   road=spec.road if spec else None, dynamics=fx.dynamics)
