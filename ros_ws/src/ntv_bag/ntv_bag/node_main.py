@@ -83,6 +83,15 @@ def spin_node(prog: str, make_node: Callable[[], Node], args: list[str] | None =
     return code
 
 
+def relative(topic: str) -> str:
+    """A contract topic name (``/ntv/imu/chassis``) as the name a node uses
+    (``ntv/imu/chassis``): resolved in the node's namespace, so ``__ns:=/car1`` or a launch
+    file's ``PushROSNamespace`` moves a whole vehicle, and in the root namespace it is the
+    contract's name. ``/diagnostics``, ``/clock`` and ``/tf`` stay absolute (one graph-wide
+    topic each, as ROS tools expect)."""
+    return topic.lstrip('/')
+
+
 def declare_record(node: Node, cls: type[R]) -> R:
     """One ROS parameter per field of the frozen dataclass ``cls`` (fields made by
     :func:`ntv_bag.params.param`), declared with its descriptor; returns the record of
@@ -133,9 +142,13 @@ def on_set_record(node: Node, current: Callable[[], R], apply: Callable[[R], Non
 
 def diagnostics(node: Node, name: str, hardware_id: str, level: int, message: str,
                 values: Mapping[str, Any]) -> DiagnosticArray:
-    """One ``/diagnostics`` array of a node's status (levels: ntv_bag.input_guard)."""
-    st = DiagnosticStatus(name=name, hardware_id=hardware_id, level=bytes([level]),
-                          message=message)
+    """One ``/diagnostics`` array of a node's status (levels: ntv_bag.input_guard).
+
+    ``/diagnostics`` is one topic for the whole graph: a node in a namespace puts it in
+    front of the name (``/car1 ntv_sim: sim_node``), so two vehicles' reports differ."""
+    ns = node.get_namespace()
+    st = DiagnosticStatus(name=name if ns == '/' else f'{ns} {name}',
+                          hardware_id=hardware_id, level=bytes([level]), message=message)
     st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
     arr = DiagnosticArray(status=[st])
     arr.header.stamp = node.get_clock().now().to_msg()

@@ -43,7 +43,13 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
 from ntv_bag.input_guard import WARN, InputHealth, InputParams
-from ntv_bag.node_main import declare_record, diagnostics, on_set_record, spin_node
+from ntv_bag.node_main import (
+    declare_record,
+    diagnostics,
+    on_set_record,
+    relative,
+    spin_node,
+)
 from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import ns_fields
 from ntv_control import loop_analysis
@@ -88,14 +94,15 @@ class TiltControllerNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         needed = ('potentiometer',) + self.core.law_input_names()
         self.health = InputHealth([TOPICS[n] for n in needed], inputs, self._steady_s())
-        self.pub = self.create_publisher(TiltCommand, '/ntv/tilt/command', 10)
+        self.pub = self.create_publisher(TiltCommand, relative('/ntv/tilt/command'), 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, '/ntv/tilt/potentiometer', self.on_pot,
+        self.create_subscription(JointState, relative('/ntv/tilt/potentiometer'), self.on_pot,
                                  qos_profile_sensor_data)
-        self.create_subscription(JointState, '/ntv/steering', self.on_steering,
+        self.create_subscription(JointState, relative('/ntv/steering'), self.on_steering,
                                  qos_profile_sensor_data)
-        self.create_subscription(Odometry, '/ntv/odom', self.on_odom, qos_profile_sensor_data)
-        self.create_subscription(GroundForces, '/ntv/ground_forces', self.on_forces,
+        self.create_subscription(Odometry, relative('/ntv/odom'), self.on_odom,
+                                 qos_profile_sensor_data)
+        self.create_subscription(GroundForces, relative('/ntv/ground_forces'), self.on_forces,
                                  qos_profile_sensor_data)
         self.last_mode = -1
         self.pending: tuple[int, float, float] | None = None   # stamp ns, theta, wall

@@ -19,7 +19,13 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Imu, JointState
 
 from ntv_bag.input_guard import WARN, InputHealth, InputParams
-from ntv_bag.node_main import declare_record, diagnostics, on_set_record, spin_node
+from ntv_bag.node_main import (
+    declare_record,
+    diagnostics,
+    on_set_record,
+    relative,
+    spin_node,
+)
 from ntv_bag.stamps import ns_fields
 from ntv_estimation import ground_forces as gf
 from ntv_estimation.estimator_core import STREAMS, EstimatorCore, NodeParams, Ready
@@ -66,13 +72,13 @@ class EstimatorNode(Node):
         self.health = InputHealth(STREAMS.values(), inputs, self._steady_s())
         on_set_record(self, lambda: self.health.params, self._set_inputs)
         self._singular_reported = 0
-        self.pub = self.create_publisher(GroundForces, '/ntv/ground_forces', 50)
+        self.pub = self.create_publisher(GroundForces, relative('/ntv/ground_forces'), 50)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(Imu, '/ntv/imu/chassis', lambda m: self._imu('chassis', m),
-                                 qos_profile_sensor_data)
-        self.create_subscription(Imu, '/ntv/imu/body', lambda m: self._imu('body', m),
-                                 qos_profile_sensor_data)
-        self.create_subscription(JointState, '/ntv/tilt/potentiometer', self._tilt,
+        for stream in ('chassis', 'body'):
+            self.create_subscription(Imu, relative(STREAMS[stream]),
+                                     lambda m, s=stream: self._imu(s, m),
+                                     qos_profile_sensor_data)
+        self.create_subscription(JointState, relative('/ntv/tilt/potentiometer'), self._tilt,
                                  qos_profile_sensor_data)
         self.create_timer(1.0, self._diagnostics, clock=self.steady)
         self.get_logger().info(f'estimator ready: method {self.params.method}, '

@@ -40,7 +40,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 
 from ntv_bag.input_guard import ERROR, OK, WARN, InputHealth, InputParams
-from ntv_bag.node_main import declare_record, diagnostics, spin_node
+from ntv_bag.node_main import declare_record, diagnostics, relative, spin_node
 from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import seconds_ns
 from ntv_msgs.msg import TiltCommand, VehicleTruth
@@ -136,11 +136,11 @@ class SimNode(Node):
             if topic == '/ntv/sim/truth' and not self.cfg.publish_truth:
                 continue
             qos = qos_profile_sensor_data if topic in SENSOR_TOPICS else 10
-            self.pubs[topic] = self.create_publisher(typ, topic, qos)
+            self.pubs[topic] = self.create_publisher(typ, relative(topic), qos)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
                           if self.cfg.publish_clock else None)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.cmd_sub = self.create_subscription(TiltCommand, COMMAND_TOPIC,
+        self.cmd_sub = self.create_subscription(TiltCommand, relative(COMMAND_TOPIC),
                                                 self.on_command, 10)
         self.lockstep = self.cfg.lockstep and self.run.req.tilt == 'controller'
         self.commands = CommandInput(inputs, self.cfg.command_timeout_s, self.lockstep)
