@@ -11,8 +11,9 @@ commanded zero torque; both are reported on ``/diagnostics``.
 A run that leaves what its model represents (rolled over, left the model's validity:
 :mod:`ntv_sim.validity`) ends at that sample: ``/diagnostics`` turns ERROR with the
 status, its time and reason, and with ``exit_at_end`` the node exits with status 3.
-Every parameter is checked at start (one line, exit 2); none changes at run time (``ros2
-param set`` is refused: read-only).
+Every parameter is checked at start (one line, exit 2); the run's parameters are read-only
+(``ros2 param set`` is refused with the reason), the health bounds of
+:class:`ntv_bag.input_guard.InputParams` take effect at the next report.
 
 ``lockstep`` (tilt: controller only): after publishing sample k the node waits for the
 /ntv/tilt/command stamped with sample k's stamp (the controller stamps each command with
@@ -40,7 +41,13 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 
 from ntv_bag.input_guard import ERROR, OK, WARN, InputHealth, InputParams
-from ntv_bag.node_main import declare_record, diagnostics, relative, spin_node
+from ntv_bag.node_main import (
+    declare_record,
+    diagnostics,
+    on_set_record,
+    relative,
+    spin_node,
+)
 from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import seconds_ns
 from ntv_msgs.msg import TiltCommand, VehicleTruth
@@ -147,6 +154,8 @@ class SimNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.health = InputHealth([COMMAND_TOPIC] if self.run.req.tilt == 'controller'
                                   else [], inputs, self._steady_s())
+        # the health bounds change at run time (the rest is read-only: a run is fixed)
+        on_set_record(self, lambda: self.health.params, self._set_inputs)
         self.zero_torque_steps = 0       # steps without a fresh command (controller mode)
         self.schedule_restarts = 0       # times the node fell behind real time (free-running)
         self._reported = (0, 0, 0)       # samples, zero-torque steps, lockstep timeouts
@@ -174,6 +183,9 @@ class SimNode(Node):
 
     def _steady_s(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
+
+    def _set_inputs(self, new: InputParams) -> None:
+        self.health.params = new
 
     def on_command(self, msg: TiltCommand) -> None:
         self.health.received(COMMAND_TOPIC, self._steady_s())
