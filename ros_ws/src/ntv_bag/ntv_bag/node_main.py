@@ -1,11 +1,11 @@
 """The plumbing of every node: ``main``, parameters from a record, the health report.
 
-The shutdown pattern of ``demo_nodes_py`` at Jazzy (STYLE.md): create the node, spin,
-catch KeyboardInterrupt and ExternalShutdownException, destroy the node and
-``try_shutdown`` in ``finally``. A bad parameter -- a value its record refuses, one out
-of its declared range, one of the wrong type -- is one line on stderr and exit 2
-(:func:`spin_node`); at run time ``ros2 param set`` gets the same one-line reason in
-``SetParametersResult`` (:func:`declare_record`, :func:`on_set_record`).
+Shutdown: create the node, spin until a signal sets a flag, destroy the node and shut
+rclpy down (:func:`spin_node`; why not rclpy's own signal handlers: there). A bad
+parameter -- a value its record refuses, one out of its declared range, one of the wrong
+type -- is one line on stderr and exit 2 (:func:`spin_node`); at run time ``ros2 param
+set`` gets the same one-line reason in ``SetParametersResult`` (:func:`declare_record`,
+:func:`on_set_record`).
 
 The bag recorder and player do not spin until shutdown: they run once, stop on a signal
 after finishing their work, and return a report, which their ``main`` and their verb
@@ -32,12 +32,13 @@ from rcl_interfaces.msg import (
 )
 import rclpy
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 R = TypeVar('R')
+SPIN_PERIOD_S = 0.1      # a signal stops spin_node's executor within this wall time
 
 
 class NodeConfigError(ValueError):
@@ -46,40 +47,39 @@ class NodeConfigError(ValueError):
 
 def spin_node(prog: str, make_node: Callable[[], Node], args: list[str] | None = None,
               exit_code: Callable[[Node], int] | None = None) -> int:
-    """Run ``make_node()`` until shutdown; returns the process exit code.
+    """Run ``make_node()`` until a signal or the node's own end; returns the exit code.
 
     Bad configuration (a ValueError while the node is made: the records' checks,
     :class:`NodeConfigError`) becomes one line on stderr and exit status 2; else the
     code is 0, or what ``exit_code(node)`` says at the end. An exception while spinning
-    is a bug and ends the process with its traceback, unless the context was already
-    shut down (a signal during a wait).
+    is a bug and keeps its traceback.
+
+    Why not ``rclpy.spin`` with rclpy's signal handlers: those shut the context down
+    under a running wait or callback (RCLError "publisher's context is invalid", "failed
+    to initialize wait set", exit 1), and a second SIGINT during the clean-up killed the
+    process (exit -2). Here SIGINT and SIGTERM, once or many times, only set a flag
+    (:func:`rclpy_until_signal`); the executor stops between callbacks (within
+    ``SPIN_PERIOD_S``), then the node is destroyed and rclpy shut down, in that order.
     """
-    rclpy.init(args=args)
-    node = None
     code = 0
-    try:
+    with rclpy_until_signal(args, restore=False) as stop:
         try:
             node = make_node()
         except ValueError as e:
             print(f'{prog}: error: {e}', file=sys.stderr)
-            code = 2
-        else:
-            rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException, SystemExit):
-        pass
-    except Exception:
-        # SIGINT shuts the context down under a running wait or callback; rclpy then
-        # raises from inside it (RCLError "context is invalid", a pybind11 conversion
-        # error of the wait set): that is the shutdown, not a bug. With the context
-        # still up it is a bug and keeps its traceback.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            if code == 0 and exit_code is not None:
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        try:
+            while not stop:
+                executor.spin_once(timeout_sec=SPIN_PERIOD_S)
+        except SystemExit:                 # the node's own end (sim_node: exit_at_end)
+            pass
+        finally:
+            if exit_code is not None:
                 code = exit_code(node)
+            executor.shutdown()
             node.destroy_node()
-        rclpy.try_shutdown()
     return code
 
 
@@ -156,13 +156,15 @@ def diagnostics(node: Node, name: str, hardware_id: str, level: int, message: st
 
 
 @contextmanager
-def rclpy_until_signal(ros_args: list[str] | None) -> Iterator[list[bool]]:
+def rclpy_until_signal(ros_args: list[str] | None, restore: bool = True
+                       ) -> Iterator[list[bool]]:
     """rclpy initialised with SIGINT and SIGTERM only setting a flag; shut down on exit.
 
     Why our own handlers, not rclpy's: a signal only sets the flag (the yielded list
     becomes non-empty), so the caller's loop can finish its work (take the messages still
     queued, close the bag) before rclpy shuts down. The previous handlers come back on
-    exit.
+    exit, unless not ``restore``: then they are ignored (a node process that ends next; a
+    late second signal would otherwise be a KeyboardInterrupt traceback or exit -2).
     """
     stop: list[bool] = []
     rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
@@ -173,7 +175,9 @@ def rclpy_until_signal(ros_args: list[str] | None) -> Iterator[list[bool]]:
     finally:
         rclpy.try_shutdown()
         for s, handler in previous.items():
-            signal.signal(s, handler)
+            # not restored: ignored from here (Python's finalization puts SIG_DFL back in
+            # place of a Python handler, so a late signal would kill the ending process)
+            signal.signal(s, handler if restore else signal.SIG_IGN)
 
 
 def print_report(label: str, report: dict[str, Any], json_path: Path | None) -> None:

@@ -16,7 +16,7 @@ sim_node:
     publish_clock: false       # drive /clock from sim time
     publish_truth: true        # /ntv/sim/truth
     command_timeout_s: 0.1     # older tilt commands are stale (controller mode)
-    exit_at_end: false         # shut down when the run ends
+    exit_at_end: true          # exit when the run ends (false: hold)
     wait_for_subscribers: 0    # start once /ntv/imu/chassis has this many subscribers
     lockstep: false            # tilt controller: step only when the command of the sample came
     lockstep_timeout_s: 2.0    # s, lockstep: wall wait for a command before zero torque

@@ -377,6 +377,10 @@ class _Outputs:
     torque: list[float] = field(default_factory=list)
 
 
+class RunInterrupted(Exception):
+    """A run stopped before its end on request (not an error of the model)."""
+
+
 class IpmSimulator:
     """The IPM roll-plane model on its course, advanced one sensor sample at a time.
 
@@ -571,15 +575,18 @@ class IpmSimulator:
             worst = max(worst, float(viol))
         return q, qd, worst
 
-    def run(self) -> VehicleMotion:
+    def run(self, should_stop: Callable[[], bool] | None = None) -> VehicleMotion:
         """Integrate to the end (tilt none/driver), or to where the model stops holding,
-        and return the motion."""
+        and return the motion. ``should_stop`` is asked between chunks (a node shutting
+        down while its run is computed): True raises :class:`RunInterrupted`."""
         cfg = self.config
         if cfg.tilt == 'controller':
             raise ValueError('tilt controller needs a torque per sample: use advance()')
         n = cfg.steps_per_sample
         o = self._out
         while not self.done:
+            if should_stop is not None and should_stop():
+                raise RunInterrupted(f'run stopped at sample {self.k}')
             if self.plugins:
                 self.advance()
                 continue

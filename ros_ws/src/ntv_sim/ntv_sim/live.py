@@ -9,7 +9,7 @@ messages that ``ntv sim`` writes into a bag for the same request.
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 import math
 from typing import Any
 
@@ -17,7 +17,14 @@ import numpy as np
 
 from ntv_bag.input_guard import InputParams, StampGate, get_field, out_of_envelope, stamp_of
 from ntv_sim import topics
-from ntv_sim.run import RunRequest, ipm_simulator, load_effects, noise_covariance, simulate_run
+from ntv_sim.run import (
+    RunRequest,
+    RunResult,
+    ipm_simulator,
+    load_effects,
+    noise_covariance,
+    simulate_run,
+)
 from ntv_sim.sensors import models as sensors
 from ntv_sim.validity import RunStatus
 
@@ -27,10 +34,12 @@ Message = tuple[str, float, dict[str, Any]]
 class LiveRun:
     """Produces the messages of one run, sample by sample."""
 
-    def __init__(self, req: RunRequest, truth: bool = True, keep_history: bool = False
-                 ) -> None:
+    def __init__(self, req: RunRequest, truth: bool = True, keep_history: bool = False,
+                 prepare: bool = True) -> None:
         """``keep_history``: the simulator keeps every sample, for ``sim.motion()`` of the
-        whole run at the end (a live node keeps none: its memory stays flat)."""
+        whole run at the end (a live node keeps none: its memory stays flat).
+        ``prepare=False``: the caller calls :meth:`prepare` (sim_node: off its executor
+        thread, so that it stays responsive to signals while a long run is computed)."""
         self.req = req
         self.truth = truth
         self.keep_history = keep_history
@@ -39,17 +48,29 @@ class LiveRun:
         self.rate_hz = rate = req.rate_hz(v)
         self.k = 0
         self._odom_every = max(1, int(round(rate / float(self.spec['odom']['rate_hz']))))
+        self.covariance = noise_covariance(rate, req.noise, self.spec)
+        self.sim: Any = None
+        self.result: RunResult | None = None
+        self.errors: sensors.SensorErrors | None = None
+        self.n_samples = 0
+        self.ready = False
+        if prepare:
+            self.prepare()
+
+    def prepare(self, should_stop: Callable[[], bool] | None = None) -> None:
+        """Make the simulator, or compute the whole run (the long part: seconds for a
+        long run), so that :meth:`step` can stream it. ``should_stop`` is asked between
+        chunks of the computation (:class:`ntv_sim.ipm_sim.RunInterrupted`)."""
+        req, rate = self.req, self.rate_hz
         if req.model == 'ipm' and req.tilt == 'controller':
             fx = load_effects(req)
             if fx.sensor:
                 raise ValueError('sensor effects need the whole run: not available with '
                                  'tilt controller on the live graph')
-            self.sim: Any = ipm_simulator(req, fx)
+            self.sim = ipm_simulator(req, fx)
             self.n_samples = self.sim.config.n_samples + 1
-            self.result = None
         else:
-            self.sim = None
-            self.result = simulate_run(req)
+            self.result = simulate_run(req, should_stop)
             self.n_samples = self.result.motion.t.size
         # streamed runs carry their readings already; online runs draw the errors up front
         self.errors = (sensors.SensorErrors.draw(self.n_samples,
@@ -57,11 +78,13 @@ class LiveRun:
                                                  rate, self.spec,
                                                  np.random.default_rng(req.seed))
                        if req.noise and self.sim is not None else None)
-        self.covariance = noise_covariance(rate, req.noise, self.spec)
+        self.ready = True
 
     @property
     def done(self) -> bool:
         """Every sample published, or the model stopped holding (:attr:`status`)."""
+        if not self.ready:
+            return False
         if self.sim is not None and not self.sim.status.ok:
             return self.k > self.sim.k
         return self.k >= self.n_samples
@@ -71,7 +94,8 @@ class LiveRun:
         """How the run ends (``ok`` while it holds; see :mod:`ntv_sim.validity`)."""
         if self.sim is not None:
             return self.sim.status
-        assert self.result is not None
+        if self.result is None:
+            return RunStatus()              # not computed yet
         return self.result.motion.status
 
     @property
@@ -80,7 +104,7 @@ class LiveRun:
 
     def step(self, torque_cmd: float = 0.0) -> list[Message]:
         """Messages of the next sample (the first call gives t = 0)."""
-        if self.done:
+        if self.done or not self.ready:
             return []
         if self.sim is not None:
             if self.k > 0:

@@ -7,6 +7,7 @@ diagnosis all get their runs through :func:`simulate_run`; a run stepped sample 
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 import time
 
@@ -141,9 +142,11 @@ def ipm_simulator(req: RunRequest, fx: RequestEffects) -> ipm_sim.IpmSimulator:
                                   road=spec.road if spec else None, dynamics=fx.dynamics)
 
 
-def simulate_run(req: RunRequest) -> RunResult:
+def simulate_run(req: RunRequest, should_stop: Callable[[], bool] | None = None
+                 ) -> RunResult:
     """Simulate, then measure with the sensor models of the request's vehicle file
-    (seeded by ``req.seed``)."""
+    (seeded by ``req.seed``). ``should_stop``: asked between the IPM's chunks
+    (:meth:`ntv_sim.ipm_sim.IpmSimulator.run`)."""
     t0 = time.perf_counter()
     fx = load_effects(req)
     v = req.load_vehicle()
@@ -152,7 +155,7 @@ def simulate_run(req: RunRequest) -> RunResult:
         if req.tilt == 'controller':
             raise ValueError('tilt controller: the controller closes the loop sample by '
                              'sample (ntv_control.offline.closed_loop_messages, or sim_node)')
-        motion = ipm_simulator(req, fx).run()
+        motion = ipm_simulator(req, fx).run(should_stop)
     elif req.model == 'trike':
         from ntv_sim.model import trike
         motion = trike.simulate(trike.load_params(), req.scenario, req.speed_mps,

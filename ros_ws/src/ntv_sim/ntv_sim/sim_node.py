@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import sys
+import threading
 import time
 from typing import Any
 
@@ -51,6 +52,7 @@ from ntv_bag.node_main import (
 from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import seconds_ns
 from ntv_msgs.msg import TiltCommand, VehicleTruth
+from ntv_sim.ipm_sim import RunInterrupted
 from ntv_sim.live import CommandInput, LiveRun
 from ntv_sim.run import DEFAULT_SPEED, MAX_DURATION_S, MAX_SPEED_MPS, MODELS, RunRequest
 from ntv_sim.topics import stamp
@@ -97,7 +99,8 @@ class SimNodeConfig:
     publish_truth: bool = param(True, 'publish /ntv/sim/truth')
     command_timeout_s: float = param(0.1, 'tilt command older than this is stale, s',
                                      0.001, 10.0)
-    exit_at_end: bool = param(False, 'shut down when the run ends')
+    exit_at_end: bool = param(True, 'exit when the run ends (false: hold, publishing '
+                              '/diagnostics only)')
     wait_for_subscribers: int = param(0, 'start the run once /ntv/imu/chassis (or the '
                                       'first sensor topic) has this many subscribers',
                                       0, 1000)
@@ -137,7 +140,14 @@ class SimNode(Node):
 
         self.cfg = declare_record(self, SimNodeConfig)
         inputs = declare_record(self, InputParams)
-        self.run = LiveRun(self.cfg.request(), truth=self.cfg.publish_truth)
+        self.run = LiveRun(self.cfg.request(), truth=self.cfg.publish_truth, prepare=False)
+        # The run is computed (seconds for a long one) on a thread that stops between
+        # chunks when the node shuts down: the executor stays free for signals, the
+        # parameter services and /diagnostics meanwhile.
+        self._stop = threading.Event()
+        self._prep_error: BaseException | None = None
+        self._prep = threading.Thread(target=self._prepare, name='sim_run', daemon=True)
+        self._prep.start()
         self.pubs = {}
         for topic, typ in TOPIC_TYPES.items():
             if topic == '/ntv/sim/truth' and not self.cfg.publish_truth:
@@ -167,7 +177,8 @@ class SimNode(Node):
         self.lock_torque: float | None = None
         self.published = 0
         self.published_by_topic: dict[str, int] = {}
-        self.end_wall: float | None = None        # when the run ended (exit_at_end)
+        self.end_wall: float | None = None        # when the run ended
+        self.failed = 0                           # exit status of a run that could not start
         self.wall_start = time.monotonic()
         period = 1.0 / (self.run.rate_hz * self.cfg.real_time_factor)
         self.next_deadline = time.monotonic()
@@ -176,10 +187,44 @@ class SimNode(Node):
         tick = max(period / 4, 0.001) if self.lockstep else period / 4
         self.timer = self.create_timer(tick, self.on_tick, clock=self.steady)
         self.create_timer(1.0, self.on_diagnostics, clock=self.steady)
+
+    def _prepare(self) -> None:
+        try:
+            self.run.prepare(self._stop.is_set)
+        except RunInterrupted:
+            pass
+        except BaseException as exc:       # handed to the executor thread (_started)
+            self._prep_error = exc
+
+    def _started(self) -> bool:
+        """The run is computed (log it once); a run that cannot be made (a bad effects
+        file) ends the node with its one-line reason and exit 2; a bug keeps its
+        traceback."""
+        if self.run.ready:
+            return True
+        if self._prep.is_alive():
+            return False
+        if isinstance(self._prep_error, ValueError):
+            print(f'sim_node: error: {self._prep_error}', file=sys.stderr, flush=True)
+            self.failed = 2
+            raise SystemExit(2)
+        if self._prep_error is not None:
+            raise self._prep_error
+        r = self.run
         self.get_logger().info(
-            f'{self.run.req.model} {self.run.req.scenario} at {self.run.req.speed_mps:g} m/s, '
-            f'tilt {self.run.req.tilt}, {self.run.n_samples} samples at '
-            f'{self.run.rate_hz:g} Hz, x{self.cfg.real_time_factor:g} real time')
+            f'{r.req.model} {r.req.scenario} at {r.req.speed_mps:g} m/s, tilt {r.req.tilt}, '
+            f'{r.n_samples} samples at {r.rate_hz:g} Hz, x{self.cfg.real_time_factor:g} '
+            f'real time')
+        self.wall_start = self.next_deadline = time.monotonic()
+        return r.ready
+
+    def destroy_node(self) -> None:
+        # The run stops at its next chunk; the simulator's tables of a long run (7 s for
+        # 900 s) are built in one call that cannot stop: the daemon thread is then left
+        # to die with the process, which it shares nothing with but the run.
+        self._stop.set()
+        self._prep.join(timeout=1.0)
+        super().destroy_node()
 
     def _steady_s(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
@@ -199,6 +244,8 @@ class SimNode(Node):
         """Endpoints matched (or the start timeout passed) and the settle time over."""
         if self.lock_started:
             return True
+        if not self._started():
+            return False
         if self.lock_matched_wall is None:
             subs_ok = all(self.pubs[t].get_subscription_count() > 0 for t in
                           ('/ntv/tilt/potentiometer', '/ntv/steering', '/ntv/odom'))
@@ -262,23 +309,33 @@ class SimNode(Node):
             self.clock_pub.publish(fill(ClockMsg(), {'clock': stamp(messages[0][1])}))
 
     def _finish(self) -> None:
-        if not (self.run.done and self.cfg.exit_at_end):
+        if not self.run.done:
             return
         if self.end_wall is None:
             # the final status first, and half a second for it (and the last samples) to
             # reach the subscribers before the publishers go away
             self.on_diagnostics()
             self.end_wall = time.monotonic()
-        elif time.monotonic() - self.end_wall >= 0.5:
+            st = self.run.status
+            self.get_logger().info(
+                f'run complete: {self.run.k} samples, {self.published} messages, '
+                f'{"ok" if st.ok else st.line()}; '
+                + ('exiting' if self.cfg.exit_at_end else 'holding (exit_at_end false)'))
+        elif self.cfg.exit_at_end and time.monotonic() - self.end_wall >= 0.5:
             raise SystemExit(0)
 
     def exit_code(self) -> int:
-        """The process's exit status at the end: 3 when the run left its model."""
+        """The process's exit status at the end: 2 when the run could not be made, 3
+        when it left its model."""
+        if self.failed:
+            return self.failed
         return 0 if self.run.status.ok else EXIT_LEFT_MODEL
 
     def on_tick(self) -> None:
         if self.lockstep:
             self.lockstep_tick()
+            return
+        if not self._started():
             return
         now = time.monotonic()
         if self.run.k == 0 and self.cfg.wait_for_subscribers > 0:
@@ -318,7 +375,8 @@ class SimNode(Node):
         self._reported = (run.k, self.zero_torque_steps, self.lock['timeouts'])
         steps = max(1, run.k - samples)
         share = (self.zero_torque_steps - zero) / steps
-        level, message = OK, 'run complete' if run.done else 'running'
+        level, message = OK, ('run complete' if run.done else 'running' if run.ready
+                              else 'computing the run')
         if not run.status.ok:
             level, message = ERROR, run.status.line()
         elif not run.done and h.level != OK:
