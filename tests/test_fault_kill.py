@@ -41,8 +41,10 @@ def test_kill_9_of_one_node_leaves_the_others_up_and_reporting(ros_graph, victim
     from diagnostic_msgs.msg import DiagnosticArray
     diags = ros_graph.collect(DiagnosticArray, '/diagnostics')
     procs = {
+        # exit_at_end false: a run that rolls over (its controller killed) holds, so the
+        # simulator keeps reporting like the other survivors
         'sim_node': ros_graph.start('sim_node', '-p', 'tilt:=controller',
-                                    '-p', 'duration_s:=120.0'),
+                                    '-p', 'duration_s:=120.0', '-p', 'exit_at_end:=false'),
         'estimator_node': ros_graph.start('estimator_node'),
         'tilt_controller_node': ros_graph.start('tilt_controller_node',
                                                 '-p', 'law:=zero_torque'),
