@@ -85,3 +85,15 @@ def test_sim_node_exits_at_the_end_of_its_run(node_exe, ws_env):
         pytest.fail(f'still running after its 1 s run: {p.communicate()[0][-2000:]}')
     _clean(p, out)
     assert 'run complete: 101 samples' in out, out[-2000:]
+
+
+@pytest.mark.parametrize('delay_s', [1.0, 2.5])
+@pytest.mark.parametrize('name', NODES)
+def test_signal_during_start_up_is_clean(node_exe, ws_env, name, delay_s):
+    """A launch system stops a group that is still starting: SIGINT while the node
+    imports its modules or builds itself (before, a KeyboardInterrupt traceback, exit -2;
+    once a segmentation fault)."""
+    p = _start(node_exe, ws_env, name, NODES[name])
+    time.sleep(delay_s)
+    out = _stopped(p, [signal.SIGINT])
+    _clean(p, out)

@@ -37,6 +37,8 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
+from ntv_bag import early_signals
+
 R = TypeVar('R')
 SPIN_PERIOD_S = 0.1      # a signal stops spin_node's executor within this wall time
 
@@ -63,6 +65,8 @@ def spin_node(prog: str, make_node: Callable[[], Node], args: list[str] | None =
     """
     code = 0
     with rclpy_until_signal(args, restore=False) as stop:
+        if stop:                           # stopped while starting: no node to make
+            return 0
         try:
             node = make_node()
         except ValueError as e:
@@ -166,7 +170,7 @@ def rclpy_until_signal(ros_args: list[str] | None, restore: bool = True
     exit, unless not ``restore``: then they are ignored (a node process that ends next; a
     late second signal would otherwise be a KeyboardInterrupt traceback or exit -2).
     """
-    stop: list[bool] = []
+    stop: list[bool] = [True] if early_signals.requested() else []
     rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda *_: stop.append(True))
                 for s in (signal.SIGINT, signal.SIGTERM)}

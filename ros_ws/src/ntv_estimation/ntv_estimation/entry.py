@@ -1,0 +1,12 @@
+"""The ``estimator_node`` executable: stop signals are taken before the node's imports
+(:mod:`ntv_bag.early_signals`), so a launch system's SIGINT during start-up is a clean
+exit too."""
+import sys
+
+from ntv_bag import early_signals
+
+
+def estimator_node() -> None:
+    early_signals.install()
+    from ntv_estimation.estimator_node import main
+    sys.exit(main())
