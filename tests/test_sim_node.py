@@ -53,3 +53,24 @@ def test_sim_node_publishes_sensors_at_100_hz(ws_env):
         # stamps are sim time of the measurement: 10 ms apart exactly
         d = [b - a_ for a_, b in zip(stamps[topic], stamps[topic][1:])]
         assert max(abs(x - 0.01) for x in d) < 1e-6 or len({round(x, 6) for x in d}) <= 2
+
+
+def test_sim_node_drives_clock_with_the_sim_time_it_stamps(ros_graph):
+    """Stamps are sim time from 0: by default the node publishes that time on /clock, so
+    the stamps mean something on the graph (a node with use_sim_time follows them)."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu
+    g = ros_graph
+    clock = g.collect(Clock, '/clock')
+    imu = g.collect(Imu, '/ntv/imu/chassis', sensor=True)
+    p = g.start('sim_node', '-p', 'duration_s:=1.0', '-p', 'wait_for_subscribers:=1')
+    assert g.wait_for(lambda: p.poll() is not None, 60), 'sim_node did not end its run'
+    g.spin(0.3)
+
+    def ns(t):
+        return t.sec * 10**9 + t.nanosec
+    ticks = [ns(m.clock) for m in clock]
+    stamps = [ns(m.header.stamp) for m in imu]
+    assert len(ticks) >= 90 and len(stamps) >= 90, (len(ticks), len(stamps))
+    # one tick per sample, at the sample's stamp (sim time 0 .. 1 s)
+    assert set(stamps) <= set(ticks) and max(ticks) == 10**9, (ticks[:3], ticks[-3:])

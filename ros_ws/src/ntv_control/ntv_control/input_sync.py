@@ -105,10 +105,13 @@ class ControllerInputs:
     def __init__(self, core: TiltController, sync: InputSync, params: InputParams) -> None:
         self.core = core
         self.sync = sync
+        self._tolerance_s = params.stamp_tolerance_s
         self._gates = {name: StampGate(params.stamp_tolerance_s) for name in TOPICS}
+        self._last_ns = dict.fromkeys(TOPICS, -1)
         self.rejected: Counter[str] = Counter()
         self.received = 0
         self.restarts = 0
+        self.time_jumps: list[str] = []     # one line per jump back (the node logs them)
 
     def rejected_total(self) -> int:
         return sum(self.rejected.values()) + sum(self.core.rejected.values())
@@ -120,6 +123,22 @@ class ControllerInputs:
             self.restarts += 1
             self.core.forget(name)
             self.sync.forget(name)
+        elif stamp is not None and self._last_ns[name] - stamp > NS_PER_S * self._tolerance_s:
+            # The node's clock went back with the stamps (a looped replay with --clock, a
+            # restarted simulator on sim time): start again, integrator and inputs, or the
+            # potentiometer would be "not increasing" until time passes the old stamps.
+            self.time_jumps.append(
+                f'time jumped back {(self._last_ns[name] - stamp) / NS_PER_S:.3f} s on '
+                f'{TOPICS[name]} (to {stamp / NS_PER_S:.3f} s): controller state reset')
+            self.restarts += 1
+            self.core.restart()
+            for other in TOPICS:
+                self.sync.forget(other)
+                self._last_ns[other] = -1
+            self._gates = {n: StampGate(self._tolerance_s) for n in TOPICS}
+            self._gates[name].admit(stamp, now_ns)
+        if stamp is not None:
+            self._last_ns[name] = max(self._last_ns[name], stamp)
         return stamp
 
     def _joint(self, name: str, msg: Any) -> float | None:

@@ -178,6 +178,14 @@ class TiltController:
             setattr(self, {'odom': 'speed', 'steering': 'delta',
                            'ground_forces': 'accel'}[name], None)
 
+    def restart(self) -> None:
+        """Every input forgotten and the PI loop reset (time went back: nothing kept
+        belongs to the new time line)."""
+        for name in self.INPUTS:
+            self.forget(name)
+        self.pi.reset()
+        self.mode = MODE_TRACKING
+
     def set_gains(self, gains: TiltGains) -> None:
         if gains.angle_limit_rad > self.config.tilt_limit_rad:
             raise GainError(f'angle_limit_rad {gains.angle_limit_rad} is beyond the tilt '

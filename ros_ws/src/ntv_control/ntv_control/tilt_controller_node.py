@@ -105,6 +105,8 @@ class TiltControllerNode(Node):
         self.create_subscription(GroundForces, relative('/ntv/ground_forces'), self.on_forces,
                                  qos_profile_sensor_data)
         self.last_mode = -1
+        self._jumps = 0                        # time jumps back, each a state reset
+        self._jump_note = ''                   # the last one, on the next report
         self.pending: tuple[int, float, float] | None = None   # stamp ns, theta, wall
         self.sync_counts = {'sync_waits_expired': 0, 'sync_superseded': 0}
         if p.input_sync_s > 0:
@@ -123,8 +125,17 @@ class TiltControllerNode(Node):
         return self.steady.now().nanoseconds * 1e-9
 
     def _now_ns(self, name: str) -> int:
+        self._log_jumps()
         self.health.received(TOPICS[name], self._steady_s())
         return self.get_clock().now().nanoseconds
+
+    def _log_jumps(self) -> None:
+        """Log a time jump back of the inputs (each a state reset) and keep it for the
+        next report."""
+        while self.inputs.time_jumps:
+            self._jump_note = self.inputs.time_jumps.pop(0)
+            self._jumps += 1
+            self.get_logger().warning(self._jump_note)
 
     # -- parameters -----------------------------------------------------------------------
     def set_gains(self, gains: TiltGains) -> None:
@@ -210,11 +221,15 @@ class TiltControllerNode(Node):
                        f'theta_d target {core.held_target:.3f} rad; {h.message}')
         elif level == 0:
             message = f'tracking ({core.config.law})'
+        self._log_jumps()
+        if self._jump_note:
+            level, message = max(level, WARN), f'{self._jump_note}; {message}'
+            self._jump_note = ''
         mode_name = {0: 'off', 1: 'tracking', 2: 'hold'}.get(core.mode, '?')
         values: dict[str, Any] = {
             'mode': mode_name, 'law': core.config.law, 'stale_inputs': ','.join(h.stale),
             'received': self.inputs.received, 'rejected_total': rejected,
-            'restarts': self.inputs.restarts, **core.counts,
+            'restarts': self.inputs.restarts, 'time_jumps': self._jumps, **core.counts,
             **{f'rejected_{k}': v for k, v in sorted((self.inputs.rejected
                                                        + core.rejected).items())},
             'input_sync_s': self.params.input_sync_s, **self.sync_counts}

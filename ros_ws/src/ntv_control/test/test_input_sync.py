@@ -52,3 +52,28 @@ def test_offline_command_of_sample_k_uses_steering_of_sample_k():
     cmd = feeder.feed_sample(msgs)
     assert cmd is not None and cmd.mode == 1         # tracking at once: inputs of sample 0
     assert cmd.theta_star < -0.3
+
+
+def test_time_jump_back_restarts_the_controller_and_it_answers_again():
+    """Stamps and the node's clock going back together (a looped replay on sim time):
+    the state is reset with a note, and the next samples are answered (before, each was
+    ``potentiometer_stamp_not_increasing`` until the old stamps were passed)."""
+    from ntv_bag.input_guard import InputParams
+    from ntv_control import offline
+    from ntv_control.input_sync import ControllerInputs
+    from ntv_control.laws import TiltController
+    from ntv_control.pi import TiltGains
+    core = TiltController(offline.default_config('steering'), TiltGains())
+    inputs = ControllerInputs(core, InputSync('steering'), InputParams())
+
+    def pot(ns):
+        msg = {'header': {'stamp': {'sec': ns // 10**9, 'nanosec': ns % 10**9}},
+               'name': ['tilt_joint'], 'position': [0.01]}
+        sample = inputs.potentiometer(msg, ns)          # the clock reads the stamp
+        return None if sample is None else inputs.answer(*sample)
+    answered = [pot(k * 10 * MS) for k in range(500)]   # 0 .. 4.99 s
+    assert all(c is not None for c in answered)
+    again = [pot(k * 10 * MS) for k in range(50)]       # back to 0 s
+    assert all(c is not None for c in again), core.rejected
+    assert inputs.time_jumps and 'time jumped back 4.990 s' in inputs.time_jumps[0]
+    assert len(inputs.time_jumps) == 1

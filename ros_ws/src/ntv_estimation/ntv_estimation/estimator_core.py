@@ -133,8 +133,9 @@ class EstimatorCore:
         self.received = 0
         self.published = 0
         self.restarts = 0
+        self.time_jumps: list[str] = []     # one line per jump back (the node logs them)
         self._stale_ns = seconds_ns(params.stale_timeout_s)
-        tolerance = (inputs or InputParams()).stamp_tolerance_s
+        self._tolerance_s = tolerance = (inputs or InputParams()).stamp_tolerance_s
         self._gates = {s: StampGate(tolerance) for s in STREAMS}
         vehicle = params.load_vehicle()
         self.estimator = OnlineEstimator(params.estimator_config(vehicle), vehicle)
@@ -183,6 +184,19 @@ class EstimatorCore:
         stamp, reset = admit_message(self._gates[stream], stream, msg, now_ns, self.rejected)
         if reset:
             self.restarts += 1
+            self._start()
+        elif stamp is not None and self._last_stamp[stream] - stamp > seconds_ns(
+                self._tolerance_s):
+            # The node's clock went back with the stamps (the gate let it in): a looped
+            # replay with --clock, a restarted simulator on sim time. Without this every
+            # sample would be "not increasing" until the stamps pass the old ones (as
+            # robot_localization resets its filter on a jump back of ROS time).
+            self.time_jumps.append(
+                f'time jumped back {(self._last_stamp[stream] - stamp) * 1e-9:.3f} s on '
+                f'{STREAMS[stream]} (to {stamp * 1e-9:.3f} s): estimator state reset')
+            self.restarts += 1
+            self._gates = {s: StampGate(self._tolerance_s) for s in STREAMS}
+            self._gates[stream].admit(stamp, now_ns)
             self._start()
         return stamp
 

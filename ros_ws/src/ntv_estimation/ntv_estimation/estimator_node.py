@@ -72,6 +72,8 @@ class EstimatorNode(Node):
         self.health = InputHealth(STREAMS.values(), inputs, self._steady_s())
         on_set_record(self, lambda: self.health.params, self._set_inputs)
         self._singular_reported = 0
+        self._jumps = 0                        # time jumps back, each a state reset
+        self._jump_note = ''                   # the last one, on the next report
         self.pub = self.create_publisher(GroundForces, relative('/ntv/ground_forces'), 50)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for stream in ('chassis', 'body'):
@@ -99,6 +101,10 @@ class EstimatorNode(Node):
         self._publish(self.core.on_imu(stream, msg, self.get_clock().now().nanoseconds))
 
     def _publish(self, ready: Ready) -> None:
+        while self.core.time_jumps:
+            self._jump_note = self.core.time_jumps.pop(0)
+            self._jumps += 1
+            self.get_logger().warning(self._jump_note)
         for stamp, sample in ready:
             out = to_message(stamp, sample, self.params.frame_id, self.params.method)
             if out is None:
@@ -117,8 +123,12 @@ class EstimatorNode(Node):
         if singular > self._singular_reported and level < WARN:
             level, message = WARN, f'{singular - self._singular_reported} singular estimates'
         self._singular_reported = singular
+        if self._jump_note:
+            level, message = max(level, WARN), f'{self._jump_note}; {message}'
+            self._jump_note = ''
         values = {'published': c.published, 'received': c.received,
                   'rejected_total': rejected, 'restarts': c.restarts,
+                  'time_jumps': self._jumps,
                   'method': self.params.method, 'stale_inputs': ','.join(h.stale),
                   **{f'rejected_{k}': v for k, v in sorted(c.rejected.items())},
                   **{f'status_{n}': c.status_counts[k] for k, n in STATUS_NAMES.items()}}

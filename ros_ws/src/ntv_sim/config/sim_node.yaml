@@ -13,7 +13,7 @@ sim_node:
     vehicle_file: ""           # vehicle file (ntv_sim/vehicle.py), "" = the paper's IPM tables
     sample_rate_hz: 0.0        # sensor rate, 0 = the vehicle file's (100 Hz)
     real_time_factor: 1.0      # sim seconds per wall second
-    publish_clock: false       # drive /clock from sim time
+    publish_clock: true        # drive /clock from sim time (the stamps are sim time from 0)
     publish_truth: true        # /ntv/sim/truth
     command_timeout_s: 0.1     # older tilt commands are stale (controller mode)
     exit_at_end: true          # exit when the run ends (false: hold)

@@ -2,11 +2,11 @@
 
 Publishes the contract's IMU, potentiometer, steering, odometry and truth topics at the
 sensor rate, stamped with sim time; real time by default, faster with
-``real_time_factor``; with ``publish_clock`` it also drives ``/clock`` so nodes with
-``use_sim_time`` follow the simulation. In ``tilt: controller`` mode the torque comes from
-``/ntv/tilt/command`` (:class:`ntv_sim.live.CommandInput`): a command outside its
-envelope or with a bad stamp is rejected and counted; without a fresh one the motor is
-commanded zero torque; both are reported on ``/diagnostics``.
+``real_time_factor``; it also drives ``/clock`` (``publish_clock``, on by default) so
+nodes with ``use_sim_time`` follow the simulation. In ``tilt: controller`` mode the
+torque comes from ``/ntv/tilt/command`` (:class:`ntv_sim.live.CommandInput`): a command
+outside its envelope or with a bad stamp is rejected and counted; without a fresh one the
+motor is commanded zero torque; both are reported on ``/diagnostics``.
 
 A run that leaves what its model represents (rolled over, left the model's validity:
 :mod:`ntv_sim.validity`) ends at that sample: ``/diagnostics`` turns ERROR with the
@@ -95,7 +95,10 @@ class SimNodeConfig:
     effects_file: str = param('', 'effects YAML (CONTRACT.md), or empty')
     sample_rate_hz: float = param(0.0, "sensor rate, Hz (0: the vehicle file's)", 0.0, 1000.0)
     real_time_factor: float = param(1.0, 'sim seconds per wall second', 0.01, 1000.0)
-    publish_clock: bool = param(False, 'publish /clock from sim time')
+    # on by default: the stamps are sim time from 0, which means nothing on a graph
+    # without a /clock (a node with use_sim_time true would otherwise never see time move)
+    publish_clock: bool = param(True, 'publish /clock from sim time (the stamps are sim '
+                                'time from 0 either way)')
     publish_truth: bool = param(True, 'publish /ntv/sim/truth')
     command_timeout_s: float = param(0.1, 'tilt command older than this is stale, s',
                                      0.001, 10.0)
