@@ -29,6 +29,9 @@ ROS = {'rclpy', 'rcl_interfaces', 'sensor_msgs', 'nav_msgs', 'diagnostic_msgs',
 DATA_DEPENDS = {
     # the bag layer registers ntv_msgs' .msg definitions from its share/ directory
     'ntv_bag': {'ntv_msgs'},
+    # the launch files (not modules) import launch, launch_ros and start these executables
+    'ntv_bringup': {'launch', 'launch_ros', 'ntv_bag', 'ntv_control', 'ntv_estimation',
+                    'ntv_sim', 'ntv_tools'},
 }
 # Where rclpy may be imported: the nodes and the glue that starts them.
 RCLPY_ALLOWED = re.compile(r'(_node|node_main)\.py$')

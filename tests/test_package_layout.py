@@ -11,6 +11,7 @@ SRC_ROOT = Path(__file__).resolve().parents[1] / 'ros_ws' / 'src'
 # The executables each package promises (setup.cfg entry_points, README, launch files).
 EXECUTABLES = {
     'ntv_bag': ['bag_recorder', 'bag_player'],
+    'ntv_bringup': [],
     'ntv_control': ['tilt_controller_node'],
     'ntv_estimation': ['estimator_node'],
     'ntv_gap': [],

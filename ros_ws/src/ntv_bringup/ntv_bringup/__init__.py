@@ -1,0 +1,1 @@
+"""Launch files of the stack and the plain-data plans they start (:mod:`.plans`)."""
