@@ -74,3 +74,46 @@ def test_sim_node_drives_clock_with_the_sim_time_it_stamps(ros_graph):
     assert len(ticks) >= 90 and len(stamps) >= 90, (len(ticks), len(stamps))
     # one tick per sample, at the sample's stamp (sim time 0 .. 1 s)
     assert set(stamps) <= set(ticks) and max(ticks) == 10**9, (ticks[:3], ticks[-3:])
+
+
+def test_sim_node_publishes_the_vehicle_as_markers_and_tf(ros_graph):
+    """/ntv/markers: the eight bodies, three wheels and the road, in base_link, at 20 Hz
+    of sim time, each array stamped with a sample's stamp; /tf and /tf_static join the
+    frames the messages name, and the chassis frame's roll is the truth's."""
+    import math
+
+    from sensor_msgs.msg import Imu
+    from tf2_msgs.msg import TFMessage
+    from visualization_msgs.msg import MarkerArray
+
+    from ntv_msgs.msg import VehicleTruth
+    g = ros_graph
+    arrays = g.collect(MarkerArray, '/ntv/markers')
+    tf = g.collect(TFMessage, '/tf')
+    tf_static = g.collect(TFMessage, '/tf_static')
+    truth = g.collect(VehicleTruth, '/ntv/sim/truth')
+    imu = g.collect(Imu, '/ntv/imu/chassis', sensor=True)
+    p = g.start('sim_node', '-p', 'duration_s:=1.0', '-p', 'wait_for_subscribers:=1')
+    assert g.wait_for(lambda: p.poll() is not None, 60), 'sim_node did not end its run'
+    g.spin(0.3)
+    assert 18 <= len(arrays) <= 21, len(arrays)          # 1 s at 20 Hz (+ sample 0)
+    kinds = sorted(m.type for m in arrays[-1].markers)
+    assert kinds == [1, 3, 3, 3] + [4] * 8, kinds         # CUBE, 3 CYLINDERs, 8 LINE_STRIPs
+    assert {m.header.frame_id for m in arrays[-1].markers} == {'base_link'}
+    stamps = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in imu}
+    assert {(a.markers[0].header.stamp.sec, a.markers[0].header.stamp.nanosec)
+            for a in arrays} <= stamps
+    edges = {(t.header.frame_id, t.child_frame_id) for m in tf for t in m.transforms}
+    assert edges == {('odom', 'base_link')} | {('base_link', f'm_b{i}') for i in range(1, 9)}
+    static = {(t.header.frame_id, t.child_frame_id) for m in tf_static for t in m.transforms}
+    assert static == {('odom', 'road'), ('m_b1', 'imu_chassis'), ('m_b2', 'imu_body')}
+    roll = {(m.header.stamp.sec, m.header.stamp.nanosec): m.body_roll[0] for m in truth}
+    checked = 0
+    for m in tf:
+        for t in m.transforms:
+            key = (t.header.stamp.sec, t.header.stamp.nanosec)
+            if t.child_frame_id == 'm_b1' and key in roll:
+                phi = 2 * math.atan2(t.transform.rotation.x, t.transform.rotation.w)
+                assert abs(phi - roll[key]) < 1e-9, (phi, roll[key])
+                checked += 1
+    assert checked >= 15, checked

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # colcon build of ros_ws/ against the venv (plain install, no --symlink-install).
 # Skips colcon when nothing it depends on changed: a hash of every file under
-# ros_ws/src (names and contents, caches excluded), the CMake fix, this script and the
-# venv's requirement hash, kept in ros_ws/install/.ntv_src_hash. A changed source file
-# rebuilds (colcon itself then rebuilds incrementally).
+# ros_ws/src and tools/wheel_vendor (names and contents, caches excluded), the CMake fix,
+# this script and the venv's requirement hash, kept in ros_ws/install/.ntv_src_hash. A
+# changed source file rebuilds (colcon itself then rebuilds incrementally).
+# tools/wheel_vendor: interfaces the PyPI wheels lack (tf2_msgs), built only here.
 set -euo pipefail
 
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -19,7 +20,7 @@ fi
 src_hash() {
     (
         cd "$root"
-        find ros_ws/src -type f \
+        find ros_ws/src tools/wheel_vendor -type f \
             -not -path '*/__pycache__/*' -not -path '*/.pytest_cache/*' \
             -not -name '*.pyc' -not -path '*.egg-info/*' -print0 \
             | LC_ALL=C sort -z | xargs -0 sha256sum
@@ -44,7 +45,7 @@ unset COLCON_PREFIX_PATH PYTHONPATH
 # Build at most two packages at once (2 cores; cmake of ntv_msgs is the long one).
 cd "$root"
 "$venv/bin/colcon" --log-base ros_ws/log build \
-    --base-paths ros_ws/src \
+    --base-paths ros_ws/src tools/wheel_vendor \
     --build-base ros_ws/build \
     --install-base ros_ws/install \
     --parallel-workers 2 \

@@ -3,7 +3,7 @@
 <package format="3">
   <name>ntv_bringup</name>
   <version>0.1.0</version>
-  <description>Launch files of the NTV stack (closed tilt loop, estimation on a replayed bag, recording) with their parameter files, and a Foxglove layout.</description>
+  <description>Launch files of the NTV stack (closed tilt loop, estimation on a replayed bag, recording) with their parameter files, and an RViz configuration.</description>
   <maintainer email="maintainers@ntv-stack.org">NTV stack maintainers</maintainer>
   <license>Apache-2.0</license>
 

@@ -54,6 +54,8 @@ class LiveRun:
         self.errors: sensors.SensorErrors | None = None
         self.n_samples = 0
         self.ready = False
+        self.last_q: np.ndarray | None = None   # roll-plane coordinates of the last sample
+        self.last_pose = (0.0, 0.0, 0.0)
         if prepare:
             self.prepare()
 
@@ -122,6 +124,10 @@ class LiveRun:
             i = 0
         elif self.result is not None:
             sub, streams, i = self.result.motion, self.result.streams, self.k
+        q = sub.extra.get('q')              # the IPM's (ntv_sim.scene draws it)
+        self.last_q = None if q is None else np.asarray(q)[i]
+        self.last_pose = (float(sub.position[i, 0]), float(sub.position[i, 1]),
+                          float(sub.yaw[i]))      # odom: x, y (m), heading (rad)
         out = list(self._messages(sub, streams, i))
         self.k += 1
         return out

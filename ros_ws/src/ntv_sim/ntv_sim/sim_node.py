@@ -34,12 +34,15 @@ import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point, TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import Marker, MarkerArray
 
 from ntv_bag.input_guard import ERROR, OK, WARN, InputHealth, InputParams
 from ntv_bag.node_main import (
@@ -52,6 +55,7 @@ from ntv_bag.node_main import (
 from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import seconds_ns
 from ntv_msgs.msg import TiltCommand, VehicleTruth
+from ntv_sim import scene
 from ntv_sim.ipm_sim import RunInterrupted
 from ntv_sim.live import CommandInput, LiveRun
 from ntv_sim.run import DEFAULT_SPEED, MAX_DURATION_S, MAX_SPEED_MPS, MODELS, RunRequest
@@ -64,7 +68,34 @@ SENSOR_TOPICS = ('/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer')
 COMMAND_TOPIC = '/ntv/tilt/command'
 # free-running: samples stepped in one timer tick at most (0.05 s of sim time at 100 Hz)
 MAX_LAG_STEPS = 5
+MARKERS_TOPIC = '/ntv/markers'    # not a contract topic: the vehicle drawn, for a viewer
+MARKER_PERIOD_S = 0.05            # sim time between two MarkerArrays and /tf (20 Hz: smooth)
 EXIT_LEFT_MODEL = 3               # exit_at_end: the run rolled over or left the model
+
+
+def marker_array(tree: dict[str, Any]) -> MarkerArray:
+    """The MarkerArray of :func:`ntv_sim.scene.markers` (nested dicts) as a message."""
+    out = []
+    for m in tree['markers']:
+        fields = dict(m)
+        points = fields.pop('points', [])
+        msg = fill(Marker(), fields)
+        msg.points = [Point(**p) for p in points]
+        out.append(msg)
+    return MarkerArray(markers=out)
+
+
+def tf_message(frames: list[scene.Transform], t_s: float) -> TFMessage:
+    out = []
+    for parent, child, xyz, xyzw in frames:
+        m = TransformStamped()
+        m.header.stamp.sec, m.header.stamp.nanosec = stamp(t_s)['sec'], stamp(t_s)['nanosec']
+        m.header.frame_id, m.child_frame_id = parent, child
+        tr, ro = m.transform.translation, m.transform.rotation
+        tr.x, tr.y, tr.z = xyz
+        ro.x, ro.y, ro.z, ro.w = xyzw
+        out.append(m)
+    return TFMessage(transforms=out)
 
 
 def fill(msg: Any, fields: dict[str, Any]) -> Any:
@@ -160,6 +191,14 @@ class SimNode(Node):
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
                           if self.cfg.publish_clock else None)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.marker_pub = self.create_publisher(MarkerArray, relative(MARKERS_TOPIC), 10)
+        # the frames the messages name (odom, base_link, the bodies, imu_*, road), for a
+        # viewer; /tf_static as tf2's static broadcaster offers it (latched)
+        self.tf_pub = self.create_publisher(TFMessage, '/tf', 100)
+        self.tf_static_pub = self.create_publisher(TFMessage, '/tf_static', QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._model: Any = None                   # the IPM model and its body outlines,
+        self._outlines: list | None = None        # loaded at the first MarkerArray
         self.cmd_sub = self.create_subscription(TiltCommand, relative(COMMAND_TOPIC),
                                                 self.on_command, 10)
         self.lockstep = self.cfg.lockstep and self.run.req.tilt == 'controller'
@@ -310,6 +349,19 @@ class SimNode(Node):
                 self.published_by_topic[topic] = self.published_by_topic.get(topic, 0) + 1
         if self.clock_pub is not None and messages:
             self.clock_pub.publish(fill(ClockMsg(), {'clock': stamp(messages[0][1])}))
+        every = max(1, round(MARKER_PERIOD_S * self.run.rate_hz))
+        if messages and self.run.last_q is not None and (self.run.k - 1) % every == 0:
+            model = self.run.req.load_vehicle().model if self._outlines is None else None
+            if model is not None:
+                self._model = model
+                self._outlines = scene.body_points(model)
+                self.tf_static_pub.publish(tf_message(scene.static_transforms(model),
+                                                      messages[0][1]))
+            t = messages[0][1]
+            self.marker_pub.publish(marker_array(scene.markers(
+                self._model, self.run.last_q, t, outlines=self._outlines)))
+            self.tf_pub.publish(tf_message(scene.transforms(
+                self._model, self.run.last_q, *self.run.last_pose), t))
 
     def _finish(self) -> None:
         if not self.run.done:
