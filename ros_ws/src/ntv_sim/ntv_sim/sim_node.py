@@ -2,17 +2,18 @@
 
 Publishes the contract's IMU, potentiometer, steering, odometry and truth topics at the
 sensor rate, stamped with sim time; real time by default, faster with
-``real_time_factor``; with ``publish_clock`` it also drives ``/clock`` so nodes with
-``use_sim_time`` follow the simulation. In ``tilt: controller`` mode the torque comes from
-``/ntv/tilt/command`` (:class:`ntv_sim.live.CommandInput`): a command outside its
-envelope or with a bad stamp is rejected and counted; without a fresh one the motor is
-commanded zero torque; both are reported on ``/diagnostics``.
+``real_time_factor``; it also drives ``/clock`` (``publish_clock``, on by default) so
+nodes with ``use_sim_time`` follow the simulation. In ``tilt: controller`` mode the
+torque comes from ``/ntv/tilt/command`` (:class:`ntv_sim.live.CommandInput`): a command
+outside its envelope or with a bad stamp is rejected and counted; without a fresh one the
+motor is commanded zero torque; both are reported on ``/diagnostics``.
 
 A run that leaves what its model represents (rolled over, left the model's validity:
 :mod:`ntv_sim.validity`) ends at that sample: ``/diagnostics`` turns ERROR with the
 status, its time and reason, and with ``exit_at_end`` the node exits with status 3.
-Every parameter is checked at start (one line, exit 2); none changes at run time (``ros2
-param set`` is refused: read-only).
+Every parameter is checked at start (one line, exit 2); the run's parameters are read-only
+(``ros2 param set`` is refused with the reason), the health bounds of
+:class:`ntv_bag.input_guard.InputParams` take effect at the next report.
 
 ``lockstep`` (tilt: controller only): after publishing sample k the node waits for the
 /ntv/tilt/command stamped with sample k's stamp (the controller stamps each command with
@@ -28,22 +29,34 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import sys
+import threading
 import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Point, TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
+from tf2_msgs.msg import TFMessage
+from visualization_msgs.msg import Marker, MarkerArray
 
 from ntv_bag.input_guard import ERROR, OK, WARN, InputHealth, InputParams
-from ntv_bag.node_main import declare_record, diagnostics, spin_node
+from ntv_bag.node_main import (
+    declare_record,
+    diagnostics,
+    on_set_record,
+    relative,
+    spin_node,
+)
 from ntv_bag.params import check_ranges, param
 from ntv_bag.stamps import seconds_ns
 from ntv_msgs.msg import TiltCommand, VehicleTruth
+from ntv_sim import scene
+from ntv_sim.ipm_sim import RunInterrupted
 from ntv_sim.live import CommandInput, LiveRun
 from ntv_sim.run import DEFAULT_SPEED, MAX_DURATION_S, MAX_SPEED_MPS, MODELS, RunRequest
 from ntv_sim.topics import stamp
@@ -55,7 +68,34 @@ SENSOR_TOPICS = ('/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer')
 COMMAND_TOPIC = '/ntv/tilt/command'
 # free-running: samples stepped in one timer tick at most (0.05 s of sim time at 100 Hz)
 MAX_LAG_STEPS = 5
+MARKERS_TOPIC = '/ntv/markers'    # not a contract topic: the vehicle drawn, for a viewer
+MARKER_PERIOD_S = 0.05            # sim time between two MarkerArrays and /tf (20 Hz: smooth)
 EXIT_LEFT_MODEL = 3               # exit_at_end: the run rolled over or left the model
+
+
+def marker_array(tree: dict[str, Any]) -> MarkerArray:
+    """The MarkerArray of :func:`ntv_sim.scene.markers` (nested dicts) as a message."""
+    out = []
+    for m in tree['markers']:
+        fields = dict(m)
+        points = fields.pop('points', [])
+        msg = fill(Marker(), fields)
+        msg.points = [Point(**p) for p in points]
+        out.append(msg)
+    return MarkerArray(markers=out)
+
+
+def tf_message(frames: list[scene.Transform], t_s: float) -> TFMessage:
+    out = []
+    for parent, child, xyz, xyzw in frames:
+        m = TransformStamped()
+        m.header.stamp.sec, m.header.stamp.nanosec = stamp(t_s)['sec'], stamp(t_s)['nanosec']
+        m.header.frame_id, m.child_frame_id = parent, child
+        tr, ro = m.transform.translation, m.transform.rotation
+        tr.x, tr.y, tr.z = xyz
+        ro.x, ro.y, ro.z, ro.w = xyzw
+        out.append(m)
+    return TFMessage(transforms=out)
 
 
 def fill(msg: Any, fields: dict[str, Any]) -> Any:
@@ -86,11 +126,15 @@ class SimNodeConfig:
     effects_file: str = param('', 'effects YAML (CONTRACT.md), or empty')
     sample_rate_hz: float = param(0.0, "sensor rate, Hz (0: the vehicle file's)", 0.0, 1000.0)
     real_time_factor: float = param(1.0, 'sim seconds per wall second', 0.01, 1000.0)
-    publish_clock: bool = param(False, 'publish /clock from sim time')
+    # on by default: the stamps are sim time from 0, which means nothing on a graph
+    # without a /clock (a node with use_sim_time true would otherwise never see time move)
+    publish_clock: bool = param(True, 'publish /clock from sim time (the stamps are sim '
+                                'time from 0 either way)')
     publish_truth: bool = param(True, 'publish /ntv/sim/truth')
     command_timeout_s: float = param(0.1, 'tilt command older than this is stale, s',
                                      0.001, 10.0)
-    exit_at_end: bool = param(False, 'shut down when the run ends')
+    exit_at_end: bool = param(True, 'exit when the run ends (false: hold, publishing '
+                              '/diagnostics only)')
     wait_for_subscribers: int = param(0, 'start the run once /ntv/imu/chassis (or the '
                                       'first sensor topic) has this many subscribers',
                                       0, 1000)
@@ -130,23 +174,40 @@ class SimNode(Node):
 
         self.cfg = declare_record(self, SimNodeConfig)
         inputs = declare_record(self, InputParams)
-        self.run = LiveRun(self.cfg.request(), truth=self.cfg.publish_truth)
+        self.run = LiveRun(self.cfg.request(), truth=self.cfg.publish_truth, prepare=False)
+        # The run is computed (seconds for a long one) on a thread that stops between
+        # chunks when the node shuts down: the executor stays free for signals, the
+        # parameter services and /diagnostics meanwhile.
+        self._stop = threading.Event()
+        self._prep_error: BaseException | None = None
+        self._prep = threading.Thread(target=self._prepare, name='sim_run', daemon=True)
+        self._prep.start()
         self.pubs = {}
         for topic, typ in TOPIC_TYPES.items():
             if topic == '/ntv/sim/truth' and not self.cfg.publish_truth:
                 continue
             qos = qos_profile_sensor_data if topic in SENSOR_TOPICS else 10
-            self.pubs[topic] = self.create_publisher(typ, topic, qos)
+            self.pubs[topic] = self.create_publisher(typ, relative(topic), qos)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', 10)
                           if self.cfg.publish_clock else None)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.cmd_sub = self.create_subscription(TiltCommand, COMMAND_TOPIC,
+        self.marker_pub = self.create_publisher(MarkerArray, relative(MARKERS_TOPIC), 10)
+        # the frames the messages name (odom, base_link, the bodies, imu_*, road), for a
+        # viewer; /tf_static as tf2's static broadcaster offers it (latched)
+        self.tf_pub = self.create_publisher(TFMessage, '/tf', 100)
+        self.tf_static_pub = self.create_publisher(TFMessage, '/tf_static', QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._model: Any = None                   # the IPM model and its body outlines,
+        self._outlines: list | None = None        # loaded at the first MarkerArray
+        self.cmd_sub = self.create_subscription(TiltCommand, relative(COMMAND_TOPIC),
                                                 self.on_command, 10)
         self.lockstep = self.cfg.lockstep and self.run.req.tilt == 'controller'
         self.commands = CommandInput(inputs, self.cfg.command_timeout_s, self.lockstep)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.health = InputHealth([COMMAND_TOPIC] if self.run.req.tilt == 'controller'
                                   else [], inputs, self._steady_s())
+        # the health bounds change at run time (the rest is read-only: a run is fixed)
+        on_set_record(self, lambda: self.health.params, self._set_inputs)
         self.zero_torque_steps = 0       # steps without a fresh command (controller mode)
         self.schedule_restarts = 0       # times the node fell behind real time (free-running)
         self._reported = (0, 0, 0)       # samples, zero-torque steps, lockstep timeouts
@@ -158,7 +219,8 @@ class SimNode(Node):
         self.lock_torque: float | None = None
         self.published = 0
         self.published_by_topic: dict[str, int] = {}
-        self.end_wall: float | None = None        # when the run ended (exit_at_end)
+        self.end_wall: float | None = None        # when the run ended
+        self.failed = 0                           # exit status of a run that could not start
         self.wall_start = time.monotonic()
         period = 1.0 / (self.run.rate_hz * self.cfg.real_time_factor)
         self.next_deadline = time.monotonic()
@@ -167,13 +229,50 @@ class SimNode(Node):
         tick = max(period / 4, 0.001) if self.lockstep else period / 4
         self.timer = self.create_timer(tick, self.on_tick, clock=self.steady)
         self.create_timer(1.0, self.on_diagnostics, clock=self.steady)
+
+    def _prepare(self) -> None:
+        try:
+            self.run.prepare(self._stop.is_set)
+        except RunInterrupted:
+            pass
+        except BaseException as exc:       # handed to the executor thread (_started)
+            self._prep_error = exc
+
+    def _started(self) -> bool:
+        """The run is computed (log it once); a run that cannot be made (a bad effects
+        file) ends the node with its one-line reason and exit 2; a bug keeps its
+        traceback."""
+        if self.run.ready:
+            return True
+        if self._prep.is_alive():
+            return False
+        if isinstance(self._prep_error, ValueError):
+            print(f'sim_node: error: {self._prep_error}', file=sys.stderr, flush=True)
+            self.failed = 2
+            raise SystemExit(2)
+        if self._prep_error is not None:
+            raise self._prep_error
+        r = self.run
         self.get_logger().info(
-            f'{self.run.req.model} {self.run.req.scenario} at {self.run.req.speed_mps:g} m/s, '
-            f'tilt {self.run.req.tilt}, {self.run.n_samples} samples at '
-            f'{self.run.rate_hz:g} Hz, x{self.cfg.real_time_factor:g} real time')
+            f'{r.req.model} {r.req.scenario} at {r.req.speed_mps:g} m/s, tilt {r.req.tilt}, '
+            f'{r.n_samples} samples at {r.rate_hz:g} Hz, x{self.cfg.real_time_factor:g} '
+            f'real time')
+        self.wall_start = self.next_deadline = time.monotonic()
+        return r.ready
+
+    def destroy_node(self) -> None:
+        # The run stops at its next chunk; the simulator's tables of a long run (7 s for
+        # 900 s) are built in one call that cannot stop: the daemon thread is then left
+        # to die with the process, which it shares nothing with but the run.
+        self._stop.set()
+        self._prep.join(timeout=1.0)
+        super().destroy_node()
 
     def _steady_s(self) -> float:
         return self.steady.now().nanoseconds * 1e-9
+
+    def _set_inputs(self, new: InputParams) -> None:
+        self.health.params = new
 
     def on_command(self, msg: TiltCommand) -> None:
         self.health.received(COMMAND_TOPIC, self._steady_s())
@@ -187,6 +286,8 @@ class SimNode(Node):
         """Endpoints matched (or the start timeout passed) and the settle time over."""
         if self.lock_started:
             return True
+        if not self._started():
+            return False
         if self.lock_matched_wall is None:
             subs_ok = all(self.pubs[t].get_subscription_count() > 0 for t in
                           ('/ntv/tilt/potentiometer', '/ntv/steering', '/ntv/odom'))
@@ -248,25 +349,48 @@ class SimNode(Node):
                 self.published_by_topic[topic] = self.published_by_topic.get(topic, 0) + 1
         if self.clock_pub is not None and messages:
             self.clock_pub.publish(fill(ClockMsg(), {'clock': stamp(messages[0][1])}))
+        every = max(1, round(MARKER_PERIOD_S * self.run.rate_hz))
+        if messages and self.run.last_q is not None and (self.run.k - 1) % every == 0:
+            model = self.run.req.load_vehicle().model if self._outlines is None else None
+            if model is not None:
+                self._model = model
+                self._outlines = scene.body_points(model)
+                self.tf_static_pub.publish(tf_message(scene.static_transforms(model),
+                                                      messages[0][1]))
+            t = messages[0][1]
+            self.marker_pub.publish(marker_array(scene.markers(
+                self._model, self.run.last_q, t, outlines=self._outlines)))
+            self.tf_pub.publish(tf_message(scene.transforms(
+                self._model, self.run.last_q, *self.run.last_pose), t))
 
     def _finish(self) -> None:
-        if not (self.run.done and self.cfg.exit_at_end):
+        if not self.run.done:
             return
         if self.end_wall is None:
             # the final status first, and half a second for it (and the last samples) to
             # reach the subscribers before the publishers go away
             self.on_diagnostics()
             self.end_wall = time.monotonic()
-        elif time.monotonic() - self.end_wall >= 0.5:
+            st = self.run.status
+            self.get_logger().info(
+                f'run complete: {self.run.k} samples, {self.published} messages, '
+                f'{"ok" if st.ok else st.line()}; '
+                + ('exiting' if self.cfg.exit_at_end else 'holding (exit_at_end false)'))
+        elif self.cfg.exit_at_end and time.monotonic() - self.end_wall >= 0.5:
             raise SystemExit(0)
 
     def exit_code(self) -> int:
-        """The process's exit status at the end: 3 when the run left its model."""
+        """The process's exit status at the end: 2 when the run could not be made, 3
+        when it left its model."""
+        if self.failed:
+            return self.failed
         return 0 if self.run.status.ok else EXIT_LEFT_MODEL
 
     def on_tick(self) -> None:
         if self.lockstep:
             self.lockstep_tick()
+            return
+        if not self._started():
             return
         now = time.monotonic()
         if self.run.k == 0 and self.cfg.wait_for_subscribers > 0:
@@ -306,7 +430,8 @@ class SimNode(Node):
         self._reported = (run.k, self.zero_torque_steps, self.lock['timeouts'])
         steps = max(1, run.k - samples)
         share = (self.zero_torque_steps - zero) / steps
-        level, message = OK, 'run complete' if run.done else 'running'
+        level, message = OK, ('run complete' if run.done else 'running' if run.ready
+                              else 'computing the run')
         if not run.status.ok:
             level, message = ERROR, run.status.line()
         elif not run.done and h.level != OK:
