@@ -26,15 +26,15 @@ A run goes one way, and :func:`make_simulator` is the one place that takes it::
 An effect changes the model or the inputs before the simulator exists; the simulator
 only reads its setup.
 
-The integration step is :data:`DT_S` = 2.5 ms by default (RK4 + projection,
-:mod:`.model.multibody`), chosen by measured accuracy (notes/speed.md): against a 0.25 ms
-reference over the 20 s slalom at 8 m/s, the 2.5 ms run's largest errors are 3e-7 rad in
-roll, 4e-5 m/s^2 at the IMUs, 1.6e-3 N in a tire's normal force and 7e-3 N at J2, each
-below 1e-3 of what the sensors resolve or their noise per sample (0.1 deg, ~0.03 m/s^2);
-1 ms gave 9e-8 rad, 1e-5 m/s^2, 4e-4 N, 2e-3 N, at 2.5 times the cost. 5 ms would give
-1.6e-3 m/s^2 and 0.3 N (5 % of the accelerometer noise): not taken. The fastest mode of
-the model, a side wheel on its tire (k = 1.1e5 N/m on 8.6 kg plus the suspension), has
-omega ~ 125 rad/s, so omega h = 0.31: far inside RK4's stability limit (2.8).
+The integration step is :data:`DT_S` = 1 ms (RK4 + projection, :mod:`.model.multibody`).
+On the nominal slalom 2.5 ms would do (notes/speed.md: against a 0.25 ms reference over
+the 20 s slalom at 8 m/s, 3e-7 rad in roll, 4e-5 m/s^2 at the IMUs, 1.6e-3 N in a tire's
+normal force), but not under the effects: with a rough road and strut friction (the
+shipped test set) the 12-40 Hz accelerations at 2.5 ms differ by 32 % (chassis accel_y,
+8.0 m/s: RMS 0.324 against 0.245 m/s^2 at 1 ms) and the diagnosis's road level by 26 %
+(Gd 1.10e-4 against 8.67e-5 m^3). A step is chosen per model and effects by that
+measurement, not by the nominal run alone. The fastest mode of the model, a side wheel
+on its tire (k = 1.1e5 N/m on 8.6 kg plus the suspension), has omega ~ 125 rad/s.
 """
 from __future__ import annotations
 
@@ -62,12 +62,12 @@ RoadFn = Callable[[Array, str], Array]                 # (s, tire) -> road heigh
 AccelFn = Callable[[int, Array, Array], Array]         # (grid row, q, qd) -> q''
 
 
-DT_S = 2.5e-3      # the default integration step (module docstring: measured accuracy)
+DT_S = 1e-3        # the default integration step (module docstring: why not 2.5 ms)
 
 
 def step_for(sample_rate_hz: float, nominal_s: float = DT_S) -> float:
     """The integration step nearest ``nominal_s`` that divides the sample period into a
-    whole number of steps (2.5 ms at 100 Hz; 2.51 ms for a sensor 0.5 % slow, 99.5 Hz)."""
+    whole number of steps (1 ms at 100 Hz; 1.005 ms for a sensor 0.5 % slow, 99.5 Hz)."""
     return 1.0 / (sample_rate_hz * max(1, round(1.0 / (sample_rate_hz * nominal_s))))
 
 

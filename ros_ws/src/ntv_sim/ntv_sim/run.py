@@ -25,8 +25,8 @@ MODELS = {'ipm': ('slalom',), 'trike': ('elk', 'turn'),
 DEFAULT_SPEED = {'ipm': 8.0, 'trike': 60 / 3.6, 'flue': 15.0}
 # The odometry's physical envelope: no narrow tilting vehicle runs faster.
 MAX_SPEED_MPS = ENVELOPES['/ntv/odom']['speed'].hi
-# Assumed: 30 min of sim time; the input tables of a run at 2.5 ms steps then take about
-# 0.13 GB (the longest run anything here needs is the 10-min soak).
+# Assumed: 30 min of sim time; the input tables of a run at 1 ms steps then take about
+# 0.3 GB (the longest run anything here needs is the 10-min soak).
 MAX_DURATION_S = 1800.0
 
 
