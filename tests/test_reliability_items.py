@@ -148,7 +148,12 @@ def test_3_controller_health_from_its_own_clock(ros_graph, make_msg):
     levels = [lv for lv, _, _ in silent]
     assert 1 in levels and 2 in levels, silent        # WARN, then ERROR
     assert levels.index(1) < levels.index(2)
-    assert all('/ntv/tilt/potentiometer' in msg for lv, msg, _ in silent if lv), silent
+    # every report names inputs that fell silent; the odometry (every other sample) falls
+    # silent 10 ms before the potentiometer, so a report in between names it alone
+    fed = ('/ntv/tilt/potentiometer', '/ntv/odom', '/ntv/steering')
+    assert all(any(t in msg for t in fed) for lv, msg, _ in silent if lv), silent
+    assert all('/ntv/tilt/potentiometer' in msg + str(kv.get('stale_inputs', ''))
+               for lv, msg, kv in silent if lv == 2), silent
     n1 = len(diags)
     _feed(ros_graph, make_msg, 300, imus=False, pot=lambda k: math.nan)   # 300 NaN in a row
     rejecting = ros_graph.diag(diags[n1:], 'tilt_controller')
