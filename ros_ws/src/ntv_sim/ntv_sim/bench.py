@@ -9,9 +9,6 @@ Figures (keys carry their unit), all on the 20 s slalom at 8 m/s with the driver
 * ``baseline_generic_real_time_factor``: the previous kernel,
   :func:`ntv_sim.model.multibody.integrate` (sparse loops over the pattern; the generated
   one's template, kept as this baseline), at the same step; ``sim_kernel_vs_generic``;
-* ``baseline_1ms_real_time_factor``: the previous kernel at 1 ms, the step it ran at
-  before the step was chosen by measured accuracy (notes/speed.md): the previous
-  configuration as a whole; ``sim_kernel_vs_1ms``;
 * ``mujoco_real_time_factor``: MuJoCo (from PyPI, when installed) on the same model as
   pure MJCF (:mod:`ntv_sim.mujoco_ipm`), the run's inputs as a control sequence to
   ``mujoco.rollout`` (one call into C), its default Euler integrator at 1 ms, and
@@ -45,7 +42,6 @@ from ntv_sim.run import RunRequest, simulate_run
 
 SLALOM_SPEED_MPS = 8.0
 SLALOM_DURATION_S = 20.0
-PREVIOUS_DT_S = 1e-3          # the step before the choice by accuracy (the baseline)
 MUJOCO_DT_S = 1e-3
 MUJOCO_DEFAULT_DT_S = 2e-3    # MuJoCo's own default timestep
 MUJOCO_SETTLE_S = 2.0         # MuJoCo starts from Table III; it settles on its tires first
@@ -141,7 +137,6 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     """All figures, measured back to back in this process (see the module docstring)."""
     model = vehicle.load().model
     sim, args, steps = _slalom_inputs(model)
-    _, args_1ms, _ = _slalom_inputs(model, PREVIOUS_DT_S)
     kernel = schur_code.kernel(sim.rows)
     kernel.integrate(*args)                                # warm (and compile if cold)
     mb.integrate(*args)
@@ -162,17 +157,16 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     whole()
     mj_run, mj_info = _mujoco_runner(model, sim, MUJOCO_DT_S)
     mj2_run, _ = _mujoco_runner(model, sim, MUJOCO_DEFAULT_DT_S)
-    ours, gen, prev, walls, base, mj, mj2 = [], [], [], [], [], [], []
+    ours, gen, walls, base, mj, mj2 = [], [], [], [], [], []
     for _ in range(repeats):
         ours.append(_times(lambda: kernel.integrate(*args), 1)[0])
         gen.append(_times(lambda: mb.integrate(*args), 1)[0])
-        prev.append(_times(lambda: mb.integrate(*args_1ms), 1)[0])
         if mj_run is not None and mj2_run is not None:
             mj.append(_times(mj_run, 1)[0])
             mj2.append(_times(mj2_run, 1)[0])
         walls.append(_times(whole, 1)[0])
         base.append(_times(numpy_run, 1)[0] / numpy_steps * 1e6)
-    ours_a, gen_a, prev_a = np.array(ours), np.array(gen), np.array(prev)
+    ours_a, gen_a = np.array(ours), np.array(gen)
     walls_a = np.array(walls)
     step_us = ours_a / steps * 1e6
     out: dict[str, Any] = {
@@ -181,8 +175,6 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
         'sim_step_us': float(np.median(step_us)),
         'baseline_generic_real_time_factor': float(SLALOM_DURATION_S / np.median(gen_a)),
         'sim_kernel_vs_generic': float(np.median(gen_a / ours_a)),
-        'baseline_1ms_real_time_factor': float(SLALOM_DURATION_S / np.median(prev_a)),
-        'sim_kernel_vs_1ms': float(np.median(prev_a / ours_a)),
         'sim_run_wall_s': float(np.median(walls_a)),
         'sim_run_real_time_factor': float(SLALOM_DURATION_S / np.median(walls_a)),
         'sim_run_overhead_fraction': float(np.median(1.0 - ours_a / walls_a)),
