@@ -196,7 +196,7 @@ def _posterior(var: float, bins: int, prior_sd: float, shape: float = 1.0) -> fl
         return prior_sd
     if prior_sd <= 0:
         return float(np.sqrt(var))
-    m = stats.gamma.median(shape) / shape
+    m = _median_factor(shape)
     mf = m * stats.gamma.pdf(m, shape, scale=1.0 / shape)
     w_data = 8.0 * bins * mf ** 2               # 1 / var(log sd) (module docstring)
     w_prior = 1.0 / PRIOR_LOG_SD ** 2
