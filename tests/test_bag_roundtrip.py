@@ -110,3 +110,15 @@ def test_bag_into_estimator_node_matches_ntv_forces(ws_env, tmp_path):
     # the node and `ntv forces` run the same filter over the same samples; a sample lost
     # on the way changes the node's filter state slightly afterwards, hence not exact
     assert worst < 1.0, worst
+
+
+def test_replay_refuses_to_wait_for_a_topic_it_does_not_publish(ws_env):
+    """--wait-for a topic the bag does not hold would wait its whole timeout for nothing
+    (a misspelt name in a launch file): one line, exit 2, before anything is played."""
+    play = subprocess.run(['ntv', 'replay', str(REPO / 'bags' / 'slalom' / '5.5_none'),
+                           '--wait-for',
+                           '/ntv/imu/bodyy', '--wait-timeout', '60'], env=ws_env,
+                          capture_output=True, text=True, timeout=50)
+    assert play.returncode == 2, play.stderr
+    err = play.stderr.strip().splitlines()[-1]
+    assert '/ntv/imu/bodyy' in err and '/ntv/imu/body,' in err and 'Traceback' not in play.stderr

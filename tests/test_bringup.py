@@ -119,7 +119,11 @@ def test_closed_loop_plan_runs_as_launched(ros_graph, ws_env):
         assert p.returncode == 0 and 'Traceback' not in out, out[-2000:]
 
 
-def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path):
+@pytest.mark.parametrize('namespace', ['', 'car1'])
+def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path, namespace):
+    """replay_estimation.launch.py [namespace:=car1]: both processes started at once, as
+    ros2 launch does; the replay waits for the estimator (discovery under load takes
+    seconds: started without waiting, the estimator heard the last 0.5 s of 2 s)."""
     from ntv_bringup import plans
 
     from ntv_msgs.msg import GroundForces
@@ -127,17 +131,20 @@ def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path):
     subprocess.run(['ntv', 'sim', '--duration', '2', '--out', str(bag)], env=ws_env,
                    check=True, capture_output=True, timeout=300)
     g = ros_graph
-    forces = g.collect(GroundForces, '/ntv/ground_forces')
-    plan = plans.replay_estimation(str(bag))
-    est = _start(plans.command(plan, plan.processes[1], SHARE / 'config', INSTALL), ws_env)
-    assert g.wait_for(lambda: g.node.count_subscribers('/ntv/imu/body') > 0, 60)
-    play = _start(plans.command(plan, plan.processes[0], SHARE / 'config'), ws_env)
+    prefix = f'/{namespace}' if namespace else ''
+    forces = g.collect(GroundForces, f'{prefix}/ntv/ground_forces')
+    plan = plans.replay_estimation(str(bag), namespace)
+    est, play = (_start(plans.command(plan, p, SHARE / 'config', INSTALL), ws_env)
+                 for p in (plan.processes[1], plan.processes[0]))
     try:
-        play.communicate(timeout=60)
+        play_out = play.communicate(timeout=90)[0]
         g.spin(1.0)
     finally:
         outs = _stop_all([est])
-    # the estimator on the bag's time (use_sim_time from the /** file): estimates of the
-    # bag's 201 samples, none refused for its stamps
-    assert len(forces) > 150, (len(forces), outs[0][-1500:])
+    # the estimator on the bag's time (use_sim_time from the /** file) from the bag's first
+    # samples (not the first one: a late /clock or a queue full under load may refuse a
+    # few) to its last, on most of its 201 (best-effort inputs may drop some under load)
+    assert play.returncode == 0 and 'warning' not in play_out, play_out[-1500:]
+    t = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in forces]
+    assert len(t) > 150 and t[0] <= 0.1 and t[-1] >= 1.9, (len(t), t[:1], outs[0][-1500:])
     assert est.returncode == 0, outs[0][-2000:]

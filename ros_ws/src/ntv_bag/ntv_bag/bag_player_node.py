@@ -118,15 +118,25 @@ class BagPlayer(Node):
             self.clock_pub = self.create_publisher(
                 Clock, _CLOCK, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
 
-    def wait_for_subscribers(self, count: int, timeout_s: float) -> bool:
-        """Wait until every publisher has ``count`` matched subscriptions."""
+    def wait_for_subscribers(self, count: int, topics: tuple[str, ...],
+                             timeout_s: float) -> list[str]:
+        """Wait until every publisher has ``count`` matched subscriptions and each of
+        ``topics`` (published names, or /clock) one; return those still short."""
+        wanted = [(p, count) for pubs in self.pubs.values() for p in pubs]
+        by_name = {p.topic_name: p for pubs in self.pubs.values() for p in pubs}
+        if self.clock_pub is not None:
+            by_name[_CLOCK] = self.clock_pub
+        unknown = [t for t in topics if t not in by_name]
+        if unknown:
+            raise ValueError(f'--wait-for {unknown[0]}: not a topic this replay publishes '
+                             f'({", ".join(sorted(by_name))})')
+        wanted += [(by_name[t], 1) for t in topics]
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if all(p.get_subscription_count() >= count
-                   for pubs in self.pubs.values() for p in pubs):
-                return True
+        while True:
+            short = [p.topic_name for p, n in wanted if p.get_subscription_count() < n]
+            if not short or time.monotonic() >= deadline:
+                return sorted(set(short))
             time.sleep(0.02)
-        return False
 
     def publish_clock(self, t_ns: int) -> None:
         msg = self._clock_cls()
@@ -203,10 +213,11 @@ def replay(options: ReplayOptions, ros_args: list[str] | None = None) -> dict[st
         node = BagPlayer(connections, options.clock,
                          {t: options.published(t) for t in connections})
         try:
-            if options.wait_subscribers > 0 and not node.wait_for_subscribers(
-                    options.wait_subscribers, options.wait_timeout_s):
-                print(f'ntv replay: warning: not every topic had {options.wait_subscribers} '
-                      f'subscriber(s) after {options.wait_timeout_s} s; playing anyway',
+            short = node.wait_for_subscribers(options.wait_subscribers, options.wait_for,
+                                              options.wait_timeout_s)
+            if short:
+                print(f'ntv replay: warning: {", ".join(short)} without the subscribers '
+                      f'waited for after {options.wait_timeout_s} s; playing anyway',
                       file=sys.stderr)
             if options.delay_s > 0:
                 time.sleep(options.delay_s)

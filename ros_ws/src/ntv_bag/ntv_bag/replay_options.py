@@ -26,8 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='skip the first S seconds of the bag')
     parser.add_argument('--wait-subscribers', type=int, default=0, metavar='N',
                         help='before playing, wait until every topic has N subscribers')
+    parser.add_argument('--wait-for', nargs='+', metavar='T',
+                        help='before playing, wait until each of these published topics '
+                             '(or /clock) has a subscriber')
     parser.add_argument('--wait-timeout', type=float, default=10.0, metavar='S',
-                        help='longest wait for --wait-subscribers, s (default 10)')
+                        help='longest wait for --wait-subscribers/--wait-for, s (default 10)')
     parser.add_argument('--delay', type=float, default=0.0, metavar='S',
                         help='wait S seconds before playing (lets subscribers match)')
     parser.add_argument('--json', type=Path, metavar='PATH',
@@ -52,6 +55,7 @@ class ReplayOptions:
     start_offset_s: float = 0.0
     wait_subscribers: int = 0
     wait_timeout_s: float = 10.0
+    wait_for: tuple[str, ...] = ()           # published names (or /clock)
     delay_s: float = 0.0
     remap: tuple[tuple[str, str], ...] = ()
 
@@ -66,6 +70,9 @@ class ReplayOptions:
             raise ValueError(f'--clock-rate must be > 0 Hz, got {self.clock_rate_hz}')
         if self.wait_subscribers < 0:
             raise ValueError(f'--wait-subscribers must be >= 0, got {self.wait_subscribers}')
+        for topic in self.wait_for:
+            if not topic.startswith('/'):
+                raise ValueError(f'--wait-for {topic}: topic names must be absolute')
         for src, dst in self.remap:
             if not (src.startswith('/') and dst.startswith('/')):
                 raise ValueError(f'remap {src}:={dst}: topic names must be absolute')
@@ -79,4 +86,5 @@ class ReplayOptions:
         """The options parsed by :func:`add_arguments`."""
         return cls(args.bag, args.rate, args.loop, args.clock, args.clock_rate,
                    tuple(args.topics) if args.topics else None, args.start_offset,
-                   args.wait_subscribers, args.wait_timeout, args.delay)
+                   args.wait_subscribers, args.wait_timeout, tuple(args.wait_for or ()),
+                   args.delay)

@@ -38,7 +38,7 @@ def _group(plan):
     actions += [Node(package=p.package, executable=p.executable, output='screen',
                      arguments=list(p.arguments),
                      parameters=[os.path.join(config, f) for f in p.param_files]
-                     + [p.parameters])
+                     + [p.parameters], remappings=list(p.remaps))
                 for p in plan.processes]
     return actions
 

@@ -35,7 +35,7 @@ def _actions(context):
             continue
         actions.append(Node(package=p.package, executable=p.executable, output='screen',
                             parameters=[os.path.join(config, f) for f in p.param_files]
-                            + [p.parameters]))
+                            + [p.parameters], remappings=list(p.remaps)))
     return [GroupAction(actions)]
 
 

@@ -25,6 +25,7 @@ class Process:
     parameters: dict[str, Any] = field(default_factory=dict)
     param_files: tuple[str, ...] = ()        # names in share/ntv_bringup/config
     arguments: tuple[str, ...] = ()          # the executable's own arguments
+    remaps: tuple[tuple[str, str], ...] = ()  # (from, to) topic names, as ``-r from:=to``
 
 
 @dataclass(frozen=True)
@@ -61,14 +62,26 @@ def closed_loop(namespace: str = '', vehicle_file: str = '', speed_mps: float = 
     ))
 
 
+# What estimator_node reads (CONTRACT.md, "Topics"); the bag publishes them under these names.
+ESTIMATOR_INPUTS = ('/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer')
+
+
 def replay_estimation(bag: str, namespace: str = '', vehicle_file: str = '',
                       rate: float = 1.0, loop: bool = False) -> Plan:
     """``ntv replay --clock`` of a bag and the estimator on its time (``use_sim_time``,
-    from ``replay_estimation.yaml``'s ``/**``)."""
-    args = [bag, '--clock', '--rate', f'{rate:g}'] + (['--loop'] if loop else [])
+    from ``replay_estimation.yaml``'s ``/**``).
+
+    The replay waits until the estimator has matched its inputs and /clock (up to 30 s):
+    started together, the estimator would miss the first seconds of the bag while DDS
+    discovery runs. In a namespace the estimator reads the bag's topics, which keep
+    their names, and publishes its own."""
+    args = [bag, '--clock', '--rate', f'{rate:g}', '--wait-for', *ESTIMATOR_INPUTS,
+            '/clock', '--wait-timeout', '30'] + (['--loop'] if loop else [])
+    remaps = tuple((t.lstrip('/'), t) for t in ESTIMATOR_INPUTS) if _ns(namespace) else ()
     return Plan(_ns(namespace), _shared(vehicle_file, use_sim_time=True), (
         Process('', 'ntv', arguments=('replay', *args)),
-        Process('ntv_estimation', 'estimator_node', {}, ('replay_estimation.yaml',)),
+        Process('ntv_estimation', 'estimator_node', {}, ('replay_estimation.yaml',),
+                remaps=remaps),
     ))
 
 
@@ -90,6 +103,8 @@ def command(plan: Plan, process: Process, config_dir: Path, install: Path | None
         out += ['--params-file', str(config_dir / name)]
     for k, v in process.parameters.items():
         out += ['-p', f'{k}:={_value(v)}']
+    for src, dst in process.remaps:
+        out += ['-r', f'{src}:={dst}']
     return out
 
 
