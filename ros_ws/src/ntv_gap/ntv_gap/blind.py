@@ -393,7 +393,7 @@ def run_suite(n: int, seed: int, workers: int | None = 2, out_dir: str | None = 
               scheduler: str | None = None, duration_s: float = DURATION_S) -> dict:
     """``out_dir`` (kept bags and results) must be on a file system every worker sees."""
     from tqdm import tqdm
-    cases = case_plan(n, seed, duration_s)
+    cases = _interleaved(case_plan(n, seed, duration_s))
     results = []
     with tqdm(total=len(cases), desc='ntv gap blind', unit='case', disable=None,
               file=sys.stderr) as bar, fanout.executor(workers, scheduler) as pool:
@@ -401,7 +401,20 @@ def run_suite(n: int, seed: int, workers: int | None = 2, out_dir: str | None = 
         for r in map(_run_case_star, tasks) if pool is None else pool.map(_run_case_star, tasks):
             results.append(r)
             bar.update(1)
-    return summarize(results)
+    return summarize(sorted(results, key=lambda r: r['id']))
+
+
+def _interleaved(cases: list[dict]) -> list[dict]:
+    """The plan in an order that spreads each kind (in-library, null, out-of-library)
+    evenly over the run, so the cases done at any point, of a suite stopped early or
+    watched through its ``--out`` results, hold every kind in proportion."""
+    rank: dict[str, int] = {}
+    count = {k: sum(c['kind'] == k for c in cases) for k in {c['kind'] for c in cases}}
+    keyed = []
+    for c in cases:
+        r = rank[c['kind']] = rank.get(c['kind'], -1) + 1
+        keyed.append(((r + 0.5) / count[c['kind']], c['id'], c))
+    return [c for *_, c in sorted(keyed, key=lambda k: k[:2])]
 
 
 def summarize(results: list[dict]) -> dict:
