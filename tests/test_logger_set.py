@@ -72,6 +72,16 @@ def test_the_diagnosis_is_the_clean_bags_diagnosis(ws_env, tmp_path):
     clean = _diagnose(ws_env, tmp_path / 'clean.json', LOGGER / 'clean', *VEHICLE)
     assert logged['verdict']['effect'] == clean['verdict']['effect'] != 'none'
     ranked = {c['effect']: c for c in clean['ranking']}
+    # verdict.effects (CONTRACT.md): its first entry is the verdict's effect, with the
+    # ranking's parameters and intervals and the shrink it adds (alone: its own)
+    first = clean['verdict']['effects'][0]
+    top = ranked[first['effect']]
+    assert first['effect'] == clean['verdict']['effect']
+    assert first['set'] == clean['verdict']['set']
+    for name, value in first['params'].items():
+        assert value == pytest.approx(top['params'][name], rel=1e-5, abs=1e-12), name
+        assert first['ci90'][name] == pytest.approx(top['ci90'][name], rel=1e-5, abs=1e-12)
+    assert first['added_holdout_shrink'] == pytest.approx(top['holdout_shrink'], abs=1e-3)
     compared = 0
     for cand in logged['ranking']:
         other = ranked[cand['effect']]

@@ -348,36 +348,42 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
            if d.data else {}}
     fit = next((f for f in d.fits if f.effect == case['effect']), None)
     if case['kind'] == 'in' and fit is not None:
-        tp = {k: x for k, x in case['truth_params'].items()
-              if k not in ('seed', 'coherence_corner')}
-        if case['effect'] == 'joint_friction':
-            tp = {'strut_coulomb_n': STRIBECK[0] * tp['strut_coulomb_n']}
-            out['truth_equivalent'] = tp
-        est = np.array([fit.params[k] for k in tp])
-        tru = np.array(list(tp.values()))
-        out['estimate'], out['ci90'] = fit.params, fit.ci90
-        out['param_error'] = float(np.linalg.norm(est - tru)
-                                   / max(float(np.linalg.norm(tru)), 1e-12))
-        out['ci_covers'] = bool(all(fit.ci90[k][0] <= x <= fit.ci90[k][1] for k, x in tp.items()))
-        out['holdout_shrink'] = fit.hold_chi2.shrink
+        out.update(fit_scores(case, fit.params, fit.ci90), holdout_shrink=fit.hold_chi2.shrink)
     out['wall_s'] = d.timings.get('total_s')
     (Path(out_dir) / f'case{case["id"]:03d}' / 'result.json').write_text(
         json.dumps(out, indent=1, default=float))
     return out
 
 
+def fit_scores(case: dict[str, Any], params: dict[str, float],
+               ci90: dict[str, Any]) -> dict[str, Any]:
+    """The true effect's fitted parameters against the case's truth: relative error of
+    the parameter vector and whether every 90 % interval holds its true value."""
+    tp = {k: x for k, x in case['truth_params'].items()
+          if k not in ('seed', 'coherence_corner')}
+    out: dict[str, Any] = {}
+    if case['effect'] == 'joint_friction':
+        tp = {'strut_coulomb_n': STRIBECK[0] * tp['strut_coulomb_n']}
+        out['truth_equivalent'] = tp
+    est = np.array([params[k] for k in tp])
+    tru = np.array(list(tp.values()))
+    out['estimate'], out['ci90'] = params, ci90
+    out['param_error'] = float(np.linalg.norm(est - tru)
+                               / max(float(np.linalg.norm(tru)), 1e-12))
+    out['ci_covers'] = bool(all(ci90[k][0] <= x <= ci90[k][1] for k, x in tp.items()))
+    return out
+
+
 def _score(c: dict) -> dict:
+    """Hit and wrong effect of one case; a verdict that names no effect of the library
+    (``none``, ``unexplained``, or no verdict at all) is never a wrong effect."""
     truth, v, s = c['effect'], c['verdict'], c['set']
+    named = v in fx.LIBRARY
     if c['kind'] == 'in':
         hit = v == truth if not s else (truth in s and len(s) <= 2)
-        wrong = v not in ('none', 'unexplained') and not hit
-    elif c['kind'] == 'null':
-        hit = v == 'none'
-        wrong = v not in ('none', 'unexplained')
     else:
-        hit = v == 'unexplained'
-        wrong = v not in ('none', 'unexplained')
-    return {'hit': bool(hit), 'wrong_effect': bool(wrong)}
+        hit = v == ('none' if c['kind'] == 'null' else 'unexplained')
+    return {'hit': bool(hit), 'wrong_effect': bool(named and not hit)}
 
 
 def _run_case_star(a):

@@ -33,7 +33,15 @@ Explicit thresholds (notes/gap.md says why each has its value):
                   where it is: of the band x phase cells beyond the floor (after the
                   tolerance re-fit), at most half may stay beyond the floor plus a
                   realisation of it (``diagnose.stationarity_cells``; one realisation
-                  makes a stray cell likely), else ``unexplained``.
+                  makes a stray cell likely), else ``unexplained``. And only where
+                  there is a gap: with the excess power below ``GAP_EXCESS`` and no cell
+                  beyond the floor, its spectral z alone is ``none``. Its z sums a
+                  power excess over every bin of every signal, so a floor whose spectral
+                  shape is a few per cent off (what the truth's own kinematics,
+                  orientation error and tables leave) reaches z = 5 on runs with no
+                  effect at all (blind suite seed 41: 2 of 5 null and out-of-library
+                  cases named the road at z = 5.0-7.2 with no cell beyond the floor; the
+                  true roads at 2x their threshold had 1-2 cells beyond).
 ``Z_SET``         a runner-up whose chi^2 (all runs) is within Z_SET sd of the best's, the
                   sd being 2 |d_ab| with d_ab the whitened difference of their
                   predictions, cannot be told apart: both go in ``set``.
@@ -69,11 +77,24 @@ class Verdict:
     reason: str
     separating_run: list[dict[str, Any]] = field(default_factory=list)
     partial: str | None = None        # the best candidate when the gap is unexplained
+    # the effects that together explain the gap, largest first (CONTRACT.md,
+    # ``verdict.effects``); empty for ``none`` and ``unexplained``
+    effects: list[dict[str, Any]] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         return {'effect': self.effect, 'set': list(self.set),
                 'confidence': round(float(self.confidence), 4), 'reason': self.reason,
-                'separating_run': self.separating_run, 'partial_candidate': self.partial}
+                'separating_run': self.separating_run, 'partial_candidate': self.partial,
+                'effects': self.effects}
+
+
+def named(f: Fit, members: Sequence[str], added_shrink: float) -> dict[str, Any]:
+    """One entry of ``verdict.effects``: the effect's parameters, their 90 % intervals,
+    the held-out shrink it adds to the effects before it, the set it cannot be told
+    from."""
+    return {'effect': f.effect, 'params': {k: float(v) for k, v in f.params.items()},
+            'ci90': {k: [float(a), float(b)] for k, (a, b) in f.ci90.items()},
+            'added_holdout_shrink': round(float(added_shrink), 4), 'set': list(members)}
 
 
 def qualifies(f: Fit) -> bool:
@@ -133,6 +154,13 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit: Sequence[rs.Block
                        f'{GAP_EXCESS}); the best candidate, {best.effect}, fits a systematic '
                        f'detail (z = {best.z_hold:.1f}) but removes only '
                        f'{shrink:.2f} of it', partial=best.effect)
+    if best.stochastic and not gap:
+        return Verdict('none', [], 0.5 + 0.5 * min(1.0, 1 - gap_excess / GAP_EXCESS),
+                       f'residual within the floor (excess power {gap_excess:.3f} < '
+                       f'{GAP_EXCESS}, no band x phase cell beyond it); the random '
+                       f'candidate {best.effect} matches its spectrum (z = '
+                       f"{best.z_hold:.1f}), but a spectrum this close to the floor's is "
+                       f'no gap', partial=best.effect)
     if shrink < SHRINK_MIN:
         return Verdict('unexplained', [], 0.5 + 0.5 * (1 - shrink / SHRINK_MIN),
                        f'the best candidate, {best.effect}, removes only '
@@ -177,9 +205,10 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit: Sequence[rs.Block
         return Verdict(best.effect, [], min(conf, 1.0),
                        f'{best.effect} removes {shrink:.2f} of the held-out '
                        f'residual beyond the floor (z = {best.z_hold:.1f}); the runner-up is '
-                       f'{z_runner:.1f} sd worse{form_txt}')
+                       f'{z_runner:.1f} sd worse{form_txt}', effects=[named(best, [], shrink)])
     names = [m.effect for m in members]
     sep = identifiability.separating_runs(names, run_kinds or [])
     return Verdict(best.effect, names, float(stats.norm.cdf(z_runner)) if zs else 0.5,
                    f'{", ".join(names)} explain the runs equally well (within {Z_SET} sd): '
-                   f'these data cannot tell them apart{form_txt}', separating_run=sep)
+                   f'these data cannot tell them apart{form_txt}', separating_run=sep,
+                   effects=[named(best, names, shrink)])

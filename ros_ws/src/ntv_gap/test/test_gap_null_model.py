@@ -102,3 +102,21 @@ def test_random_candidate_must_explain_the_cells_where_they_are():
     v = vd.decide([f], 1.0, [], [], null_cells=null)
     assert (v.effect, v.partial) == ('unexplained', 'road_roughness')
     assert 'transition' in v.reason
+
+
+def test_random_candidate_is_no_gap_where_the_residual_is_within_the_floor():
+    # a spectral z of 15 with no cell beyond the floor and 3 % excess power: no gap; the
+    # same fit where one cell is beyond it, or where the excess is 0.2: the road
+    f = replace(make_fit('road_roughness', delta=600.0, dnorm=20.0, shrink=1.0),
+                stochastic=True)
+    none = {'beyond': 0, 'alpha_familywise': 1e-3, 'gap': False}
+    one = {'beyond': 1, 'alpha_familywise': 1e-3, 'gap': True}
+    v = vd.decide([f], 0.03, [], [], gap_cells=none, null_cells=none)
+    assert (v.effect, v.partial, v.effects) == ('none', 'road_roughness', [])
+    assert vd.decide([f], 0.03, [], [], gap_cells=one, null_cells=none).effect == \
+        'road_roughness'
+    assert vd.decide([f], 0.2, [], [], gap_cells=none, null_cells=none).effect == \
+        'road_roughness'
+    # a deterministic candidate at the same z is a waveform matched on the held-out runs
+    g = make_fit('pot_offset', delta=600.0, dnorm=20.0, shrink=1.0)
+    assert vd.decide([g], 0.03, [], [], gap_cells=none, null_cells=none).effect == 'pot_offset'
