@@ -39,6 +39,11 @@ class Diagnosis:
     timings: dict[str, float] = field(default_factory=dict)
     data: cd.DataSet | None = None
     sims: int = 0
+    # per entry of the verdict's effects: the band x phase cell tests after it (cells_after)
+    cells_after: list[dict[str, Any]] | None = None
+    # a random named effect: one realisation of its fitted response per run (fit, then
+    # held-out; trimmed signals), the picture in time of what it predicts (a spectrum)
+    realisation: list[cd.Array] | None = None
 
 
 def expected_sims(n_runs: int) -> int:
@@ -106,10 +111,25 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
     if jf is not None and verdict.effect not in ('none', 'unexplained'):
         best = next(f for f in fits if f.effect == verdict.effect)
         check = cd.nominal_check(fitter, best, jf)
+    named = [(f, state) for (f, state) in zip(fits, (st for _, st in fitted))
+             if f.effect == verdict.effect]
+    after = [cells_after(data, f) for f, _ in named]
+    realisation = next((list(st.realisation) for f, st in named if f.stochastic), None)
     t3 = time.perf_counter()
     return Diagnosis(fit_info, hold_info, where, fits, verdict, calibration, check, gap_excess,
                      {'prepare_s': t1 - t0, 'fit_s': t2 - t1, 'calibration_s': t3 - t2,
-                      'total_s': t3 - t0}, data, fitter.sims)
+                      'total_s': t3 - t0}, data, fitter.sims, after, realisation)
+
+
+def cells_after(data: cd.DataSet, fit: cd.Fit) -> dict[str, Any]:
+    """The band x phase cell tests of ``where['cells']`` after a fitted candidate: the
+    residual against its predictions (fit runs: in sample; held-out runs: its held-out
+    predictions), the same blocks, floor and Holm family as the nominal's. A random
+    candidate predicts no waveform: its cells are those against the floor plus a
+    realisation of it (``Fit.cells_with_it``, :func:`stationarity_cells`)."""
+    if fit.stochastic:
+        return fit.cells_with_it
+    return rs.cell_tests(data.all_blocks, predicted=list(fit.fit_pred) + list(fit.hold_pred))
 
 
 def stationarity_cells(blocks: Sequence[rs.Block], realisation: Sequence[cd.Array],
