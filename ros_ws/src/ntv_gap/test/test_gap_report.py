@@ -18,6 +18,7 @@ import pytest
 from ntv_gap import blind, report
 from ntv_gap import diagnose as dg
 from ntv_gap import residuals as rs
+from ntv_gap.verdict import Verdict
 from ntv_sim import replay
 from ntv_sim.run import RunRequest, simulate_run
 
@@ -231,6 +232,80 @@ def test_json_and_text_are_kept(diagnosis, page):
     shown = json.loads(p.text['json'].split('(without vehicle)', 1)[1])
     assert json.dumps(shown) == json.dumps(report.to_json(diagnosis))      # NaN as NaN
     assert report.summary(diagnosis) in p.text['text']
+
+
+def _render(d, tmp_path):
+    parsed = Page()
+    parsed.feed(report.write_html(d, tmp_path).read_text())
+    parsed.close()
+    assert parsed.errors == [] and parsed.stack == [], (parsed.errors, parsed.stack)
+    assert parsed.sections == list(SECTIONS) and len(parsed.images) == 3
+    return parsed
+
+
+def test_unexplained_has_the_nominal_alone(diagnosis, tmp_path):
+    d = replace(diagnosis, verdict=Verdict('unexplained', [], 0.8, 'no candidate explains it',
+                                           partial='driver_lean'), cells_after=[])
+    assert report.verdict_effects(d) == []
+    steps = report.stages(d)
+    assert [s.label for s in steps] == ['nominal']
+    fig, ax = plt.subplots()
+    nominal, remaining = report.plot_waterfall(steps, ax).patches
+    assert nominal.get_height() == remaining.get_height() == steps[0].rms_beyond > 0
+    plt.close(fig)
+    p = _render(d, tmp_path)
+    assert 'Verdict: unexplained' in ' '.join(p.text['summary'].split())
+    assert len(p.rows.get('summary', [])) == 0          # no table of named effects
+
+
+def test_a_random_effect_is_shown_by_a_realisation(diagnosis, tmp_path):
+    d = diagnosis
+    fits = [replace(f, stochastic=True, cells_with_it=d.where['cells_null_model'])
+            if f.effect == 'driver_lean' else f for f in d.fits]
+    real = [np.full_like(b.measured, 1e-3 * (k + 1)) for k, b in enumerate(d.data.all_blocks)]
+    named = next(f for f in fits if f.effect == 'driver_lean')
+    d = replace(d, fits=fits, realisation=real, cells_after=[dg.cells_after(d.data, named)])
+    assert d.cells_after[0] is d.where['cells_null_model']
+    (_, step) = report.stages(d)
+    assert step.hold_pred is None and step.cells is d.where['cells_null_model']
+    assert len(step.hold_realisation) == len(d.data.hold)
+    assert step.hold_realisation[0] is real[len(d.data.fit)]
+    fig, ax = plt.subplots()
+    report.plot_residual(d.data.hold[0], 'accel_y_m_b1', ax, realisation=step.hold_realisation[0])
+    np.testing.assert_array_equal(ax.lines[1].get_ydata(), real[len(d.data.fit)][:, 6])
+    plt.close(fig)
+    p = _render(d, tmp_path)
+    assert 'driver_lean is random' in p.text['residuals']
+
+
+class TwoEffects(Verdict):
+    """A verdict that names two effects (``verdict.effects``, the contract's list)."""
+
+    def to_json(self):
+        return {**super().to_json(), 'effects': [
+            {'effect': 'driver_lean', 'params': {'offset_m': 0.06},
+             'ci90': {'offset_m': [0.05, 0.07]}, 'added_holdout_shrink': 0.6, 'set': []},
+            {'effect': 'accel_bias', 'params': {'chassis_y_mps2': 0.01},
+             'ci90': {'chassis_y_mps2': [0.0, 0.02]}, 'added_holdout_shrink': 0.25,
+             'set': ['imu_misalignment']}]}
+
+
+def test_a_list_of_effects_is_a_waterfall_of_as_many_drops(diagnosis, tmp_path):
+    d = replace(diagnosis, verdict=TwoEffects('driver_lean', [], 0.9, 'both'))
+    steps = report.stages(d)
+    assert [s.label for s in steps] == ['nominal', '+ driver_lean', '+ accel_bias']
+    level0 = steps[0].rms_beyond
+    assert [s.rms_beyond for s in steps] == pytest.approx([level0, 0.4 * level0,
+                                                           0.15 * level0])
+    fig, ax = plt.subplots()
+    bars = report.plot_waterfall(steps, ax).patches
+    assert [b.get_height() for b in bars] == pytest.approx(
+        [level0, 0.6 * level0, 0.25 * level0, 0.15 * level0])
+    plt.close(fig)
+    p = _render(d, tmp_path)
+    effects = [r[0] for r in p.rows['summary'][1:]]
+    assert effects == ['1. driver_lean', '2. accel_biasor imu_misalignment']
+    assert [r[-1] for r in p.rows['summary'][1:]] == ['0.60', '0.25']
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason='no /usr/bin/chromium (CI has none)')
