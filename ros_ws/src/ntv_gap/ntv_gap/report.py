@@ -283,8 +283,10 @@ def plot_waterfall(steps: list[Stage], ax: Any = None) -> Any:
     ax.text(0, levels[0], f'{levels[0]:.3g}', ha='center', va='bottom', fontsize=8)
     for k in range(1, n):
         drop = levels[k - 1] - levels[k]
-        ax.bar(k, drop, bottom=levels[k], color='C2', width=0.6)
-        ax.text(k, levels[k - 1], f'-{drop:.3g}', ha='center', va='bottom', fontsize=8)
+        # an effect that adds residual (a negative shrink) rises, in orange
+        ax.bar(k, drop, bottom=levels[k], color='C2' if drop >= 0 else 'C1', width=0.6)
+        ax.text(k, max(levels[k - 1], levels[k]), f'{-drop:+.3g}', ha='center', va='bottom',
+                fontsize=8)
         ax.plot([k - 1.3, k + 0.3], [levels[k - 1]] * 2, color='k', lw=0.6)
     ax.bar(n, levels[-1], color='C0', width=0.6)
     ax.text(n, levels[-1], f'{levels[-1]:.3g}', ha='center', va='bottom', fontsize=8)
