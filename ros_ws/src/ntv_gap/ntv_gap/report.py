@@ -123,19 +123,8 @@ def summary(d: Diagnosis) -> str:
 def verdict_effects(d: Diagnosis) -> list[dict[str, Any]]:
     """The effects the verdict names, largest first, each {effect, params, ci90,
     added_holdout_shrink, set} (CONTRACT.md ``verdict.effects``); empty for ``none`` and
-    ``unexplained``. A verdict that carries the list gives it; one that names a single
-    effect gives one entry, its fit's numbers."""
-    listed = d.verdict.to_json().get('effects')
-    if listed is not None:
-        return [dict(e) for e in listed]
-    v = d.verdict
-    if v.effect in ('none', 'unexplained'):
-        return []
-    f = next(f for f in d.fits if f.effect == v.effect)
-    return [{'effect': f.effect, 'params': dict(f.params),
-             'ci90': {k: list(b) for k, b in f.ci90.items()},
-             'added_holdout_shrink': float(f.hold_chi2.shrink),
-             'set': [s for s in v.set if s != f.effect]}]
+    ``unexplained``."""
+    return [dict(e) for e in d.verdict.effects]
 
 
 def beyond_floor(chi2: float, bins: int) -> float:

@@ -278,20 +278,17 @@ def test_a_random_effect_is_shown_by_a_realisation(diagnosis, tmp_path):
     assert 'driver_lean is random' in p.text['residuals']
 
 
-class TwoEffects(Verdict):
-    """A verdict that names two effects (``verdict.effects``, the contract's list)."""
-
-    def to_json(self):
-        return {**super().to_json(), 'effects': [
-            {'effect': 'driver_lean', 'params': {'offset_m': 0.06},
-             'ci90': {'offset_m': [0.05, 0.07]}, 'added_holdout_shrink': 0.6, 'set': []},
-            {'effect': 'accel_bias', 'params': {'chassis_y_mps2': 0.01},
-             'ci90': {'chassis_y_mps2': [0.0, 0.02]}, 'added_holdout_shrink': 0.25,
-             'set': ['imu_misalignment']}]}
+# a verdict that names two effects (``verdict.effects``, the contract's list)
+TWO_EFFECTS = [
+    {'effect': 'driver_lean', 'params': {'offset_m': 0.06},
+     'ci90': {'offset_m': [0.05, 0.07]}, 'added_holdout_shrink': 0.6, 'set': []},
+    {'effect': 'accel_bias', 'params': {'chassis_y_mps2': 0.01},
+     'ci90': {'chassis_y_mps2': [0.0, 0.02]}, 'added_holdout_shrink': 0.25,
+     'set': ['imu_misalignment']}]
 
 
 def test_a_list_of_effects_is_a_waterfall_of_as_many_drops(diagnosis, tmp_path):
-    d = replace(diagnosis, verdict=TwoEffects('driver_lean', [], 0.9, 'both'))
+    d = replace(diagnosis, verdict=Verdict('driver_lean', [], 0.9, 'both', effects=TWO_EFFECTS))
     steps = report.stages(d)
     assert [s.label for s in steps] == ['nominal', '+ driver_lean', '+ accel_bias']
     level0 = steps[0].rms_beyond
