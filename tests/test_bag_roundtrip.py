@@ -46,26 +46,30 @@ TOPICS = ['/ntv/imu/chassis', '/ntv/imu/body', '/ntv/tilt/potentiometer', '/ntv/
 def test_live_record_then_replay_gives_the_same_messages(ws_env, tmp_path):
     first = tmp_path / 'live'
     rec = record(ws_env, first, TOPICS)
-    time.sleep(2.0)
-    sim = subprocess.run([exe('ntv_sim', 'sim_node'), '--ros-args', '-p', 'duration_s:=4.0',
-                          '-p', 'exit_at_end:=true', '-p', 'publish_truth:=false',
-                          '-p', 'wait_for_subscribers:=1'],
-                         env=ws_env, capture_output=True, text=True, timeout=120)
+    try:                             # a failed run must not leave the recorder running
+        time.sleep(2.0)
+        sim = subprocess.run([exe('ntv_sim', 'sim_node'), '--ros-args', '-p',
+                              'duration_s:=4.0', '-p', 'exit_at_end:=true', '-p',
+                              'publish_truth:=false', '-p', 'wait_for_subscribers:=1'],
+                             env=ws_env, capture_output=True, text=True, timeout=120)
+        time.sleep(1.0)
+    finally:
+        stop(rec)
     assert sim.returncode == 0, sim.stderr[-1000:]
-    time.sleep(1.0)
-    stop(rec)
     live = messages(first)
     assert len(live['/ntv/imu/chassis']) == 401, {t: len(v) for t, v in live.items()}
 
     second = tmp_path / 'replayed'
     rec = record(ws_env, second, TOPICS)
-    time.sleep(2.0)
-    play = subprocess.run(['ntv', 'replay', str(first), '--wait-subscribers', '1',
-                           '--delay', '0.5'], env=ws_env, capture_output=True, text=True,
-                          timeout=120)
+    try:
+        time.sleep(2.0)
+        play = subprocess.run(['ntv', 'replay', str(first), '--wait-subscribers', '1',
+                               '--delay', '0.5'], env=ws_env, capture_output=True, text=True,
+                              timeout=120)
+        time.sleep(1.0)
+    finally:
+        stop(rec)
     assert play.returncode == 0, play.stderr
-    time.sleep(1.0)
-    stop(rec)
     again = messages(second)
     assert {t: len(v) for t, v in again.items()} == {t: len(v) for t, v in live.items()}
     for topic in live:
@@ -117,8 +121,8 @@ def test_replay_refuses_to_wait_for_a_topic_it_does_not_publish(ws_env):
     (a misspelt name in a launch file): one line, exit 2, before anything is played."""
     play = subprocess.run(['ntv', 'replay', str(REPO / 'bags' / 'slalom' / '5.5_none'),
                            '--wait-for',
-                           '/ntv/imu/bodyy', '--wait-timeout', '60'], env=ws_env,
-                          capture_output=True, text=True, timeout=50)
+                           '/ntv/imu/bodyy', '--wait-timeout', '600'], env=ws_env,
+                          capture_output=True, text=True, timeout=120)
     assert play.returncode == 2, play.stderr
     err = play.stderr.strip().splitlines()[-1]
     assert '/ntv/imu/bodyy' in err and '/ntv/imu/body,' in err and 'Traceback' not in play.stderr

@@ -126,10 +126,6 @@ class BagPlayer(Node):
         by_name = {p.topic_name: p for pubs in self.pubs.values() for p in pubs}
         if self.clock_pub is not None:
             by_name[_CLOCK] = self.clock_pub
-        unknown = [t for t in topics if t not in by_name]
-        if unknown:
-            raise ValueError(f'--wait-for {unknown[0]}: not a topic this replay publishes '
-                             f'({", ".join(sorted(by_name))})')
         wanted += [(by_name[t], 1) for t in topics]
         deadline = time.monotonic() + timeout_s
         while True:
@@ -208,6 +204,12 @@ def replay(options: ReplayOptions, ros_args: list[str] | None = None) -> dict[st
     wanted = set(options.topics) if options.topics else set(info['topics'])
     connections = {t: (v['type'], v['qos']) for t, v in info['topics'].items() if t in wanted}
     events = schedule(messages, options.clock_rate_hz if options.clock else None)
+    published = {n for t in connections for n in options.published(t)}
+    published |= {_CLOCK} if options.clock else set()
+    unknown = [t for t in options.wait_for if t not in published]
+    if unknown:                                    # refused before ROS starts
+        raise ValueError(f'--wait-for {unknown[0]}: not a topic this replay publishes '
+                         f'({", ".join(sorted(published))})')
 
     with node_main.rclpy_until_signal(ros_args) as stop:
         node = BagPlayer(connections, options.clock,
