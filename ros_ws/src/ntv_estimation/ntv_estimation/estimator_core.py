@@ -24,7 +24,6 @@ recording read offline (``ntv_ingest.samples``) is checked against the same enve
 from __future__ import annotations
 
 from collections import Counter, deque
-from collections.abc import Mapping
 from dataclasses import dataclass
 import math
 from typing import Any
@@ -38,6 +37,7 @@ from ntv_bag.input_guard import (
     StampGate,
     admit_message,
     imu_quantities,
+    is_mapping,
     out_of_envelope,
 )
 from ntv_bag.input_guard import get_field as msg_field
@@ -102,10 +102,10 @@ def imu_row(msg: Any) -> Array:
     (10,) row [qx, qy, qz, qw, wx, wy, wz, fx, fy, fz] (``get_field`` per field, without
     parsing a path each time)."""
     values: list[Any] = []
-    mapping = isinstance(msg, Mapping)
+    mapping = is_mapping(msg)
     for name, axes in _IMU_FIELDS:
         part = msg[name] if mapping else getattr(msg, name)
-        if isinstance(part, Mapping):
+        if is_mapping(part):
             values += [part[c] for c in axes]
         else:
             values += [getattr(part, c) for c in axes]
