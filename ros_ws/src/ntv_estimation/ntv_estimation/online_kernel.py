@@ -30,7 +30,7 @@ cache (``tools/build_ws.sh`` runs ``python -m ntv_estimation.online_kernel``).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numba
 import numpy as np
@@ -38,9 +38,9 @@ import numpy.typing as npt
 
 if TYPE_CHECKING:
     from ntv_estimation.ground_forces import VehicleParams
+    from ntv_estimation.kalman import KalmanConfig
     from ntv_estimation.kinematics import SixLinkTable
     from ntv_estimation.mounting import ImuFrame
-    from ntv_estimation.pipeline import EstimatorConfig
     from ntv_sim.vehicle import Vehicle
 
 Array = npt.NDArray[np.float64]
@@ -83,7 +83,28 @@ TABLE_COLUMNS = ('theta_b', 'phi', 'theta_sl', 'theta_sr', 'l_cj_x', 'l_cj_y', '
                  'x_j1', 'x_front', 'x_left', 'x_right')
 
 
-def layout(config: EstimatorConfig, vehicle: Vehicle, table: SixLinkTable,
+class Config(Protocol):
+    """What the kernel reads of pipeline.EstimatorConfig (pipeline imports this module)."""
+
+    @property
+    def method(self) -> str: ...
+    @property
+    def geometry(self) -> str: ...
+    @property
+    def mass_centre(self) -> str: ...
+    @property
+    def cutoff_hz(self) -> float: ...
+    @property
+    def filter_order(self) -> int: ...
+    @property
+    def rate_hz(self) -> float: ...
+    @property
+    def a_y_min_mps2(self) -> float: ...
+    @property
+    def kalman(self) -> KalmanConfig: ...
+
+
+def layout(config: Config, vehicle: Vehicle, table: SixLinkTable,
            params: VehicleParams, frames: dict[str, ImuFrame]
            ) -> tuple[npt.NDArray[np.int64], Array, Array, Array]:
     """``flags``, ``par``, ``tab`` and a fresh ``st`` of an estimator (pipeline.Estimator's
