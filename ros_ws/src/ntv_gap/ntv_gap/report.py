@@ -33,12 +33,18 @@ def _r(x: float, n: int = 5) -> float:
     return float(round(float(x), n)) if np.isfinite(x) else float('nan')
 
 
+def _sig(x: float) -> float:
+    """Six significant digits: a parameter keeps its precision at any scale (six
+    decimals wrote a road's Gd of 1.4e-8 m^3 as 0.0)."""
+    return float(f'{float(x):.6g}') if np.isfinite(x) else float('nan')
+
+
 def ranking(d: Diagnosis) -> list[dict[str, Any]]:
     out = []
     for f in d.fits:
         out.append({
-            'effect': f.effect, 'params': {k: _r(v, 6) for k, v in f.params.items()},
-            'ci90': {k: [_r(a, 6), _r(b, 6)] for k, (a, b) in f.ci90.items()},
+            'effect': f.effect, 'params': {k: _sig(v) for k, v in f.params.items()},
+            'ci90': {k: [_sig(a), _sig(b)] for k, (a, b) in f.ci90.items()},
             'fit_rms_before': _r(f.fit_chi2.rms_before),
             'fit_rms_after': _r(f.fit_chi2.rms_after),
             'holdout_rms_before': _r(f.hold_chi2.rms_before),
