@@ -62,7 +62,6 @@ cd "$root"
     set +u
     source "$ws/install/setup.bash"
     "$venv/bin/python" -m ntv_sim.warm
-    "$venv/bin/python" -m ntv_estimation.online_kernel
 )
 
 echo "$want" > "$stamp"
