@@ -204,16 +204,15 @@ def replay(options: ReplayOptions, ros_args: list[str] | None = None) -> dict[st
     wanted = set(options.topics) if options.topics else set(info['topics'])
     connections = {t: (v['type'], v['qos']) for t, v in info['topics'].items() if t in wanted}
     events = schedule(messages, options.clock_rate_hz if options.clock else None)
-    published = {n for t in connections for n in options.published(t)}
-    published |= {_CLOCK} if options.clock else set()
+    names = {t: options.published(t) for t in connections}
+    published = {n for ns in names.values() for n in ns} | ({_CLOCK} if options.clock else set())
     unknown = [t for t in options.wait_for if t not in published]
     if unknown:                                    # refused before ROS starts
         raise ValueError(f'--wait-for {unknown[0]}: not a topic this replay publishes '
                          f'({", ".join(sorted(published))})')
 
     with node_main.rclpy_until_signal(ros_args) as stop:
-        node = BagPlayer(connections, options.clock,
-                         {t: options.published(t) for t in connections})
+        node = BagPlayer(connections, options.clock, names)
         try:
             short = node.wait_for_subscribers(options.wait_subscribers, options.wait_for,
                                               options.wait_timeout_s)

@@ -70,9 +70,6 @@ class ReplayOptions:
             raise ValueError(f'--clock-rate must be > 0 Hz, got {self.clock_rate_hz}')
         if self.wait_subscribers < 0:
             raise ValueError(f'--wait-subscribers must be >= 0, got {self.wait_subscribers}')
-        for topic in self.wait_for:
-            if not topic.startswith('/'):
-                raise ValueError(f'--wait-for {topic}: topic names must be absolute')
         for src, dst in self.remap:
             if not (src.startswith('/') and dst.startswith('/')):
                 raise ValueError(f'remap {src}:={dst}: topic names must be absolute')
