@@ -62,6 +62,7 @@ cd "$root"
     set +u
     source "$ws/install/setup.bash"
     "$venv/bin/python" -m ntv_sim.warm
+    "$venv/bin/python" -m ntv_estimation.online_kernel
 )
 
 echo "$want" > "$stamp"

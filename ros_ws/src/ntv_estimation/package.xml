@@ -16,7 +16,7 @@
 
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
-  <!-- pip only, no rosdep key: filterpy (Kalman filter);
+  <!-- pip only, no rosdep key: filterpy (Kalman filter), numba (the online sample step);
        installed by requirements/venv.txt here and by the pip step of docker/Dockerfile. -->
 
   <test_depend>python3-pytest</test_depend>

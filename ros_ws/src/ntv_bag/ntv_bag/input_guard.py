@@ -174,10 +174,23 @@ def imu_quantities(rows: Any) -> dict[str, npt.NDArray[np.float64]]:
             'linear_acceleration_norm': norms(r[:, 7:10])}
 
 
+_MAPPING_BY_TYPE: dict[type, bool] = {}
+
+
+def is_mapping(value: Any) -> bool:
+    """``isinstance(value, Mapping)``, remembered per type: the ABC check costs ~0.3 us,
+    and a node asks it for every field of every message."""
+    kind = type(value)
+    known = _MAPPING_BY_TYPE.get(kind)
+    if known is None:
+        known = _MAPPING_BY_TYPE[kind] = isinstance(value, Mapping)
+    return known
+
+
 def get_field(msg: Any, path: str) -> Any:
     """A field of a message object or of a mapping of its fields: ``'twist.twist.linear.x'``."""
     for name in path.split('.'):
-        msg = msg[name] if isinstance(msg, Mapping) else getattr(msg, name)
+        msg = msg[name] if is_mapping(msg) else getattr(msg, name)
     return msg
 
 
@@ -185,8 +198,9 @@ def stamp_of(msg: Any) -> int | None:
     """The header stamp in ns, or None when it is no valid ``builtin_interfaces/Time``
     (a negative ``sec``, ``nanosec`` outside [0, 1e9), not integers)."""
     try:
-        sec = get_field(msg, 'header.stamp.sec')
-        nanosec = get_field(msg, 'header.stamp.nanosec')
+        stamp = get_field(msg, 'header.stamp')
+        sec = get_field(stamp, 'sec')
+        nanosec = get_field(stamp, 'nanosec')
     except (KeyError, AttributeError, TypeError):
         return None
     if isinstance(sec, bool) or isinstance(nanosec, bool):

@@ -32,10 +32,12 @@ import numpy as np
 import numpy.typing as npt
 
 from ntv_bag.input_guard import (
+    ENVELOPES,
     InputParams,
     StampGate,
     admit_message,
     imu_quantities,
+    is_mapping,
     out_of_envelope,
 )
 from ntv_bag.input_guard import get_field as msg_field
@@ -97,9 +99,17 @@ _IMU_FIELDS = (('orientation', 'xyzw'), ('angular_velocity', 'xyz'),
 
 def imu_row(msg: Any) -> Array:
     """A sensor_msgs/Imu (the message, or its fields as a mapping) as the estimator's
-    (10,) row [qx, qy, qz, qw, wx, wy, wz, fx, fy, fz]."""
-    return np.array([msg_field(msg, f'{name}.{c}') for name, axes in _IMU_FIELDS
-                     for c in axes], dtype=float)
+    (10,) row [qx, qy, qz, qw, wx, wy, wz, fx, fy, fz] (``get_field`` per field, without
+    parsing a path each time)."""
+    values: list[Any] = []
+    mapping = is_mapping(msg)
+    for name, axes in _IMU_FIELDS:
+        part = msg[name] if mapping else getattr(msg, name)
+        if is_mapping(part):
+            values += [part[c] for c in axes]
+        else:
+            values += [getattr(part, c) for c in axes]
+    return np.array(values, dtype=float)
 
 
 def tilt_value(names: list[str], positions: list[float]) -> float | None:
@@ -114,8 +124,35 @@ def tilt_value(names: list[str], positions: list[float]) -> float | None:
         return math.nan
 
 
+_IMU_LIMITS = ENVELOPES['/ntv/imu/chassis']
+# (first index, last index + 1, lo^2, hi^2) of each enveloped norm, with a margin of 1e-9
+# that covers the rounding of a sum of squares against input_guard.norms' chain of hypot
+# (a bound of 0 holds for every finite row: -1)
+_IMU_INSIDE = tuple(
+    (i, j, (lim.lo * (1 + 1e-9)) ** 2 if lim.lo > 0 else -1.0, (lim.hi * (1 - 1e-9)) ** 2)
+    for (i, j), lim in zip(((0, 4), (4, 7), (7, 10)),
+                           (_IMU_LIMITS['orientation_norm'],
+                            _IMU_LIMITS['angular_velocity_norm'],
+                            _IMU_LIMITS['linear_acceleration_norm'])))
+_TILT_LIMIT = ENVELOPES['/ntv/tilt/potentiometer']['position']
+
+
 def imu_reason(row: Array) -> str | None:
-    """Reason to reject an IMU row by its envelope (:data:`ENVELOPES`), or None."""
+    """Reason to reject an IMU row by its envelope (:data:`ENVELOPES`), or None.
+
+    A row well inside every bound is accepted from its sums of squares (~2 us); any
+    other goes through :func:`out_of_envelope` (~100 us), so the verdict is its verdict.
+    """
+    v = row.tolist() if isinstance(row, np.ndarray) and row.shape == (10,) else None
+    if v is not None:
+        for i, j, lo2, hi2 in _IMU_INSIDE:
+            ss = 0.0
+            for x in v[i:j]:
+                ss += x * x
+            if not lo2 < ss < hi2:                # False for NaN and inf
+                break
+        else:
+            return None
     return out_of_envelope('/ntv/imu/chassis', imu_quantities(row))
 
 
@@ -164,7 +201,7 @@ class EstimatorCore:
         if not self._imu_ok(stream, row):
             return []
         stamp = self._admit(stream, msg, now_ns)
-        return [] if stamp is None else self.add_imu(stream, stamp, row)
+        return [] if stamp is None else self._add_imu(stream, stamp, row)
 
     def on_tilt(self, msg: Any, now_ns: int) -> Ready:
         """One potentiometer sensor_msgs/JointState (or a mapping of its fields)."""
@@ -173,10 +210,11 @@ class EstimatorCore:
             names, positions = list(msg_field(msg, 'name')), list(msg_field(msg, 'position'))
         except (TypeError, KeyError, AttributeError):
             names, positions = [], []
-        if self._tilt_ok(names, positions) is None:
+        v = self._tilt_ok(names, positions)
+        if v is None:
             return []
         stamp = self._admit('tilt', msg, now_ns)
-        return [] if stamp is None else self.add_tilt(stamp, names, positions)
+        return [] if stamp is None else self._add_tilt(stamp, v)
 
     def _admit(self, stream: str, msg: Any, now_ns: int) -> int | None:
         """The message's stamp if its stream's gate lets it in (restarting the pairing
@@ -213,6 +251,8 @@ class EstimatorCore:
         if v is None:
             self.rejected['tilt_empty'] += 1
             return None
+        if math.isfinite(v) and _TILT_LIMIT.holds(v):
+            return v
         reason = out_of_envelope('/ntv/tilt/potentiometer', {'position': v})
         if reason is not None:
             self.rejected[f'tilt_{reason}'] += 1
@@ -229,7 +269,11 @@ class EstimatorCore:
         """Store one potentiometer sample; returns the estimates now ready (IMU samples
         that were waiting for the theta_d of their own stamp)."""
         v = self._tilt_ok(names, positions)
-        if v is None or not self._stamp_ok('tilt', stamp):
+        return [] if v is None else self._add_tilt(stamp, v)
+
+    def _add_tilt(self, stamp: int, v: float) -> Ready:
+        """add_tilt of a sample whose value was checked."""
+        if not self._stamp_ok('tilt', stamp):
             return []
         self._last_stamp['tilt'] = stamp
         self._tilt.append((stamp, v))
@@ -237,7 +281,13 @@ class EstimatorCore:
 
     def add_imu(self, stream: str, stamp: int, row: Array) -> Ready:
         """Store one IMU sample; returns the estimates now ready."""
-        if not self._imu_ok(stream, row) or not self._stamp_ok(stream, stamp):
+        if not self._imu_ok(stream, row):
+            return []
+        return self._add_imu(stream, stamp, row)
+
+    def _add_imu(self, stream: str, stamp: int, row: Array) -> Ready:
+        """add_imu of a row that was checked."""
+        if not self._stamp_ok(stream, stamp):
             return []
         self._last_stamp[stream] = stamp
         if stamp <= self._done:
@@ -283,9 +333,10 @@ class EstimatorCore:
             del self._pending[stamp]
             self._done = max(self._done, stamp)
             tilt = None
-            for s, v in self._tilt:
-                if s <= stamp:
+            for s, v in reversed(self._tilt):           # stamps increase: the latest
+                if s <= stamp:                           # at or before the stamp
                     tilt = (s, v)
+                    break
             if tilt is None and self._tilt:
                 tilt = self._tilt[0]
             if tilt is None or abs(stamp - tilt[0]) > self._stale_ns:

@@ -9,6 +9,7 @@ node's steady clock, WARN also while estimates come out singular.
 """
 from __future__ import annotations
 
+import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -38,25 +39,25 @@ STATUS_NAMES = {gf.STATUS_OK: 'ok', gf.STATUS_TIRE_LIFTED: 'tire_lifted',
 
 def to_message(stamp_ns: int, s: OnlineSample, frame_id: str, method: str
                ) -> GroundForces | None:
-    """GroundForces of one estimate, or None if any number is not finite."""
-    values = np.concatenate([s.force.ravel(), s.spring, s.acceleration,
-                             [s.heave, s.pitch, s.roll_deflection, s.theta_d, s.theta_m, s.l_mo]])
-    if not np.all(np.isfinite(values)):
+    """GroundForces of one estimate, or None if any number is not finite (the values as
+    one list of Python floats: a float() per field cost a third of this function)."""
+    v = np.concatenate([s.force.ravel(), s.spring, s.acceleration,
+                        [s.heave, s.pitch, s.roll_deflection, s.theta_d, s.theta_m,
+                         s.l_mo]]).tolist()
+    if not all(map(math.isfinite, v)):
         return None
     msg = GroundForces()
     stamp = ns_fields(stamp_ns)
     msg.header.stamp.sec, msg.header.stamp.nanosec = stamp['sec'], stamp['nanosec']
     msg.header.frame_id = frame_id
-    for vec, f in zip((msg.front, msg.rear, msg.left, msg.right), s.force):
-        vec.x, vec.y, vec.z = float(f[0]), float(f[1]), float(f[2])
-    msg.f1, msg.f2, msg.f3, msg.f4 = (float(v) for v in s.spring)
-    msg.heave, msg.pitch = float(s.heave), float(s.pitch)
-    msg.roll_deflection = float(s.roll_deflection)
+    for k, vec in enumerate((msg.front, msg.rear, msg.left, msg.right)):
+        vec.x, vec.y, vec.z = v[3 * k:3 * k + 3]
+    msg.f1, msg.f2, msg.f3, msg.f4 = v[12:16]
+    msg.acceleration.x, msg.acceleration.y, msg.acceleration.z = v[16:19]
+    msg.heave, msg.pitch, msg.roll_deflection = v[19:22]
+    msg.theta_d, msg.theta_m, msg.l_mo = v[22:25]
     (msg.front_contact, msg.rear_contact, msg.left_contact,
-     msg.right_contact) = (bool(c) for c in s.contact)
-    a = s.acceleration
-    msg.acceleration.x, msg.acceleration.y, msg.acceleration.z = (float(v) for v in a)
-    msg.theta_d, msg.theta_m, msg.l_mo = float(s.theta_d), float(s.theta_m), float(s.l_mo)
+     msg.right_contact) = (bool(c) for c in s.contact.tolist())
     msg.method = method
     msg.status = int(s.status)
     return msg

@@ -11,10 +11,11 @@ models each input instead of only smoothing it:
   the two IMUs' roll gyros (theta_d' + b: body minus chassis x rate), b the gyro-pair
   bias (random walk). The gyros carry the rate, so the filtered angle has no lag.
 
-One filterpy ``KalmanFilter`` holds all nine states (block diagonal): the node calls
-:meth:`SignalKalman.step` per sample with the actual dt; offline
-:meth:`SignalKalman.run` runs the same recursion over arrays, and ``smooth=True`` adds
-the Rauch-Tung-Striebel pass (the offline zero-lag option).
+One filterpy ``KalmanFilter`` holds all nine states (block diagonal):
+:meth:`SignalKalman.step` runs one sample with the actual dt (the node runs the same
+predict and update in :mod:`.online_kernel`); offline :meth:`SignalKalman.run` runs
+the same recursion over arrays, and ``smooth=True`` adds the Rauch-Tung-Striebel pass
+(the offline zero-lag option).
 """
 from __future__ import annotations
 

@@ -7,8 +7,9 @@ the wheel-hop band (~20 Hz, the side wheel on its tire) down by 33 dB; its group
 at low frequency, sqrt(2) / (2 pi f_c) = 75 ms at 3 Hz, is the smallest of the flat
 designs of that attenuation (a 4th order doubles it).
 
-``LowPass`` is causal and carries its state sample by sample (the node): each
-second-order section through scipy's ``lfilter`` with its ``zi`` state.
+``LowPass`` is causal and carries its state sample by sample (the node runs the same
+recursion in :mod:`.online_kernel`): each second-order section through scipy's
+``lfilter`` with its ``zi`` state.
 ``filter_offline`` runs the same recursion over whole arrays (``sosfilt``; the two agree
 to rounding), or forward and backward (``zero_phase=True``: sosfiltfilt, no lag, squared
 magnitude). Both start in the steady state of the first input (scipy's sosfilt_zi

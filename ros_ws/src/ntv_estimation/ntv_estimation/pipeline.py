@@ -31,6 +31,7 @@ from scipy.spatial.transform import Rotation
 from ntv_estimation import ground_forces as gf
 from ntv_estimation import kinematics as kn
 from ntv_estimation import mounting
+from ntv_estimation import online_kernel as kern
 from ntv_estimation.errors import ConfigError, InputError
 from ntv_estimation.kalman import KalmanConfig, SignalKalman
 from ntv_estimation.lowpass import LowPass, filter_offline
@@ -350,7 +351,76 @@ class OnlineSample:
 
 
 class OnlineEstimator:
-    """The node's core: one paired sample in, one estimate out; state carried inside."""
+    """The node's core: one paired sample in, one estimate out; state carried inside.
+
+    The step is :func:`.online_kernel.step`, compiled (and loaded from numba's cache)
+    here at set-up; :class:`ArrayOnlineEstimator` is the same estimator on the array code
+    of the offline path, its reference.
+    """
+
+    def __init__(self, config: EstimatorConfig | None = None,
+                 vehicle: vh.Vehicle | None = None) -> None:
+        self.core = c = Estimator(config, vehicle)
+        self._flags, self._par, self._tab, self._st = kern.layout(
+            c.config, c.vehicle, c.table, c.params, c.frames)
+        self._sections = int(self._flags[kern.F_SECTIONS])
+        self.reset()
+        row = np.zeros(10)
+        row[3] = 1.0
+        kern.step(0.0, row, row, 0.0, self._flags, self._par, self._tab,   # compile or load
+                  kern.new_state(self._sections), np.empty(kern.N_OUT))
+
+    def reset(self) -> None:
+        """Forget the filters' state: the next sample starts a new record."""
+        self._st = kern.new_state(self._sections)
+        self._last_valid: OnlineSample | None = None
+
+    @property
+    def config(self) -> EstimatorConfig:
+        return self.core.config
+
+    def step(self, t: float, chassis: Array, body: Array, theta_d: float) -> OnlineSample:
+        """``chassis``, ``body``: (10,) IMU rows as the sensors give them; ``theta_d``: the
+        potentiometer's reading, rad; t s (increasing)."""
+        ch = np.ascontiguousarray(chassis, dtype=np.float64)
+        bd = np.ascontiguousarray(body, dtype=np.float64)
+        if ch.shape != (10,) or bd.shape != (10,):
+            raise InputError(f'IMU rows: expected (10,) each, got {ch.shape} and {bd.shape}')
+        o = np.empty(kern.N_OUT)
+        kern.step(float(t), ch, bd, float(theta_d), self._flags, self._par, self._tab,
+                  self._st, o)
+        v = o.tolist()
+        out = OnlineSample(force=o[kern.O_FORCE:kern.O_FORCE + 12].reshape(4, 3),
+                           spring=o[kern.O_SPRING:kern.O_SPRING + 4], heave=v[kern.O_HEAVE],
+                           pitch=v[kern.O_PITCH], roll_deflection=v[kern.O_ROLL],
+                           contact=o[kern.O_CONTACT:kern.O_CONTACT + 4] != 0.0,
+                           status=int(v[kern.O_STATUS]),
+                           acceleration=o[kern.O_ACC:kern.O_ACC + 3], theta_d=v[kern.O_THETA_D],
+                           theta_m=v[kern.O_THETA_M], l_mo=v[kern.O_L_MO])
+        if v[kern.O_VALID]:
+            self._last_valid = out
+            return out
+        return _held(out, self._last_valid)
+
+
+def _held(out: OnlineSample, held: OnlineSample | None) -> OnlineSample:
+    """A SINGULAR estimate: the last valid forces (zeros before the first), the signals
+    of this sample (NaN as 0)."""
+    zeros = np.zeros(4)
+    return OnlineSample(
+        force=held.force if held else np.zeros((4, 3)),
+        spring=held.spring if held else zeros, heave=held.heave if held else 0.0,
+        pitch=held.pitch if held else 0.0,
+        roll_deflection=held.roll_deflection if held else 0.0,
+        contact=held.contact if held else np.zeros(4, bool), status=gf.STATUS_SINGULAR,
+        acceleration=np.nan_to_num(out.acceleration), theta_d=float(np.nan_to_num(out.theta_d)),
+        theta_m=float(np.nan_to_num(out.theta_m)), l_mo=float(np.nan_to_num(out.l_mo)))
+
+
+class ArrayOnlineEstimator:
+    """:class:`OnlineEstimator` on the offline path's array code, one row at a time (the
+    node's step before the kernel, ~0.7-3 ms a sample): the kernel's reference in the
+    tests and its baseline in ``ntv bench``."""
 
     def __init__(self, config: EstimatorConfig | None = None,
                  vehicle: vh.Vehicle | None = None) -> None:
@@ -407,16 +477,7 @@ class OnlineEstimator:
         if np.all(np.isfinite(out.force)) and np.all(np.isfinite(out.spring)):
             self._last_valid = out
             return out
-        held = self._last_valid
-        zeros = np.zeros(4)
-        return OnlineSample(
-            force=held.force if held else np.zeros((4, 3)),
-            spring=held.spring if held else zeros, heave=held.heave if held else 0.0,
-            pitch=held.pitch if held else 0.0,
-            roll_deflection=held.roll_deflection if held else 0.0,
-            contact=held.contact if held else np.zeros(4, bool), status=gf.STATUS_SINGULAR,
-            acceleration=np.nan_to_num(out.acceleration), theta_d=float(np.nan_to_num(y[3])),
-            theta_m=float(np.nan_to_num(out.theta_m)), l_mo=float(np.nan_to_num(out.l_mo)))
+        return _held(out, self._last_valid)
 
 
 # ----------------------------------------------------------------------------- bench
@@ -433,22 +494,28 @@ def _bench_inputs(n: int) -> tuple[Array, Array, Array, Array]:
 
 
 def bench_online(n: int = 2000, method: str = 'kalman') -> dict[str, float]:
-    """Per-sample cost of the node's core step, and of a bare 7 x 7 solve as baseline."""
+    """Per-sample cost of the node's core step; baselines: the same estimator on the array
+    code (:class:`ArrayOnlineEstimator`, the step before the kernel) over the first
+    ``n // 10`` samples, and a bare 7 x 7 solve."""
     t, ch, bd, th = _bench_inputs(n)
     cfg = paper_config() if method == 'paper' else EstimatorConfig()
-    est = OnlineEstimator(cfg)
-    est.step(t[0], ch[0], bd[0], th[0])
-    t0 = time.perf_counter()
-    for k in range(1, n):
-        est.step(t[k], ch[k], bd[k], th[k])
-    step_us = (time.perf_counter() - t0) / (n - 1) * 1e6
+    out = {}
+    for key, cls, m in ((f'online_{method}_step_us', OnlineEstimator, n),
+                        (f'online_baseline_{method}_array_step_us', ArrayOnlineEstimator,
+                         max(n // 10, 2))):
+        est = cls(cfg)
+        est.step(t[0], ch[0], bd[0], th[0])
+        t0 = time.perf_counter()
+        for k in range(1, m):
+            est.step(t[k], ch[k], bd[k], th[k])
+        out[key] = (time.perf_counter() - t0) / (m - 1) * 1e6
     a = np.random.default_rng(1).standard_normal((7, 7)) + 7 * np.eye(7)
     b = np.ones(7)
     t0 = time.perf_counter()
     for _ in range(n):
         np.linalg.solve(a, b)
-    base_us = (time.perf_counter() - t0) / n * 1e6
-    return {f'online_{method}_step_us': step_us, 'online_baseline_bare_solve_us': base_us}
+    out['online_baseline_bare_solve_us'] = (time.perf_counter() - t0) / n * 1e6
+    return out
 
 
 def bench_offline(n: int = 20000, method: str = 'kalman') -> dict[str, float]:
