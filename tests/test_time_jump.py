@@ -47,8 +47,9 @@ def test_looped_replay_keeps_the_estimator_publishing(ros_graph, tmp_path, ws_en
     assert len(loop2) > 0.5 * 100 * BAG_S, (
         f'{len(loop2)} estimates in the second loop of {100 * BAG_S:.0f} samples '
         f'({len(forces)} in all)')
-    # At most 5 samples lost at the jump (a sample may come before its /clock tick). The
-    # stamp gate alone restarts only after 10 rejected samples on each stream (0.09 s).
+    # At most 5 samples lost at the jump. A loaded node takes the new loop's first
+    # samples before the /clock tick that moves its clock; its gates refuse them and the
+    # restart estimates them after all (before, the first 10 of each stream were lost).
     assert loop2[0] <= 0.05e9, f'second loop starts at {loop2[0] * 1e-9:.3f} s'
     g.spin(1.2)
     reports = g.diag(diags, 'ntv_estimation')

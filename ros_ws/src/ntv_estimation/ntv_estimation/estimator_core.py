@@ -17,8 +17,11 @@ node's clock (``stamp_ahead``, ``stamp_behind``: :class:`~ntv_bag.input_guard.St
 it never becomes the reference), stamps that go backwards or repeat (per stream), a
 partner stream that is stale (its newest sample older than ``stale_timeout_s`` before the
 stamp), and samples that arrive after their stamp was already estimated. When a stream's
-clock really moved (the gate re-anchors it: a restarted source), the pairing and the
-filter start again (``restarts``), so no single message can stop the estimator. A
+clock really moved (the gate re-anchors it: a restarted source) or time went back with
+the node's clock (a looped replay), the pairing and the filter start again (``restarts``),
+so no single message can stop the estimator; the messages the gates refused in the
+moments before, while the move was not yet confirmed or the node's clock not yet moved,
+are estimated then (``recovered``), so a restart loses no sample. A
 recording read offline (``ntv_ingest.samples``) is checked against the same envelopes.
 """
 from __future__ import annotations
@@ -35,10 +38,10 @@ from ntv_bag.input_guard import (
     ENVELOPES,
     InputParams,
     StampGate,
-    admit_message,
     imu_quantities,
     is_mapping,
     out_of_envelope,
+    stamp_of,
 )
 from ntv_bag.input_guard import get_field as msg_field
 from ntv_bag.params import check_ranges, param
@@ -158,6 +161,7 @@ def imu_reason(row: Array) -> str | None:
 
 STREAMS = {'chassis': '/ntv/imu/chassis', 'body': '/ntv/imu/body',
            'tilt': '/ntv/tilt/potentiometer'}
+STREAM_ORDER = {name: i for i, name in enumerate(STREAMS)}    # of samples at one stamp
 
 
 class EstimatorCore:
@@ -174,6 +178,10 @@ class EstimatorCore:
         self._stale_ns = seconds_ns(params.stale_timeout_s)
         self._tolerance_s = tolerance = (inputs or InputParams()).stamp_tolerance_s
         self._gates = {s: StampGate(tolerance) for s in STREAMS}
+        # per stream, the messages its gate refused since it last let one in
+        self._held: dict[str, deque[tuple[int, Any, str]]] = {
+            s: deque(maxlen=StampGate.CONFIRM) for s in STREAMS}
+        self.recovered = 0                  # refused at first, estimated at a restart
         vehicle = params.load_vehicle()
         self.estimator = OnlineEstimator(params.estimator_config(vehicle), vehicle)
         self._start()
@@ -200,8 +208,7 @@ class EstimatorCore:
             row = np.full(10, np.nan)
         if not self._imu_ok(stream, row):
             return []
-        stamp = self._admit(stream, msg, now_ns)
-        return [] if stamp is None else self._add_imu(stream, stamp, row)
+        return self._admit(stream, msg, now_ns, row)
 
     def on_tilt(self, msg: Any, now_ns: int) -> Ready:
         """One potentiometer sensor_msgs/JointState (or a mapping of its fields)."""
@@ -213,30 +220,73 @@ class EstimatorCore:
         v = self._tilt_ok(names, positions)
         if v is None:
             return []
-        stamp = self._admit('tilt', msg, now_ns)
-        return [] if stamp is None else self._add_tilt(stamp, v)
+        return self._admit('tilt', msg, now_ns, v)
 
-    def _admit(self, stream: str, msg: Any, now_ns: int) -> int | None:
-        """The message's stamp if its stream's gate lets it in (restarting the pairing
-        when the gate re-anchors), else None (counted)."""
-        stamp, reset = admit_message(self._gates[stream], stream, msg, now_ns, self.rejected)
-        if reset:
-            self.restarts += 1
-            self._start()
-        elif stamp is not None and self._last_stamp[stream] - stamp > seconds_ns(
-                self._tolerance_s):
-            # The node's clock went back with the stamps (the gate let it in): a looped
-            # replay with --clock, a restarted simulator on sim time. Without this every
-            # sample would be "not increasing" until the stamps pass the old ones (as
-            # robot_localization resets its filter on a jump back of ROS time).
-            self.time_jumps.append(
-                f'time jumped back {(self._last_stamp[stream] - stamp) * 1e-9:.3f} s on '
-                f'{STREAMS[stream]} (to {stamp * 1e-9:.3f} s): estimator state reset')
+    def _admit(self, stream: str, msg: Any, now_ns: int, value: Array | float) -> Ready:
+        """The estimates ready after the message (its values checked) passes its stream's
+        gate and the pairing; a restart when the gate re-anchors or time jumped back."""
+        stamp = stamp_of(msg)
+        if stamp is None:
+            self.rejected[f'{stream}_stamp_invalid'] += 1
+            return []
+        verdict = self._gates[stream].admit(stamp, now_ns)
+        if not verdict.accepted:
+            self.rejected[f'{stream}_{verdict.reason}'] += 1
+            self._held[stream].append((stamp, value, str(verdict.reason)))
+            return []
+        jumped = self._last_stamp[stream] - stamp > seconds_ns(self._tolerance_s)
+        if verdict.reset or jumped:
+            if jumped and not verdict.reset:
+                # The node's clock went back with the stamps (the gate let it in): a
+                # looped replay with --clock, a restarted simulator on sim time. Without
+                # this every sample would be "not increasing" until the stamps pass the
+                # old ones (as robot_localization resets its filter on a jump back of ROS
+                # time).
+                self.time_jumps.append(
+                    f'time jumped back {(self._last_stamp[stream] - stamp) * 1e-9:.3f} s '
+                    f'on {STREAMS[stream]} (to {stamp * 1e-9:.3f} s): estimator state reset')
             self.restarts += 1
             self._gates = {s: StampGate(self._tolerance_s) for s in STREAMS}
             self._gates[stream].admit(stamp, now_ns)
-            self._start()
-        return stamp
+            return self._restart(stream, stamp, value)
+        return self._replay_held([stream], stamp) + self._add(stream, stamp, value)
+
+    def _restart(self, stream: str, stamp: int, value: Array | float) -> Ready:
+        """Start the pairing and the filter again at ``stamp`` of ``stream``, first with the
+        messages of every stream that the gates refused in the last ``tolerance`` before
+        it. They are the new clock's first samples: its /clock tick came after them (a
+        loaded node takes messages before the tick that moved its clock), or the gate
+        waited for ``StampGate.CONFIRM`` of them before it believed the move; without them
+        each restart lost up to 10 samples of every stream."""
+        self._start()
+        return self._replay_held(list(STREAMS), stamp) + self._add(stream, stamp, value)
+
+    def _replay_held(self, streams: list[str], stamp: int) -> Ready:
+        """Estimate, in stamp order, the refused messages of ``streams`` from the last
+        tolerance before ``stamp`` that are newer than their stream's last sample (at a
+        restart; when the node's clock caught up with a source that had jumped ahead);
+        forget the rest."""
+        window = seconds_ns(self._tolerance_s)
+        held = sorted(((s, name, v, reason) for name in streams
+                       for s, v, reason in self._held[name] if stamp - window <= s < stamp),
+                      key=lambda e: (e[0], STREAM_ORDER[e[1]]))
+        ready: Ready = []
+        for s, name, v, reason in held:
+            if s > self._last_stamp[name]:
+                self.rejected.subtract([f'{name}_{reason}'])
+                self.recovered += 1
+                ready += self._add(name, s, v)
+        for name in streams:
+            self._held[name].clear()
+        if held:
+            self.rejected = +self.rejected                 # without the zero counts
+        return ready
+
+    def _add(self, stream: str, stamp: int, value: Array | float) -> Ready:
+        if stream == 'tilt':
+            return self._add_tilt(stamp, float(value))
+        assert isinstance(value, np.ndarray)
+        return self._add_imu(stream, stamp, value)
 
     # -- stamps and values (the offline loop; the node after the checks above) --------
     def _imu_ok(self, stream: str, row: Array) -> bool:

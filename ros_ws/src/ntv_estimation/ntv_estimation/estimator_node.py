@@ -129,7 +129,7 @@ class EstimatorNode(Node):
             self._jump_note = ''
         values = {'published': c.published, 'received': c.received,
                   'rejected_total': rejected, 'restarts': c.restarts,
-                  'time_jumps': self._jumps,
+                  'time_jumps': self._jumps, 'recovered': c.recovered,
                   'method': self.params.method, 'stale_inputs': ','.join(h.stale),
                   **{f'rejected_{k}': v for k, v in sorted(c.rejected.items())},
                   **{f'status_{n}': c.status_counts[k] for k, n in STATUS_NAMES.items()}}

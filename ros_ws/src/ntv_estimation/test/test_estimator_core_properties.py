@@ -150,3 +150,32 @@ def test_after_any_garbage_a_clean_run_is_estimated(events, jump_s):
         tail.append(clean_sample(core, start + k * PERIOD, clock + k * PERIOD,
                                  ['tilt', 'chassis', 'body']))
     assert all(len(out) == 1 for out in tail[-20:]), ([len(o) for o in tail], core.rejected)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 10 ** 4), st.sampled_from([-1, 1]), st.integers(0, 30))
+def test_a_new_clock_is_estimated_from_its_first_sample_though_the_node_clock_lags(
+        jump_s, sign, lag):
+    """A looped replay or restarted source: the stamps jump (by 2 s to 10^4 s), and
+    the node's clock follows ``lag`` samples later (a loaded node takes messages before
+    the /clock tick that moved it, lag 0 is sim time that moved first) or, from 11 on,
+    after its gates re-anchored on their own. Every sample of the new clock is estimated,
+    the first included; none is left counted as rejected."""
+    core = fresh()
+    base = 20_000 * NS
+    for k in range(50):
+        clean_sample(core, base + k * PERIOD, base + k * PERIOD, ['chassis', 'body', 'tilt'])
+    start = base + 50 * PERIOD + sign * jump_s * NS
+    got = []
+    for k in range(60):
+        stamp = start + k * PERIOD
+        now = base + (50 + k) * PERIOD if k < lag else stamp
+        got += clean_sample(core, stamp, now, ['chassis', 'body', 'tilt'])
+    stamps_out = [s for s, _ in got if s >= start]
+    assert stamps_out[0] == start, (stamps_out[:3], core.rejected)
+    assert stamps_out == sorted(set(stamps_out))
+    assert len(stamps_out) >= 59, (len(stamps_out), core.rejected)   # the last may wait
+    assert not core.rejected, core.rejected
+    # a restart when the stamps went back, one when the gates saw the source's clock move
+    # without the node's (CONFIRM samples of lag); a jump ahead needs none
+    assert core.restarts == (sign < 0) + (lag >= StampGate.CONFIRM), core.restarts
