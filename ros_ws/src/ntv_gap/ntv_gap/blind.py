@@ -92,9 +92,13 @@ def measure_thresholds(seed: int = 100) -> dict[str, Any]:
     return identifiability.signatures(runs, threshold_runs=[runs[-1].name])
 
 
-def case_plan(n: int, seed: int, duration_s: float = DURATION_S) -> list[dict[str, Any]]:
-    """40:10:10 in-library : null : out-of-library for n = 60 (proportional otherwise);
-    ``duration_s``: the length of every run (the thresholds hold for DURATION_S)."""
+def case_plan(n: int, seed: int, duration_s: float = DURATION_S, compound: int = 0
+              ) -> list[dict[str, Any]]:
+    """40:10:10 in-library : null : out-of-library for n = 60 (proportional otherwise),
+    then ``compound`` cases of two and three library effects at once (alternately), each
+    effect low or high at random; ``duration_s``: the length of every run (the thresholds
+    hold for DURATION_S). The first n cases of a seed are the same with or without
+    compound cases."""
     rng = np.random.default_rng(seed)
     n_null = max(1, round(n / 6)) if n >= 3 else 0
     n_out = max(1, round(n / 6)) if n >= 3 else 0
@@ -107,11 +111,26 @@ def case_plan(n: int, seed: int, duration_s: float = DURATION_S) -> list[dict[st
     cases += [{'kind': 'null', 'effect': 'none', 'level': None} for _ in range(n_null)]
     cases += [{'kind': 'out', 'effect': OUT_OF_LIBRARY[k % len(OUT_OF_LIBRARY)], 'level': None}
               for k in range(n_out)]
+    mix = np.random.default_rng([seed, 1])           # apart from the single cases' draws
+    for k in range(compound):
+        chosen = [str(e) for e in mix.choice(names, 2 + k % 2, replace=False)]
+        cases.append({'kind': 'compound', 'effect': '+'.join(chosen), 'effects': chosen,
+                      'levels': [str(v) for v in mix.choice(['low', 'high'], len(chosen))],
+                      'level': None})
     for k, c in enumerate(cases):
         c['seed'] = int(rng.integers(1 << 30))
         c['id'] = k
         c['duration_s'] = float(duration_s)
     return cases
+
+
+def truth_effects(case: dict[str, Any]) -> list[tuple[str, dict[str, float]]]:
+    """The library effects of a case's truth with their parameters (drawn by run_case)."""
+    if case['kind'] == 'in':
+        return [(case['effect'], case['truth_params'])]
+    if case['kind'] == 'compound':
+        return [(t['effect'], t['params']) for t in case['truth']]
+    return []
 
 
 def truth_params(effect: str, level: str, rng: np.random.Generator, noise_scale: float = 1.0
@@ -126,9 +145,9 @@ def truth_params(effect: str, level: str, rng: np.random.Generator, noise_scale:
         sign = 1.0 if p.low >= 0 else rng.choice([-1.0, 1.0])
         out[p.name] = float(np.clip(sign * m * p.typical * rng.uniform(0.8, 1.2), p.low, p.high))
     if effect == 'road_roughness':
-        # the truth's coherence is a function (two_track_road), not the candidate's constant:
-        # only the level Gd is scored
-        del out['track_coherence']
+        # the truth's coherence is another function (two_track_road: 1 / (1 + (n/n_c)^2)),
+        # not the candidate's c exp(-n L): only the level Gd is scored
+        del out['track_coherence'], out['coherence_decay_m']
         out['seed'] = int(rng.integers(1000, 10 ** 6))
         out['coherence_corner'] = float(rng.uniform(0.1, 0.5))
     return out
@@ -224,8 +243,9 @@ def two_track_road(gd_n0_m3: float, seed: int, wheel_gap_m: float, length_m: flo
 def _plugins(case: dict, model: ipm.IpmModel, course: Slalom, rng: np.random.Generator
              ) -> Callable[[bt.Path], list]:
     """The truth's force plugins on a run's path (Stribeck friction, out-of-library)."""
-    if case['kind'] == 'in' and case['effect'] == 'joint_friction':
-        friction = stribeck_plugin(model, case['truth_params']['strut_coulomb_n'])
+    library = dict(truth_effects(case))
+    if 'joint_friction' in library:
+        friction = stribeck_plugin(model, library['joint_friction']['strut_coulomb_n'])
         return lambda p: [friction]
     sign = float(rng.choice([-1, 1]))
     b1, b2 = model.body('m_b1'), model.body('m_b2')
@@ -288,15 +308,16 @@ def simulate_truth(case: dict, truth: CaseTruth, speed: float, tilt: str, run: i
                    ) -> RunResult:
     """One run of the case's truth, measured by its own sensor chain."""
     seed = case['seed'] + 10 + run
-    dyn, sen = fx.split([(case['effect'], case['truth_params'])]
-                        if case['kind'] == 'in' and case['effect'] not in
-                        ('joint_friction', 'road_roughness') else [])
+    library = truth_effects(case)
+    dyn, sen = fx.split([(e, p) for e, p in library
+                         if e not in ('joint_friction', 'road_roughness')])
     road = None
-    if case['kind'] == 'in' and case['effect'] == 'road_roughness':
-        lay = truth.model.data['layout']
-        road = two_track_road(case['truth_params']['gd_n0_m3'], case['truth_params']['seed'],
-                              float(lay['wheelbase_m']) + float(lay['l_c_m']),
-                              coherence_corner=case['truth_params']['coherence_corner'])
+    for e, params in library:
+        if e == 'road_roughness':
+            lay = truth.model.data['layout']
+            road = two_track_road(params['gd_n0_m3'], int(params['seed']),
+                                  float(lay['wheelbase_m']) + float(lay['l_c_m']),
+                                  coherence_corner=params['coherence_corner'])
     plugins = _plugins(case, truth.model, truth.course,
                        np.random.default_rng(case['seed'] + 2))
     driver = bt.draw_driver(np.random.default_rng(case['seed'] + 20 + run))
@@ -316,6 +337,10 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
     if case['kind'] == 'in':
         case['truth_params'] = truth_params(case['effect'], case['level'], rng,
                                             truth.draw.sensors.scale)
+    if case['kind'] == 'compound':
+        case['truth'] = [{'effect': e, 'level': lv,
+                          'params': truth_params(e, lv, rng, truth.draw.sensors.scale)}
+                         for e, lv in zip(case['effects'], case['levels'])]
     case['truth_draw'] = {'course': {'radius_m': truth.course.radius_m,
                                      'offset_m': truth.course.offset_m,
                                      'lead_in_m': truth.course.lead_in_m},
@@ -345,10 +370,16 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
            'cells_beyond': int(d.where['cells']['beyond']),
            'cells_beyond_null_model': int(d.where.get('cells_null_model', {}).get('beyond', -1)),
            'noise_ratio': {k: c['ratio'] for k, c in d.data.noise.to_json().items()}
-           if d.data else {}}
+           if d.data else {}, 'verdict_effects': verdict.effects}
     fit = next((f for f in d.fits if f.effect == case['effect']), None)
     if case['kind'] == 'in' and fit is not None:
         out.update(fit_scores(case, fit.params, fit.ci90), holdout_shrink=fit.hold_chi2.shrink)
+    if case['kind'] == 'compound':
+        # each true effect named: its joint estimate against its truth
+        out['effect_scores'] = {
+            t['effect']: fit_scores({'effect': t['effect'], 'truth_params': t['params']},
+                                    e['params'], e['ci90'])
+            for t in case['truth'] for e in verdict.effects if e['effect'] == t['effect']}
     out['wall_s'] = d.timings.get('total_s')
     (Path(out_dir) / f'case{case["id"]:03d}' / 'result.json').write_text(
         json.dumps(out, indent=1, default=float))
@@ -376,9 +407,19 @@ def fit_scores(case: dict[str, Any], params: dict[str, float],
 
 def _score(c: dict) -> dict:
     """Hit and wrong effect of one case; a verdict that names no effect of the library
-    (``none``, ``unexplained``, or no verdict at all) is never a wrong effect."""
+    (``none``, ``unexplained``, or no verdict at all) is never a wrong effect. A compound
+    case: hit when every true effect is named (an entry of ``verdict.effects`` or in its
+    set of at most two), an extra effect when an entry holds no true effect."""
     truth, v, s = c['effect'], c['verdict'], c['set']
     named = v in fx.LIBRARY
+    if c['kind'] == 'compound':
+        entries = [[e['effect']] + [m for m in e.get('set', []) if m != e['effect']]
+                   for e in c.get('verdict_effects') or []]
+        found = {t for t in c['effects'] for ent in entries
+                 if t in ent and len(set(ent)) <= 2}
+        extra = any(not set(ent) & set(c['effects']) for ent in entries)
+        return {'hit': found == set(c['effects']), 'wrong_effect': extra,
+                'named_true': sorted(found)}
     if c['kind'] == 'in':
         hit = v == truth if not s else (truth in s and len(s) <= 2)
     else:
@@ -396,10 +437,11 @@ def _run_case_star(a):
 
 
 def run_suite(n: int, seed: int, workers: int | None = 2, out_dir: str | None = None,
-              scheduler: str | None = None, duration_s: float = DURATION_S) -> dict:
+              scheduler: str | None = None, duration_s: float = DURATION_S,
+              compound: int = 0) -> dict:
     """``out_dir`` (kept bags and results) must be on a file system every worker sees."""
     from tqdm import tqdm
-    cases = _interleaved(case_plan(n, seed, duration_s))
+    cases = _interleaved(case_plan(n, seed, duration_s, compound))
     results = []
     with tqdm(total=len(cases), desc='ntv gap blind', unit='case', disable=None,
               file=sys.stderr) as bar, fanout.executor(workers, scheduler) as pool:
@@ -427,6 +469,8 @@ def summarize(results: list[dict]) -> dict:
     for r in results:
         r.update(_score(r))
     ins = [r for r in results if r['kind'] == 'in']
+    comp = [r for r in results if r['kind'] == 'compound']
+    single = [r for r in results if r['kind'] != 'compound']
 
     def acc(rs_):
         return float(np.mean([r['hit'] for r in rs_])) if rs_ else None
@@ -445,7 +489,7 @@ def summarize(results: list[dict]) -> dict:
         'top1_accuracy': acc(ins),
         'top1_accuracy_high': acc([r for r in ins if r['level'] == 'high']),
         'top1_accuracy_low': acc([r for r in ins if r['level'] == 'low']),
-        'false_attribution_rate': float(np.mean([r['wrong_effect'] for r in results])),
+        'false_attribution_rate': float(np.mean([r['wrong_effect'] for r in single])),
         'null_false_alarm_rate': (float(np.mean([not r['hit'] for r in results
                                                  if r['kind'] == 'null']))
                                   if any(r['kind'] == 'null' for r in results) else None),
@@ -461,8 +505,26 @@ def summarize(results: list[dict]) -> dict:
             'top1_accuracy': 0.0,
             'median_holdout_shrink': float(np.median(base)) if base else None},
         'confusion': conf, 'labels': names,
+        **(_compound_scores(comp) if comp else {}),
         'results': results,
     }
+
+
+def _compound_scores(comp: list[dict]) -> dict[str, Any]:
+    """CONTRACT.md's compound keys, and per effect its recall inside compounds, its
+    coverage by the 90 % interval of its joint estimate."""
+    recall: dict[str, list[bool]] = {}
+    covers: dict[str, list[bool]] = {}
+    for r in comp:
+        for e in r['effects']:
+            recall.setdefault(e, []).append(e in r.get('named_true', []))
+            if e in r.get('effect_scores', {}):
+                covers.setdefault(e, []).append(bool(r['effect_scores'][e]['ci_covers']))
+    return {'compound_cases': len(comp),
+            'compound_all_named_rate': float(np.mean([r['hit'] for r in comp])),
+            'compound_extra_effect_rate': float(np.mean([r['wrong_effect'] for r in comp])),
+            'compound_recall': {e: float(np.mean(v)) for e, v in sorted(recall.items())},
+            'compound_ci90_coverage': {e: float(np.mean(v)) for e, v in sorted(covers.items())}}
 
 
 def _med(rs_: list[dict]) -> float | None:
@@ -484,6 +546,10 @@ def summary(res: dict) -> str:
              f'  baseline (calibration only): median held-out shrink '
              f'{f(res["baseline_calibration_only"]["median_holdout_shrink"])}',
              '  confusion (truth -> verdicts):']
+    if 'compound_cases' in res:
+        lines[-1:-1] = [f'  compound ({res["compound_cases"]} cases): every true effect named '
+                        f'{f(res["compound_all_named_rate"])}; an effect not in the truth '
+                        f'{f(res["compound_extra_effect_rate"])}']
     for t, row in res['confusion'].items():
         lines.append(f'    {t:26s} ' + ', '.join(f'{k}: {v}' for k, v in sorted(row.items())))
     return '\n'.join(lines)

@@ -31,7 +31,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -195,6 +195,47 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
     return DataSet(fit_runs, hold_runs, blocks[:nf], blocks[nf:], denoised, est, spec)
 
 
+def _denoised_task(task: tuple[replay.MeasuredRun, Candidate]) -> sensors.SensorStreams:
+    """The replay on denoised inputs with the effects ``task[1]`` (picklable)."""
+    run, candidate = task
+    pred, _ = replay.predict(run, candidate, input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
+    return pred
+
+
+def given(data: DataSet, members: Sequence[tuple[Fit, FitState]],
+          pool: Executor | None = None, progress: Progress | None = None
+          ) -> tuple[DataSet, Candidate, int]:
+    """The data set on top of fitted effects: each run's prediction is the nominal one
+    plus the change of the deterministic members, simulated together on the denoised
+    replay as a candidate's change is; its floor is raised by the random members' excess
+    PSD. That is the Whittle likelihood of the joint model: to a deterministic effect a
+    fitted road's response is noise of known spectrum. ``Fitter(data, base=...)`` with
+    the returned candidate list then fits a further effect jointly with the members held
+    at their values. Also returns the number of simulations it ran."""
+    det = [(f.effect, dict(f.params)) for f, _ in members if not f.stochastic]
+    runs = data.all_runs
+    if det:
+        tasks = [(r, det) for r in runs]
+        dn = (list(map(_denoised_task, tasks)) if pool is None
+              else list(pool.map(_denoised_task, tasks)))
+        if progress:
+            progress(len(tasks))
+    else:
+        dn = [data.denoised[r.name] for r in runs]
+    blocks = []
+    for i, (r, b, streams) in enumerate(zip(runs, data.all_blocks, dn)):
+        change = _trim(r, rs.signals(streams) - rs.signals(data.denoised[r.name]))
+        floor = b.floor_var
+        for f, st in members:
+            if f.stochastic and st.excess is not None:
+                floor = floor * (1.0 + st.excess[i])
+        blocks.append(replace(b, predicted=b.predicted + change, floor_var=floor))
+    nf = len(data.fit)
+    out = DataSet(data.fit_runs, data.hold_runs, blocks[:nf], blocks[nf:],
+                  {r.name: st for r, st in zip(runs, dn)}, data.noise, data.spec)
+    return out, det, len(runs) if det else 0
+
+
 # ---------------------------------------------------------------------- the results
 
 def excess_shrink(before: float, after: float, bins: int) -> float:
@@ -265,8 +306,9 @@ class FitState:
     cov: Array | None                   # sandwich covariance
     birge: Array | None                 # per parameter: fit runs' scatter / stated variance
     # stochastic: one realisation of the fitted effect's response per run (fit + held-out,
-    # time domain)
+    # time domain), and its excess PSD over the floor per run (whitened, (F, S))
     realisation: list[Array]
+    excess: list[Array] | None = None
 
 
 def _inner(a: Sequence[Array], b: Sequence[Array]) -> float:
@@ -340,13 +382,16 @@ def _solve(jac: Jacobian, z: Sequence[Array], lo: Array, hi: Array) -> Array:
 # --------------------------------------------------------------------------- fitting
 
 class Fitter:
-    """Fits every candidate on a :class:`DataSet` (simulations through ``pool``)."""
+    """Fits every candidate on a :class:`DataSet` (simulations through ``pool``); with
+    ``base`` (the deterministic effects of :func:`given`'s data set) every simulation
+    holds them too, so a candidate is fitted on top of them."""
 
     def __init__(self, data: DataSet, pool: Executor | None = None,
-                 progress: Progress | None = None) -> None:
+                 progress: Progress | None = None, base: Candidate = ()) -> None:
         self.d = data
         self.pool = pool
         self.progress = progress
+        self.base = list(base)
         self.sims = 0
         # raw (unwhitened) calibration sensitivities, all runs (calibration_jacobian)
         self.cal_raw: list[list[Array]] | None = None
@@ -368,7 +413,7 @@ class Fitter:
 
     def simulate(self, runs: Sequence[replay.MeasuredRun], candidate: Candidate,
                  cal: dict[str, float] | None = None) -> list[Array]:
-        tasks: list[SimTask] = [(r, candidate, cal) for r in runs]
+        tasks: list[SimTask] = [(r, self.base + list(candidate), cal) for r in runs]
         self.sims += len(tasks)
         out = run_tasks(tasks, self.pool, self.progress)
         return [self._with_change(r, s) for r, s in zip(runs, out)]
@@ -377,7 +422,7 @@ class Fitter:
         tasks: list[SimTask] = []
         sizes = []
         for runs, cand, cal in jobs:
-            tasks += [(r, cand, cal) for r in runs]
+            tasks += [(r, self.base + list(cand), cal) for r in runs]
             sizes.append(len(runs))
         self.sims += len(tasks)
         flat = run_tasks(tasks, self.pool, self.progress)
@@ -605,18 +650,20 @@ class Fitter:
 
     def _fit_stochastic(self, effect: str) -> tuple[Fit, FitState]:
         """A random road: its waveform is unknown, its spectrum is not. Whittle fit of the
-        excess PSD g(f) = Gd [c s_c(f) + (1 - c) s_i(f)] (Gd each track's level, c the
-        tracks' coherence), s_c and s_i from one simulated road of each kind at
+        excess PSD g(f) = Gd [gamma s_c(f) + (1 - gamma) s_i(f)] (Gd each track's level,
+        gamma = c exp(-L n) the tracks' coherence at the spatial frequency n = f / v of
+        the bin in a run at speed v), s_c and s_i from one simulated road of each kind at
         Gd = typical: tracks identical (c = 1) and independent (c = 0). Responses to
         independent road components add in power, so the two spectra span every
-        coherence. Intervals by profile likelihood, scaled by the residual's dispersion."""
+        coherence, bin by bin. Intervals by profile likelihood, scaled by the residual's
+        dispersion."""
         d = self.d
         lo, hi, typ = self._bounds(effect)
         sims0 = self.sims
-        gd_name, c_name = (p.name for p in fx.LIBRARY[effect].params)
+        names = [p.name for p in fx.LIBRARY[effect].params]     # Gd, c, L
         probe = typ[0]
-        outs = self._sim_many([(d.all_runs, [(effect, {gd_name: probe, c_name: c,
-                                                        'seed': 7})], None)
+        outs = self._sim_many([(d.all_runs, [(effect, {names[0]: probe, names[1]: c,
+                                                        names[2]: 0.0, 'seed': 7})], None)
                                for c in (1.0, 0.0)])
         spectra = []                                   # per kind, per block: per unit Gd
         for out in outs:
@@ -629,49 +676,91 @@ class Fitter:
                 sp[0] = 0.0
                 per.append(sp)
             spectra.append(per)
+        # the spatial frequency of each bin (cycles/m): the road at n reaches the
+        # sensors at f = n v (constant speed; the median over the run)
+        n_of = [rs.freqs(b.n, b.rate_hz)[:, None] / max(float(np.median(np.abs(
+            run.speed[rs.trim_slice(run.streams.t)]))), 0.5)
+            for b, run in zip(d.all_blocks, d.all_runs)]
         nf = len(d.fit)
         zz = [np.abs(z) ** 2 for z in self.z_fit + self.z_hold]
 
-        def g_of(gd: float, c: float, blocks: range) -> list[Array]:
-            return [gd * (c * spectra[0][i] + (1 - c) * spectra[1][i]) for i in blocks]
+        def coherence(th: Sequence[float], i: int) -> Array:
+            return th[1] * np.exp(-th[2] * n_of[i])
+
+        def g_of(th: Sequence[float], blocks: range) -> list[Array]:
+            out = []
+            for i in blocks:
+                gam = coherence(th, i)
+                out.append(th[0] * (gam * spectra[0][i] + (1 - gam) * spectra[1][i]))
+            return out
 
         fit_idx, hold_idx = range(nf), range(nf, nf + len(d.hold))
 
-        def dev(gd: float, c: float) -> float:
+        def dev(th: Sequence[float]) -> float:
             return float(sum(np.sum(zz[i] / (1 + g) + np.log1p(g))
-                             for i, g in zip(fit_idx, g_of(gd, c, fit_idx))))
-
-        def best_c(gd: float) -> tuple[float, float]:
-            r = optimize.minimize_scalar(lambda c: dev(gd, c), bounds=(0.0, 1.0),
-                                         method='bounded', options={'xatol': 1e-3})
-            return (float(r.x), float(r.fun)) if r.fun < dev(gd, 0.0) else (0.0, dev(gd, 0.0))
+                             for i, g in zip(fit_idx, g_of(th, fit_idx))))
 
         log_hi = float(np.log10(hi[0]))
-        grid = np.linspace(log_hi - GD_DECADES, log_hi, int(GD_DECADES * 8) + 1)
+        gd_grid = np.linspace(log_hi - GD_DECADES, log_hi, int(GD_DECADES * 8) + 1)
+        l_grid = np.array([0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, 64.0, hi[2]])
 
-        def best_gd(c: float) -> tuple[float, float]:
-            # in log Gd, bracketed on a grid first: a blind road of 1e-8 m^3 is 1e-4 of the
-            # typical level, and below its level the deviance is flat, where a search on
-            # Gd itself (tolerance 1e-4 x typical) stopped at its first probe
-            devs = [dev(10.0 ** lg, c) for lg in grid]
-            k = int(np.argmin(devs))
-            lo_, hi_ = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
-            r = optimize.minimize_scalar(lambda lg: dev(10.0 ** lg, c), bounds=(lo_, hi_),
-                                         method='bounded', options={'xatol': 1e-3})
-            gd = float(10.0 ** r.x)
-            return (gd, float(r.fun)) if r.fun < dev(0.0, c) else (0.0, dev(0.0, c))
-        # coordinate descent from the best of three coherences (the deviance is smooth and
-        # nearly separable)
-        c = min((0.0, 0.5, 1.0), key=lambda cc: best_gd(cc)[1])
-        gd = 0.0
-        for _ in range(4):
-            gd, _ = best_gd(c)
-            if gd <= 0:
-                break
-            c, _ = best_c(gd)
-        d0 = dev(gd, c)
+        def at(th: Sequence[float], i: int, v: float) -> list[float]:
+            out = list(th)
+            out[i] = float(v)
+            return out
+
+        def best_along(th: Sequence[float], i: int) -> tuple[list[float], float]:
+            """The deviance's minimum over parameter i, the others held."""
+            if i == 1:
+                r = optimize.minimize_scalar(lambda c: dev(at(th, 1, c)), bounds=(0.0, 1.0),
+                                             method='bounded', options={'xatol': 1e-3})
+                v, fun = float(r.x), float(r.fun)
+            else:
+                # on a grid first: in log Gd (a blind road of 1e-8 m^3 is 1e-4 of the
+                # typical level, and below its level the deviance is flat, where a
+                # search on Gd itself stopped at its first probe); L may have two dips
+                grid = 10.0 ** gd_grid if i == 0 else l_grid
+                devs = [dev(at(th, i, v)) for v in grid]
+                k = int(np.argmin(devs))
+                lo_, hi_ = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+                if i == 0:
+                    r = optimize.minimize_scalar(lambda lg: dev(at(th, 0, 10.0 ** lg)),
+                                                 bounds=(np.log10(lo_), np.log10(hi_)),
+                                                 method='bounded', options={'xatol': 1e-3})
+                    v, fun = float(10.0 ** r.x), float(r.fun)
+                else:
+                    r = optimize.minimize_scalar(lambda x: dev(at(th, 2, x)),
+                                                 bounds=(lo_, hi_), method='bounded',
+                                                 options={'xatol': 1e-2})
+                    v, fun = float(r.x), float(r.fun)
+            floor_v = 0.0                  # Gd = 0, c = 0 or L = 0 when no better
+            if dev(at(th, i, floor_v)) <= fun:
+                return at(th, i, floor_v), dev(at(th, i, floor_v))
+            return at(th, i, v), fun
+
+        def descend(th: Sequence[float], free: Sequence[int], rounds: int
+                    ) -> tuple[list[float], float]:
+            """Coordinate descent over ``free`` (the deviance is smooth and nearly
+            separable); without a road (Gd = 0) c and L do not matter."""
+            cur, fun = list(th), dev(th)
+            for _ in range(rounds):
+                for i in free:
+                    if i != 0 and cur[0] <= 0:
+                        continue
+                    cur, fun = best_along(cur, i)
+            return cur, fun
+
+        # from the best of six starts: tracks independent, half and wholly coherent, with
+        # a constant coherence and one that falls (1/e at 3 m)
+        starts = [best_along([0.0, c, lam], 0) for c in (0.0, 0.5, 1.0) for lam in (0.0, 3.0)]
+        th, d0 = descend(min(starts, key=lambda s: s[1])[0], (0, 1, 2), 4)
+        gd, c, lam = th
         # profile likelihood: deviance within chi2_1(0.90) x dispersion (>= 1) of its minimum
         crit = stats.chi2.ppf(CI_LEVEL, 1) * max(1.0, d0 / self.fit_bins)
+
+        def profile(i: int) -> Callable[[float], float]:
+            others = [j for j in (0, 1, 2) if j != i]
+            return lambda v: descend(at(th, i, v), others, 2)[1]
 
         def interval(prof: Callable[[float], float], x0: float, lo_: float, hi_: float
                      ) -> list[float]:
@@ -684,15 +773,20 @@ class Fitter:
                                                  xtol=1e-4 * max(abs(x0), 1e-6 * (hi_ - lo_))))
                            if end != x0 else x0)
             return sorted(out)
-        ci = {gd_name: interval(lambda v: best_c(v)[1], gd, 0.0, float(hi[0])),
-              c_name: (interval(lambda v: best_gd(v)[1], c, 0.0, 1.0) if gd > 0
-                       else [0.0, 1.0])}
-        g_all = g_of(gd, c, range(nf + len(d.hold)))
-        # a realisation of the fitted road: the simulated responses scaled to (Gd, c)
-        # (independent road components add in power)
-        real = [np.sqrt(gd * c / probe) * (pc - b.predicted)
-                + np.sqrt(gd * (1 - c) / probe) * (pi - b.predicted)
-                for b, pc, pi in zip(d.all_blocks, outs[0], outs[1])]
+        ci = {names[0]: interval(profile(0), gd, 0.0, float(hi[0])),
+              names[1]: interval(profile(1), c, 0.0, 1.0) if gd > 0 else [0.0, 1.0],
+              names[2]: (interval(profile(2), lam, 0.0, float(hi[2])) if gd > 0 and c > 0
+                         else [0.0, float(hi[2])])}
+        g_all = g_of(th, range(nf + len(d.hold)))
+        # a realisation of the fitted road: the simulated responses scaled to (Gd, gamma)
+        # bin by bin (independent road components add in power)
+        real = []
+        for i, (b, pc, pi) in enumerate(zip(d.all_blocks, outs[0], outs[1])):
+            gam = coherence(th, i)
+            real.append(np.fft.irfft(
+                np.sqrt(gd * gam / probe) * np.fft.rfft(pc - b.predicted, axis=0)
+                + np.sqrt(gd * (1 - gam) / probe) * np.fft.rfft(pi - b.predicted, axis=0),
+                n=b.n, axis=0))
         chi_fit = float(sum(np.sum(zz[i] / (1 + g_all[i])) for i in fit_idx))
         chi_hold = float(sum(np.sum(zz[i] / (1 + g_all[i])) for i in hold_idx))
         delta = float(sum(np.sum(zz[i] - zz[i] / (1 + g_all[i]) - np.log1p(g_all[i]))
@@ -701,14 +795,14 @@ class Fitter:
         rms = {s: {'fit_before': v, 'fit_after': v, 'holdout_before': w, 'holdout_after': w}
                for (s, v), w in zip(_rms_by_signal(d.fit, None).items(),
                                     _rms_by_signal(d.hold, None).values())}
-        fit = Fit(effect=effect, params={gd_name: gd, c_name: c}, ci90=ci, stochastic=True, k=2,
+        fit = Fit(effect=effect, params=dict(zip(names, th)), ci90=ci, stochastic=True, k=3,
                   fit_chi2=Chi2Change(self.chi_fit0, chi_fit, self.fit_bins),
                   hold_chi2=Chi2Change(self.chi_hold0, chi_hold, self.hold_bins),
                   delta_hold=delta, z_hold=delta / max(sd0, 1e-9), hold_d_norm=sd0,
                   homogeneity_p=1.0, heterogeneity=0.0, screened_out=gd <= 0,
                   sims=self.sims - sims0, rms_by_signal=rms,
                   fit_pred=[b.predicted for b in d.fit], hold_pred=[b.predicted for b in d.hold])
-        return fit, FitState(jac_fit=[], cov=None, birge=None, realisation=real)
+        return fit, FitState(jac_fit=[], cov=None, birge=None, realisation=real, excess=g_all)
 
     # -- calibration (the nominal parameters) -------------------------------------------
     def calibration_jacobian(self, step: float = 0.05) -> tuple[Jacobian, Jacobian]:

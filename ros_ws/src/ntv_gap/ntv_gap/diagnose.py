@@ -19,6 +19,7 @@ from ntv_sim import fanout, replay, sim_bag
 from ntv_sim.run import RunRequest, simulate_run
 
 from . import candidates as cd
+from . import compound as cp
 from . import null_model as nm
 from . import residuals as rs
 from . import verdict as vd
@@ -39,7 +40,8 @@ class Diagnosis:
     timings: dict[str, float] = field(default_factory=dict)
     data: cd.DataSet | None = None
     sims: int = 0
-    # per entry of the verdict's effects: the band x phase cell tests after it (cells_after)
+    # per entry of the verdict's effects: the band x phase cell tests after it and the ones
+    # before it, fitted jointly (member_cells)
     cells_after: list[dict[str, Any]] | None = None
     # a random named effect: one realisation of its fitted response per run (fit, then
     # held-out; trimmed signals), the picture in time of what it predicts (a spectrum)
@@ -108,28 +110,61 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
                             cells_with_it=cells))
     verdict = vd.decide(fits, gap_excess, data.fit, data.hold, kinds, where['cells'],
                         null_cells=where['cells_null_model'])
-    if jf is not None and verdict.effect not in ('none', 'unexplained'):
-        best = next(f for f in fits if f.effect == verdict.effect)
-        check = cd.nominal_check(fitter, best, jf)
-    named = [(f, state) for (f, state) in zip(fits, (st for _, st in fitted))
-             if f.effect == verdict.effect]
-    after = [cells_after(data, f) for f, _ in named]
-    realisation = next((list(st.realisation) for f, st in named if f.stochastic), None)
+    after: list[dict[str, Any]] = []
+    realisation = None
+    if verdict.effect not in ('none', 'unexplained'):
+        k = next(i for i, f in enumerate(fits) if f.effect == verdict.effect)
+        if jf is not None:
+            check = cd.nominal_check(fitter, fits[k], jf)
+        first = cp.Member(fits[k], fitted[k][1], data, fits[k].hold_chi2.shrink,
+                          fits[k].z_hold, list(verdict.set))
+        def remaining(dm: cd.DataSet, f: cd.Fit, st: cd.FitState) -> dict[str, Any]:
+            return remaining_cells(dm, f, st, fitter.cal_raw)
+        members, after, notes, n = cp.select(data, first, effects or fx.EFFECT_NAMES,
+                                             member_cells, remaining, pool, progress)
+        fitter.sims += n
+        if len(members) > 1:
+            # re-fitted on top of each other: intervals widened by the tolerance again
+            members = [replace(m, fit=replace(m.fit, ci90=cd.tolerance_interval(
+                m.fit, m.state, cd.tolerance_columns(cd.Fitter(m.data), fitter.cal_raw))))
+                for m in members]
+        verdict = vd.with_members(verdict, members, notes)
+        realisation = next((list(m.state.realisation) for m in members if m.fit.stochastic),
+                           None)
     t3 = time.perf_counter()
     return Diagnosis(fit_info, hold_info, where, fits, verdict, calibration, check, gap_excess,
                      {'prepare_s': t1 - t0, 'fit_s': t2 - t1, 'calibration_s': t3 - t2,
                       'total_s': t3 - t0}, data, fitter.sims, after, realisation)
 
 
-def cells_after(data: cd.DataSet, fit: cd.Fit) -> dict[str, Any]:
-    """The band x phase cell tests of ``where['cells']`` after a fitted candidate: the
+def member_cells(data: cd.DataSet, fit: cd.Fit, state: cd.FitState | None = None
+                 ) -> dict[str, Any]:
+    """The band x phase cell tests of ``where['cells']`` after a fitted candidate, on the
+    data set it was fitted on (the nominal, or the effects it was fitted on top of): the
     residual against its predictions (fit runs: in sample; held-out runs: its held-out
-    predictions), the same blocks, floor and Holm family as the nominal's. A random
-    candidate predicts no waveform: its cells are those against the floor plus a
-    realisation of it (``Fit.cells_with_it``, :func:`stationarity_cells`)."""
+    predictions), the same Holm family as the nominal's. A random candidate predicts no
+    waveform: its cells are those against the floor plus a realisation of it
+    (:func:`stationarity_cells`; of the nominal fit, after the null model's tolerance
+    re-fit: ``Fit.cells_with_it``)."""
     if fit.stochastic:
-        return fit.cells_with_it
+        if fit.cells_with_it or state is None:
+            return fit.cells_with_it
+        return stationarity_cells(data.all_blocks, state.realisation,
+                                  [b.predicted for b in data.all_blocks])
     return rs.cell_tests(data.all_blocks, predicted=list(fit.fit_pred) + list(fit.hold_pred))
+
+
+def remaining_cells(data: cd.DataSet, fit: cd.Fit, state: cd.FitState,
+                    cal_raw: Sequence[Sequence[cd.Array]] | None) -> dict[str, Any]:
+    """:func:`member_cells` after the null model's tolerance re-fit on top of the fit's
+    predictions (a random candidate: against the floor plus a realisation of it): what
+    is left that neither the fitted effects nor the nominal model's stated tolerance
+    explain."""
+    if fit.stochastic:
+        return member_cells(data, fit, state)
+    blocks = [replace(b, predicted=p) for b, p in
+              zip(data.all_blocks, list(fit.fit_pred) + list(fit.hold_pred))]
+    return nm.null_cells(blocks, nm.refit(blocks, cal_raw, data.spec))
 
 
 def stationarity_cells(blocks: Sequence[rs.Block], realisation: Sequence[cd.Array],

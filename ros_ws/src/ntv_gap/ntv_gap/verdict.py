@@ -49,7 +49,7 @@ Explicit thresholds (notes/gap.md says why each has its value):
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -95,6 +95,16 @@ def named(f: Fit, members: Sequence[str], added_shrink: float) -> dict[str, Any]
     return {'effect': f.effect, 'params': {k: float(v) for k, v in f.params.items()},
             'ci90': {k: [float(a), float(b)] for k, (a, b) in f.ci90.items()},
             'added_holdout_shrink': round(float(added_shrink), 4), 'set': list(members)}
+
+
+def with_members(v: Verdict, members: Sequence[Any], notes: Sequence[str]) -> Verdict:
+    """The verdict with the joint model of :func:`.compound.select` (``members``: the
+    effects in the order they joined, each fitted on top of the others): its
+    ``effects`` list, and the steps of the selection appended to its reason. Its
+    ``effect`` and ``set`` stay the first effect's."""
+    effects = [named(m.fit, m.set if k else v.set, m.added_shrink)
+               for k, m in enumerate(members)]
+    return replace(v, effects=effects, reason='; '.join([v.reason, *notes]))
 
 
 def qualifies(f: Fit) -> bool:

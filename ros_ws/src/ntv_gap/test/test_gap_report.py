@@ -173,7 +173,7 @@ def test_cells_after_nominal_predictions_are_the_diagnosis_cells(diagnosis):
     fit = next(f for f in d.fits if f.effect == 'driver_lean')
     same = replace(fit, fit_pred=[b.predicted for b in d.data.fit],
                    hold_pred=[b.predicted for b in d.data.hold])
-    again = dg.cells_after(d.data, same)
+    again = dg.member_cells(d.data, same)
     assert again['beyond'] == d.where['cells']['beyond']
     np.testing.assert_allclose(report.cell_grid(again)[0], report.cell_grid(d.where['cells'])[0])
 
@@ -264,7 +264,7 @@ def test_a_random_effect_is_shown_by_a_realisation(diagnosis, tmp_path):
             if f.effect == 'driver_lean' else f for f in d.fits]
     real = [np.full_like(b.measured, 1e-3 * (k + 1)) for k, b in enumerate(d.data.all_blocks)]
     named = next(f for f in fits if f.effect == 'driver_lean')
-    d = replace(d, fits=fits, realisation=real, cells_after=[dg.cells_after(d.data, named)])
+    d = replace(d, fits=fits, realisation=real, cells_after=[dg.member_cells(d.data, named)])
     assert d.cells_after[0] is d.where['cells_null_model']
     (_, step) = report.stages(d)
     assert step.hold_pred is None and step.cells is d.where['cells_null_model']

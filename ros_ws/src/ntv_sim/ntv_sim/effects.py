@@ -95,7 +95,8 @@ def _road_roughness(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
     layout = setup.model.data['layout']
     profile = iso8608_profile(p['gd_n0_m3'], int(p.get('seed', 0)),
                               float(layout['wheelbase_m']) + float(layout['l_c_m']),
-                              coherence=p['track_coherence'])
+                              coherence=p['track_coherence'],
+                              coherence_decay_m=p['coherence_decay_m'])
     return with_road(setup, profile)
 
 
@@ -232,11 +233,16 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
                   'ISO 8608 displacement PSD Gd(n0) at n0 = 0.1 cycle/m of each track '
                   '(class B: 64e-6)'),
             Param('track_coherence', '1', 0.0, 1.0, 0.5,
-                  'left/right track coherence, constant over the band (the roll input '
-                  "is the tracks' difference, of PSD 2 (1 - c) Gd)")),
+                  'left/right track coherence c at long wavelengths (the roll input is '
+                  "the tracks' difference, of PSD 2 (1 - g(n)) Gd(n))"),
+            Param('coherence_decay_m', 'm', 0.0, 100.0, 3.0,
+                  'the coherence falls as g(n) = c exp(-n L) with spatial frequency n '
+                  '(cycles/m); 0: constant over the band. Assumed typical: 1/e at 3 m '
+                  'wavelength, about two track widths')),
            'ISO 8608:2016 road profile, Gd(n) = Gd(n0) (n / n0)^-2, random phases; two '
-           'parallel tracks of constant coherence (real roads: coherence falls with '
-           'wavenumber x track width, Bogsch/Ammon; a constant is its one-number form)',
+           'parallel tracks whose coherence falls with spatial frequency (real roads: '
+           'with wavenumber x track width, Bogsjo/Ammon; an exponential is its '
+           'two-number form, a constant its one-number form)',
            'A road height profile under the tires instead of a flat road: W2 and W3 on the '
            'right and left track, W1 (front and rear wheel) on the centre line, their mean.',
            _road_roughness),
@@ -292,24 +298,37 @@ EFFECT_NAMES = tuple(LIBRARY)
 
 def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
                     n_band: tuple[float, float] = (0.05, 10.0), n_waves: int = 200,
-                    coherence: float = 0.0) -> Callable[[Array, str], Array]:
+                    coherence: float = 0.0, coherence_decay_m: float = 0.0
+                    ) -> Callable[[Array, str], Array]:
     """A road profile h(s, tire) of ISO 8608 displacement PSD Gd(n) = Gd(n0) (n/n0)^-2.
 
     Sum of cosines at log-spaced spatial frequencies with random phases, amplitude
     sqrt(2 Gd(n) dn) each (the standard spectral representation). The two tracks share a
-    common part: L = sqrt(c) C + sqrt(1 - c) A, R = sqrt(c) C + sqrt(1 - c) B with C, A, B
-    independent of PSD Gd, so each track has PSD Gd and the two coherence c. W1 runs on
-    the centre line (L + R) / 2: the mean of the front wheel and of the rear wheel, which
-    runs ``wheel_gap_m`` later on the same line.
+    common part: L = sqrt(g) C + sqrt(1 - g) A, R = sqrt(g) C + sqrt(1 - g) B with C, A, B
+    independent of PSD Gd, so each track has PSD Gd and the two coherence
+    g(n) = c exp(-n coherence_decay_m) at each wave's spatial frequency n (cycles/m; 0 m:
+    the constant c). W1 runs on the centre line (L + R) / 2: the mean of the front wheel
+    and of the rear wheel, which runs ``wheel_gap_m`` later on the same line.
     """
     if not 0.0 <= coherence <= 1.0:
         raise ValueError(f'track coherence must be in [0, 1], got {coherence}')
+    if not (math.isfinite(coherence_decay_m) and coherence_decay_m >= 0.0):
+        raise ValueError(f'coherence decay must be a length >= 0 m, got {coherence_decay_m}')
     rng = np.random.default_rng(seed)
     edges = np.geomspace(*n_band, n_waves + 1)
     n = np.sqrt(edges[1:] * edges[:-1])
     amp = np.sqrt(2 * gd_n0_m3 * (n / 0.1) ** -2 * np.diff(edges))
     phases = {k: rng.uniform(0, 2 * np.pi, n_waves) for k in ('common', 'left', 'right')}
-    wc, wi = np.sqrt(coherence), np.sqrt(1.0 - coherence)
+    if coherence_decay_m == 0.0:
+        # constant: the shares scale whole parts
+        amps = dict.fromkeys(phases, amp)
+        wc, wi = np.sqrt(coherence), np.sqrt(1.0 - coherence)
+    else:
+        # per wave: the shares go into the amplitudes
+        gamma = coherence * np.exp(-n * coherence_decay_m)
+        amps = {'common': amp * np.sqrt(gamma), 'left': amp * np.sqrt(1.0 - gamma),
+                'right': amp * np.sqrt(1.0 - gamma)}
+        wc, wi = (1.0 if coherence > 0 else 0.0), 1.0
 
     wavenumber = 2 * np.pi * n
     parts: dict[tuple[str, bytes], Array] = {}
@@ -319,7 +338,8 @@ def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
         s = np.ascontiguousarray(s, float)
         key = (name, s.tobytes())
         if key not in parts:
-            parts[key] = _cosine_sum(s.ravel(), amp, wavenumber, phases[name]).reshape(s.shape)
+            parts[key] = _cosine_sum(s.ravel(), amps[name], wavenumber,
+                                     phases[name]).reshape(s.shape)
         return parts[key]
 
     def mix(s: Array, shares: tuple[tuple[float, str], ...]) -> Array:

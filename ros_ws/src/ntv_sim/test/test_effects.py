@@ -106,3 +106,30 @@ def test_iso8608_track_coherence():
         assert np.var(left - right) / np.var(left) == pytest.approx(2 * (1 - c), abs=0.3)
     with pytest.raises(ValueError, match='coherence'):
         fx.iso8608_profile(64e-6, 5, 1.5, coherence=1.5)
+
+
+def test_iso8608_coherence_falls_with_spatial_frequency():
+    """g(n) = c exp(-n L): the tracks' cross-spectrum over their spectrum, by band, over
+    24 roads (one road has a few waves a band, each with its own random phases)."""
+    from scipy import signal
+    dx = 0.02
+    s = np.arange(0, 1000, dx)
+    c, length = 0.9, 2.0
+    bands = ((0.1, 0.2), (0.4, 0.6), (1.0, 1.5), (2.0, 3.0))
+    sums = np.zeros((len(bands), 3))
+    for seed in range(24):
+        prof = fx.iso8608_profile(64e-6, seed, 1.5, coherence=c, coherence_decay_m=length)
+        left, right = prof(s, 'W3'), prof(s, 'W2')
+        n, pxy = signal.csd(left, right, fs=1 / dx, nperseg=4096)
+        _, pxx = signal.welch(left, fs=1 / dx, nperseg=4096)
+        _, pyy = signal.welch(right, fs=1 / dx, nperseg=4096)
+        for k, band in enumerate(bands):
+            m = (n >= band[0]) & (n < band[1])
+            sums[k] += np.sum(pxy[m].real), np.sum(pxx[m]), np.sum(pyy[m])
+    for (cross, pl, pr), band in zip(sums, bands):
+        m = (n >= band[0]) & (n < band[1])
+        expected = c * np.mean(np.exp(-n[m] * length))
+        assert cross / np.sqrt(pl * pr) == pytest.approx(expected, abs=0.05), band
+        assert pr / pl == pytest.approx(1.0, rel=0.1), band   # each track keeps its level
+    with pytest.raises(ValueError, match='coherence decay'):
+        fx.iso8608_profile(64e-6, 5, 1.5, coherence=0.5, coherence_decay_m=-1.0)

@@ -35,6 +35,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     b.add_argument('--duration', type=float, default=None, metavar='S',
                    help='length of every run (default 12 s, the layout the detection '
                         'thresholds were measured on; shorter: a quick check)')
+    b.add_argument('--compound', type=int, default=0, metavar='K',
+                   help='add K cases of two and three library effects at once '
+                        '(alternately), each at 2x or 5x its detection threshold')
     b.add_argument('--json', default=None)
     fanout.add_arguments(b)
     b.add_argument('--out', default=None, metavar='DIR',
@@ -106,8 +109,11 @@ def run_blind(args: argparse.Namespace) -> int:
         raise ValueError(f'--cases must be >= 1, got {args.cases}')
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f'--duration must be > 0 s, got {args.duration}')
+    if args.compound < 0:
+        raise ValueError(f'--compound must be >= 0, got {args.compound}')
     res = blind.run_suite(args.cases, args.seed, workers=args.workers, out_dir=args.out,
-                          scheduler=args.scheduler, duration_s=args.duration or blind.DURATION_S)
+                          scheduler=args.scheduler, duration_s=args.duration or blind.DURATION_S,
+                          compound=args.compound)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2) + '\n')
     print(blind.summary(res))
