@@ -15,6 +15,7 @@ from pathlib import Path
 import subprocess
 
 import pytest
+import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 LOGGER = REPO / 'bags' / 'logger'
@@ -67,21 +68,28 @@ def _diagnose(ws_env, out: Path, root: Path, *extra) -> dict:
 
 
 def test_the_diagnosis_is_the_clean_bags_diagnosis(ws_env, tmp_path):
-    # measured: both road_roughness, Gd 8.60e-5 [8.1, 9.2] against 8.58e-5 [8.1, 9.2] m^3
+    # measured (session 10): both name road_roughness and then joint_friction under it:
+    # clean Gd 6.6e-5, friction 102 N [70, 147] on the slalom bags of the same layout
     logged = _diagnose(ws_env, tmp_path / 'logger.json', LOGGER, *READ_AS_LOGGED)
     clean = _diagnose(ws_env, tmp_path / 'clean.json', LOGGER / 'clean', *VEHICLE)
     assert logged['verdict']['effect'] == clean['verdict']['effect'] != 'none'
+    # verdict.effects (CONTRACT.md): its first entry is the verdict's effect; the set's
+    # two effects (reference_vehicle.yaml) are named, each parameter's 90 % interval
+    # holding its true value (the road's coherence: constant, its decay 0)
+    truth = {e['name']: e['params'] for e in
+             yaml.safe_load((REPO / 'bags' / 'reference_vehicle.yaml').read_text())['effects']}
+    truth['road_roughness'].setdefault('coherence_decay_m', 0.0)
+    for got in (logged, clean):
+        effects = {e['effect']: e for e in got['verdict']['effects']}
+        assert got['verdict']['effects'][0]['effect'] == got['verdict']['effect']
+        assert set(effects) == set(truth), got['verdict']['reason']
+        for effect, params in truth.items():
+            for name, value in params.items():
+                if name == 'seed':
+                    continue
+                lo, hi = effects[effect]['ci90'][name]
+                assert lo <= value <= hi, (effect, name, value, effects[effect]['ci90'][name])
     ranked = {c['effect']: c for c in clean['ranking']}
-    # verdict.effects (CONTRACT.md): its first entry is the verdict's effect, with the
-    # ranking's parameters and intervals and the shrink it adds (alone: its own)
-    first = clean['verdict']['effects'][0]
-    top = ranked[first['effect']]
-    assert first['effect'] == clean['verdict']['effect']
-    assert first['set'] == clean['verdict']['set']
-    for name, value in first['params'].items():
-        assert value == pytest.approx(top['params'][name], rel=1e-5, abs=1e-12), name
-        assert first['ci90'][name] == pytest.approx(top['ci90'][name], rel=1e-5, abs=1e-12)
-    assert first['added_holdout_shrink'] == pytest.approx(top['holdout_shrink'], abs=1e-3)
     compared = 0
     for cand in logged['ranking']:
         other = ranked[cand['effect']]

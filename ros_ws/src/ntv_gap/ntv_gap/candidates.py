@@ -202,17 +202,17 @@ def _denoised_task(task: tuple[replay.MeasuredRun, Candidate]) -> sensors.Sensor
     return pred
 
 
-def given(data: DataSet, members: Sequence[tuple[Fit, FitState]],
+def given(data: DataSet, det: Candidate, excess: Sequence[Sequence[Array]] = (),
           pool: Executor | None = None, progress: Progress | None = None
-          ) -> tuple[DataSet, Candidate, int]:
+          ) -> tuple[DataSet, int]:
     """The data set on top of fitted effects: each run's prediction is the nominal one
-    plus the change of the deterministic members, simulated together on the denoised
-    replay as a candidate's change is; its floor is raised by the random members' excess
-    PSD. That is the Whittle likelihood of the joint model: to a deterministic effect a
-    fitted road's response is noise of known spectrum. ``Fitter(data, base=...)`` with
-    the returned candidate list then fits a further effect jointly with the members held
-    at their values. Also returns the number of simulations it ran."""
-    det = [(f.effect, dict(f.params)) for f, _ in members if not f.stochastic]
+    plus the change of the deterministic effects ``det``, simulated together on the
+    denoised replay as a candidate's change is; its floor is raised by the random
+    effects' excess PSD (``excess``: per effect, per run, whitened). That is the Whittle
+    likelihood of the joint model: to a deterministic effect a fitted road's response is
+    noise of known spectrum. ``Fitter(data, base=det)`` then fits a further effect
+    jointly with these held at their values. Also returns the number of simulations."""
+    det = list(det)
     runs = data.all_runs
     if det:
         tasks = [(r, det) for r in runs]
@@ -226,14 +226,13 @@ def given(data: DataSet, members: Sequence[tuple[Fit, FitState]],
     for i, (r, b, streams) in enumerate(zip(runs, data.all_blocks, dn)):
         change = _trim(r, rs.signals(streams) - rs.signals(data.denoised[r.name]))
         floor = b.floor_var
-        for f, st in members:
-            if f.stochastic and st.excess is not None:
-                floor = floor * (1.0 + st.excess[i])
+        for g in excess:
+            floor = floor * (1.0 + g[i])
         blocks.append(replace(b, predicted=b.predicted + change, floor_var=floor))
     nf = len(data.fit)
     out = DataSet(data.fit_runs, data.hold_runs, blocks[:nf], blocks[nf:],
                   {r.name: st for r, st in zip(runs, dn)}, data.noise, data.spec)
-    return out, det, len(runs) if det else 0
+    return out, len(runs) if det else 0
 
 
 # ---------------------------------------------------------------------- the results
@@ -442,9 +441,11 @@ class Fitter:
         return out
 
     # -- one candidate ----------------------------------------------------------------
-    def fit(self, effect: str) -> tuple[Fit, FitState]:
+    def fit(self, effect: str, intervals: bool = True) -> tuple[Fit, FitState]:
+        """``effect`` fitted; ``intervals=False``: a random one without its profile
+        intervals (each is ~10^3 deviance evaluations), for a fit inside a search."""
         if effect in STOCHASTIC:
-            return self._fit_stochastic(effect)
+            return self._fit_stochastic(effect, intervals)
         if effect in CHEAP:
             return self._fit_cheap(effect)
         return self._fit_sim(effect)
@@ -648,7 +649,7 @@ class Fitter:
         _, x, fp, hp = best
         return self._finish(effect, x, jac_fit, jac_hold, fp, hp, False, self.sims - sims0)
 
-    def _fit_stochastic(self, effect: str) -> tuple[Fit, FitState]:
+    def _fit_stochastic(self, effect: str, intervals: bool = True) -> tuple[Fit, FitState]:
         """A random road: its waveform is unknown, its spectrum is not. Whittle fit of the
         excess PSD g(f) = Gd [gamma s_c(f) + (1 - gamma) s_i(f)] (Gd each track's level,
         gamma = c exp(-L n) the tracks' coherence at the spatial frequency n = f / v of
@@ -773,7 +774,8 @@ class Fitter:
                                                  xtol=1e-4 * max(abs(x0), 1e-6 * (hi_ - lo_))))
                            if end != x0 else x0)
             return sorted(out)
-        ci = {names[0]: interval(profile(0), gd, 0.0, float(hi[0])),
+        ci = {n: [v, v] for n, v in zip(names, th)} if not intervals else {
+              names[0]: interval(profile(0), gd, 0.0, float(hi[0])),
               names[1]: interval(profile(1), c, 0.0, 1.0) if gd > 0 else [0.0, 1.0],
               names[2]: (interval(profile(2), lam, 0.0, float(hi[2])) if gd > 0 and c > 0
                          else [0.0, float(hi[2])])}

@@ -37,6 +37,11 @@ from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+from scipy import stats
+
+from ntv_sim import effects as fx
+
 from . import candidates as cd
 from . import verdict as vd
 
@@ -76,11 +81,155 @@ def joint_shrink(chi_hold0: float, f: cd.Fit) -> float:
 
 def on_top(data: cd.DataSet, others: Sequence[Member], effect: str, pool: Executor | None,
            progress: cd.Progress | None) -> tuple[cd.Fit, cd.FitState, cd.DataSet, int]:
-    """``effect`` fitted on top of ``others`` at their values; the simulations it took."""
-    cond, base, sims = cd.given(data, [(m.fit, m.state) for m in others], pool, progress)
-    fitter = cd.Fitter(cond, pool, progress, base)
+    """``effect`` fitted on top of ``others`` at their values; the simulations it took.
+    A dissipative effect under a named road: :func:`under_road`."""
+    road = next((m for m in others if m.fit.stochastic), None)
+    if road is not None and effect in UNDER_ROAD:
+        return under_road(data, others, effect, pool, progress)
+    det = [(m.fit.effect, dict(m.fit.params)) for m in others if not m.fit.stochastic]
+    excess = [m.state.excess for m in others if m.fit.stochastic and m.state.excess]
+    cond, sims = cd.given(data, det, excess, pool, progress)
+    fitter = cd.Fitter(cond, pool, progress, det)
     f, st = fitter.fit(effect)
     return f, st, cond, sims + fitter.sims
+
+
+# Effects that act on every motion of the suspension or tires (dissipation, lag): under a
+# rough road their evidence is mostly in how they change the road's response spectrum,
+# not in a waveform of their own (a strut friction on a flat road barely moves; on the
+# test set's road it is stuck and slips all the time). One parameter each, >= 0.
+UNDER_ROAD = ('joint_friction', 'tire_lateral_compliance')
+GRID_TYPICALS = (1.0, 2.0, 4.0)     # the search's first values (and 0), x Param.typical
+REFINE_STEPS = 4
+
+
+def deviance(f: cd.Fit, st: cd.FitState, n_fit: int) -> tuple[float, float]:
+    """A road fit's Whittle deviance sum |z|^2 / (1 + g) + log(1 + g) on the fit runs
+    and on the held-out runs."""
+    g = st.excess or []
+    logs = [float(sum(np.sum(np.log1p(x)) for x in part)) for part in (g[:n_fit], g[n_fit:])]
+    return f.fit_chi2.after + logs[0], f.hold_chi2.after + logs[1]
+
+
+def birge_ratio(evaluated: dict[float, tuple[cd.DataSet, cd.FitState]], n_fit: int
+                ) -> float:
+    """The fit runs' scatter about the shared value over their stated precision (>= 1):
+    per run, the parabola through its own Whittle deviance at the three evaluated values
+    nearest its minimum gives its x_r and variance 1 / curvature; the Birge ratio
+    Q / (n - 1) of the x_r. A profile of the pooled deviance alone trusts the road's
+    approximation (responses to independent road components add in power, which a
+    friction's stick and slip does not quite do); runs that disagree widen it."""
+    xs = sorted(evaluated)
+    est, var = [], []
+    for r in range(n_fit):
+        dev = []
+        for x in xs:
+            cond, st = evaluated[x]
+            g = (st.excess or [])[r]
+            z = cond.fit[r].z_residual()
+            dev.append(float(np.sum(np.abs(z) ** 2 / (1 + g) + np.log1p(g))))
+        k = int(np.clip(np.argmin(dev), 1, len(xs) - 2))
+        a, b, _ = np.polyfit(xs[k - 1:k + 2], dev[k - 1:k + 2], 2)
+        if a > 0:
+            est.append(-b / (2 * a))
+            var.append(1.0 / a)
+    if len(est) < 2:
+        return 1.0
+    w = 1.0 / np.array(var)
+    e = np.array(est)
+    mean = float(np.sum(w * e) / np.sum(w))
+    return max(1.0, float(np.sum(w * (e - mean) ** 2)) / (len(est) - 1))
+
+
+def under_road(data: cd.DataSet, others: Sequence[Member], effect: str,
+               pool: Executor | None, progress: cd.Progress | None
+               ) -> tuple[cd.Fit, cd.FitState, cd.DataSet, int]:
+    """A one-parameter dynamics effect X jointly with the named road: the profile of the
+    Whittle deviance over X's value x, the road re-fitted at each x with X in the
+    simulation of its response (and the other deterministic members). x from a grid of
+    ``GRID_TYPICALS`` refined by a parabola in log x; its 90 % interval where the fit
+    runs' profile is within chi2_1(0.90) x dispersion of its minimum (bisected); its
+    held-out z the held-out deviance decrease against x = 0 over its sd under the model
+    (Whittle: Var of sum |z|^2 (1/(1+g0) - 1/(1+g1)) is sum ((g1 - g0)/(1 + g0))^2, plus
+    4 |d|^2 for the deterministic change d X makes)."""
+    par = fx.LIBRARY[effect].params[0]
+    det = [(m.fit.effect, dict(m.fit.params)) for m in others if not m.fit.stochastic]
+    nf = len(data.fit)
+    sims = 0
+    cache: dict[float, tuple[cd.Fit, cd.FitState, cd.DataSet, float, float]] = {}
+
+    def at(x: float) -> tuple[cd.Fit, cd.FitState, cd.DataSet, float, float]:
+        nonlocal sims
+        x = float(np.clip(x, par.low, par.high))
+        if x not in cache:
+            base = det + ([(effect, {par.name: x})] if x > 0 else [])
+            cond, n = cd.given(data, base, (), pool, progress)
+            fitter = cd.Fitter(cond, pool, progress, base)
+            f, st = fitter.fit('road_roughness', intervals=False)
+            sims += n + fitter.sims
+            cache[x] = (f, st, cond, *deviance(f, st, nf))
+        return cache[x]
+
+    for x in [0.0] + [min(k * par.typical, par.high) for k in GRID_TYPICALS]:
+        at(x)
+    for _ in range(REFINE_STEPS):
+        # successive parabolic interpolation in log x through the best value and its
+        # evaluated neighbours
+        xs = sorted(cache)
+        k = min(range(len(xs)), key=lambda i: cache[xs[i]][3])
+        if k == 0 or k == len(xs) - 1:
+            break
+        trio = xs[k - 1:k + 2]
+        u = np.log(np.maximum(trio, 1e-3 * par.typical))
+        a, b, _ = np.polyfit(u, [cache[x][3] for x in trio], 2)
+        if a <= 0:
+            break
+        x_new = float(np.exp(np.clip(-b / (2 * a), u[0], u[2])))
+        if min(abs(x_new / x - 1) for x in trio if x > 0) < 0.02:
+            break
+        at(x_new)
+    x_hat = min(cache, key=lambda x: cache[x][3])
+    f_hat, st_hat, cond, dev_fit, dev_hold = at(x_hat)
+    f0, st0, _, _, dev_hold0 = at(0.0)
+    dispersion = max(1.0, dev_fit / max(f_hat.fit_chi2.bins, 1))
+    crit = stats.chi2.ppf(cd.CI_LEVEL, 1) * dispersion * birge_ratio(
+        {x: (c[2], c[1]) for x, c in cache.items()}, nf)
+
+    def inside(x: float) -> bool:
+        return at(x)[3] - dev_fit <= crit
+
+    def edge(inner: float, outer: float) -> float:
+        # bisection between a value inside the interval and one outside (3 steps); the
+        # middle of the last bracket
+        for _ in range(3):
+            mid = 0.5 * (inner + outer)
+            inner, outer = (mid, outer) if inside(mid) else (inner, mid)
+        return 0.5 * (inner + outer)
+    lower = 0.0 if inside(0.0) else edge(x_hat, 0.0)
+    top = min(2 * max(x_hat, par.typical), par.high)
+    while inside(top) and top < par.high:
+        top = min(2 * top, par.high)
+    upper = top if inside(top) else edge(x_hat, top)
+    g0, g1 = st0.excess or [], st_hat.excess or []
+    spectral_var = float(sum(np.sum(((b - a) / (1 + a)) ** 2)
+                             for a, b in zip(g0[nf:], g1[nf:])))
+    # the deterministic change d that X makes, against the floor with the road in it
+    d_var = float(sum(np.sum(np.abs(blk.whiten(blk.predicted - b0.predicted)) ** 2 / (1 + g))
+                      for blk, b0, g in zip(cond.hold, data.hold, g1[nf:])))
+    sd = float(np.sqrt(spectral_var + 4 * d_var))
+    delta = dev_hold0 - dev_hold
+    fit = cd.Fit(effect=effect, params={par.name: x_hat},
+                 ci90={par.name: sorted([lower, upper])}, stochastic=False, k=1,
+                 fit_chi2=cd.Chi2Change(f0.fit_chi2.after, f_hat.fit_chi2.after,
+                                        f_hat.fit_chi2.bins),
+                 hold_chi2=cd.Chi2Change(f0.hold_chi2.after, f_hat.hold_chi2.after,
+                                         f_hat.hold_chi2.bins),
+                 delta_hold=delta, z_hold=delta / max(sd, 1e-9), hold_d_norm=sd / 2,
+                 homogeneity_p=1.0, heterogeneity=0.0, screened_out=False, sims=sims,
+                 rms_by_signal={}, fit_pred=[b.predicted for b in cond.fit],
+                 hold_pred=[b.predicted for b in cond.hold])
+    state = cd.FitState(jac_fit=[], cov=None, birge=None, realisation=[])
+    return fit, state, cond, sims
 
 
 CellsOf = Callable[[cd.DataSet, cd.Fit, cd.FitState], dict[str, Any]]
@@ -134,9 +283,12 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
         before = joint_shrink(chi_hold0, members[-1].fit)
         members.append(Member(f, st, cond, joint_shrink(chi_hold0, f) - before, f.z_hold,
                               alike if len(alike) > 1 else []))
-        # the joint re-fit: every member again on top of all the others (Gauss-Seidel)
+        # the joint re-fit: every member again on top of all the others (Gauss-Seidel);
+        # an effect under the road was fitted jointly with it already (under_road)
         for i, m in enumerate(members):
             others = members[:i] + members[i + 1:]
+            if m.fit.effect in UNDER_ROAD and any(o.fit.stochastic for o in others):
+                continue
             fi, sti, condi, n = on_top(data, others, m.fit.effect, pool, progress)
             sims += n
             members[i] = Member(fi, sti, condi, m.added_shrink, m.z_added, m.set)
