@@ -80,9 +80,11 @@ def joint_shrink(chi_hold0: float, f: cd.Fit) -> float:
 
 
 def on_top(data: cd.DataSet, others: Sequence[Member], effect: str, pool: Executor | None,
-           progress: cd.Progress | None) -> tuple[cd.Fit, cd.FitState, cd.DataSet, int]:
-    """``effect`` fitted on top of ``others`` at their values; the simulations it took.
-    A dissipative effect under a named road: :func:`under_road`."""
+           progress: cd.Progress | None, intervals: bool = True
+           ) -> tuple[cd.Fit, cd.FitState, cd.DataSet, int]:
+    """``effect`` fitted on top of ``others`` at their values; the simulations it took
+    (``intervals``: :meth:`.candidates.Fitter.fit`'s). A dissipative effect under a
+    named road: :func:`under_road`."""
     road = next((m for m in others if m.fit.stochastic), None)
     if road is not None and effect in UNDER_ROAD:
         return under_road(data, others, effect, pool, progress)
@@ -90,7 +92,7 @@ def on_top(data: cd.DataSet, others: Sequence[Member], effect: str, pool: Execut
     excess = [m.state.excess for m in others if m.fit.stochastic and m.state.excess]
     cond, sims = cd.given(data, det, excess, pool, progress)
     fitter = cd.Fitter(cond, pool, progress, det)
-    f, st = fitter.fit(effect)
+    f, st = fitter.fit(effect, intervals)
     return f, st, cond, sims + fitter.sims
 
 
@@ -235,6 +237,19 @@ def under_road(data: cd.DataSet, others: Sequence[Member], effect: str,
 CellsOf = Callable[[cd.DataSet, cd.Fit, cd.FitState], dict[str, Any]]
 
 
+def where_it_is(tried: tuple[cd.Fit, cd.FitState, cd.DataSet], remaining: dict[str, Any],
+                cells_of: CellsOf) -> bool:
+    """A random effect is added only where the gap is, as the verdict names one first
+    (``verdict``, "stochastic"): cells beyond the floor are left, and at most half of them
+    stay beyond the floor plus a realisation of it. Its z alone sums a power excess over
+    every bin, which a floor a few per cent off in spectral shape reaches with no road at
+    all: on the first blind cases with compound selection, a road was added on top of a
+    friction and of a potentiometer offset that had no road."""
+    f, st, cond = tried
+    n_before = int(remaining.get('beyond', 0))
+    return n_before > 0 and int(cells_of(cond, f, st).get('beyond', 0)) <= 0.5 * n_before
+
+
 def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: CellsOf,
            remaining_of: CellsOf, pool: Executor | None = None,
            progress: cd.Progress | None = None
@@ -254,7 +269,8 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
     while len(members) < MAX_EFFECTS:
         joined = ' + '.join(m.fit.effect for m in members)
         last = members[-1]
-        if not gap_left(last.fit, remaining_of(last.data, last.fit, last.state)):
+        remaining = remaining_of(last.data, last.fit, last.state)
+        if not gap_left(last.fit, remaining):
             notes.append(f'no gap beyond the floor is left after {joined}')
             break
         have = {m.fit.effect for m in members}
@@ -263,10 +279,13 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
         for effect in names:
             if effect in have or (effect in cd.STOCHASTIC and random_named):
                 continue
-            f, st, cond, n = on_top(data, members, effect, pool, progress)
+            # screened without a random candidate's profile intervals (the re-fit below
+            # gives the named ones theirs)
+            f, st, cond, n = on_top(data, members, effect, pool, progress, intervals=False)
             sims += n
             tried.append((f, st, cond))
-        ok = sorted((t for t in tried if vd.qualifies(t[0]) and not heterogeneous(t[0])),
+        ok = sorted((t for t in tried if vd.qualifies(t[0]) and not heterogeneous(t[0])
+                     and (not t[0].stochastic or where_it_is(t, remaining, cells_of))),
                     key=lambda t: -t[0].delta_hold)
         if not ok:
             best_z = max((t[0].z_hold for t in tried), default=0.0)
