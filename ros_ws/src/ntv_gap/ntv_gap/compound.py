@@ -17,7 +17,10 @@ Rules, each with its reason:
   named effects (a random one: beyond the floor plus a realisation of it), or mean
   excess power >= ``GAP_EXCESS``. Without a gap there is nothing to add, and the search
   would only meet the floor's own misfit.
-* One random effect at most: the library has one, the road.
+* One random effect at most: the library has one, the road. It joins only where the
+  gap is (:func:`where_it_is`), as the verdict names one first.
+* A dissipative effect under a named road is fitted jointly with it through the road's
+  response spectrum (:func:`under_road`): it has little waveform of its own.
 * An added effect that needs another parameter on every run and does not transfer to
   the held-out runs is not added (``HOMOGENEITY_P``, ``HETEROGENEITY``,
   ``SHRINK_TRANSFER``, as for the first).
@@ -56,7 +59,6 @@ class Member:
     state: cd.FitState
     data: cd.DataSet            # the data set it was fitted on (the others in it)
     added_shrink: float         # of the held-out residual beyond the floor, over those before
-    z_added: float              # its held-out deviance decrease over the members before it
     set: list[str] = field(default_factory=list)
 
 
@@ -300,7 +302,7 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
             if ((g.fit_chi2.after + g.hold_chi2.after) - chi_best) / max(sd, 1e-9) < vd.Z_SET:
                 alike.append(g.effect)
         before = joint_shrink(chi_hold0, members[-1].fit)
-        members.append(Member(f, st, cond, joint_shrink(chi_hold0, f) - before, f.z_hold,
+        members.append(Member(f, st, cond, joint_shrink(chi_hold0, f) - before,
                               alike if len(alike) > 1 else []))
         # the joint re-fit: every member again on top of all the others (Gauss-Seidel);
         # an effect under the road was fitted jointly with it already (under_road)
@@ -310,7 +312,7 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
                 continue
             fi, sti, condi, n = on_top(data, others, m.fit.effect, pool, progress)
             sims += n
-            members[i] = Member(fi, sti, condi, m.added_shrink, m.z_added, m.set)
+            members[i] = Member(fi, sti, condi, m.added_shrink, m.set)
         last = members[-1]
         cells.append(cells_of(last.data, last.fit, last.state))
         notes.append(f'{f.effect} added on top of {joined}: z = {f.z_hold:.1f}, held-out '

@@ -117,11 +117,10 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
         if jf is not None:
             check = cd.nominal_check(fitter, fits[k], jf)
         first = cp.Member(fits[k], fitted[k][1], data, fits[k].hold_chi2.shrink,
-                          fits[k].z_hold, list(verdict.set))
-        def remaining(dm: cd.DataSet, f: cd.Fit, st: cd.FitState) -> dict[str, Any]:
-            return remaining_cells(dm, f, st, fitter.cal_raw)
-        members, after, notes, n = cp.select(data, first, effects or fx.EFFECT_NAMES,
-                                             member_cells, remaining, pool, progress)
+                          list(verdict.set))
+        members, after, notes, n = cp.select(
+            data, first, effects or fx.EFFECT_NAMES, member_cells,
+            lambda dm, f, st: remaining_cells(dm, f, st, fitter.cal_raw), pool, progress)
         fitter.sims += n
         if len(members) > 1:
             # re-fitted on top of each other: intervals widened by the tolerance again
