@@ -78,8 +78,10 @@ def test_sim_node_drives_clock_with_the_sim_time_it_stamps(ros_graph):
 
 def test_sim_node_publishes_the_vehicle_as_markers_and_tf(ros_graph):
     """/ntv/markers: the eight bodies, three wheels and the road, in base_link, at 20 Hz
-    of sim time, each array stamped with a sample's stamp; /tf and /tf_static join the
-    frames the messages name, and the chassis frame's roll is the truth's."""
+    of sim time, each array stamped with a sample's stamp (the truth's: reliable QoS, so
+    every sample's arrives; the IMUs are best effort and lose some on a loaded machine);
+    /tf and /tf_static join the frames the messages name, and the chassis frame's roll is
+    the truth's."""
     import math
 
     from sensor_msgs.msg import Imu
@@ -92,7 +94,7 @@ def test_sim_node_publishes_the_vehicle_as_markers_and_tf(ros_graph):
     tf = g.collect(TFMessage, '/tf')
     tf_static = g.collect(TFMessage, '/tf_static')
     truth = g.collect(VehicleTruth, '/ntv/sim/truth')
-    imu = g.collect(Imu, '/ntv/imu/chassis', sensor=True)
+    g.collect(Imu, '/ntv/imu/chassis', sensor=True)     # the subscriber sim_node waits for
     p = g.start('sim_node', '-p', 'duration_s:=1.0', '-p', 'wait_for_subscribers:=1')
     assert g.wait_for(lambda: p.poll() is not None, 60), 'sim_node did not end its run'
     g.spin(0.3)
@@ -100,7 +102,8 @@ def test_sim_node_publishes_the_vehicle_as_markers_and_tf(ros_graph):
     kinds = sorted(m.type for m in arrays[-1].markers)
     assert kinds == [1, 3, 3, 3] + [4] * 8, kinds         # CUBE, 3 CYLINDERs, 8 LINE_STRIPs
     assert {m.header.frame_id for m in arrays[-1].markers} == {'base_link'}
-    stamps = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in imu}
+    stamps = {(m.header.stamp.sec, m.header.stamp.nanosec) for m in truth}
+    assert len(stamps) >= 100, len(stamps)                # every sample of 1 s at 100 Hz
     assert {(a.markers[0].header.stamp.sec, a.markers[0].header.stamp.nanosec)
             for a in arrays} <= stamps
     edges = {(t.header.frame_id, t.child_frame_id) for m in tf for t in m.transforms}
