@@ -283,20 +283,20 @@ class StampGate:
 
 
 def admit_message(gate: StampGate, stream: str, msg: Any, now_ns: int,
-                  rejected: MutableMapping[str, int]) -> tuple[int | None, bool]:
-    """A node's stamp check of one message: its stamp if valid and ``gate`` lets it in,
-    else None with the reason counted in ``rejected`` (``<stream>_stamp_invalid``,
-    ``<stream>_<gate's reason>``); and whether the gate took it as the stream's new
-    reference (the caller then forgets what it kept of the stream)."""
+                  rejected: MutableMapping[str, int]) -> tuple[int | None, bool, str | None]:
+    """A node's stamp check of one message: its stamp (None if it has no valid one);
+    whether ``gate`` took it as the stream's new reference (the caller then forgets what
+    it kept of the stream); and why the gate refused it (None: accepted). A refusal is
+    counted in ``rejected`` (``<stream>_stamp_invalid``, ``<stream>_<gate's reason>``)."""
     stamp = stamp_of(msg)
     if stamp is None:
         rejected[f'{stream}_stamp_invalid'] += 1
-        return None, False
+        return None, False, 'stamp_invalid'
     verdict = gate.admit(stamp, now_ns)
     if not verdict.accepted:
         rejected[f'{stream}_{verdict.reason}'] += 1
-        return None, False
-    return stamp, verdict.reset
+        return stamp, False, str(verdict.reason)
+    return stamp, verdict.reset, None
 
 
 @dataclass(frozen=True)

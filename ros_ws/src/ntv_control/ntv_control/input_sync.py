@@ -118,8 +118,11 @@ class ControllerInputs:
 
     def _stamp(self, name: str, msg: Any, now_ns: int) -> int | None:
         self.received += 1
-        stamp, reset = admit_message(self._gates[name], name, msg, now_ns, self.rejected)
-        if reset:
+        stamp, reset, refused = admit_message(self._gates[name], name, msg, now_ns,
+                                              self.rejected)
+        if refused:
+            stamp = None
+        elif reset:
             self.restarts += 1
             self.core.forget(name)
             self.sync.forget(name)

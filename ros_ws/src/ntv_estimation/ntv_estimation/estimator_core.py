@@ -38,10 +38,10 @@ from ntv_bag.input_guard import (
     ENVELOPES,
     InputParams,
     StampGate,
+    admit_message,
     imu_quantities,
     is_mapping,
     out_of_envelope,
-    stamp_of,
 )
 from ntv_bag.input_guard import get_field as msg_field
 from ntv_bag.params import check_ranges, param
@@ -225,18 +225,16 @@ class EstimatorCore:
     def _admit(self, stream: str, msg: Any, now_ns: int, value: Array | float) -> Ready:
         """The estimates ready after the message (its values checked) passes its stream's
         gate and the pairing; a restart when the gate re-anchors or time jumped back."""
-        stamp = stamp_of(msg)
+        stamp, reset, refused = admit_message(self._gates[stream], stream, msg, now_ns,
+                                              self.rejected)
         if stamp is None:
-            self.rejected[f'{stream}_stamp_invalid'] += 1
             return []
-        verdict = self._gates[stream].admit(stamp, now_ns)
-        if not verdict.accepted:
-            self.rejected[f'{stream}_{verdict.reason}'] += 1
-            self._held[stream].append((stamp, value, str(verdict.reason)))
+        if refused:
+            self._held[stream].append((stamp, value, refused))
             return []
         jumped = self._last_stamp[stream] - stamp > seconds_ns(self._tolerance_s)
-        if verdict.reset or jumped:
-            if jumped and not verdict.reset:
+        if reset or jumped:
+            if jumped and not reset:
                 # The node's clock went back with the stamps (the gate let it in): a
                 # looped replay with --clock, a restarted simulator on sim time. Without
                 # this every sample would be "not increasing" until the stamps pass the
@@ -266,6 +264,8 @@ class EstimatorCore:
         tolerance before ``stamp`` that are newer than their stream's last sample (at a
         restart; when the node's clock caught up with a source that had jumped ahead);
         forget the rest."""
+        if not any(self._held[name] for name in streams):
+            return []                  # the common case: nothing was refused
         window = seconds_ns(self._tolerance_s)
         held = sorted(((s, name, v, reason) for name in streams
                        for s, v, reason in self._held[name] if stamp - window <= s < stamp),
