@@ -32,7 +32,7 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Executor
 import copy
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -102,14 +102,20 @@ def simulate_signals(task: SimTask) -> Array:
     return rs.signals(pred)
 
 
-def run_tasks(tasks: list[SimTask], pool: Executor | None, progress: Progress | None = None
-              ) -> list[Array]:
-    results = map(simulate_signals, tasks) if pool is None else pool.map(simulate_signals, tasks)
+T = TypeVar('T')
+R = TypeVar('R')
+
+
+def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], pool: Executor | None,
+              progress: Progress | None = None, sims_each: int = 1) -> list[R]:
+    """``fn`` over ``tasks`` in order, in ``pool`` (None: in process), advancing
+    ``progress`` by ``sims_each`` per task as each one returns."""
+    results = map(fn, tasks) if pool is None else pool.map(fn, tasks)
     out = []
     for r in results:
         out.append(r)
         if progress:
-            progress(1)
+            progress(sims_each)
     return out
 
 
@@ -180,12 +186,7 @@ def prepare(fit_runs: list[replay.MeasuredRun], hold_runs: list[replay.MeasuredR
     est = noise.estimate([r.streams for r in runs], v.sensors)
     spec = est.spec(v.sensors)
     tasks = [(r, MC_SEED + k, spec) for k, r in enumerate(runs)]
-    if pool is None:
-        outs = [_nominal_task(t) for t in tasks]
-    else:
-        outs = list(pool.map(_nominal_task, tasks))
-    if progress:
-        progress(NOMINAL_SIMS * len(runs))
+    outs = run_tasks(_nominal_task, tasks, pool, progress, NOMINAL_SIMS)
     rate = runs[0].rate_hz
     mc = [res[rs.trim_slice(r.streams.t)] for r, (_, res, _) in zip(runs, outs)]
     floor = rs.Floor.from_residuals(mc, rate, spec)
@@ -215,11 +216,7 @@ def given(data: DataSet, det: Candidate, excess: Sequence[Sequence[Array]] = (),
     det = list(det)
     runs = data.all_runs
     if det:
-        tasks = [(r, det) for r in runs]
-        dn = (list(map(_denoised_task, tasks)) if pool is None
-              else list(pool.map(_denoised_task, tasks)))
-        if progress:
-            progress(len(tasks))
+        dn = run_tasks(_denoised_task, [(r, det) for r in runs], pool, progress)
     else:
         dn = [data.denoised[r.name] for r in runs]
     blocks = []
@@ -414,7 +411,7 @@ class Fitter:
                  cal: dict[str, float] | None = None) -> list[Array]:
         tasks: list[SimTask] = [(r, self.base + list(candidate), cal) for r in runs]
         self.sims += len(tasks)
-        out = run_tasks(tasks, self.pool, self.progress)
+        out = run_tasks(simulate_signals, tasks, self.pool, self.progress)
         return [self._with_change(r, s) for r, s in zip(runs, out)]
 
     def _sim_many(self, jobs: Sequence[SimJob]) -> list[list[Array]]:
@@ -424,7 +421,7 @@ class Fitter:
             tasks += [(r, self.base + list(cand), cal) for r in runs]
             sizes.append(len(runs))
         self.sims += len(tasks)
-        flat = run_tasks(tasks, self.pool, self.progress)
+        flat = run_tasks(simulate_signals, tasks, self.pool, self.progress)
         out, i = [], 0
         for (runs, _, _), n in zip(jobs, sizes):
             out.append([self._with_change(r, s) for r, s in zip(runs, flat[i:i + n])])
