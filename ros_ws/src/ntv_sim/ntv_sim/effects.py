@@ -15,6 +15,7 @@ Frames as everywhere: paper roll plane x lateral-left, y up; roll + leaning righ
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 import math
@@ -299,7 +300,7 @@ EFFECT_NAMES = tuple(LIBRARY)
 def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
                     n_band: tuple[float, float] = (0.05, 10.0), n_waves: int = 200,
                     coherence: float = 0.0, coherence_decay_m: float = 0.0
-                    ) -> Callable[[Array, str], Array]:
+                    ) -> RoadProfile:
     """A road profile h(s, tire) of ISO 8608 displacement PSD Gd(n) = Gd(n0) (n/n0)^-2.
 
     Sum of cosines at log-spaced spatial frequencies with random phases, amplitude
@@ -317,7 +318,11 @@ def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
     rng = np.random.default_rng(seed)
     edges = np.geomspace(*n_band, n_waves + 1)
     n = np.sqrt(edges[1:] * edges[:-1])
-    amp = np.sqrt(2 * gd_n0_m3 * (n / 0.1) ** -2 * np.diff(edges))
+    # the parts are made at Gd(n0) = 1 m^3 and scaled: a part is then the same for every
+    # level (_UnitParts)
+    amp = np.sqrt(2 * (n / 0.1) ** -2 * np.diff(edges))
+    scale = math.sqrt(gd_n0_m3)
+    road_key = (seed, tuple(n_band), n_waves, coherence, coherence_decay_m)
     phases = {k: rng.uniform(0, 2 * np.pi, n_waves) for k in ('common', 'left', 'right')}
     if coherence_decay_m == 0.0:
         # constant: the shares scale whole parts
@@ -331,21 +336,19 @@ def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
         wc, wi = (1.0 if coherence > 0 else 0.0), 1.0
 
     wavenumber = 2 * np.pi * n
-    parts: dict[tuple[str, bytes], Array] = {}
 
     def part(s: Array, name: str) -> Array:
-        # each tire, shifted and differentiated, asks for the same few parts again
+        # height and slope (d/ds) of a part on the points s: shape (2, *s.shape)
         s = np.ascontiguousarray(s, float)
-        key = (name, s.tobytes())
-        if key not in parts:
-            parts[key] = _cosine_sum(s.ravel(), amps[name], wavenumber,
-                                     phases[name]).reshape(s.shape)
-        return parts[key]
+        return scale * _UNIT_PARTS.get(
+            (road_key, name, s.shape, s.tobytes()),
+            lambda: _cosine_sum(s.ravel(), amps[name], wavenumber, phases[name]
+                                ).reshape((2, *s.shape)))
 
     def mix(s: Array, shares: tuple[tuple[float, str], ...]) -> Array:
         # a share of 0 (tracks identical or independent) costs nothing
         return sum((w * part(s, name) for w, name in shares if w != 0.0),
-                   np.zeros(np.shape(s)))
+                   np.zeros((2, *np.shape(s))))
 
     def track(s: Array, side: str) -> Array:
         return mix(s, ((wc, 'common'), (wi, side)))
@@ -353,23 +356,71 @@ def iso8608_profile(gd_n0_m3: float, seed: int, wheel_gap_m: float,
     def centre(s: Array) -> Array:
         return mix(s, ((wc, 'common'), (0.5 * wi, 'left'), (0.5 * wi, 'right')))
 
-    def profile(s: Array, tire: str) -> Array:
+    def both(s: Array, tire: str) -> Array:
         if tire == 'W1':
             return 0.5 * (centre(s) + centre(np.asarray(s) - wheel_gap_m))
         return track(s, 'right' if tire == 'W2' else 'left')
-    return profile
+    return RoadProfile(lambda s, tire: both(s, tire)[0], lambda s, tire: both(s, tire)[1])
+
+
+@dataclass(frozen=True)
+class RoadProfile:
+    """A road h(s, tire) (m) that also gives its slope dh/ds exactly (``with_road`` takes
+    the slope of any other road by central differences)."""
+
+    height: Callable[[Array, str], Array]
+    slope: Callable[[Array, str], Array]
+
+    def __call__(self, s: Array, tire: str) -> Array:
+        return self.height(s, tire)
+
+
+class _UnitParts:
+    """The parts (common, left, right track; Gd(n0) = 1 m^3) of the road profiles made
+    lately in this process, by everything that determines them, up to ``max_bytes``
+    (least recently used out). The tires, the rear one shifted, ask for the same few
+    parts again; and a diagnosis simulates the same probe road on the same runs at
+    every value of an effect it fits under the road (``ntv_gap.compound.under_road``:
+    ~12 road fits of 8 simulations, each ~80 % cosine sums without this). A part is the
+    same computed or found."""
+
+    def __init__(self, max_bytes: int) -> None:
+        self.max_bytes = max_bytes
+        self._parts: OrderedDict[tuple[Any, ...], Array] = OrderedDict()
+        self._bytes = 0
+
+    def get(self, key: tuple[Any, ...], make: Callable[[], Array]) -> Array:
+        if key in self._parts:
+            self._parts.move_to_end(key)
+            return self._parts[key]
+        value = make()
+        value.setflags(write=False)
+        self._parts[key] = value
+        self._bytes += value.nbytes
+        while self._bytes > self.max_bytes and len(self._parts) > 1:
+            self._bytes -= self._parts.popitem(last=False)[1].nbytes
+        return value
+
+
+# 128 MB: a road fit of four 20 s runs asks for 24 parts of 320 kB
+_UNIT_PARTS = _UnitParts(128 << 20)
 
 
 @njit(cache=True)
 def _cosine_sum(s: Array, amp: Array, wavenumber: Array, phase: Array) -> Array:
-    """sum_j amp_j cos(wavenumber_j s_i + phase_j) for every s_i, without the
-    (len(s), n_waves) temporaries of the numpy expression (4x faster)."""
-    out = np.empty(s.size)
+    """sum_j amp_j cos(wavenumber_j s_i + phase_j) and its derivative in s for every s_i
+    (rows 0 and 1), without the (len(s), n_waves) temporaries of the numpy expression
+    (4x faster)."""
+    out = np.empty((2, s.size))
     for i in range(s.size):
         acc = 0.0
+        rate = 0.0
         for j in range(amp.size):
-            acc += amp[j] * math.cos(wavenumber[j] * s[i] + phase[j])
-        out[i] = acc
+            x = wavenumber[j] * s[i] + phase[j]
+            acc += amp[j] * math.cos(x)
+            rate -= amp[j] * wavenumber[j] * math.sin(x)
+        out[0, i] = acc
+        out[1, i] = rate
     return out
 
 

@@ -329,15 +329,18 @@ def scenario_drive(model: ipm_model.IpmModel, config: RunConfig, course: Slalom 
 
 def with_road(setup: RunSetup, road: RoadFn) -> RunSetup:
     """The setup on a road of heights ``road(s, tire)`` (m) under each tire; their rates
-    by central differences along s."""
+    from the road's slope along s: its own (``road.slope(s, tire)``, as
+    ``effects.RoadProfile`` has) or by central differences."""
     eps = 1e-4
     d = setup.drive
     road_y = np.zeros_like(d.road_y)
     road_yd = np.zeros_like(d.road_yd)
+    slope = getattr(road, 'slope', None)
     for w, name in enumerate(setup.model.tire_names):
         y = np.asarray(road(d.s, name), float)
-        dy = (np.asarray(road(d.s + eps, name), float)
-              - np.asarray(road(d.s - eps, name), float)) / (2 * eps)
+        dy = (np.asarray(slope(d.s, name), float) if slope is not None else
+              (np.asarray(road(d.s + eps, name), float)
+               - np.asarray(road(d.s - eps, name), float)) / (2 * eps))
         if y.shape != d.s.shape or not np.all(np.isfinite(y)) or not np.all(np.isfinite(dy)):
             raise ValueError(f'road profile for {name}: expected finite heights '
                              f'of shape {d.s.shape}, got {y.shape}')
