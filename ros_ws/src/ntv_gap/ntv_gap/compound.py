@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import stats
+from scipy import interpolate, optimize, stats
 
 from ntv_sim import effects as fx
 
@@ -81,21 +81,38 @@ def joint_shrink(chi_hold0: float, f: cd.Fit) -> float:
     return cd.excess_shrink(chi_hold0, f.hold_chi2.after, f.hold_chi2.bins)
 
 
+def deterministic(others: Sequence[Member]) -> list[tuple[str, dict[str, float]]]:
+    return [(m.fit.effect, dict(m.fit.params)) for m in others if not m.fit.stochastic]
+
+
+def base(data: cd.DataSet, others: Sequence[Member], pool: Executor | None,
+         progress: cd.Progress | None) -> tuple[cd.DataSet, int]:
+    """The data set with ``others`` in it (:func:`.candidates.given`) and its simulations."""
+    excess = [m.state.excess for m in others if m.fit.stochastic and m.state.excess]
+    return cd.given(data, deterministic(others), excess, pool, progress)
+
+
+# A road fitted with a dynamics effect in its response: the road's fit, its state, the
+# data set it was fitted on, its fit and held-out Whittle deviance; by the deterministic
+# effects simulated (under_road's profile points, kept across a selection's steps)
+RoadFits = dict[tuple[Any, ...], tuple[cd.Fit, cd.FitState, cd.DataSet, float, float]]
+
+
 def on_top(data: cd.DataSet, others: Sequence[Member], effect: str, pool: Executor | None,
-           progress: cd.Progress | None, intervals: bool = True
+           progress: cd.Progress | None, intervals: bool = True,
+           cond: tuple[cd.DataSet, int] | None = None, road_fits: RoadFits | None = None
            ) -> tuple[cd.Fit, cd.FitState, cd.DataSet, int]:
     """``effect`` fitted on top of ``others`` at their values; the simulations it took
-    (``intervals``: :meth:`.candidates.Fitter.fit`'s). A dissipative effect under a
-    named road: :func:`under_road`."""
-    road = next((m for m in others if m.fit.stochastic), None)
-    if road is not None and effect in UNDER_ROAD:
-        return under_road(data, others, effect, pool, progress)
-    det = [(m.fit.effect, dict(m.fit.params)) for m in others if not m.fit.stochastic]
-    excess = [m.state.excess for m in others if m.fit.stochastic and m.state.excess]
-    cond, sims = cd.given(data, det, excess, pool, progress)
-    fitter = cd.Fitter(cond, pool, progress, det)
+    (``intervals``: :meth:`.candidates.Fitter.fit`'s). ``cond``: :func:`base` of
+    ``others`` if already made (a round of the forward step tries every candidate on the
+    same one). A dissipative effect under a named road: :func:`under_road`."""
+    if effect in UNDER_ROAD and any(m.fit.stochastic for m in others):
+        return under_road(data, others, effect, pool, progress, intervals,
+                          {} if road_fits is None else road_fits)
+    given, sims = cond or base(data, others, pool, progress)
+    fitter = cd.Fitter(given, pool, progress, deterministic(others))
     f, st = fitter.fit(effect, intervals)
-    return f, st, cond, sims + fitter.sims
+    return f, st, given, sims + fitter.sims
 
 
 # Effects that act on every motion of the suspension or tires (dissipation, lag): under a
@@ -146,18 +163,20 @@ def birge_ratio(evaluated: dict[float, tuple[cd.DataSet, cd.FitState]], n_fit: i
 
 
 def under_road(data: cd.DataSet, others: Sequence[Member], effect: str,
-               pool: Executor | None, progress: cd.Progress | None
-               ) -> tuple[cd.Fit, cd.FitState, cd.DataSet, int]:
+               pool: Executor | None, progress: cd.Progress | None, intervals: bool,
+               road_fits: RoadFits) -> tuple[cd.Fit, cd.FitState, cd.DataSet, int]:
     """A one-parameter dynamics effect X jointly with the named road: the profile of the
     Whittle deviance over X's value x, the road re-fitted at each x with X in the
     simulation of its response (and the other deterministic members). x from a grid of
     ``GRID_TYPICALS`` refined by a parabola in log x; its 90 % interval where the fit
-    runs' profile is within chi2_1(0.90) x dispersion of its minimum (bisected); its
+    runs' profile is within chi2_1(0.90) x dispersion of its minimum (interpolated); its
     held-out z the held-out deviance decrease against x = 0 over its sd under the model
     (Whittle: Var of sum |z|^2 (1/(1+g0) - 1/(1+g1)) is sum ((g1 - g0)/(1 + g0))^2, plus
-    4 |d|^2 for the deterministic change d X makes)."""
+    4 |d|^2 for the deterministic change d X makes). Without ``intervals`` (screening)
+    the interval is the point. ``road_fits`` keeps the road fits for the next call: the
+    same point under another effect (x = 0) or the joint re-fit costs none."""
     par = fx.LIBRARY[effect].params[0]
-    det = [(m.fit.effect, dict(m.fit.params)) for m in others if not m.fit.stochastic]
+    det = deterministic(others)
     nf = len(data.fit)
     sims = 0
     cache: dict[float, tuple[cd.Fit, cd.FitState, cd.DataSet, float, float]] = {}
@@ -167,11 +186,14 @@ def under_road(data: cd.DataSet, others: Sequence[Member], effect: str,
         x = float(np.clip(x, par.low, par.high))
         if x not in cache:
             base = det + ([(effect, {par.name: x})] if x > 0 else [])
-            cond, n = cd.given(data, base, (), pool, progress)
-            fitter = cd.Fitter(cond, pool, progress, base)
-            f, st = fitter.fit('road_roughness', intervals=False)
-            sims += n + fitter.sims
-            cache[x] = (f, st, cond, *deviance(f, st, nf))
+            key = tuple((name, tuple(sorted(p.items()))) for name, p in base)
+            if key not in road_fits:
+                cond, n = cd.given(data, base, (), pool, progress)
+                fitter = cd.Fitter(cond, pool, progress, base)
+                f, st = fitter.fit('road_roughness', intervals=False)
+                sims += n + fitter.sims
+                road_fits[key] = (f, st, cond, *deviance(f, st, nf))
+            cache[x] = road_fits[key]
         return cache[x]
 
     for x in [0.0] + [min(k * par.typical, par.high) for k in GRID_TYPICALS]:
@@ -202,18 +224,29 @@ def under_road(data: cd.DataSet, others: Sequence[Member], effect: str,
     def inside(x: float) -> bool:
         return at(x)[3] - dev_fit <= crit
 
+    def crossing(inner: float, outer: float) -> float:
+        # where the profile, interpolated through the values evaluated between a value
+        # inside the interval and one outside (monotone cubic: the profile is monotone
+        # on each side of its minimum), reaches the interval's level
+        lo, hi = sorted((inner, outer))
+        xs = sorted(x for x in cache if lo <= x <= hi)
+        curve = interpolate.PchipInterpolator(xs, [cache[x][3] - dev_fit - crit for x in xs])
+        return float(optimize.brentq(curve, lo, hi))
+
     def edge(inner: float, outer: float) -> float:
-        # bisection between a value inside the interval and one outside (3 steps); the
-        # middle of the last bracket
-        for _ in range(3):
-            mid = 0.5 * (inner + outer)
-            inner, outer = (mid, outer) if inside(mid) else (inner, mid)
-        return 0.5 * (inner + outer)
-    lower = 0.0 if inside(0.0) else edge(x_hat, 0.0)
-    top = min(2 * max(x_hat, par.typical), par.high)
-    while inside(top) and top < par.high:
-        top = min(2 * top, par.high)
-    upper = top if inside(top) else edge(x_hat, top)
+        # the interpolated crossing, evaluated once, then interpolated again within the
+        # bracket it leaves: one road fit an edge (bisection took three for a bracket an
+        # eighth as wide)
+        x = crossing(inner, outer)
+        inner, outer = (x, outer) if inside(x) else (inner, x)
+        return crossing(inner, outer)
+    lower, upper = x_hat, x_hat
+    if intervals:
+        lower = 0.0 if inside(0.0) else edge(x_hat, 0.0)
+        top = min(2 * max(x_hat, par.typical), par.high)
+        while inside(top) and top < par.high:
+            top = min(2 * top, par.high)
+        upper = top if inside(top) else edge(x_hat, top)
     g0, g1 = st0.excess or [], st_hat.excess or []
     spectral_var = float(sum(np.sum(((b - a) / (1 + a)) ** 2)
                              for a, b in zip(g0[nf:], g1[nf:])))
@@ -268,6 +301,7 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
     chi_hold0 = first.fit.hold_chi2.before
     sims = 0
     notes: list[str] = []
+    road_fits: RoadFits = {}
     while len(members) < MAX_EFFECTS:
         joined = ' + '.join(m.fit.effect for m in members)
         last = members[-1]
@@ -278,12 +312,15 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
         have = {m.fit.effect for m in members}
         random_named = any(m.fit.stochastic for m in members)
         tried = []
+        given, sims_given = base(data, members, pool, progress)
+        sims += sims_given
         for effect in names:
             if effect in have or (effect in cd.STOCHASTIC and random_named):
                 continue
             # screened without a random candidate's profile intervals (the re-fit below
             # gives the named ones theirs)
-            f, st, cond, n = on_top(data, members, effect, pool, progress, intervals=False)
+            f, st, cond, n = on_top(data, members, effect, pool, progress, intervals=False,
+                                    cond=(given, 0), road_fits=road_fits)
             sims += n
             tried.append((f, st, cond))
         ok = sorted((t for t in tried if vd.qualifies(t[0]) and not heterogeneous(t[0])
@@ -304,13 +341,13 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
         before = joint_shrink(chi_hold0, members[-1].fit)
         members.append(Member(f, st, cond, joint_shrink(chi_hold0, f) - before,
                               alike if len(alike) > 1 else []))
-        # the joint re-fit: every member again on top of all the others (Gauss-Seidel);
-        # an effect under the road was fitted jointly with it already (under_road)
+        # the joint re-fit: every member again on top of all the others (Gauss-Seidel;
+        # an effect under the road was fitted jointly with it already: its profile's
+        # points are kept, its interval is new)
         for i, m in enumerate(members):
             others = members[:i] + members[i + 1:]
-            if m.fit.effect in UNDER_ROAD and any(o.fit.stochastic for o in others):
-                continue
-            fi, sti, condi, n = on_top(data, others, m.fit.effect, pool, progress)
+            fi, sti, condi, n = on_top(data, others, m.fit.effect, pool, progress,
+                                       road_fits=road_fits)
             sims += n
             members[i] = Member(fi, sti, condi, m.added_shrink, m.set)
         last = members[-1]
