@@ -80,10 +80,6 @@ class Verdict:
     # the effects that together explain the gap, largest first (CONTRACT.md,
     # ``verdict.effects``); empty for ``none`` and ``unexplained``
     effects: list[dict[str, Any]] = field(default_factory=list)
-    # ``unexplained`` because the best candidate, deterministic and at z >= Z_EFFECT,
-    # removes less than SHRINK_MIN alone: the joint model from it may explain the gap
-    # (:func:`joint`)
-    small_alone: bool = False
 
     def to_json(self) -> dict[str, Any]:
         return {'effect': self.effect, 'set': list(self.set),
@@ -109,29 +105,6 @@ def with_members(v: Verdict, members: Sequence[Any], notes: Sequence[str]) -> Ve
     effects = [named(m.fit, m.set if k else v.set, m.added_shrink)
                for k, m in enumerate(members)]
     return replace(v, effects=effects, reason='; '.join([v.reason, *notes]))
-
-
-def joint(v: Verdict, members: Sequence[Any], notes: Sequence[str], shrink: float
-          ) -> Verdict:
-    """An ``unexplained`` verdict whose best candidate removed too little alone
-    (``small_alone``) and the joint model :func:`.compound.select` built from it
-    (``members``, two or more). Several effects of about equal size each remove less
-    than SHRINK_MIN of the whole gap; together (held-out ``shrink`` of the joint model)
-    they may pass it. Then the members are named, else the verdict stays. Confidence:
-    the weakest member's margin over the joining threshold, Phi(z - Z_EFFECT)."""
-    if len(members) < 2 or shrink < SHRINK_MIN:
-        return replace(v, reason='; '.join([
-            v.reason, *notes, f'the joint model removes {shrink:.2f} (< {SHRINK_MIN})']))
-    z_min = min(m.fit.z_hold for m in members)
-    first = members[0]
-    return with_members(
-        replace(v, effect=first.fit.effect, set=list(first.set),
-                confidence=float(stats.norm.cdf(z_min - Z_EFFECT)), partial=None,
-                small_alone=False,
-                reason=f'no effect alone removes {SHRINK_MIN} of the held-out residual '
-                       f'beyond the floor ({first.fit.effect}: {first.added_shrink:.2f}), '
-                       f'the joint model removes {shrink:.2f}'),
-        members, notes)
 
 
 def qualifies(f: Fit) -> bool:
@@ -202,8 +175,7 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit: Sequence[rs.Block
         return Verdict('unexplained', [], 0.5 + 0.5 * (1 - shrink / SHRINK_MIN),
                        f'the best candidate, {best.effect}, removes only '
                        f'{shrink:.2f} of the held-out residual beyond the '
-                       f'floor (< {SHRINK_MIN})', partial=best.effect,
-                       small_alone=not best.stochastic)
+                       f'floor (< {SHRINK_MIN})', partial=best.effect)
     n_it = int(best.cells_with_it.get('beyond', 0)) if best.stochastic else 0
     n_null = int(null_cells['beyond']) if null_cells is not None else n_cells
     if n_it > 0 and n_it > 0.5 * n_null:

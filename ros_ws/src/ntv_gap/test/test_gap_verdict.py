@@ -1,7 +1,4 @@
 """Verdict logic of ntv gap on constructed fits (no simulation)."""
-from dataclasses import replace
-import math
-
 import numpy as np
 import pytest
 
@@ -47,26 +44,6 @@ def test_unexplained_when_best_explains_little():
     f = make_fit('driver_lean', delta=500.0, dnorm=10.0, shrink_after_frac=0.8)
     v = vd.decide([f], 1.0, [], [])
     assert v.effect == 'unexplained' and v.partial == 'driver_lean'
-
-
-def test_effects_that_each_explain_little_are_named_only_if_together_they_do():
-    from types import SimpleNamespace
-    a = make_fit('driver_lean', delta=500.0, dnorm=10.0, shrink_after_frac=0.85)
-    v = vd.decide([a], 1.0, [], [])
-    assert v.effect == 'unexplained' and v.small_alone
-    b = make_fit('accel_bias', delta=120.0, dnorm=10.0)       # z = 6
-    members = [SimpleNamespace(fit=a, set=[], added_shrink=0.15),
-               SimpleNamespace(fit=b, set=[], added_shrink=0.5)]
-    assert vd.joint(v, members, ['accel_bias added'], 0.24).effect == 'unexplained'
-    assert vd.joint(v, members[:1], [], 0.9).effect == 'unexplained'
-    both = vd.joint(v, members, ['accel_bias added'], 0.65)
-    assert both.effect == 'driver_lean' and not both.partial
-    assert [e['effect'] for e in both.effects] == ['driver_lean', 'accel_bias']
-    # the weakest member's margin over z = 5: Phi(6 - 5)
-    assert both.confidence == pytest.approx(0.5 + 0.5 * math.erf(1 / math.sqrt(2)))
-    # a random best candidate is not a start: its spectrum says nothing of where
-    road = replace(a, effect='road_roughness', stochastic=True)
-    assert not vd.decide([road], 1.0, [], []).small_alone
 
 
 def test_unexplained_when_parameter_differs_between_runs():
