@@ -209,13 +209,16 @@ def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float):
 
 
 def two_track_road(gd_n0_m3: float, seed: int, wheel_gap_m: float, length_m: float = 200.0,
-                   dx: float = 0.05, coherence_corner: float = 0.3):
+                   dx: float = 0.01, coherence_corner: float = 0.3):
     """A road from another generator than the library's: white noise shaped in the
     spatial-frequency domain to Gd(n) = Gd(n0) (n / n0)^-2 (0.02-10 cycle/m), two tracks
     whose coherence falls with spatial frequency, gamma(n) = 1 / (1 + (n / n_c)^2)
     (long waves are shared by both tracks, short ones are not: the form of measured
     parallel-track coherence; the library's candidate has a constant coherence), W1 on
-    their mean (front and rear wheel)."""
+    their mean (front and rear wheel). Linear interpolation between the points ``dx``
+    apart passes sinc^2(n dx) of the PSD: at 1 cm 0.97 at 10 cycle/m (at 5 cm, before,
+    0.86 / 0.63 / 0.31 of it at 2-4 / 4-7 / 7-10 cycle/m, so the truth's road was weaker
+    than its stated level)."""
     rng = np.random.default_rng(seed)
     n = int(length_m / dx)
     nf = np.fft.rfftfreq(n, dx)
