@@ -69,7 +69,7 @@ def _diagnose(ws_env, out: Path, root: Path, *extra) -> dict:
 
 def test_the_diagnosis_is_the_clean_bags_diagnosis(ws_env, tmp_path):
     # measured (session 10): both name road_roughness and then joint_friction under it:
-    # clean Gd 6.6e-5, friction 102 N [70, 147] on the slalom bags of the same layout
+    # clean Gd 6.6e-5, friction 102 N [69, 145] on the slalom bags of the same layout
     logged = _diagnose(ws_env, tmp_path / 'logger.json', LOGGER, *READ_AS_LOGGED)
     clean = _diagnose(ws_env, tmp_path / 'clean.json', LOGGER / 'clean', *VEHICLE)
     assert logged['verdict']['effect'] == clean['verdict']['effect'] != 'none'
