@@ -96,6 +96,23 @@ def test_iso8608_profile_level():
     assert abs(np.corrcoef(h, prof(s, 'W3'))[0, 1]) < 0.15     # independent tracks
 
 
+def test_iso8608_slope_is_the_derivative_of_the_height_on_every_tire():
+    # central differences of the height at 1e-5 m: error ~ (k h)^2 / 6 < 1e-7 of the
+    # slope at the band's top (k = 2 pi 10 / m); the rear wheel is W1's shifted half
+    prof = fx.iso8608_profile(64e-6, 4, 1.5, coherence=0.4, coherence_decay_m=2.0)
+    s = np.linspace(0.0, 60.0, 6001)
+    h = 1e-5
+    for tire in ('W1', 'W2', 'W3'):
+        fd = (prof(s + h, tire) - prof(s - h, tire)) / (2 * h)
+        slope = prof.slope(s, tire)
+        assert np.abs(slope - fd).max() < 1e-6 * np.abs(slope).max(), tire
+        # what the cache returns is what it computed: the same a second time, and at
+        # another level scaled by the square root of the level ratio
+        np.testing.assert_array_equal(prof(s, tire), prof(s, tire))
+        other = fx.iso8608_profile(16e-6, 4, 1.5, coherence=0.4, coherence_decay_m=2.0)
+        np.testing.assert_allclose(other(s, tire), 0.5 * prof(s, tire), rtol=1e-12)
+
+
 def test_iso8608_track_coherence():
     s = np.linspace(0, 2000, 200001)
     for c in (0.0, 0.5, 1.0):
