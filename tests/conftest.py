@@ -140,10 +140,14 @@ class RosGraph:
         self._pubs[topic].publish(msg)
 
     def collect(self, msg_type: type, topic: str, sensor: bool = False) -> list:
-        from rclpy.qos import qos_profile_sensor_data
+        """Every message on ``topic`` from now on. ``sensor``: best effort, as the sensor
+        topics are offered, with a deep queue: the sensor profile's 5 dropped samples
+        when the test process was slow to spin beside a busy worker (269 of 301)."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
         got: list = []
-        self.node.create_subscription(msg_type, topic, got.append,
-                                      qos_profile_sensor_data if sensor else 1000)
+        qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT) if sensor \
+            else 1000
+        self.node.create_subscription(msg_type, topic, got.append, qos)
         return got
 
     def spin(self, seconds: float) -> None:

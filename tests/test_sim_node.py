@@ -14,6 +14,9 @@ def test_sim_node_is_installed_for_ros2_run():
     assert SIM_NODE.is_file() and os.access(SIM_NODE, os.X_OK)
 
 
+# A wall-clock rate: beside a busy test worker the node falls behind real time and
+# restarts its schedule (97.4 Hz seen in CI), which measures the other worker.
+@pytest.mark.timing
 def test_sim_node_publishes_sensors_at_100_hz(ws_env):
     import rclpy
     from rclpy.qos import qos_profile_sensor_data

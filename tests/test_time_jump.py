@@ -15,6 +15,10 @@ rclpy = pytest.importorskip('rclpy')
 BAG_S = 2.0
 
 
+# Timing: the samples lost at the jump depend on when the loaded node takes the /clock
+# tick against the new loop's first samples; beside a busy test worker 10 were lost once
+# in CI (none in 6 runs beside 2 and 6 busy loops alone).
+@pytest.mark.timing
 def test_looped_replay_keeps_the_estimator_publishing(ros_graph, tmp_path, ws_env):
     from diagnostic_msgs.msg import DiagnosticArray
 
