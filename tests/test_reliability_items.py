@@ -102,7 +102,10 @@ def test_1_controller_node_survives_odometry_of_1e200(ros_graph, make_msg):
     ros_graph.spin(1.0)
     assert proc.poll() is None, proc.stderr.read()[-2000:]
     after = [c for c in cmds if _stamp(c) > BASE_NS + 100 * PERIOD_NS]
-    assert len(after) > 150, len(after)
+    # It commands on to the end. A controller behind its best-effort inputs on 2 shared
+    # cores drops some (91 of 200 once, beside a busy test worker and a diagnosis).
+    assert len(after) > 50, len(after)
+    assert max(map(_stamp, after)) >= BASE_NS + 280 * PERIOD_NS
     assert all(math.isfinite(c.torque) and math.isfinite(c.theta_d_target) for c in cmds)
 
 

@@ -19,7 +19,7 @@ def test_sim_node_is_installed_for_ros2_run():
 @pytest.mark.timing
 def test_sim_node_publishes_sensors_at_100_hz(ws_env):
     import rclpy
-    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, JointState
 
     proc = subprocess.Popen([str(SIM_NODE), '--ros-args', '-p', 'duration_s:=12.0',
@@ -37,7 +37,9 @@ def test_sim_node_publishes_sensors_at_100_hz(ws_env):
         return f
     for topic in arrivals:
         typ = JointState if 'tilt' in topic else Imu
-        node.create_subscription(typ, topic, cb(topic), qos_profile_sensor_data)
+        # best effort as offered, a deep queue: a probe slow to spin drops none
+        node.create_subscription(typ, topic, cb(topic),
+                                 QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
     try:
         deadline = time.monotonic() + 40
         while time.monotonic() < deadline and min(len(v) for v in arrivals.values()) < 700:

@@ -360,7 +360,15 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
         p = case_dir / f'{k}_{tilt}_{v:g}'
         sim_bag.write_run(p, res, truth=False)
         paths.append(p)
-    veh = load_vehicle(vehicle_path)
+    return score_case(case, case_dir, paths)
+
+
+def score_case(case: dict[str, Any], case_dir: Path, paths: list[Path]) -> dict[str, Any]:
+    """The diagnosis of a case's recorded runs (``paths``: FIT_LAYOUT then HOLD_LAYOUT,
+    read with the case's vehicle file) scored against its truth; written to
+    ``case_dir/result.json``. Apart from :func:`run_case` so that the same bags can be
+    diagnosed again by a changed diagnosis."""
+    veh = load_vehicle(case_dir / 'vehicle.yaml')
     loaded = [load_run(p, v=veh) for p in paths]
     nf = len(FIT_LAYOUT)
     d = dg.diagnose([r for r, _ in loaded[:nf]], [r for r, _ in loaded[nf:]],
@@ -384,7 +392,7 @@ def run_case(case: dict[str, Any], out_dir: str) -> dict[str, Any]:
                                     e['params'], e['ci90'])
             for t in case['truth'] for e in verdict.effects if e['effect'] == t['effect']}
     out['wall_s'] = d.timings.get('total_s')
-    (Path(out_dir) / f'case{case["id"]:03d}' / 'result.json').write_text(
+    (case_dir / 'result.json').write_text(
         json.dumps(out, indent=1, default=float))
     return out
 

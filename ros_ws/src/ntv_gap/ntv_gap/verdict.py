@@ -7,8 +7,14 @@ Explicit thresholds (notes/gap.md says why each has its value):
                   whitened size of its predicted change (the sd of Delta when the
                   candidate is wrong is 2 |d|; its mean is then -|d|^2 < 0).
 ``GAP_EXCESS``    the residual is *beyond the floor* when its mean whitened power exceeds
-                  1 + GAP_EXCESS (fit and held-out runs together); below it and without a
-                  candidate at ``Z_EFFECT``, the verdict is ``none``.
+                  1 + GAP_EXCESS (fit and held-out runs together) or a band x phase cell
+                  stays beyond it after the nominal model is re-fitted within its stated
+                  tolerance (null_model.py); else, without a candidate at ``Z_EFFECT``
+                  or with one that removes less than ``SHRINK_MIN`` or a random one, the
+                  verdict is ``none``. (Blind seed 45: a null case's bias drift left one
+                  cell beyond the exact-nominal floor, none after the re-fit; the road,
+                  fitted at z = 5, then removed 0.11 of it and the gap was called
+                  unexplained.)
 ``SHRINK_MIN``    the best candidate must remove this fraction of the held-out RMS beyond
                   the floor, else the gap is ``unexplained`` (a candidate that explains a
                   little of a big gap is not its cause). Calibrated on the blind suite,
@@ -131,26 +137,24 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit: Sequence[rs.Block
     ranked = sorted(fits, key=lambda f: -f.delta_hold)
     good = [f for f in ranked if qualifies(f)]
     n_cells = int(gap_cells['beyond']) if gap_cells else 0
-    gap = gap_excess >= GAP_EXCESS or n_cells > 0
+    # A gap: excess power, or cells beyond the floor that the nominal model re-fitted
+    # within its stated tolerance (null_model.py) does not remove.
+    n_null = int(null_cells['beyond']) if null_cells is not None else n_cells
+    gap = gap_excess >= GAP_EXCESS or n_null > 0
     where_txt = (f'; {n_cells} band x phase cells beyond the floor (Holm, family-wise '
                  f'{gap_cells["alpha_familywise"]:g})' if gap_cells and n_cells else '')
+    within_txt = (f'; {n_cells} band x phase cells beyond the exact-nominal floor, none '
+                  f'after re-fitting the nominal model within its stated tolerance (tables, '
+                  f'IMU latency, in-run bias drift: null_model.py)' if n_cells else '')
+    floor_txt = f'residual within the floor (excess power {gap_excess:.3f} < {GAP_EXCESS}'
     if not good:
-        if (gap and gap_excess < GAP_EXCESS and null_cells is not None
-                and int(null_cells['beyond']) == 0):
-            best_z = max((f.z_hold for f in ranked), default=0.0)
-            return Verdict('none', [], float(stats.norm.cdf(Z_EFFECT - best_z)),
-                           f'{n_cells} band x phase cells beyond the exact-nominal floor, none '
-                           f'after re-fitting the nominal model within its stated tolerance '
-                           f'(tables, IMU latency, in-run bias drift: null_model.py); no '
-                           f'candidate reaches z = {Z_EFFECT} (best z = {best_z:.1f})',
-                           partial=ranked[0].effect if ranked else None)
         if not gap:
             best_z = max((f.z_hold for f in ranked), default=0.0)
             conf = float(stats.norm.cdf(Z_EFFECT - best_z))
             return Verdict('none', [], conf,
-                           f'residual within the floor (excess power {gap_excess:.3f} < '
-                           f'{GAP_EXCESS}) and no candidate reaches z = {Z_EFFECT} on the '
-                           f'held-out runs (best z = {best_z:.1f})')
+                           f'{floor_txt}{within_txt}) and no candidate reaches z = {Z_EFFECT} '
+                           f'on the held-out runs (best z = {best_z:.1f})',
+                           partial=ranked[0].effect if n_cells and ranked else None)
         return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, max(gap_excess, GAP_EXCESS)
                                                           / (4 * GAP_EXCESS)),
                        f'residual beyond the floor (excess power {gap_excess:.3f}'
@@ -160,15 +164,13 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit: Sequence[rs.Block
     shrink = best.hold_chi2.shrink
     if shrink < SHRINK_MIN and not gap:
         return Verdict('none', [], 0.5 + 0.5 * (1 - shrink / SHRINK_MIN),
-                       f'residual within the floor (excess power {gap_excess:.3f} < '
-                       f'{GAP_EXCESS}); the best candidate, {best.effect}, fits a systematic '
-                       f'detail (z = {best.z_hold:.1f}) but removes only '
+                       f'{floor_txt}{within_txt}); the best candidate, {best.effect}, fits a '
+                       f'systematic detail (z = {best.z_hold:.1f}) but removes only '
                        f'{shrink:.2f} of it', partial=best.effect)
     if best.stochastic and not gap:
         return Verdict('none', [], 0.5 + 0.5 * min(1.0, 1 - gap_excess / GAP_EXCESS),
-                       f'residual within the floor (excess power {gap_excess:.3f} < '
-                       f'{GAP_EXCESS}, no band x phase cell beyond it); the random '
-                       f'candidate {best.effect} matches its spectrum (z = '
+                       f'{floor_txt}{within_txt or ", no band x phase cell beyond it"}); the '
+                       f'random candidate {best.effect} matches its spectrum (z = '
                        f"{best.z_hold:.1f}), but a spectrum this close to the floor's is "
                        f'no gap', partial=best.effect)
     if shrink < SHRINK_MIN:
@@ -177,7 +179,6 @@ def decide(fits: Sequence[Fit], gap_excess: float, blocks_fit: Sequence[rs.Block
                        f'{shrink:.2f} of the held-out residual beyond the '
                        f'floor (< {SHRINK_MIN})', partial=best.effect)
     n_it = int(best.cells_with_it.get('beyond', 0)) if best.stochastic else 0
-    n_null = int(null_cells['beyond']) if null_cells is not None else n_cells
     if n_it > 0 and n_it > 0.5 * n_null:
         top = best.cells_with_it['cells_beyond'][0]
         return Verdict('unexplained', [], 0.5 + 0.5 * min(1.0, n_it / max(n_null, 1)),

@@ -4,7 +4,8 @@ courses than the paper's slalom are diagnosable.
 Each case breaks one shortcut the diagnosis used to take (notes/gap.md, session 6): the
 course's timing (a 24 m lead-in, not the tables' 15 m), the speed (varying along the run,
 not constant), the noise (twice the data sheet's), the IMU mounting (off-centre and
-turned, told through the vehicle data). The runs are made by the blind suite's truth
+turned, told through the vehicle data), the attitude filter's slow error (its own level
+and correlation time). The runs are made by the blind suite's truth
 (its own driver and sensor kinematics, numerical differentiation of the body motion:
 :mod:`ntv_gap.blind_truth`), written as bags and read back; nothing else is unmodelled.
 What the diagnosis before this change (main 6101a7b, ``ntv gap diagnose --vehicle``)
@@ -47,6 +48,10 @@ CASES = {
                                                     gyro_factor={'chassis': 2.0, 'body': 2.0},
                                                     pot_factor=2.0)),
     'an off-centre IMU': dict(mounts=OFF_CENTRE),
+    # an attitude filter whose slow error is 1.5x the sheet's at 2 s, not 5 s: its drive,
+    # what shows at 2-8 Hz, 5.6x the sheet's (a blind null case called unexplained)
+    'an attitude filter of its own': dict(sensors=replace(SHEET, orientation_tau_s=2.0,
+                                                          orientation_factor=1.5)),
 }
 
 
@@ -117,6 +122,13 @@ def test_null_run_the_defaults_do_not_describe_is_none(tmp_path, pool, shortcut)
         for name in ('chassis.accel_y', 'body.accel_z', 'chassis.gyro_x', 'body.gyro_y'):
             assert d.data is not None
             assert d.data.noise.channels[name].ratio == pytest.approx(2.0, rel=0.1), name
+    if shortcut == 'an attitude filter of its own':
+        # the slow error read at the sheet's 5 s: 1.5 sqrt(5 / 2) the sheet's level (its
+        # estimate's sd ~3 % over four runs: test_ingest_noise.py; 12 % is 4 sd)
+        for name in ('chassis.roll_drift', 'body.roll_drift'):
+            assert d.data is not None
+            assert d.data.noise.channels[name].ratio == pytest.approx(
+                1.5 * np.sqrt(2.5), rel=0.12), name
 
 
 def test_null_runs_on_other_courses_are_none(tmp_path, pool):

@@ -105,15 +105,19 @@ def test_random_candidate_must_explain_the_cells_where_they_are():
 
 
 def test_random_candidate_is_no_gap_where_the_residual_is_within_the_floor():
-    # a spectral z of 15 with no cell beyond the floor and 3 % excess power: no gap; the
-    # same fit where one cell is beyond it, or where the excess is 0.2: the road
+    # a spectral z of 15 with no cell beyond the floor and 3 % excess power: no gap, nor
+    # with one cell beyond the exact-nominal floor that the tolerance re-fit removes; the
+    # same fit where one cell stays beyond it, or where the excess is 0.2: the road
     f = replace(make_fit('road_roughness', delta=600.0, dnorm=20.0, shrink=1.0),
                 stochastic=True)
     none = {'beyond': 0, 'alpha_familywise': 1e-3, 'gap': False}
     one = {'beyond': 1, 'alpha_familywise': 1e-3, 'gap': True}
     v = vd.decide([f], 0.03, [], [], gap_cells=none, null_cells=none)
     assert (v.effect, v.partial, v.effects) == ('none', 'road_roughness', [])
-    assert vd.decide([f], 0.03, [], [], gap_cells=one, null_cells=none).effect == \
+    v = vd.decide([f], 0.03, [], [], gap_cells=one, null_cells=none)
+    assert (v.effect, v.partial) == ('none', 'road_roughness')
+    assert 'none after re-fitting the nominal model' in v.reason
+    assert vd.decide([f], 0.03, [], [], gap_cells=one, null_cells=one).effect == \
         'road_roughness'
     assert vd.decide([f], 0.2, [], [], gap_cells=none, null_cells=none).effect == \
         'road_roughness'

@@ -44,6 +44,18 @@ measured densities) is only the prior:
   neighbouring bins) and the prior's (``PRIOR_LOG_SD``, a factor 3 at 1 sd: assumed);
   with hundreds of bins the data decide.
 
+* **the orientation's error** is not white: an IMU's own attitude filter leaves a slow
+  error (the sheet's static accuracy; a Gauss-Markov process of ``orientation_error_tau_s``
+  in the sensor model) whose spectrum falls as 1/f^2 and, at 2-8 Hz, holds several times
+  the quantisation's level; a recording's filter may leave 5x the sheet's there (a
+  blind null case was called unexplained on the roll channels at 2-8 Hz for that). So
+  per IMU the roll less its own integrated gyros (Euler rates of the sensor frame,
+  trapezoidal), where the vehicle's motion cancels, is fitted from ``ORIENTATION_BAND_LOW_HZ``
+  up by a white level plus a random walk's drive (Whittle likelihood, the prior as a
+  log-normal penalty), the gyros' own integrated noise known from their level: the white
+  level is ``<imu>.roll`` and the drive, at the sheet's correlation time, the slow error's
+  level ``<imu>.roll_drift`` (only its drive shows above 1 Hz in runs of seconds).
+
 Levels are reported per sample (the grid's rate) and, for the accelerometers and gyros,
 as densities (per sqrt(Hz): s / sqrt(rate / 2)), beside the prior's. :meth:`NoiseEstimate.spec`
 turns them into a sensor spec (``ntv_sim.sensors.models``) for a Monte Carlo of the run.
@@ -56,7 +68,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
+from scipy import optimize, stats
 
 from ntv_sim.sensors.models import SensorStreams, imu_spec, rpy_quaternion
 
@@ -72,6 +84,11 @@ MIN_BINS = 16                    # less information (bins x Gamma shape): the pr
 SEGMENT_S = 0.64                 # 64 samples at 100 Hz: 18 bins of 1.6 Hz from 12 to 40 Hz
 COHERENT_SHARE_USED = 0.25       # above: the plain level would be > 1.15x the sensor's
 MIN_RESIDUAL_DOF = 4             # a run's segments less references: fewer, no regression
+# The orientation's error from here up: above the slow error's corner (1 / (2 pi tau),
+# < 0.1 Hz) so that it is a random walk, and where the integration's residue of the roll
+# motion is < 1e-3 of it (trapezoid, 100 Hz).
+ORIENTATION_BAND_LOW_HZ = 1.0
+ORIENTATION_METHOD = 'roll less its integrated gyros'
 AXES = ('x', 'y', 'z')
 
 
@@ -118,10 +135,10 @@ class NoiseEstimate:
     imus: tuple[str, ...]
 
     def spec(self, prior: dict[str, Any]) -> dict[str, Any]:
-        """The sensor spec ``prior`` with the estimated levels in place of its white-noise
-        terms: per IMU and axis densities; the orientation's excess over the prior's level
-        as white noise (or its Gauss-Markov level scaled down when below it); the
-        potentiometer's and the odometry's white noise."""
+        """The sensor spec ``prior`` with the estimated levels in place of its noise terms:
+        per IMU and axis densities; the orientation's white noise (its level less the
+        quantisation's) and its slow error's level; the potentiometer's and the odometry's
+        white noise."""
         c = self.channels
         out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in prior.items()}
         overrides: dict[str, dict[str, Any]] = {}
@@ -130,17 +147,10 @@ class NoiseEstimate:
             o: dict[str, Any] = {
                 'accel_noise_density_mps2_rthz': [c[f'{name}.accel_{a}'].density for a in AXES],
                 'gyro_noise_density_radps_rthz': [c[f'{name}.gyro_{a}'].density for a in AXES]}
-            roll = c[f'{name}.roll']
             quant = float(si['orientation_resolution_rad']) ** 2 / 12
-            gm = max(roll.prior_sd ** 2 - quant - float(si['orientation_noise_rad']) ** 2,
-                     1e-30)
-            excess = roll.sd ** 2 - roll.prior_sd ** 2
-            if excess >= 0:
-                o['orientation_noise_rad'] = float(np.sqrt(
-                    float(si['orientation_noise_rad']) ** 2 + excess))
-            else:
-                scale = np.sqrt(max(roll.sd ** 2 - quant, 0.1 * gm) / gm)
-                o['orientation_accuracy_rad'] = float(si['orientation_accuracy_rad']) * scale
+            o['orientation_noise_rad'] = float(np.sqrt(max(c[f'{name}.roll'].sd ** 2 - quant,
+                                                           0.0)))
+            o['orientation_accuracy_rad'] = c[f'{name}.roll_drift'].sd
             overrides[name] = o
         out['imu_overrides'] = overrides
         pot = prior['potentiometer']
@@ -248,19 +258,17 @@ def incoherent_levels(spectra: dict[str, list[npt.NDArray]], refs: dict[str, lis
     return out
 
 
-def _gm_high_band(sigma: float, tau_s: float, rate_hz: float, f_hz: float) -> float:
-    """Per-bin variance of the sheet's Gauss-Markov orientation error at f: its drive
-    sigma^2 (1 - a^2) over |1 - a exp(-i w)|^2."""
+def gauss_markov_drive(sigma: float, tau_s: float, rate_hz: float) -> float:
+    """Per-sample drive variance of a Gauss-Markov process of level ``sigma`` and
+    correlation time ``tau_s`` at ``rate_hz``: sigma^2 (1 - a^2), a = exp(-1 / (rate tau))."""
     a = np.exp(-1.0 / (rate_hz * tau_s))
-    w = 2 * np.pi * f_hz / rate_hz
-    return float(sigma ** 2 * (1 - a * a) / abs(1 - a * np.exp(-1j * w)) ** 2)
+    return float(sigma ** 2 * (1 - a * a))
 
 
 def prior_levels(prior: dict[str, Any], imus: tuple[str, ...], rate_hz: float
                  ) -> dict[str, tuple[float, str]]:
     """Per-sample white level of every channel by the sensor spec ``prior``, and its unit."""
     out: dict[str, tuple[float, str]] = {}
-    band_mid = 0.5 * (NOISE_BAND_LOW_HZ + NOISE_BAND_TOP * rate_hz / 2)
     for name in imus:
         si = imu_spec(prior, name)
         acc = np.broadcast_to(np.asarray(si['accel_noise_density_mps2_rthz'], float), 3)
@@ -268,11 +276,10 @@ def prior_levels(prior: dict[str, Any], imus: tuple[str, ...], rate_hz: float
         for j, a in enumerate(AXES):
             out[f'{name}.accel_{a}'] = (float(acc[j]) * np.sqrt(rate_hz / 2), 'm/s^2')
             out[f'{name}.gyro_{a}'] = (float(gyr[j]) * np.sqrt(rate_hz / 2), 'rad/s')
-        roll = (float(si['orientation_resolution_rad']) ** 2 / 12
-                + float(si['orientation_noise_rad']) ** 2
-                + _gm_high_band(float(si['orientation_accuracy_rad']),
-                                float(si['orientation_error_tau_s']), rate_hz, band_mid))
-        out[f'{name}.roll'] = (float(np.sqrt(roll)), 'rad')
+        out[f'{name}.roll'] = (float(np.hypot(float(si['orientation_noise_rad']),
+                                              float(si['orientation_resolution_rad'])
+                                              / np.sqrt(12))), 'rad')
+        out[f'{name}.roll_drift'] = (float(si['orientation_accuracy_rad']), 'rad')
     pot = prior['potentiometer']
     out['potentiometer'] = (float(np.hypot(float(pot['noise_rad']),
                                            float(pot['resolution_rad']) / np.sqrt(12))), 'rad')
@@ -284,25 +291,74 @@ def prior_levels(prior: dict[str, Any], imus: tuple[str, ...], rate_hz: float
 
 def _imu_channel(i: int, what: str, j: int) -> Callable[[SensorStreams], Array]:
     """A reader of IMU ``i``'s channel: ``what`` 'linear_acceleration' or
-    'angular_velocity' axis ``j``, or 'roll' (of its orientation)."""
+    'angular_velocity', axis ``j``."""
     def read(s: SensorStreams) -> Array:
-        imu = s.imus[i]
-        if what == 'roll':
-            return np.asarray(np.unwrap(rpy_quaternion(imu.orientation)[:, 0]), float)
-        return np.asarray(getattr(imu, what)[:, j], float)
+        return np.asarray(getattr(s.imus[i], what)[:, j], float)
     return read
 
 
 def reference_channels(imus: tuple[str, ...]) -> dict[str, list[str]]:
     """Per grid-rate channel, the channels its band is regressed on: those of every
     other unit (the other IMUs' accelerometers and gyros, the potentiometer), whose
-    noise is independent of its own. An IMU's orientation is a target only: its filter
-    makes it from that IMU's gyros, and the gyros already stand for its motion."""
+    noise is independent of its own. (An IMU's orientation is read against its own
+    gyros instead: :func:`orientation_levels`.)"""
     unit = {f'{n}.{q}_{a}': n for n in imus for q in ('accel', 'gyro') for a in AXES}
     unit['potentiometer'] = 'potentiometer'
-    refs = {key: [r for r, u in unit.items() if u != own] for key, own in unit.items()}
-    refs.update({f'{n}.roll': [r for r, u in unit.items() if u != n] for n in imus})
-    return refs
+    return {key: [r for r, u in unit.items() if u != own] for key, own in unit.items()}
+
+
+def orientation_error(imu: Any, rate_hz: float) -> Array:
+    """The IMU's roll less the integral of its sensor frame's roll rate from its own
+    gyros (ZYX Euler: phi' = w_x + tan(theta) (w_y sin(phi) + w_z cos(phi)), trapezoidal):
+    the vehicle's motion cancels and the orientation's error is left, with the gyros'
+    integrated noise (and a ramp of their bias)."""
+    rpy = rpy_quaternion(imu.orientation)
+    roll, pitch = np.unwrap(rpy[:, 0]), rpy[:, 1]
+    w = np.asarray(imu.angular_velocity, float)
+    rate = w[:, 0] + np.tan(pitch) * (w[:, 1] * np.sin(roll) + w[:, 2] * np.cos(roll))
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]))]) / rate_hz
+    return np.asarray(roll - integral, float)
+
+
+def orientation_levels(runs: Sequence[SensorStreams], i: int, rate_hz: float,
+                       gyro_x_sd: float, prior: tuple[float, float], tau_s: float
+                       ) -> tuple[float, float, int]:
+    """(white variance per sample, the slow error's level sigma, bins) of IMU ``i``'s
+    orientation from :func:`orientation_error` of ``runs``. Per bin the periodogram's
+    mean is W + (D + G cos^2(w / 2)) / (2 sin(w / 2))^2: white W, the slow error's drive
+    D (a random walk above its corner), the gyros' drive G = gyro_x_sd^2 / rate^2 through
+    the trapezoid. W and D maximise the Whittle likelihood (halved: the Hann window's
+    neighbouring bins are correlated) with log-normal priors at ``prior`` (white
+    variance, sigma), ``PRIOR_LOG_SD`` on the sd; sigma = sqrt(D / (1 - a^2)) at the
+    sheet's correlation time."""
+    top = NOISE_BAND_TOP * rate_hz / 2
+    ords, ws = [], []
+    for s in runs:
+        e = orientation_error(s.imus[i], rate_hz)
+        ords.append(band_periodogram(e, rate_hz, (ORIENTATION_BAND_LOW_HZ, top)))
+        f = np.fft.rfftfreq(e.size, 1.0 / rate_hz)
+        ws.append(2 * np.pi * f[(f >= ORIENTATION_BAND_LOW_HZ) & (f <= top)] / rate_hz)
+    p, w = np.concatenate(ords), np.concatenate(ws)
+    if p.size < MIN_BINS:
+        return prior[0], prior[1], int(p.size)
+    walk = 1.0 / (2 * np.sin(w / 2)) ** 2
+    gyro = (gyro_x_sd / rate_hz) ** 2 * np.cos(w / 2) ** 2 * walk
+    drive0 = max(gauss_markov_drive(prior[1], tau_s, rate_hz), 1e-30)
+    u0 = np.log([max(prior[0], 1e-30), drive0])
+    prior_var = (2 * PRIOR_LOG_SD) ** 2               # of the log of a variance
+
+    def cost(u: Array) -> tuple[float, Array]:
+        white, drive = np.exp(u)
+        m = white + drive * walk + gyro
+        r = p / m
+        grad_log_m = np.stack([white / m, drive * walk / m])
+        nll = 0.5 * float(np.sum(np.log(m) + r))
+        g = 0.5 * grad_log_m @ (1.0 - r)
+        return nll + float(np.sum((u - u0) ** 2)) / (2 * prior_var), g + (u - u0) / prior_var
+    res = optimize.minimize(cost, u0, jac=True, method='L-BFGS-B')
+    white, drive = np.exp(res.x)
+    a = np.exp(-1.0 / (rate_hz * tau_s))
+    return float(white), float(np.sqrt(drive / (1 - a * a))), int(p.size)
 
 
 def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstimate:
@@ -322,7 +378,6 @@ def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstim
         for j, a in enumerate(AXES):
             grid[f'{name}.accel_{a}'] = _imu_channel(i, 'linear_acceleration', j)
             grid[f'{name}.gyro_{a}'] = _imu_channel(i, 'angular_velocity', j)
-        grid[f'{name}.roll'] = _imu_channel(i, 'roll', 0)
     grid['potentiometer'] = lambda s: s.tilt
     odometry: dict[str, Callable[[SensorStreams], Array]] = {
         'odometry.speed': lambda s: s.odom_speed, 'odometry.yaw_rate': lambda s: s.odom_yaw_rate}
@@ -346,6 +401,19 @@ def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstim
         add(key, r, float(np.median(p) / np.log(2.0)) if p.size else 0.0, int(p.size), 1.0,
             method, coherent)
 
+    def orientation() -> None:
+        """Each IMU's orientation, against its gyro_x's level (estimated first)."""
+        for i, name in enumerate(imus):
+            si = imu_spec(prior, name)
+            white, sigma, bins = orientation_levels(
+                runs, i, rate, channels[f'{name}.gyro_x'].sd,
+                (priors[f'{name}.roll'][0] ** 2, priors[f'{name}.roll_drift'][0]),
+                float(si['orientation_error_tau_s']))
+            method = ORIENTATION_METHOD if bins >= MIN_BINS else 'prior'
+            for key, sd in ((f'{name}.roll', np.sqrt(white)), (f'{name}.roll_drift', sigma)):
+                channels[key] = ChannelNoise(float(sd), priors[key][0], rate, 'rad', method,
+                                             bins)
+
     still = [standstill_segments(s) for s in runs]
     if any(still):
         # at standstill every reading is noise: the runs' standstill segments, all bands
@@ -356,6 +424,7 @@ def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstim
                               STANDSTILL_BAND_LOW_HZ, 'standstill')
         for key, read in odometry.items():
             periodogram_level(key, read, odom_rate, masks, STANDSTILL_BAND_LOW_HZ, 'standstill')
+        orientation()
         return NoiseEstimate(channels, imus)
     band = (NOISE_BAND_LOW_HZ, NOISE_BAND_TOP * rate / 2)
     spectra = {key: [segment_spectra(np.asarray(read(s), float), rate, band) for s in runs]
@@ -378,4 +447,5 @@ def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstim
     for key, read in odometry.items():
         periodogram_level(key, read, odom_rate, whole, NOISE_BAND_LOW_HZ,
                           'band above the manoeuvre')
+    orientation()
     return NoiseEstimate(channels, imus)

@@ -4,6 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import scipy.signal
 
 from ntv_ingest import noise
 from ntv_sim import vehicle
@@ -13,20 +14,24 @@ RATE, ODOM_RATE, DURATION = 100.0, 50.0, 12.0
 SHEET = vehicle.load().sensors
 
 
-def slow(t, seed, rms):
-    """A manoeuvre-like signal: 20 tones in 0.05-3 Hz, amplitude falling as 1/f."""
+def slow(t, seed, rms, derivative=False):
+    """A manoeuvre-like signal: 20 tones in 0.05-3 Hz, amplitude falling as 1/f (or its
+    time derivative)."""
     rng = np.random.default_rng(seed)
     f = np.geomspace(0.05, 3.0, 20)
     a = rms / f / np.sqrt(0.5 * np.sum(1 / f ** 2))
-    return np.sin(2 * np.pi * np.multiply.outer(t, f) + rng.uniform(0, 6.3, 20)) @ a
+    arg = 2 * np.pi * np.multiply.outer(t, f) + rng.uniform(0, 6.3, 20)
+    return np.cos(arg) @ (2 * np.pi * f * a) if derivative else np.sin(arg) @ a
 
 
-def streams(sd, seed=0, still_s=0.0):
+def streams(sd, seed=0, still_s=0.0, roll_error=None):
     """Streams whose white-noise levels per sample are ``sd`` (channel -> sd); the vehicle
-    stands still for the first ``still_s`` seconds (signals constant)."""
+    stands still for the first ``still_s`` seconds (signals constant). Each IMU rolls as
+    its gyro_x says; ``roll_error(rng, n)``, if given, is added to the roll readings."""
     rng = np.random.default_rng(seed)
     t = np.arange(int(DURATION * RATE)) / RATE
     moving = np.clip((t - still_s) / 1.0, 0.0, 1.0)        # 1 s to get going
+    starting = ((t > still_s) & (t < still_s + 1.0)).astype(float)    # moving's rate
 
     def ch(key, k, rms, mean=0.0):
         return mean + moving * slow(t, 10 * k, rms) + rng.normal(0, sd.get(key, 1e-9), t.size)
@@ -36,7 +41,14 @@ def streams(sd, seed=0, still_s=0.0):
                                for j, a in enumerate('xyz')])
         gyr = np.column_stack([ch(f'{name}.gyro_{a}', 20 + 3 * i + j, 0.2)
                                for j, a in enumerate('xyz')])
-        roll = ch(f'{name}.roll', 40 + i, 0.1)
+        # level (no pitch): the roll rate is gyro_x
+        roll = moving * slow(t, 400 + i, 0.1)
+        gyr[:, 0] = (moving * slow(t, 400 + i, 0.1, derivative=True)
+                     + starting * slow(t, 400 + i, 0.1)
+                     + rng.normal(0, sd.get(f'{name}.gyro_x', 1e-9), t.size))
+        roll = roll + rng.normal(0, sd.get(f'{name}.roll', 1e-9), t.size)
+        if roll_error is not None:
+            roll = roll + roll_error(rng, t.size)
         imus.append(ImuStream(name, quaternion_rpy(np.column_stack([roll, 0 * t, 0 * t])),
                               gyr, acc))
     to = np.arange(int(DURATION * ODOM_RATE)) / ODOM_RATE
@@ -62,7 +74,8 @@ def test_levels_are_read_from_the_data(still_s):
     for key, sd in LEVELS.items():
         c = est.channels[key]
         assert c.sd == pytest.approx(sd, rel=0.1 if not key.startswith('odometry') else 0.15), key
-        assert c.method == ('standstill' if still_s else 'band above the manoeuvre'), key
+        method = 'standstill' if still_s else 'band above the manoeuvre'
+        assert c.method == (noise.ORIENTATION_METHOD if key.endswith('roll') else method), key
     # the data sheet is the prior and is reported beside the estimate
     acc = est.channels['chassis.accel_y']
     assert acc.prior_density == pytest.approx(SHEET['imu']['accel_noise_density_mps2_rthz'])
@@ -136,3 +149,42 @@ def test_a_vibration_that_reaches_every_imu_is_not_read_as_noise():
     for key in ('chassis.roll', 'body.gyro_y', 'potentiometer'):
         assert est.channels[key].sd == pytest.approx(plain.channels[key].sd, rel=0.1), key
         assert est.channels[key].coherent_share < 0.2, key
+
+
+def test_the_orientation_error_is_read_against_the_imus_own_gyros():
+    # An attitude filter's slow error at 1.7x the sheet's level and half its correlation
+    # time (its drive, all that shows above 1 Hz, 5.8x the sheet's), white noise of 0.8
+    # mrad and the sheet's 0.1 deg quantisation: in 2-8 Hz the slow error holds several
+    # times the white part, so a level from the band above 12 Hz alone reads it as white.
+    imu = SHEET['imu']
+    res, tau = imu['orientation_resolution_rad'], imu['orientation_error_tau_s']
+    sigma, white = 1.7 * imu['orientation_accuracy_rad'], 0.0008
+    a = np.exp(-1.0 / (RATE * tau / 2))
+
+    def error(rng, n):
+        drive = rng.normal(0, sigma * np.sqrt(1 - a * a), n)
+        drive[0] = rng.normal(0, sigma)
+        return scipy.signal.lfilter([1.0], [1.0, -a], drive) + rng.normal(0, white, n)
+
+    def quantised(s):
+        imus = [dataclasses.replace(m, orientation=quaternion_rpy(
+            np.round(noise.rpy_quaternion(m.orientation) / res) * res)) for m in s.imus]
+        return dataclasses.replace(s, imus=tuple(imus))
+    gyro = {'chassis.gyro_x': 0.01, 'body.gyro_x': 0.006}       # 2.3x and 1.4x the sheet
+    runs = [quantised(streams(gyro, seed=k, roll_error=error)) for k in range(4)]
+    est = noise.estimate(runs, SHEET)
+    spec = est.spec(SHEET)
+    # the drive at the sheet's correlation time: sigma sqrt(tau / (tau / 2)); the white
+    # level: the noise and the quantisation (res^2 / 12 for a signal that crosses many
+    # steps). Over 12 seeds of these 4 runs the ratios to these had sd 3.2 % and 3.9 %
+    # (means 1.00, 0.99): 12 % is 3 sd or more.
+    for name in ('chassis', 'body'):
+        drift, level = est.channels[f'{name}.roll_drift'], est.channels[f'{name}.roll']
+        assert drift.sd == pytest.approx(sigma * np.sqrt(2.0), rel=0.12), name
+        assert level.sd == pytest.approx(np.hypot(white, res / np.sqrt(12)), rel=0.12), name
+        assert drift.method == level.method == noise.ORIENTATION_METHOD
+        over = spec['imu_overrides'][name]
+        assert over['orientation_accuracy_rad'] == drift.sd
+        assert over['orientation_noise_rad'] == pytest.approx(white, rel=0.2), name
+    # the sheet's levels are the prior, reported beside
+    assert est.channels['chassis.roll_drift'].prior_sd == imu['orientation_accuracy_rad']
