@@ -19,7 +19,10 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 INSTALL = REPO / 'ros_ws' / 'install'
 SHARE = INSTALL / 'ntv_bringup' / 'share' / 'ntv_bringup'
-HAVE_LAUNCH = importlib.util.find_spec('launch') is not None
+# the ROS launch package itself: a directory named launch on the path (a namespace
+# package, no origin) is not it (once in CI: "cannot import name 'LaunchContext'")
+_LAUNCH_SPEC = importlib.util.find_spec('launch')
+HAVE_LAUNCH = _LAUNCH_SPEC is not None and _LAUNCH_SPEC.origin not in (None, 'namespace')
 
 
 def _load(name):

@@ -24,7 +24,11 @@ from ntv_sim.run import RunRequest, simulate_run
 
 plt.switch_backend('Agg')
 
-LEAN_M = 0.06
+# 3x the lean's detection threshold: its nominal held-out residual is beyond the floor
+# on average (1.11 of it), so the waterfall has a first bar. At 2x, 6 cm, it was 1.01,
+# then 0.99 once the orientation error's level came from the data: a lean that small
+# shows in the band x phase cells, not in the mean.
+LEAN_M = 0.09
 EFFECTS = ['driver_lean', 'accel_bias', 'imu_misalignment']
 SECTIONS = ('summary', 'cells', 'residuals', 'waterfall', 'candidates', 'text', 'json')
 CHROMIUM = Path('/usr/bin/chromium')
