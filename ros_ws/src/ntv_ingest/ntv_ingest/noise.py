@@ -357,8 +357,8 @@ def orientation_levels(runs: Sequence[SensorStreams], i: int, rate_hz: float,
         return nll + float(np.sum((u - u0) ** 2)) / (2 * prior_var), g + (u - u0) / prior_var
     res = optimize.minimize(cost, u0, jac=True, method='L-BFGS-B')
     white, drive = np.exp(res.x)
-    a = np.exp(-1.0 / (rate_hz * tau_s))
-    return float(white), float(np.sqrt(drive / (1 - a * a))), int(p.size)
+    return (float(white), float(np.sqrt(drive / gauss_markov_drive(1.0, tau_s, rate_hz))),
+            int(p.size))
 
 
 def estimate(runs: Sequence[SensorStreams], prior: dict[str, Any]) -> NoiseEstimate:
