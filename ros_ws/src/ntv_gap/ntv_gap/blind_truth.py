@@ -311,15 +311,19 @@ def simulate(case_model: ipm.IpmModel, draw: CaseDraw, driver: Driver, speed_mps
     """The truth's dynamics at 1 kHz: its path and driver drive the simulator (step
     TRUTH_DT_S); ``plugins``: the force plugins of a path. Returns the motion, the path on
     its grid, the model after the dynamics effects and the bank."""
-    cfg = ipm_sim.RunConfig(speed_mps, tilt, duration_s=duration_s, dt_s=TRUTH_DT_S,
+    p = path(draw.course, driver, speed_mps, duration_s)
+    forces = plugins(p)
+    # TRUTH_DT_S, or less where an effect needs less (strong strut friction)
+    step = ipm_sim.step_at_most(KINEMATICS_RATE_HZ, min(TRUTH_DT_S, ipm_sim.step_limit(
+        tilt, dynamics, road, forces)))
+    cfg = ipm_sim.RunConfig(speed_mps, tilt, duration_s=duration_s, dt_s=step,
                             sample_rate_hz=KINEMATICS_RATE_HZ)
     th = cfg.t_half
-    p = path(draw.course, driver, speed_mps, duration_s)
     on_half = p.at(th)
     theta = driver_tilt(p, driver, case_model, th) if tilt == 'driver' else np.zeros((th.size, 3))
     inputs = {'theta': theta, 'speed': on_half.speed, 'yaw_rate': on_half.yaw_rate}
     sim = ipm_sim.make_simulator(case_model, cfg, inputs=inputs, dynamics=dynamics, road=road,
-                                 plugins=plugins(p))
+                                 plugins=forces)
     motion = sim.run()
     return motion, p.at(motion.t), sim.model, sim.setup.drive.bank_rad
 

@@ -4,8 +4,10 @@ Figures (keys carry their unit), all on the 20 s slalom at 8 m/s with the driver
 
 * ``sim_kernel_real_time_factor``: simulated seconds per wall second of the simulator's
   kernel (:func:`ntv_sim.model.schur_code.kernel`: ``multibody.integrate`` with the Schur
-  factor unrolled) over the whole run in one call, at the default step ``ipm_sim.DT_S``
-  (``sim_dt_s``); ``sim_step_us`` is that per step;
+  factor unrolled) over the whole run in one call, at the step the simulator chooses for
+  it (``sim_dt_s``: ``ipm_sim.DT_S``, by measured accuracy); ``sim_step_us`` is that per
+  step; ``sim_kernel_fine_real_time_factor`` the same kernel at ``ipm_sim.FINE_DT_S``
+  (1 ms, the step of every run before that choice, and MuJoCo's below);
 * ``baseline_generic_real_time_factor``: the previous kernel,
   :func:`ntv_sim.model.multibody.integrate` (sparse loops over the pattern; the generated
   one's template, kept as this baseline), at the same step; ``sim_kernel_vs_generic``;
@@ -24,12 +26,20 @@ Figures (keys carry their unit), all on the 20 s slalom at 8 m/s with the driver
   projection likewise dense (same model functions, called from Python), at the default
   step; ``speedup_vs_numpy`` against ``sim_step_us``.
 
+* ``batch_variants`` copies of that slalom in one call (``multibody.integrate_many``: the
+  kernel in threads, one per core of ``batch_cores``), each with its own masses and spring
+  and tire rates (+-20 %, one drive): ``batch_sim_s_per_wall_s_per_core`` simulated
+  seconds per wall second per core, ``batch_vs_mujoco_per_core`` that against
+  the single MuJoCo rollout at 1 ms, ``batch_vs_kernel_per_core`` against the single
+  run of the kernel.
+
 Every figure is the median of ``repeats`` runs; the ratios are medians of the ratios of
 runs taken back to back (interleaved), since these machines are noisy.
 """
 from __future__ import annotations
 
 from collections.abc import Callable
+import os
 import time
 from typing import Any
 
@@ -56,7 +66,7 @@ def _times(fn: Callable[[], object], repeats: int) -> list[float]:
     return out
 
 
-def _slalom_inputs(model: ipm.IpmModel, dt_s: float = ipm_sim.DT_S
+def _slalom_inputs(model: ipm.IpmModel, dt_s: float = 0.0
                    ) -> tuple[ipm_sim.IpmSimulator, tuple[Any, ...], int]:
     """The simulator of the benchmark's slalom, the arguments of its whole-run
     :func:`~ntv_sim.model.multibody.integrate` call and its number of steps."""
@@ -67,6 +77,28 @@ def _slalom_inputs(model: ipm.IpmModel, dt_s: float = ipm_sim.DT_S
     steps = cfg.n_samples * n
     args = (sim.q, sim.qd, cfg.dt_s, steps, n, sim.tables, sim.q_extra, sim.rows, sim.forces)
     return sim, args, steps
+
+
+BATCH_VARIANTS = 256
+BATCH_SPREAD = 0.2            # each varied parameter within +-20 % of the tables'
+
+
+def _batch_calls(args: tuple[Any, ...], n: int) -> list[tuple[Any, ...]]:
+    """The kernel's arguments for ``n`` variants of the slalom of ``args``: masses and
+    inertias, spring and tire rates and dampings scaled by factors spread over
+    +-BATCH_SPREAD (the geometry unchanged, so every variant starts from the nominal rest
+    state), one drive."""
+    q, qd, h, steps, every, tables, q_extra, rows, forces = args
+    rng = np.random.default_rng(0)
+    f = [rng.permutation(1.0 + BATCH_SPREAD * np.linspace(-1.0, 1.0, n)) for _ in range(3)]
+    sp, tr = forces.springs, forces.tires
+    return [(q, qd, h, steps, every, tables, q_extra, rows._replace(minv=rows.minv / f[0][v]),
+             forces._replace(mass=forces.mass * f[0][v],
+                             springs=sp._replace(stiffness=sp.stiffness * f[1][v],
+                                                 damping=sp.damping * f[1][v]),
+                             tires=tr._replace(stiffness=tr.stiffness * f[2][v],
+                                               damping=tr.damping * f[2][v])))
+            for v in range(n)]
 
 
 def _numpy_step(model: ipm.IpmModel, sim: ipm_sim.IpmSimulator) -> Callable[[Any, Any, int],
@@ -138,6 +170,7 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     model = vehicle.load().model
     sim, args, steps = _slalom_inputs(model)
     kernel = schur_code.kernel(sim.rows)
+    _, fine_args, _ = _slalom_inputs(model, ipm_sim.FINE_DT_S)
     kernel.integrate(*args)                                # warm (and compile if cold)
     mb.integrate(*args)
     step = _numpy_step(model, sim)
@@ -155,10 +188,14 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
     def whole() -> None:
         simulate_run(request)
     whole()
+    batch = _batch_calls(args, BATCH_VARIANTS)
+    cores = len(os.sched_getaffinity(0))
     mj_run, mj_info = _mujoco_runner(model, sim, MUJOCO_DT_S)
     mj2_run, _ = _mujoco_runner(model, sim, MUJOCO_DEFAULT_DT_S)
-    ours, gen, walls, base, mj, mj2 = [], [], [], [], [], []
+    ours, gen, walls, base, mj, mj2, bat, fine = [], [], [], [], [], [], [], []
     for _ in range(repeats):
+        bat.append(_times(lambda: mb.integrate_many(kernel.integrate, batch), 1)[0])
+        fine.append(_times(lambda: kernel.integrate(*fine_args), 1)[0])
         ours.append(_times(lambda: kernel.integrate(*args), 1)[0])
         gen.append(_times(lambda: mb.integrate(*args), 1)[0])
         if mj_run is not None and mj2_run is not None:
@@ -173,6 +210,7 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
         'sim_dt_s': float(sim.config.dt_s),
         'sim_kernel_real_time_factor': float(SLALOM_DURATION_S / np.median(ours_a)),
         'sim_step_us': float(np.median(step_us)),
+        'sim_kernel_fine_real_time_factor': float(SLALOM_DURATION_S / np.median(fine)),
         'baseline_generic_real_time_factor': float(SLALOM_DURATION_S / np.median(gen_a)),
         'sim_kernel_vs_generic': float(np.median(gen_a / ours_a)),
         'sim_run_wall_s': float(np.median(walls_a)),
@@ -182,17 +220,28 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
         'speedup_vs_numpy': float(np.median(np.array(base) / step_us)),
         'repeats': repeats,
     }
+    bat_a = np.array(bat)
+    per_core = BATCH_VARIANTS * SLALOM_DURATION_S / bat_a / cores
+    out.update({'batch_variants': BATCH_VARIANTS, 'batch_cores': cores,
+                'batch_wall_s': float(np.median(bat_a)),
+                'batch_sim_s_per_wall_s_per_core': float(np.median(per_core)),
+                'batch_vs_kernel_per_core': float(np.median(per_core * ours_a
+                                                            / SLALOM_DURATION_S))})
     if mj:
         mj_a, mj2_a = np.array(mj), np.array(mj2)
         out['mujoco_real_time_factor'] = float(SLALOM_DURATION_S / np.median(mj_a))
         out['sim_kernel_vs_mujoco'] = float(np.median(mj_a / ours_a))
         out['mujoco_2ms_real_time_factor'] = float(SLALOM_DURATION_S / np.median(mj2_a))
         out['sim_kernel_vs_mujoco_2ms'] = float(np.median(mj2_a / ours_a))
+        out['sim_kernel_fine_vs_mujoco'] = float(np.median(mj_a / np.array(fine)))
+        out['batch_vs_mujoco_per_core'] = float(np.median(per_core * mj_a
+                                                          / SLALOM_DURATION_S))
         out['mujoco_version'] = mj_info
         out['mujoco_setup'] = 'pure MJCF (ntv_sim.mujoco_ipm), Euler, rollout'
     else:
         for key in ('mujoco_real_time_factor', 'sim_kernel_vs_mujoco',
-                    'mujoco_2ms_real_time_factor', 'sim_kernel_vs_mujoco_2ms'):
+                    'mujoco_2ms_real_time_factor', 'sim_kernel_vs_mujoco_2ms',
+                    'batch_vs_mujoco_per_core', 'sim_kernel_fine_vs_mujoco'):
             out[key] = None
         out['mujoco_reason'] = mj_info
     return out

@@ -51,6 +51,9 @@ class Effect:
     doc: str
     apply: Callable[..., Any]    # dynamics: (RunSetup, params) -> RunSetup;
                                  # sensor: (SensorStreams, params) -> SensorStreams
+    # dynamics: the largest integration step (s) at which the effect is simulated
+    # accurately, given its parameters (None: the model's own, ipm_sim.DT_S)
+    max_step_s: Callable[[Mapping[str, float]], float] | None = None
 
     def defaults(self) -> dict[str, float]:
         return {p.name: 0.0 for p in self.params}
@@ -92,6 +95,24 @@ def _joint_friction(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
                                                    p['strut_coulomb_n']))
 
 
+# The steps these two effects need, measured against a 0.125-0.25 ms reference over the
+# 20 s slalom at 8 m/s (notes/speed.md): the 12-40 Hz RMS of the step's error in the IMUs'
+# accelerations against that of the signal. Friction, F_c tanh(v / 0.01 m/s), is a
+# damper of F_c / 0.01 N s/m near rest: RK4 goes unstable at F_c h ~ 0.15-0.2 N s
+# (F_c = 200 N at 1 ms: the error 6x the signal); at F_c h <= 0.06 N s every level from
+# 30 to 400 N is within 0.8 % up to 1 ms (at 2 ms, 60 N: 2.7 %). The road drives the
+# tires at up to 80 Hz (10 cycles/m at 8 m/s): at 2 ms 0.8-1.8 % (typical to 10x typical
+# level), at 1 ms 0.14-0.33 %.
+FRICTION_STEP_NS = 0.06       # N s: the largest step times F_c
+FRICTION_MAX_STEP_S = 1e-3
+ROAD_STEP_S = 1e-3
+
+
+def _friction_step(p: Mapping[str, float]) -> float:
+    f_c = p['strut_coulomb_n']
+    return min(FRICTION_MAX_STEP_S, FRICTION_STEP_NS / f_c) if f_c > 0 else math.inf
+
+
 def _road_roughness(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
     layout = setup.model.data['layout']
     profile = iso8608_profile(p['gd_n0_m3'], int(p.get('seed', 0)),
@@ -110,14 +131,25 @@ def _tire_lateral_compliance(setup: RunSetup, p: Mapping[str, float]) -> RunSetu
         return setup
     d = setup.drive
     h = float(d.t[1] - d.t[0])
-    # exact ZOH discretisation of the lag over each half step: F_k = a_k F_k-1 + (1 - a_k) f_k
-    a = np.exp(-h * np.maximum(d.speed, 0.0) / sigma)
-    lateral = np.empty_like(d.lateral)
-    acc = 0.0
-    for k, (ak, fk) in enumerate(zip(a, d.lateral)):
-        acc = ak * acc + (1.0 - ak) * fk
-        lateral[k] = acc
-    return replace(setup, drive=replace(d, lateral=lateral))
+    # exact over each half step for f linear in it (first-order hold), the time constant
+    # at the step's mean speed: F_k = a F_k-1 + (1 - a) f_k-1 + c (f_k - f_k-1), with
+    # a = exp(-x), c = 1 - (1 - a) / x, x = h v / sigma. (The zero-order hold F_k = a F_k-1
+    # + (1 - a) f_k lags by half a step: 1.6 % of the 12-40 Hz accelerations at 1 ms.)
+    x = h * np.maximum(0.5 * (d.speed[1:] + d.speed[:-1]), 0.0) / sigma
+    one_less_a = -np.expm1(-x)
+    c = np.where(x > 1e-8, 1.0 - one_less_a / np.maximum(x, 1e-300), 0.5 * x)
+    return replace(setup, drive=replace(d, lateral=_first_order_hold_lag(
+        d.lateral, 1.0 - one_less_a, one_less_a, c)))
+
+
+@njit(cache=True)
+def _first_order_hold_lag(f: Array, a: Array, b: Array, c: Array) -> Array:
+    """F_0 = 0, F_k = a F_k-1 + b f_k-1 + c (f_k - f_k-1) (a, b, c per interval)."""
+    out = np.empty_like(f)
+    out[0] = 0.0
+    for k in range(1, f.size):
+        out[k] = a[k - 1] * out[k - 1] + b[k - 1] * f[k - 1] + c[k - 1] * (f[k] - f[k - 1])
+    return out
 
 
 def _driver_lean(setup: RunSetup, p: Mapping[str, float]) -> RunSetup:
@@ -228,7 +260,7 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            'Friction in the suspension pivots and struts. Pivot friction of the six-link '
            'mechanism is not modelled: with theta_d prescribed the mechanism moves as one '
            'rigid assembly and its pivot torques cancel in the roll dynamics.',
-           _joint_friction),
+           _joint_friction, _friction_step),
     Effect('road_roughness', 'dynamics',
            (Param('gd_n0_m3', 'm^3', 0.0, 1e-3, 64e-6,
                   'ISO 8608 displacement PSD Gd(n0) at n0 = 0.1 cycle/m of each track '
@@ -246,7 +278,7 @@ LIBRARY: dict[str, Effect] = {e.name: e for e in (
            'two-number form, a constant its one-number form)',
            'A road height profile under the tires instead of a flat road: W2 and W3 on the '
            'right and left track, W1 (front and rear wheel) on the centre line, their mean.',
-           _road_roughness),
+           _road_roughness, lambda p: ROAD_STEP_S),
     Effect('imu_misalignment', 'sensor',
            (Param('chassis_roll_rad', 'rad', -0.1, 0.1, 0.02, 'roll of the chassis IMU mount'),
             Param('body_roll_rad', 'rad', -0.1, 0.1, 0.02, 'roll of the body IMU mount')),

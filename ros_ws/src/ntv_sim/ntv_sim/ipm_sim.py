@@ -26,20 +26,23 @@ A run goes one way, and :func:`make_simulator` is the one place that takes it::
 An effect changes the model or the inputs before the simulator exists; the simulator
 only reads its setup.
 
-The integration step is :data:`DT_S` = 1 ms (RK4 + projection, :mod:`.model.multibody`).
-On the nominal slalom 2.5 ms would do (notes/speed.md: against a 0.25 ms reference over
-the 20 s slalom at 8 m/s, 3e-7 rad in roll, 4e-5 m/s^2 at the IMUs, 1.6e-3 N in a tire's
-normal force), but not under the effects: with a rough road and strut friction (the
-shipped test set) the 12-40 Hz accelerations at 2.5 ms differ by 32 % (chassis accel_y,
-8.0 m/s: RMS 0.324 against 0.245 m/s^2 at 1 ms) and the diagnosis's road level by 26 %
-(Gd 1.10e-4 against 8.67e-5 m^3). A step is chosen per model and effects by that
-measurement, not by the nominal run alone. The fastest mode of the model, a side wheel
-on its tire (k = 1.1e5 N/m on 8.6 kg plus the suspension), has omega ~ 125 rad/s.
+The integration step (RK4 + projection, :mod:`.model.multibody`) is chosen by measured
+accuracy (notes/speed.md: each output against a 0.125-0.25 ms reference over the 20 s
+slalom at 8 m/s). :data:`DT_S` = 2.5 ms for the model and the effects whose inputs are
+smooth: the step's error is 4e-5 m/s^2 at most in the IMUs' accelerations (0.15 % of
+their noise per sample), 3e-7 rad in roll, 2e-3 N in a tire's normal force, under 0.8 % of
+the signal's own 12-40 Hz content. A dynamics effect that needs less says so
+(``Effect.max_step_s``: strut friction, a rough road); force plugins and road functions,
+whose content the tables do not show, and the tilt controller's motor and end stops run
+at :data:`FINE_DT_S` = 1 ms, the step of every run before this choice.
+The fastest mode of the model, a side wheel on its tire (k = 1.1e5 N/m on 8.6 kg plus the
+suspension), has omega ~ 125 rad/s: omega h = 0.31 at 2.5 ms, against RK4's 2.8.
 """
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
+import math
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -52,7 +55,7 @@ from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
 from ntv_sim.model import schur_code
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
-from ntv_sim.sensors.models import RPY
+from ntv_sim.sensors.models import RPY, quaternion_rpy
 from ntv_sim.validity import RunStatus, first_departure, static_rollover_angle
 
 Array = npt.NDArray[np.float64]
@@ -62,13 +65,35 @@ RoadFn = Callable[[Array, str], Array]                 # (s, tire) -> road heigh
 AccelFn = Callable[[int, Array, Array], Array]         # (grid row, q, qd) -> q''
 
 
-DT_S = 1e-3        # the default integration step (module docstring: why not 2.5 ms)
+DT_S = 2.5e-3       # the default integration step (module docstring: measured)
+FINE_DT_S = 1e-3    # inputs the tables do not hold: plugins, road functions, the motor
 
 
 def step_for(sample_rate_hz: float, nominal_s: float = DT_S) -> float:
     """The integration step nearest ``nominal_s`` that divides the sample period into a
-    whole number of steps (1 ms at 100 Hz; 1.005 ms for a sensor 0.5 % slow, 99.5 Hz)."""
+    whole number of steps (2.5 ms at 100 Hz; 2.513 ms for a sensor 0.5 % slow, 99.5 Hz)."""
     return 1.0 / (sample_rate_hz * max(1, round(1.0 / (sample_rate_hz * nominal_s))))
+
+
+def step_at_most(sample_rate_hz: float, max_s: float) -> float:
+    """The largest step of at most ``max_s`` that divides the sample period."""
+    return 1.0 / (sample_rate_hz * max(1, math.ceil(1.0 / (sample_rate_hz * max_s) - 1e-9)))
+
+
+def effects_step(dynamics: Sequence[tuple[Any, Mapping[str, Any]]]) -> float:
+    """The largest step at which these dynamics effects are accurate (``Effect.max_step_s``
+    of their parameters; inf: no bound of their own)."""
+    need = [float(e.max_step_s(p)) for e, p in dynamics
+            if getattr(e, 'max_step_s', None) is not None]
+    return min(need, default=math.inf)
+
+
+def step_limit(tilt: str, dynamics: Sequence[tuple[Any, Mapping[str, Any]]] = (),
+               road: RoadFn | None = None, plugins: Sequence[PluginFn] = ()) -> float:
+    """The step a run is given (module docstring): FINE_DT_S with the tilt controller, a
+    road function or force plugins, else DT_S; less where a dynamics effect needs less."""
+    base = FINE_DT_S if (tilt == 'controller' or road is not None or plugins) else DT_S
+    return min(base, effects_step(dynamics))
 
 
 @dataclass(frozen=True)
@@ -78,10 +103,11 @@ class RunConfig:
     speed_mps: float
     tilt: str = 'driver'
     duration_s: float = 20.0
-    dt_s: float = 0.0            # s; 0: the step nearest DT_S that divides the sample period
+    dt_s: float = 0.0            # s; 0: chosen (step_limit), dividing the sample period
     sample_rate_hz: float = 100.0
     mirror: bool = False
     undamped: bool = False
+    auto_step: bool = field(default=False, init=False, compare=False)   # dt_s was 0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.speed_mps) and self.speed_mps >= 0):
@@ -93,7 +119,9 @@ class RunConfig:
         if not (np.isfinite(self.sample_rate_hz) and self.sample_rate_hz > 0):
             raise ValueError(f'sample rate must be > 0 Hz, got {self.sample_rate_hz}')
         if self.dt_s == 0.0:
-            object.__setattr__(self, 'dt_s', step_for(self.sample_rate_hz))
+            object.__setattr__(self, 'auto_step', True)
+            object.__setattr__(self, 'dt_s', step_for(
+                self.sample_rate_hz, FINE_DT_S if self.tilt == 'controller' else DT_S))
         if not (0 < self.dt_s <= 0.01):
             raise ValueError(f'dt must be in (0, 0.01] s, got {self.dt_s}')
         ratio = 1.0 / (self.sample_rate_hz * self.dt_s)
@@ -107,6 +135,23 @@ class RunConfig:
         its tilt prescribed (the record's theta_d drives J_r,d)."""
         return cls(speed_mps, 'driver', duration_s=float(t[-1] - t[0]), dt_s=dt_s,
                    sample_rate_hz=1.0 / float(t[1] - t[0]))
+
+    def for_effects(self, dynamics: Sequence[tuple[Any, Mapping[str, Any]]] = (),
+                    road: RoadFn | None = None, plugins: Sequence[PluginFn] = ()
+                    ) -> RunConfig:
+        """This run with its step for these effects: a chosen step (``dt_s`` 0) made fine
+        enough (:func:`step_limit`); a step the caller set is kept, unless an effect is
+        inaccurate at it (:func:`effects_step`: refused, its numbers would be wrong)."""
+        if not self.auto_step:
+            need = effects_step(dynamics)
+            if self.dt_s > need * (1.0 + 1e-9):
+                raise ValueError(f'integration step {self.dt_s * 1e3:.4g} ms: these effects '
+                                 f'are simulated accurately at {need * 1e3:.4g} ms or less')
+            return self
+        limit = step_limit(self.tilt, dynamics, road, plugins)
+        if self.dt_s <= limit * (1.0 + 1e-9):
+            return self
+        return replace(self, dt_s=step_at_most(self.sample_rate_hz, limit))
 
     @property
     def steps_per_sample(self) -> int:
@@ -372,6 +417,12 @@ def make_simulator(model: ipm_model.IpmModel, config: RunConfig, *,
     then each dynamics effect (Effect, params) of :mod:`ntv_sim.effects` transforms the
     setup in turn; the simulator is made from the result. ``state``: (q, q') at t = 0
     instead of the static equilibrium at rest."""
+    fine = config.for_effects(dynamics, road, plugins)
+    if fine is not config and inputs:
+        raise ValueError(f'the inputs are sampled for a {config.dt_s * 1e3:.4g} ms step; '
+                         f'these effects need {fine.dt_s * 1e3:.4g} ms (RunConfig.for_effects '
+                         'before sampling them)')
+    config = fine
     course = course or slalom_course(model, config.mirror)
     setup = RunSetup(model, config, scenario_drive(model, config, course, inputs or {}),
                      plugins=tuple(plugins))
@@ -443,6 +494,7 @@ class IpmSimulator:
         self.rows = model.rows(free_tilt=free)
         # multibody.integrate with the Schur factor of these rows unrolled (same numbers)
         self._kernel = schur_code.kernel(self.rows)
+        self._pattern = mb._symbolic(self.rows)      # the Python-stepped paths' solves
         self.forces = model.force_elements(undamped=config.undamped,
                                            strut_friction_n=setup.strut_friction_n,
                                            tilt_stop=free)
@@ -461,6 +513,7 @@ class IpmSimulator:
         self.rollover_angle_rad = static_rollover_angle(
             0.5 * float(model.data['layout']['track_w_m']), height)
         self._out = _Outputs()
+        self._rates: tuple[Array, Array] | None = None
         self._base = 0                 # the sample _out starts at (see forget)
         self._record(0)
         self._check(0)
@@ -507,7 +560,8 @@ class IpmSimulator:
 
     def _record(self, g: int) -> None:
         qdd, lam, fn, fl = mb.accelerations(self.q, self.qd, self.tables.theta[g], self.rows,
-                                            self.forces, self._inputs(g, self.q, self.qd))
+                                            self.forces, self._inputs(g, self.q, self.qd),
+                                            self._pattern)
         o = self._out
         o.q.append(self.q.copy())
         o.qd.append(self.qd.copy())
@@ -604,13 +658,13 @@ class IpmSimulator:
 
         def acc(gi: int, qq: Array, vv: Array) -> Array:
             return mb.accelerations(qq, vv, theta[gi], self.rows, self.forces,
-                                    self._inputs(gi, qq, vv))[0]
+                                    self._inputs(gi, qq, vv), self._pattern)[0]
         q, qd = self.q, self.qd
         worst = 0.0
         for step in range(n):
             g = g0 + 2 * step
             q, qd = rk4_step(acc, q, qd, g, self.config.dt_s)
-            q, qd, viol = mb.project(q, qd, theta[g + 2], self.rows, 2)
+            q, qd, viol = mb.project(q, qd, theta[g + 2], self.rows, 2, self._pattern)
             worst = max(worst, float(viol))
         return q, qd, worst
 
@@ -622,7 +676,6 @@ class IpmSimulator:
         if cfg.tilt == 'controller':
             raise ValueError('tilt controller needs a torque per sample: use advance()')
         n = cfg.steps_per_sample
-        o = self._out
         while not self.done:
             if should_stop is not None and should_stop():
                 raise RunInterrupted(f'run stopped at sample {self.k}')
@@ -643,19 +696,35 @@ class IpmSimulator:
                         break
                     self.advance()
                 continue
-            self.q, self.qd = run.q, run.qd
-            self.max_violation = max(self.max_violation, run.max_violation)
-            for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd),
-                              (o.qdd, run.sample_qdd), (o.lam, run.sample_lam),
-                              (o.fn, run.sample_fn), (o.fl, run.sample_fl)):
-                arrs.extend(new[1:])
-            o.torque.extend(self.tables.torque[sl][2 * n::2 * n])
-            start = self.k + 1
-            self.k += m
-            self._check(start)
+            self._take(run, g0, m)
         return self.motion()
 
+    def _take(self, run: mb.Trajectory, g0: int, m: int) -> None:
+        """Append the ``m`` samples a kernel call from grid row ``g0`` returned, then end
+        the run where they depart from the model."""
+        o = self._out
+        n = self.config.steps_per_sample
+        self.q, self.qd = run.q, run.qd
+        self.max_violation = max(self.max_violation, run.max_violation)
+        for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd),
+                          (o.qdd, run.sample_qdd), (o.lam, run.sample_lam),
+                          (o.fn, run.sample_fn), (o.fl, run.sample_fl)):
+            arrs.extend(new[1:])
+        o.torque.extend(self.tables.torque[g0 + 2 * n:g0 + 2 * m * n + 1:2 * n])
+        start = self.k + 1
+        self.k += m
+        self._check(start)
+
     # -- outputs --------------------------------------------------------------------------
+    def _path_rates(self) -> tuple[Array, Array]:
+        """The path's acceleration and yaw acceleration on the whole grid, computed once:
+        a live run asks for one sample at a time, and the grid of a 10-min run has 1.2e6
+        points (at every sample this took 25 ms, more than the sample's 10 ms)."""
+        if self._rates is None:
+            d = self.setup.drive
+            self._rates = (np.gradient(d.speed, d.t), np.gradient(d.yaw_rate, d.t))
+        return self._rates
+
     def motion(self, start: int = 0) -> VehicleMotion:
         """The motion sampled so far (from sample ``start``), as a :class:`VehicleMotion`."""
         m = self.model
@@ -671,8 +740,8 @@ class IpmSimulator:
         t = index / cfg.sample_rate_hz
         g = index * 2 * cfg.steps_per_sample
         d = self.setup.drive
-        path = PathSamples(d.speed[g], np.gradient(d.speed, d.t)[g], d.yaw_rate[g],
-                           np.gradient(d.yaw_rate, d.t)[g], d.heading[g])
+        accel, yaw_accel = self._path_rates()
+        path = PathSamples(d.speed[g], accel[g], d.yaw_rate[g], yaw_accel[g], d.heading[g])
         b1, b2 = m.tilt_bodies
         roll = q[:, [3 * b1 + 2, 3 * b2 + 2]]
         roll_rate = qd[:, [3 * b1 + 2, 3 * b2 + 2]]
@@ -702,6 +771,36 @@ class IpmSimulator:
             lateral_acceleration=self.tables.lateral[g] / m.total_mass,
             max_constraint_violation=float(self.max_violation), extra=extra,
             status=self.status)
+
+
+def run_batch(sims: Sequence[IpmSimulator], threads: int = 0) -> list[VehicleMotion]:
+    """:meth:`IpmSimulator.run` of several unstarted simulators side by side, in parallel
+    over the cores (:func:`~ntv_sim.model.multibody.integrate_many`; ``threads`` 0: one per
+    core): variants with their own parameters, inputs and effects. Each motion is the one
+    its own ``run()`` gives (the same numbers), ended where the model stops holding (its
+    ``max_constraint_violation`` then covers the steps integrated beyond, to the end). A
+    variant whose whole-run call fails (its constraints lose rank) is run by its own
+    ``run()``, chunk by chunk, which says where."""
+    for sim in sims:
+        if sim.k or sim.plugins or sim.config.tilt == 'controller':
+            raise ValueError('a batch holds unstarted runs with tilt none or driver, '
+                             'without force plugins')
+
+    def whole(sim: IpmSimulator) -> mb.Trajectory | None:
+        cfg = sim.config
+        n = cfg.steps_per_sample
+        try:
+            return sim._kernel.integrate(sim.q, sim.qd, cfg.dt_s, cfg.n_samples * n, n,
+                                         sim.tables, sim.q_extra, sim.rows, sim.forces)
+        except ValueError:
+            return None
+    runs = mb.integrate_many(whole, [(sim,) for sim in sims], threads)
+    for sim, run in zip(sims, runs):
+        if run is None:
+            sim.run()
+        else:
+            sim._take(run, 0, sim.config.n_samples)
+    return [sim.motion() for sim in sims]
 
 
 MIN_STEER_SPEED_MPS = 0.1     # below it the kinematic steering angle is that of 0.1 m/s
@@ -771,8 +870,8 @@ def imu_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, q: Array, q
     ch, sh = np.cos(path.heading), np.sin(path.heading)
     acc = np.column_stack([ch * a_fwd - sh * lat, sh * a_fwd + ch * lat, up])
     omega = np.column_stack([ch * w, sh * w, r])
-    body = Rotation.from_euler(RPY, np.column_stack([psi + bank_rad, np.zeros(n),
-                                                     path.heading]))
+    body = Rotation.from_quat(quaternion_rpy(np.column_stack([psi + bank_rad, np.zeros(n),
+                                                              path.heading])))
     rpy = (body * mount.rotation).as_euler(RPY)
     rpy[:, 0] = _nearest_branch(rpy[:, 0], psi + bank_rad)
     rpy[:, 2] = _nearest_branch(rpy[:, 2], path.heading)

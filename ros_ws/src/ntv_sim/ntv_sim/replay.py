@@ -99,7 +99,7 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
             tilt = (tilt - p['offset_rad']) / (1.0 + p['gain_error'])
     tilt = run.vehicle.potentiometer.theta_d(tilt)     # the effect acts on the reading
     theta = zero_phase_lowpass(tilt, rate, input_cutoff_hz)
-    cfg = ipm_sim.RunConfig.for_record(s.t, run.speed_mps, dt_s)
+    cfg = ipm_sim.RunConfig.for_record(s.t, run.speed_mps, dt_s).for_effects(dyn)
     t_half = cfg.t_half
     path = zero_phase_lowpass(np.column_stack([run.speed, run.yaw_rate]), rate,
                               input_cutoff_hz)

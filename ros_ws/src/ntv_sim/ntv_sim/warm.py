@@ -30,6 +30,8 @@ def warm() -> float:
                                     plugins=(lambda t, q, qd: np.zeros_like(q),))
     plugin.advance()                                                  # accelerations
     effects.iso8608_profile(64e-6, 0, 1.5)(np.linspace(0.0, 1.0, 8), 'W2')
+    ipm_sim.simulate(model, ipm_sim.RunConfig(8.0, 'driver', duration_s=0.05), dynamics=[
+        (effects.LIBRARY['tire_lateral_compliance'], {'relaxation_length_m': 0.4})])
     trike.simulate(trike.load_params(), 'elk', 10.0, duration_s=0.05)
     flue.simulate(flue.load_params(), 'steer', 5.0, duration_s=0.05)
     return time.perf_counter() - t0

@@ -113,3 +113,39 @@ def test_generated_kernel_is_one_module_per_topology(model):
     # the geometry is not part of the pattern: a moved mass centre shares the kernel
     shifted = model.with_mass_centre_shift('m_b2', 0.02)
     assert schur_code.kernel(shifted.rows()) is schur_code.kernel(model.rows())
+
+
+def test_batch_runs_each_variant_as_its_own_run(model):
+    # run_batch (the variants in threads) against each simulator's own run():
+    # variants that differ in masses (driver lean: the geometry too), speed (the drive),
+    # bank (the extra forces), strut friction and tilt mode, the same numbers to the bit;
+    # one of them rolls over and is ended where its own run ends.
+    from ntv_sim import effects as fx
+
+    def sim(speed, tilt='driver', dynamics=()):
+        cfg = ipm_sim.RunConfig(speed, tilt, duration_s=3.0)
+        return ipm_sim.make_simulator(model, cfg, dynamics=[(fx.LIBRARY[n], p)
+                                                            for n, p in dynamics])
+    specs = [(8.0, 'driver', ()), (6.0, 'none', ()),
+             (8.0, 'driver', [('driver_lean', {'offset_m': 0.05})]),
+             (7.0, 'driver', [('road_bank', {'bank_rad': 0.03}),
+                              ('mass_error', {'m_b2_relative': 0.2})]),
+             (8.0, 'driver', [('joint_friction', {p.name: 30.0 for p in
+                                                  fx.LIBRARY['joint_friction'].params})]),
+             (30.0, 'none', ())]
+    alone = [sim(*s).run() for s in specs]
+    batch = ipm_sim.run_batch([sim(*s) for s in specs])
+    assert alone[-1].status.status != 'ok' and alone[0].status.ok
+    for a, b in zip(alone, batch):
+        assert a.status == b.status
+        assert np.array_equal(a.t, b.t)
+        assert np.array_equal(a.body_roll, b.body_roll)
+        assert np.array_equal(a.tire_normal_force, b.tire_normal_force)
+        for k in ('q', 'qd', 'qdd', 'lam'):
+            assert np.array_equal(a.extra[k], b.extra[k]), k
+        if a.status.ok:
+            assert a.max_constraint_violation == b.max_constraint_violation
+        else:       # the batch integrated on to the end: its residual covers more steps
+            assert a.max_constraint_violation <= b.max_constraint_violation < 1e-12
+    with pytest.raises(ValueError, match='unstarted runs'):
+        ipm_sim.run_batch([sim(8.0), sim(8.0, 'controller')])

@@ -48,7 +48,10 @@ by one, since handing them the records costs 2 % of a step (numba 0.68, measured
 """
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+import os
+from typing import Any, NamedTuple, TypeVar
 
 from numba import njit
 import numpy as np
@@ -664,8 +667,10 @@ def _accel_into(q, qd, g, tables, q_extra, rows, elements, sym, ws, qdd, lam):
 
 
 @njit(cache=True, error_model='numpy')
-def accelerations(q, qd, drive, rows, elements, inputs):
-    """Solve (3) for q'' and lambda at one state; ``inputs`` as for :func:`forces`.
+def accelerations(q, qd, drive, rows, elements, inputs, pattern=None):
+    """Solve (3) for q'' and lambda at one state; ``inputs`` as for :func:`forces`;
+    ``pattern``: ``_symbolic(rows)``, made here when not given (12 us of a 20 us call:
+    a caller that solves at every stage makes it once).
 
     Returns q'', lambda and the tire normal and lateral forces.
     """
@@ -673,7 +678,7 @@ def accelerations(q, qd, drive, rows, elements, inputs):
     n3 = q.shape[0]
     nr = rows.kind.shape[0]
     nt = elements.tires.body.shape[0]
-    sym = _symbolic(rows)
+    sym = _symbolic(rows) if pattern is None else pattern
     ws = _workspace(n3, nr, nt)
     qdd = np.zeros(n3)
     lam = np.zeros(nr)
@@ -750,17 +755,18 @@ def _project_step(q, qd, drive, gd, rows, sym, ws):
 
 
 @njit(cache=True, error_model='numpy')
-def project(q, qd, drive, rows, iterations):
+def project(q, qd, drive, rows, iterations, pattern=None):
     """Mass-weighted projection onto Phi(q, t) = 0 and Phi_q q' + Phi_t = 0.
 
     ``iterations`` full Newton steps on the positions, then the exact velocity
     projection at the final q (for set-up; :func:`integrate` uses :func:`_project_step`).
-    Returns new arrays and max|Phi| at the final q.
+    ``pattern`` as for :func:`accelerations`. Returns new arrays and max|Phi| at the
+    final q.
     """
     row_type, row_bi, row_bj, row_si, row_sj, row_v, row_driven, minv = rows
     n3 = q.shape[0]
     nr = row_bi.shape[0]
-    sym = _symbolic(rows)
+    sym = _symbolic(rows) if pattern is None else pattern
     cs, phi, jac, gam, phit, a, y, z, qf, fn, fl, v, dinv = _workspace(n3, nr, 0)
     table = np.ascontiguousarray(drive).reshape(1, 3)
     q = q.copy()
@@ -782,7 +788,7 @@ def project(q, qd, drive, rows, iterations):
     return q, qd, np.abs(phi).max()
 
 
-@njit(cache=True, error_model='numpy')
+@njit(cache=True, error_model='numpy', nogil=True)
 def integrate(q, qd, h, n_steps, sample_every, tables, q_extra, rows, elements):
     """Classical RK4 with projection, n_steps of size h; returns a :class:`Trajectory`.
 
@@ -854,6 +860,23 @@ def integrate(q, qd, h, n_steps, sample_every, tables, q_extra, rows, elements):
         if viol > worst:
             worst = viol
     return Trajectory(q, qd, out_q, out_qd, out_qdd, out_lam, out_fn, out_fl, worst)
+
+
+T = TypeVar('T')
+
+
+def integrate_many(kernel: Callable[..., T], calls: Sequence[tuple[Any, ...]],
+                   threads: int = 0) -> list[T]:
+    """``kernel(*args)`` for every ``args`` in ``calls``, in parallel over the cores: the
+    variants of one run (the Monte Carlo floor, a candidate's sensitivity columns, a
+    sweep's points). ``kernel`` is :func:`integrate` or a generated one (:mod:`.schur_code`):
+    it releases the GIL (``nogil``), so threads run the variants side by side without
+    copying the input tables into other processes. ``threads``: 0 = one per core."""
+    n = threads or len(os.sched_getaffinity(0))
+    if n <= 1 or len(calls) <= 1:
+        return [kernel(*args) for args in calls]
+    with ThreadPoolExecutor(min(n, len(calls))) as pool:
+        return list(pool.map(lambda args: kernel(*args), calls))
 
 
 @njit(cache=True, error_model='numpy')

@@ -40,13 +40,28 @@ RPY = 'xyz'
 
 
 def rotation_rpy(rpy: Array) -> Array:
-    """R = Rz(yaw) Ry(pitch) Rx(roll), (N, 3, 3): sensor frame -> world frame."""
-    return Rotation.from_euler(RPY, rpy).as_matrix()
+    """R = Rz(yaw) Ry(pitch) Rx(roll), (N, 3, 3): sensor frame -> world frame.
+
+    Written out, as :func:`quaternion_rpy` is: scipy's ``Rotation.from_euler`` took 2 ms
+    for a 20 s run's 2001 angles, a tenth of the run's simulation."""
+    rpy = np.asarray(rpy, float)
+    c, s = np.cos(rpy), np.sin(rpy)
+    cr, cp, cy = c[..., 0], c[..., 1], c[..., 2]
+    sr, sp, sy = s[..., 0], s[..., 1], s[..., 2]
+    return np.stack([np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+                     np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+                     np.stack([-sp, cp * sr, cp * cr], -1)], -2)
 
 
 def quaternion_rpy(rpy: Array) -> Array:
-    """Quaternion [x, y, z, w] of the ZYX roll-pitch-yaw angles, (N, 4)."""
-    return Rotation.from_euler(RPY, rpy).as_quat()
+    """Quaternion [x, y, z, w] of the ZYX roll-pitch-yaw angles, (N, 4): q_z(yaw) q_y(pitch)
+    q_x(roll), as scipy's ``from_euler('xyz', rpy)`` composes it (the same sign)."""
+    rpy = np.asarray(rpy, float)
+    c, s = np.cos(0.5 * rpy), np.sin(0.5 * rpy)
+    cr, cp, cy = c[..., 0], c[..., 1], c[..., 2]
+    sr, sp, sy = s[..., 0], s[..., 1], s[..., 2]
+    return np.stack([sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
+                     cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy], -1)
 
 
 def rpy_quaternion(quat: Array) -> Array:
@@ -79,11 +94,11 @@ class SensorStreams:
 
 def ideal_imu(body: BodyMotion) -> ImuStream:
     """Exact sensor-frame readings of a mounting point."""
-    to_world = Rotation.from_euler(RPY, body.orientation_rpy)
+    to_world = rotation_rpy(body.orientation_rpy)
     f_world = body.acceleration + np.array([0.0, 0.0, GRAVITY])
-    return ImuStream(body.name, to_world.as_quat(),
-                     to_world.apply(body.angular_velocity, inverse=True),   # R^T w
-                     to_world.apply(f_world, inverse=True))                 # R^T f
+    return ImuStream(body.name, quaternion_rpy(body.orientation_rpy),
+                     np.einsum('nji,nj->ni', to_world, body.angular_velocity),   # R^T w
+                     np.einsum('nji,nj->ni', to_world, f_world))                 # R^T f
 
 
 def _quantise(x: Array, lsb: float, limit: float | None = None) -> Array:
