@@ -182,13 +182,14 @@ def stationarity_cells(blocks: Sequence[rs.Block], realisation: Sequence[cd.Arra
 
 
 def bench_diagnosis(workers: int = 2, duration_s: float = 20.0,
-                    effect: tuple[str, dict[str, float]] = ('driver_lean', {'offset_m': 0.02})
+                    effect: tuple[str, dict[str, float]] = ('driver_lean', {'offset_m': 0.09})
                     ) -> dict[str, Any]:
     """Wall time of one diagnosis of 3 fit + 1 held-out runs (``ntv bench``).
 
-    The runs are made in a temp dir: nominal model plus one effect (default a 2 cm
-    driver lean), full sensor chain, written as bags and read back like real ones.
-    Keys carry their units."""
+    The runs are made in a temp dir: nominal model plus one effect (default a 9 cm driver
+    lean, 3x its detection threshold: named, so the compound selection runs on top of
+    it), full sensor chain, written as bags and read back like real ones. Keys carry
+    their units."""
     layout = ((4.7, 'driver'), (5.5, 'none'), (6.9, 'driver'), (8.0, 'driver'))
     with tempfile.TemporaryDirectory(prefix='ntv_gap_bench_') as tmp:
         eff = Path(tmp) / 'effects.yaml'
@@ -215,4 +216,5 @@ def bench_diagnosis(workers: int = 2, duration_s: float = 20.0,
             'gap_diagnosis_run_duration_s': float(duration_s),
             'gap_diagnosis_workers': int(workers),
             'gap_diagnosis_simulations': int(d.sims),
-            'gap_diagnosis_verdict': d.verdict.effect}
+            'gap_diagnosis_verdict': d.verdict.effect,
+            'gap_diagnosis_effects': [m['effect'] for m in d.verdict.effects]}

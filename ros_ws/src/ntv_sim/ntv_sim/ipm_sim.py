@@ -107,7 +107,8 @@ class RunConfig:
     sample_rate_hz: float = 100.0
     mirror: bool = False
     undamped: bool = False
-    auto_step: bool = field(default=False, init=False, compare=False)   # dt_s was 0
+    # the step was chosen (dt_s 0), so for_effects may refine it (kept by replace())
+    auto_step: bool = field(default=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.speed_mps) and self.speed_mps >= 0):
