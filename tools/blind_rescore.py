@@ -6,8 +6,9 @@ as the suite scores them: the scores of an older diagnosis on the same truth.
 
 SUITE_DIR is an ``ntv gap blind --out`` directory (caseNNN/ with the four bags and the
 suite's result.json). Each case's bags go to ``ntv gap diagnose --fit 3 --holdout 1`` of
-the build whose setup.bash is given (its own command line: an older build may not take
-the vehicle file, and then diagnoses without it); its JSON is kept as caseNNN/NAME.json.
+the build whose setup.bash is given, with the case's vehicle file where that build takes
+one (``--vehicle``; an older build diagnoses without it); its JSON is kept as
+caseNNN/NAME.json.
 The verdicts are scored by this build's ``ntv_gap.blind.summarize`` with the truth of
 result.json and the summary written to SUITE_DIR/NAME_summary.json. Run it with this
 build's workspace sourced.
@@ -28,6 +29,12 @@ def _env(setup: Path) -> dict[str, str]:
     return dict(line.split('=', 1) for line in out.decode().split('\0') if '=' in line)
 
 
+def _takes_vehicle(env: dict[str, str]) -> bool:
+    help_text = subprocess.run(['ntv', 'gap', 'diagnose', '--help'], env=env,
+                               capture_output=True, text=True).stdout
+    return '--vehicle' in help_text
+
+
 def _diagnose(case_dir: Path, env: dict[str, str], name: str) -> Path:
     out = case_dir / f'{name}.json'
     if out.is_file():                                  # resumable: kept from a run before
@@ -36,6 +43,10 @@ def _diagnose(case_dir: Path, env: dict[str, str], name: str) -> Path:
     nf = len(blind.FIT_LAYOUT)
     cmd = ['nice', '-n', '10', 'ntv', 'gap', 'diagnose', '--fit', *map(str, bags[:nf]),
            '--holdout', *map(str, bags[nf:]), '--workers', '1', '--json', str(out)]
+    # the case's IMU mountings and sensor sheet, where that build takes a vehicle file
+    # (without it, a build diagnoses against the paper's mountings: a gap in every case)
+    if _takes_vehicle(env):
+        cmd += ['--vehicle', str(case_dir / 'vehicle.yaml')]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if res.returncode != 0:                             # refused: scored as no verdict
         out.write_text(json.dumps({'error': res.stderr.strip().splitlines()[-1:]}))
