@@ -669,8 +669,9 @@ def _accel_into(q, qd, g, tables, q_extra, rows, elements, sym, ws, qdd, lam):
 @njit(cache=True, error_model='numpy')
 def accelerations(q, qd, drive, rows, elements, inputs, pattern=None):
     """Solve (3) for q'' and lambda at one state; ``inputs`` as for :func:`forces`;
-    ``pattern``: ``_symbolic(rows)``, made here when not given (12 us of a 20 us call:
-    a caller that solves at every stage makes it once).
+    ``pattern``: ``_symbolic(rows)``, made here when not given (a caller that solves at
+    every stage makes it once: 17 us a call instead of 20, most of the rest is the
+    dispatch of the records).
 
     Returns q'', lambda and the tire normal and lateral forces.
     """
