@@ -124,9 +124,12 @@ def test_closed_loop_plan_runs_as_launched(ros_graph, ws_env):
 
 @pytest.mark.parametrize('namespace', ['', 'car1'])
 def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path, namespace):
-    """replay_estimation.launch.py [namespace:=car1]: both processes started at once, as
-    ros2 launch does; the replay waits for the estimator (discovery under load takes
-    seconds: started without waiting, the estimator heard the last 0.5 s of 2 s)."""
+    """replay_estimation.launch.py [namespace:=car1]: both processes of the plan, the
+    replay started while the estimator is still finding it; the replay waits for the
+    estimator (discovery under load takes seconds: started without waiting, the estimator
+    heard the last 0.5 s of 2 s). The test's own probe must have found the estimator's
+    publisher before the replay starts: under a loaded suite it found it 1.4 s into the
+    2 s bag (41 estimates heard) and once not at all (make test, fresh clones)."""
     from ntv_bringup import plans
 
     from ntv_msgs.msg import GroundForces
@@ -137,9 +140,12 @@ def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path, na
     prefix = f'/{namespace}' if namespace else ''
     forces = g.collect(GroundForces, f'{prefix}/ntv/ground_forces')
     plan = plans.replay_estimation(str(bag), namespace)
-    est, play = (_start(plans.command(plan, p, SHARE / 'config', INSTALL), ws_env)
-                 for p in (plan.processes[1], plan.processes[0]))
+    est = _start(plans.command(plan, plan.processes[1], SHARE / 'config', INSTALL), ws_env)
     try:
+        heard = g.wait_for(
+            lambda: g.node.count_publishers(f'{prefix}/ntv/ground_forces') > 0, 60)
+        play = _start(plans.command(plan, plan.processes[0], SHARE / 'config', INSTALL),
+                      ws_env)
         play_out = play.communicate(timeout=90)[0]
         g.spin(1.0)
     finally:
@@ -147,6 +153,7 @@ def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path, na
     # the estimator on the bag's time (use_sim_time from the /** file) from the bag's first
     # samples (not the first one: a late /clock or a queue full under load may refuse a
     # few) to its last, on most of its 201 (best-effort inputs may drop some under load)
+    assert heard, 'the probe never found the publisher of the estimates'
     assert play.returncode == 0 and 'warning' not in play_out, play_out[-1500:]
     t = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in forces]
     assert len(t) > 150 and t[0] <= 0.1 and t[-1] >= 1.9, (len(t), t[:1], outs[0][-1500:])
