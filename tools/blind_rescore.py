@@ -35,7 +35,7 @@ def _takes_vehicle(env: dict[str, str]) -> bool:
     return '--vehicle' in help_text
 
 
-def _diagnose(case_dir: Path, env: dict[str, str], name: str) -> Path:
+def _diagnose(case_dir: Path, env: dict[str, str], name: str, vehicle: bool) -> Path:
     out = case_dir / f'{name}.json'
     if out.is_file():                                  # resumable: kept from a run before
         return out
@@ -45,7 +45,7 @@ def _diagnose(case_dir: Path, env: dict[str, str], name: str) -> Path:
            '--holdout', *map(str, bags[nf:]), '--workers', '1', '--json', str(out)]
     # the case's IMU mountings and sensor sheet, where that build takes a vehicle file
     # (without it, a build diagnoses against the paper's mountings: a gap in every case)
-    if _takes_vehicle(env):
+    if vehicle:
         cmd += ['--vehicle', str(case_dir / 'vehicle.yaml')]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if res.returncode != 0:                             # refused: scored as no verdict
@@ -76,10 +76,11 @@ def main() -> int:
     ap.add_argument('--jobs', type=int, default=2, help='cases diagnosed at once')
     args = ap.parse_args()
     env = _env(args.setup)
+    vehicle = _takes_vehicle(env)          # asked once: each `ntv` start takes seconds
     cases = [d for d in sorted(args.suite.glob('case[0-9][0-9][0-9]'))
              if (d / 'result.json').is_file()]
     with ThreadPoolExecutor(args.jobs) as pool:
-        done = list(pool.map(lambda d: _diagnose(d, env, args.name), cases))
+        done = list(pool.map(lambda d: _diagnose(d, env, args.name, vehicle), cases))
     results = [rescore(json.loads((d / 'result.json').read_text()), json.loads(p.read_text()))
                for d, p in zip(cases, done)]
     summary = blind.summarize(results)

@@ -39,13 +39,12 @@ runs taken back to back (interleaved), since these machines are noisy.
 from __future__ import annotations
 
 from collections.abc import Callable
-import os
 import time
 from typing import Any
 
 import numpy as np
 
-from ntv_sim import ipm_sim, mujoco_ipm, vehicle
+from ntv_sim import fanout, ipm_sim, mujoco_ipm, vehicle
 from ntv_sim.model import ipm, schur_code
 from ntv_sim.model import multibody as mb
 from ntv_sim.run import RunRequest, simulate_run
@@ -189,7 +188,7 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
         simulate_run(request)
     whole()
     batch = _batch_calls(args, BATCH_VARIANTS)
-    cores = len(os.sched_getaffinity(0))
+    cores = fanout.default_workers()          # integrate_many's threads
     mj_run, mj_info = _mujoco_runner(model, sim, MUJOCO_DT_S)
     mj2_run, _ = _mujoco_runner(model, sim, MUJOCO_DEFAULT_DT_S)
     ours, gen, walls, base, mj, mj2, bat, fine = [], [], [], [], [], [], [], []

@@ -720,7 +720,7 @@ class IpmSimulator:
     def _path_rates(self) -> tuple[Array, Array]:
         """The path's acceleration and yaw acceleration on the whole grid, computed once:
         a live run asks for one sample at a time, and the grid of a 10-min run has 1.2e6
-        points (at every sample this took 25 ms, more than the sample's 10 ms)."""
+        points (at every sample this took tens of ms, more than the sample's 10 ms)."""
         if self._rates is None:
             d = self.setup.drive
             self._rates = (np.gradient(d.speed, d.t), np.gradient(d.yaw_rate, d.t))

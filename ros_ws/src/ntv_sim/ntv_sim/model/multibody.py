@@ -50,12 +50,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
-import os
 from typing import Any, NamedTuple, TypeVar
 
 from numba import njit
 import numpy as np
 import numpy.typing as npt
+
+from ntv_sim import fanout
 
 Array = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -873,7 +874,7 @@ def integrate_many(kernel: Callable[..., T], calls: Sequence[tuple[Any, ...]],
     sweep's points). ``kernel`` is :func:`integrate` or a generated one (:mod:`.schur_code`):
     it releases the GIL (``nogil``), so threads run the variants side by side without
     copying the input tables into other processes. ``threads``: 0 = one per core."""
-    n = threads or len(os.sched_getaffinity(0))
+    n = threads or fanout.default_workers()
     if n <= 1 or len(calls) <= 1:
         return [kernel(*args) for args in calls]
     with ThreadPoolExecutor(min(n, len(calls))) as pool:
