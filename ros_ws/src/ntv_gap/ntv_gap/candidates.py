@@ -55,6 +55,9 @@ SimTask = tuple[replay.MeasuredRun, Candidate, dict[str, float] | None]
 SimJob = tuple[Sequence[replay.MeasuredRun], Candidate, dict[str, float] | None]  # runs alike
 Progress = Callable[[int], object]  # advanced by the number of simulations done
 CHEAP = ('imu_misalignment', 'accel_bias', 'sensor_delay')
+# a run takes part in the homogeneity test and the Birge ratio for the parameters of which
+# it holds this share of all runs' information (Fitter._homogeneity)
+RUN_INFO_SHARE = 0.05
 STOCHASTIC = ('road_roughness',)
 MAX_ITER = 2
 STEP_TOL_SD = 0.1            # secant Gauss-Newton: stop when every step < 0.1 sd
@@ -497,54 +500,79 @@ class Fitter:
         covariance per run) and the *material* heterogeneity h: the chi^2 that run-specific
         parameters would remove beyond the shared one (sum over runs of the projection of
         the run's post-fit residual on its sensitivities, less its noise expectation k/2),
-        over the chi^2 the shared parameter removes. h is basis-free: a parameter that a
-        run cannot identify (pot gain on a no-tilt run) has a wild per-run estimate but
-        adds no chi^2. With strong effects p is tiny from the nominal tolerance alone
-        (perturbed masses, per-run latency); h says whether the disagreement matters. A
-        constant fitted to a v^2 mechanism on the 4.7-8.0 m/s layout gives h ~ CV^2 ~ 0.16.
+        over the chi^2 the shared parameter removes. With strong effects p is tiny from
+        the nominal tolerance alone (perturbed masses, per-run latency); h says whether
+        the disagreement matters. A constant fitted to a v^2 mechanism on the 4.7-8.0 m/s
+        layout gives h ~ CV^2 ~ 0.16.
+
+        A run takes part for the parameters it identifies: those of which it holds at
+        least ``RUN_INFO_SHARE`` of all runs' information (diagonal of J'J). A parameter a
+        run cannot identify (the potentiometer's gain on a no-tilt run, theta ~ 0) has a
+        sensitivity there that is the replay's response to the reading's noise, and a
+        per-run value of it fits that response, not the effect: on blind seed 48 a no-tilt
+        run's own gain came out 2.1 +- 0.13 (the others' -0.042 to -0.045, truth -0.043)
+        and removed 209 chi^2, which made a right potentiometer fit "heterogeneous".
 
         Third, per parameter, the Birge ratio Q_j / (n_j - 1) of the fit runs' estimates
-        (>= 1; runs that hold less than 5 % of the parameter's information left out): the
-        factor by which the runs' scatter exceeds their stated variances, used to widen
-        the interval (``tolerance_interval``)."""
+        (>= 1; the fit runs that identify it): the factor by which the runs' scatter
+        exceeds their stated variances, used to widen the interval
+        (``tolerance_interval``)."""
         k = len(x)
-        ests: list[Array] = []
-        covs: list[Array] = []
-        infos: list[Array] = []
-        fit_run: list[bool] = []
-        extra = 0.0
-        for b in range(len(e_fit) + len(e_hold)):
-            if b < len(e_fit):
+        n_fit = len(e_fit)
+        per_run = []
+        for b in range(n_fit + len(e_hold)):
+            if b < n_fit:
                 jb, eb = [j[b] for j in jac_fit], e_fit[b]
             else:
-                jb, eb = [j[b - len(e_fit)] for j in jac_hold], e_hold[b - len(e_fit)]
+                jb, eb = [j[b - n_fit] for j in jac_hold], e_hold[b - n_fit]
             a = _gram([[j] for j in jb])
             g = np.array([_inner([jb[i]], [eb]) for i in range(k)])
-            extra += max(0.0, float(g @ np.linalg.pinv(a, rcond=1e-10) @ g) - 0.5 * k)
-            if np.linalg.cond(a) > 1e10:
+            per_run.append((jb, eb, a, g))
+        total = sum(np.diag(a) for _, _, a, _ in per_run)
+        extra = 0.0
+        ests: list[Array] = []           # per run, NaN where it does not identify
+        var: list[Array] = []            # the estimates' variances (sandwich), NaN alike
+        weights: list[Array] = []        # per run, k x k, zero where it does not identify
+        fit_run: list[bool] = []
+        for b, (jb, eb, a, g) in enumerate(per_run):
+            use = np.flatnonzero(np.diag(a) >= RUN_INFO_SHARE * total)
+            if use.size == 0:
                 continue
-            ests.append(x + np.linalg.solve(a, g))
-            covs.append(_sandwich([[jb[i]] for i in range(k)], [eb]))
-            infos.append(np.diag(a))
-            fit_run.append(b < len(e_fit))
+            a_u, g_u = a[np.ix_(use, use)], g[use]
+            extra += max(0.0, float(g_u @ np.linalg.pinv(a_u, rcond=1e-10) @ g_u)
+                         - 0.5 * use.size)
+            if np.linalg.cond(a_u) > 1e10:
+                continue
+            est = np.full(k, np.nan)
+            est[use] = x[use] + np.linalg.solve(a_u, g_u)
+            cov = _sandwich([[jb[i]] for i in use], [eb])
+            w = np.zeros((k, k))
+            w[np.ix_(use, use)] = np.linalg.pinv(cov)
+            v = np.full(k, np.nan)
+            v[use] = np.diag(cov)
+            ests.append(est)
+            var.append(v)
+            weights.append(w)
+            fit_run.append(b < n_fit)
         h = extra / max(pooled_gain, 1e-9)
         birge = np.ones(k)
         for j in range(k):
-            info = np.array([i[j] for i, f in zip(infos, fit_run) if f])
-            use = [r for r, f in enumerate(fit_run) if f and infos[r][j] >= 0.05 * info.sum()]
-            if len(use) < 2:
+            use_j = [r for r, f in enumerate(fit_run) if f and np.isfinite(ests[r][j])]
+            if len(use_j) < 2:
                 continue
-            e = np.array([ests[r][j] for r in use])
-            w = 1.0 / np.array([max(covs[r][j, j], 1e-300) for r in use])
-            m = float(np.sum(w * e) / np.sum(w))
-            birge[j] = max(1.0, float(np.sum(w * (e - m) ** 2)) / (len(use) - 1))
-        if len(ests) < 2:
+            e = np.array([ests[r][j] for r in use_j])
+            wj = 1.0 / np.array([max(var[r][j], 1e-300) for r in use_j])
+            m = float(np.sum(wj * e) / np.sum(wj))
+            birge[j] = max(1.0, float(np.sum(wj * (e - m) ** 2)) / (len(use_j) - 1))
+        dof = sum(int(np.isfinite(e).sum()) for e in ests) - k
+        if len(ests) < 2 or dof <= 0:
             return 1.0, h, birge
-        weights = [np.linalg.pinv(c) for c in covs]
-        wsum = np.linalg.pinv(sum(weights))
-        mean = wsum @ sum(wi @ e for wi, e in zip(weights, ests))
-        q = float(sum((e - mean) @ wi @ (e - mean) for wi, e in zip(weights, ests)))
-        return float(stats.chi2.sf(q, k * (len(ests) - 1))), h, birge
+        mean = np.linalg.pinv(sum(weights)) @ sum(w @ np.nan_to_num(e)
+                                                   for w, e in zip(weights, ests))
+        # a run's unidentified components carry zero weight: set them to the mean
+        dev = [np.where(np.isfinite(e), e, mean) - mean for e in ests]
+        q = float(sum(d @ w @ d for w, d in zip(weights, dev)))
+        return float(stats.chi2.sf(q, dof)), h, birge
 
     def _fit_cheap(self, effect: str) -> tuple[Fit, FitState]:
         d = self.d

@@ -112,11 +112,10 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
                         null_cells=where['cells_null_model'])
     after: list[dict[str, Any]] = []
     realisation = None
-    if verdict.effect not in ('none', 'unexplained'):
-        k = next(i for i, f in enumerate(fits) if f.effect == verdict.effect)
-        if jf is not None:
-            check = cd.nominal_check(fitter, fits[k], jf)
-        first = cp.Member(fits[k], fitted[k][1], data, fits[k].hold_chi2.shrink,
+    start = vd.joint_start(verdict, fits)
+    if start is not None:
+        k = next(i for i, f in enumerate(fits) if f is start)
+        first = cp.Member(start, fitted[k][1], data, start.hold_chi2.shrink,
                           list(verdict.set))
         members, after, notes, n = cp.select(
             data, first, effects or fx.EFFECT_NAMES, member_cells,
@@ -127,9 +126,15 @@ def diagnose(fit_runs: Sequence[replay.MeasuredRun], hold_runs: Sequence[replay.
             members = [replace(m, fit=replace(m.fit, ci90=cd.tolerance_interval(
                 m.fit, m.state, cd.tolerance_columns(cd.Fitter(m.data), fitter.cal_raw))))
                 for m in members]
-        verdict = vd.with_members(verdict, members, notes)
-        realisation = next((list(m.state.realisation) for m in members if m.fit.stochastic),
-                           None)
+        verdict = vd.with_members(verdict, members, notes,
+                                  cp.joint_shrink(start.hold_chi2.before, members[-1].fit))
+        if verdict.effect == 'unexplained':
+            after = []                  # the joint model was not named
+        else:
+            if jf is not None:
+                check = cd.nominal_check(fitter, start, jf)
+            realisation = next((list(m.state.realisation) for m in members
+                                if m.fit.stochastic), None)
     t3 = time.perf_counter()
     return Diagnosis(fit_info, hold_info, where, fits, verdict, calibration, check, gap_excess,
                      {'prepare_s': t1 - t0, 'fit_s': t2 - t1, 'calibration_s': t3 - t2,

@@ -15,7 +15,7 @@ import numpy as np
 from ntv_ingest import check
 from ntv_ingest.options import IngestOptions
 from ntv_ingest.recording import Recording
-from ntv_sim import replay
+from ntv_sim import replay, vehicle
 from ntv_sim.vehicle import Vehicle
 
 
@@ -49,5 +49,9 @@ def from_recording(rec: Recording, v: Vehicle | None = None
 
 def load_run(path: str | Path, options: IngestOptions | None = None, v: Vehicle | None = None
              ) -> tuple[replay.MeasuredRun, RunInfo]:
-    """A bag -> the run (through the ingestion layer, as ``ntv gap diagnose`` reads it)."""
+    """A bag -> the run (through the ingestion layer, as ``ntv gap diagnose`` reads it).
+    The vehicle: ``v``, else the options' vehicle file, else the paper's (a run is never
+    diagnosed against the paper's mountings when the options name another file)."""
+    if v is None and options is not None and options.vehicle is not None:
+        v = vehicle.load(options.vehicle)
     return from_recording(check.read_for('gap', path, options), v)

@@ -103,14 +103,48 @@ def named(f: Fit, members: Sequence[str], added_shrink: float) -> dict[str, Any]
             'added_holdout_shrink': round(float(added_shrink), 4), 'set': list(members)}
 
 
-def with_members(v: Verdict, members: Sequence[Any], notes: Sequence[str]) -> Verdict:
+def with_members(v: Verdict, members: Sequence[Any], notes: Sequence[str],
+                 joint_shrink: float) -> Verdict:
     """The verdict with the joint model of :func:`.compound.select` (``members``: the
-    effects in the order they joined, each fitted on top of the others): its
-    ``effects`` list, and the steps of the selection appended to its reason. Its
-    ``effect`` and ``set`` stay the first effect's."""
+    effects in the order they joined, each fitted on top of the others; ``joint_shrink``:
+    the held-out shrink of them all): its ``effects`` list, and the steps of the
+    selection appended to its reason. Its ``effect`` and ``set`` stay the first
+    effect's. An ``unexplained`` verdict whose best candidate fell short of
+    ``SHRINK_MIN`` alone (:func:`joint_start`) names the joint model when it has more
+    than one member and together they remove ``SHRINK_MIN``; else it stays
+    ``unexplained``, with what the joint model removed in its reason."""
+    reason = '; '.join([v.reason, *notes])
+    if v.effect == 'unexplained':
+        if len(members) < 2 or joint_shrink < SHRINK_MIN:
+            return replace(v, reason=f'{reason}; the joint model removes {joint_shrink:.2f} '
+                                     f'(< {SHRINK_MIN})')
+        z_min = min(m.fit.z_hold for m in members)
+        return replace(v, effect=members[0].fit.effect, set=list(members[0].set),
+                       confidence=float(stats.norm.cdf(z_min - Z_EFFECT)), partial=None,
+                       effects=[named(m.fit, m.set, m.added_shrink) for m in members],
+                       reason=f'{reason}; together they remove {joint_shrink:.2f} of it '
+                              f'(>= {SHRINK_MIN})')
     effects = [named(m.fit, m.set if k else v.set, m.added_shrink)
                for k, m in enumerate(members)]
-    return replace(v, effects=effects, reason='; '.join([v.reason, *notes]))
+    return replace(v, effects=effects, reason=reason)
+
+
+def joint_start(v: Verdict, fits: Sequence[Fit]) -> Fit | None:
+    """The fit the joint model (:func:`.compound.select`) starts from: the named effect's,
+    or, for a gap ``unexplained`` only because its best candidate removes less than
+    ``SHRINK_MIN``, that candidate's when it explains something on its own (z, one
+    parameter for every run, deterministic). Several effects at once each remove a part
+    of the gap: on blind seed 48 a compound case of a mass error, a tire lag and an IMU
+    misalignment had each remove 0.15-0.24 at z = 11-15 with its parameters right, and
+    the verdict was ``unexplained``. Such a gap is named only if the effects together
+    remove ``SHRINK_MIN`` (:func:`with_members`)."""
+    name = v.effect if v.effect not in ('none', 'unexplained') else v.partial
+    f = next((f for f in fits if f.effect == name), None)
+    if f is None or v.effect != 'unexplained':
+        return f if v.effect != 'none' else None
+    short = (qualifies(f) and not f.stochastic and f.hold_chi2.shrink < SHRINK_MIN
+             and not (f.homogeneity_p < HOMOGENEITY_P and f.heterogeneity > HETEROGENEITY))
+    return f if short else None
 
 
 def qualifies(f: Fit) -> bool:

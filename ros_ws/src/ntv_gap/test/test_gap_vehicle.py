@@ -1,9 +1,13 @@
 """The diagnosis's observation model is the vehicle file's: IMUs where and as they sit."""
+from pathlib import Path
+
 from scipy.spatial.transform import Rotation
 import yaml
 
 from ntv_gap import blind
 from ntv_gap import diagnose as dg
+from ntv_gap.runs import load_run
+from ntv_ingest import options
 from ntv_sim import replay, vehicle
 from ntv_sim.run import RunRequest, simulate_run
 
@@ -43,3 +47,15 @@ def test_a_nominal_vehicle_with_its_mounting_shows_no_gap(tmp_path):
         verdicts[label] = (d.verdict.effect, d.gap_excess)
     assert verdicts['with'][0] == 'none' and verdicts['with'][1] < 0.1, verdicts
     assert verdicts['without'][0] != 'none' and verdicts['without'][1] > 1.0, verdicts
+
+
+def test_a_run_read_with_the_options_vehicle_file_is_that_vehicles(tmp_path):
+    # load_run(path, options) with --vehicle in the options: the run is the file's
+    # vehicle, not the paper's (the diagnosis would otherwise compare against the
+    # paper's IMU mountings without a word)
+    logger = Path(__file__).resolve().parents[4] / 'bags' / 'logger'
+    opts = options.make_options(map_file=logger / 'remap.yaml',
+                                vehicle=logger / 'vehicle.yaml')
+    run, _ = load_run(logger / '8.0_driver', opts)
+    assert run.vehicle.key == vehicle.load(logger / 'vehicle.yaml').key
+    assert run.vehicle.key != vehicle.load().key

@@ -1,4 +1,6 @@
 """Verdict logic of ntv gap on constructed fits (no simulation)."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -79,3 +81,70 @@ def test_localised_gap_without_candidate_is_unexplained():
     assert vd.decide([f], 0.01, [], [], gap_cells=cells).effect == 'unexplained'
     assert vd.decide([f], 0.01, [], [], gap_cells={'beyond': 0, 'alpha_familywise': 1e-3,
                                                    'gap': False}).effect == 'none'
+
+
+class _Member:
+    def __init__(self, fit):
+        self.fit, self.set, self.added_shrink = fit, [], fit.hold_chi2.shrink
+
+
+def test_effects_that_each_explain_a_part_are_named_together():
+    # each removes 0.2 of the gap alone (< SHRINK_MIN) at z = 25: unexplained alone; the
+    # joint model is named when together they remove SHRINK_MIN, else it stays unexplained
+    a = make_fit('mass_error', 500.0, 10.0, shrink_after_frac=0.8)
+    b = make_fit('tire_lateral_compliance', 400.0, 10.0, shrink_after_frac=0.8)
+    assert a.hold_chi2.shrink < vd.SHRINK_MIN
+    v = vd.decide([a, b], 1.0, [], [])
+    assert (v.effect, v.partial) == ('unexplained', 'mass_error')
+    assert vd.joint_start(v, [a, b]) is a
+    named = vd.with_members(v, [_Member(a), _Member(b)], ['b added'], 0.4)
+    assert named.effect == 'mass_error' and named.partial is None
+    assert [e['effect'] for e in named.effects] == ['mass_error', 'tire_lateral_compliance']
+    short = vd.with_members(v, [_Member(a), _Member(b)], ['b added'], 0.2)
+    assert (short.effect, short.effects) == ('unexplained', [])
+    assert vd.with_members(v, [_Member(a)], [], 0.2).effect == 'unexplained'
+
+
+def test_no_joint_model_from_a_candidate_that_explains_nothing_alone():
+    # below z = Z_EFFECT, a random one, or one with a different parameter on every run
+    weak = make_fit('mass_error', 40.0, 10.0, shrink_after_frac=0.8)
+    het = make_fit('driver_lean', 500.0, 10.0, shrink_after_frac=0.8, homo=1e-9)
+    rnd = replace(make_fit('road_roughness', 500.0, 10.0, shrink_after_frac=0.8),
+                  stochastic=True)
+    for f in (weak, het, rnd):
+        v = vd.Verdict('unexplained', [], 0.9, 'gap', partial=f.effect)
+        assert vd.joint_start(v, [f]) is None
+    assert vd.joint_start(vd.Verdict('none', [], 0.9, 'floor'), [weak]) is None
+
+
+def _runs(rng, scale1, extra1):
+    # four runs, two parameters; run 1 holds scale1^2 of the others' information on the
+    # second and its residual has extra1 x its own column in it
+    jac = [[], []]
+    resid = []
+    for b in range(4):
+        c0 = rng.normal(size=(2000, 3)) + 0j
+        c1 = rng.normal(size=(2000, 3)) * (scale1 if b == 1 else 1.0) + 0j
+        e = rng.normal(size=(2000, 3)) * np.sqrt(0.5) * (1 + 1j)
+        if b == 1:
+            e = e + extra1 * c1
+        jac[0].append(c0)
+        jac[1].append(c1)
+        resid.append(e)
+    return [jac[0][:3], jac[1][:3]], [jac[0][3:], jac[1][3:]], resid[:3], resid[3:]
+
+
+def test_a_run_that_cannot_identify_a_parameter_does_not_make_it_heterogeneous():
+    from ntv_gap.candidates import Fitter
+    rng = np.random.default_rng(3)
+    x = np.zeros(2)
+    # run 1 holds 1e-4 of the second parameter's information (a pot gain on a no-tilt
+    # run): its own value of it, 20 +- 0.7, fits what the column holds there, not the
+    # effect; it removes ~240 chi^2 (of a pooled gain of 1000)
+    jf, jh, ef, eh = _runs(rng, 0.01, 20.0)
+    p, h, _ = Fitter._homogeneity(None, x, jf, jh, ef, eh, 1000.0)
+    assert p > 1e-3 and h < 0.02
+    # the same disagreement where the run identifies the parameter: heterogeneous
+    jf, jh, ef, eh = _runs(rng, 1.0, 0.35)
+    p, h, _ = Fitter._homogeneity(None, x, jf, jh, ef, eh, 1000.0)
+    assert p < 1e-10 and h > vd.HETEROGENEITY
