@@ -105,15 +105,24 @@ class Slalom:
             # the same sum, split: c sd max(d, 0) summed over the corners is the unsmoothed
             # ramp (np.interp through the knots); the rest, c sd (d Phi + phi - max(d, 0)),
             # is below 1e-19 c sd beyond |d| = SMOOTH_REACH_SD, so it is evaluated only
-            # near each corner (the driver's 0.1 ms grid is 2e5 points: 5x faster)
+            # near each corner (the driver's 0.1 ms grid is 2e5 points: 5x faster). On
+            # sorted distances (every grid) "near" is looked for only in the span
+            # searchsorted gives, twice the reach wide (the same points: 6 passes over
+            # the 2e5 points took 5 ms of a 20 s run's 12 ms driver, measured)
             xs, ks = self._knots()
             slopes = np.concatenate([[0.0], np.diff(ks) / np.diff(xs), [0.0]])
             k = np.interp(ss, xs, ks)
+            flat, kf = ss.reshape(-1), k.reshape(-1)
+            reach = SMOOTH_REACH_SD * sd
+            ordered = bool(np.all(flat[1:] >= flat[:-1]))
             for x, c in zip(xs, np.diff(slopes)):
-                near = np.abs(ss - x) < SMOOTH_REACH_SD * sd
-                d = (ss[near] - x) / sd
-                k[near] += c * sd * (d * ndtr(d) + np.exp(-0.5 * d * d) / np.sqrt(2 * np.pi)
-                                     - np.maximum(d, 0.0))
+                lo, hi = (np.searchsorted(flat, [x - 2 * reach, x + 2 * reach]) if ordered
+                          else (0, flat.size))
+                span = kf[lo:hi]
+                near = np.abs(flat[lo:hi] - x) < reach
+                d = (flat[lo:hi][near] - x) / sd
+                span[near] += c * sd * (d * ndtr(d) + np.exp(-0.5 * d * d) / np.sqrt(2 * np.pi)
+                                        - np.maximum(d, 0.0))
         return -k if self.mirror else k
 
     @cached_property

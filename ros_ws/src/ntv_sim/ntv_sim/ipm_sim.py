@@ -55,7 +55,7 @@ from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
 from ntv_sim.model import schur_code
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
-from ntv_sim.sensors.models import RPY, quaternion_rpy
+from ntv_sim.sensors.models import RPY, compose_quaternions, quaternion_rpy
 from ntv_sim.validity import RunStatus, first_departure, static_rollover_angle
 
 Array = npt.NDArray[np.float64]
@@ -455,15 +455,46 @@ def rk4_step(acc: AccelFn, q: Array, qd: Array, g: int, h: float) -> tuple[Array
 
 # ----------------------------------------------------------------------- the simulator
 
-@dataclass
-class _Outputs:
-    q: list[Array] = field(default_factory=list)
-    qd: list[Array] = field(default_factory=list)
-    qdd: list[Array] = field(default_factory=list)
-    lam: list[Array] = field(default_factory=list)
-    fn: list[Array] = field(default_factory=list)
-    fl: list[Array] = field(default_factory=list)
-    torque: list[float] = field(default_factory=list)
+class _Samples:
+    """The samples recorded so far: rows of preallocated arrays, one per output, grown by
+    doubling. A kernel call's block of samples is copied in once (as lists of per-sample
+    arrays, joined when read, they cost ~5 ms of a 20 s run's 30 ms outside the kernel,
+    measured); ``drop`` moves the rows kept to the front, so a live run that forgets
+    each sample stays within its first allocation."""
+
+    FIELDS = ('q', 'qd', 'qdd', 'lam', 'fn', 'fl', 'torque')
+
+    def __init__(self, shapes: Mapping[str, tuple[int, ...]], capacity: int) -> None:
+        self.n = 0
+        self._rows = {k: np.empty((capacity,) + shapes[k]) for k in self.FIELDS}
+
+    def append(self, rows: Mapping[str, Array]) -> None:
+        """Append the same number of rows to every output."""
+        end = self.n + len(rows['q'])
+        capacity = len(self._rows['q'])
+        if end > capacity:
+            for k, a in self._rows.items():
+                grown = np.empty((max(end, 2 * capacity),) + a.shape[1:])
+                grown[:self.n] = a[:self.n]
+                self._rows[k] = grown
+        for k in self.FIELDS:
+            self._rows[k][self.n:end] = rows[k]
+        self.n = end
+
+    def __getitem__(self, key: str) -> Array:
+        """The rows of output ``key`` recorded so far (a view: copy to keep)."""
+        return self._rows[key][:self.n]
+
+    def keep(self, n: int) -> None:
+        """Drop the rows from ``n`` on."""
+        self.n = min(self.n, n)
+
+    def drop(self, n: int) -> None:
+        """Drop the first ``n`` rows."""
+        n = min(n, self.n)
+        for a in self._rows.values():
+            a[:self.n - n] = a[n:self.n]
+        self.n -= n
 
 
 class RunInterrupted(Exception):
@@ -482,6 +513,7 @@ class IpmSimulator:
     """
 
     CHUNK_SAMPLES = 100          # 1 s at 100 Hz between checks of the model's validity
+    CAPACITY_SAMPLES = 4096      # the outputs' first allocation at most (_Samples)
 
     def __init__(self, setup: RunSetup, motor: TiltMotor | None = None,
                  state: tuple[Array, Array] | None = None) -> None:
@@ -513,7 +545,12 @@ class IpmSimulator:
         height = float(ipm_model.mass_centre(model, self.q)[1] - np.mean(d.road_y[0]))
         self.rollover_angle_rad = static_rollover_angle(
             0.5 * float(model.data['layout']['track_w_m']), height)
-        self._out = _Outputs()
+        # at most a run's samples in the first allocation (a long live run forgets them)
+        nt = len(model.tire_names)
+        self._out = _Samples({'q': (self.q.size,), 'qd': (self.q.size,),
+                              'qdd': (self.q.size,), 'lam': (self.rows.kind.shape[0],),
+                              'fn': (nt,), 'fl': (nt,), 'torque': ()},
+                             min(config.n_samples + 1, self.CAPACITY_SAMPLES))
         self._rates: tuple[Array, Array] | None = None
         self._base = 0                 # the sample _out starts at (see forget)
         self._record(0)
@@ -563,14 +600,9 @@ class IpmSimulator:
         qdd, lam, fn, fl = mb.accelerations(self.q, self.qd, self.tables.theta[g], self.rows,
                                             self.forces, self._inputs(g, self.q, self.qd),
                                             self._pattern)
-        o = self._out
-        o.q.append(self.q.copy())
-        o.qd.append(self.qd.copy())
-        o.qdd.append(qdd)
-        o.lam.append(lam)
-        o.fn.append(fn)
-        o.fl.append(fl)
-        o.torque.append(float(self.tables.torque[g]))
+        self._out.append({'q': self.q[None], 'qd': self.qd[None], 'qdd': qdd[None],
+                          'lam': lam[None], 'fn': fn[None], 'fl': fl[None],
+                          'torque': self.tables.torque[g:g + 1]})
 
     def _set_motor(self, g0: int, n_half: int, torque_cmd: float) -> None:
         cmd = float(np.clip(torque_cmd, -self.motor.max_torque_nm, self.motor.max_torque_nm))
@@ -596,17 +628,16 @@ class IpmSimulator:
         """End the run at the first sample from ``start`` on that departs from the model."""
         o = self._out
         b1 = int(self.model.tilt_bodies[0])
-        q = np.array(o.q[start - self._base:])
+        q = o['q'][start - self._base:]
         found = first_departure((start + np.arange(q.shape[0])) / self.config.sample_rate_hz,
-                                q[:, 3 * b1 + 2], np.array(o.fn[start - self._base:]),
+                                q[:, 3 * b1 + 2], o['fn'][start - self._base:],
                                 self.rollover_angle_rad, 'the chassis m_b1',
                                 tuple(self.model.side_tires), self.model.tire_names)
         if found is None:
             return
         i, self.status = found
         keep = start + i + 1
-        for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
-            del arrs[keep - self._base:]
+        o.keep(keep - self._base)
         self.k = keep - 1
 
     def forget(self, before: int) -> None:
@@ -615,9 +646,7 @@ class IpmSimulator:
         ``before`` or later."""
         drop = before - self._base
         if drop > 0:
-            o = self._out
-            for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
-                del arrs[:drop]
+            self._out.drop(drop)
             self._base = before
 
     def advance(self, torque_cmd: float = 0.0) -> None:
@@ -703,15 +732,13 @@ class IpmSimulator:
     def _take(self, run: mb.Trajectory, g0: int, m: int) -> None:
         """Append the ``m`` samples a kernel call from grid row ``g0`` returned, then end
         the run where they depart from the model."""
-        o = self._out
         n = self.config.steps_per_sample
         self.q, self.qd = run.q, run.qd
         self.max_violation = max(self.max_violation, run.max_violation)
-        for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd),
-                          (o.qdd, run.sample_qdd), (o.lam, run.sample_lam),
-                          (o.fn, run.sample_fn), (o.fl, run.sample_fl)):
-            arrs.extend(new[1:])
-        o.torque.extend(self.tables.torque[g0 + 2 * n:g0 + 2 * m * n + 1:2 * n])
+        self._out.append({'q': run.sample_q[1:], 'qd': run.sample_qd[1:],
+                          'qdd': run.sample_qdd[1:], 'lam': run.sample_lam[1:],
+                          'fn': run.sample_fn[1:], 'fl': run.sample_fl[1:],
+                          'torque': self.tables.torque[g0 + 2 * n:g0 + 2 * m * n + 1:2 * n]})
         start = self.k + 1
         self.k += m
         self._check(start)
@@ -733,8 +760,8 @@ class IpmSimulator:
         if start < self._base:
             raise ValueError(f'samples before {self._base} were dropped (forget)')
         i0 = start - self._base
-        q, qd, qdd = np.array(o.q[i0:]), np.array(o.qd[i0:]), np.array(o.qdd[i0:])
-        lam = np.array(o.lam[i0:])
+        q, qd, qdd = o['q'][i0:].copy(), o['qd'][i0:].copy(), o['qdd'][i0:].copy()
+        lam = o['lam'][i0:].copy()
         n = q.shape[0]
         cfg = self.config
         index = start + np.arange(n)
@@ -747,17 +774,17 @@ class IpmSimulator:
         roll = q[:, [3 * b1 + 2, 3 * b2 + 2]]
         roll_rate = qd[:, [3 * b1 + 2, 3 * b2 + 2]]
         imus = tuple(imu_motion(m, mount, q, qd, qdd, path, d.bank_rad) for mount in m.imus)
-        fn = np.array(o.fn[i0:])
+        fn = o['fn'][i0:].copy()
         tilt = roll[:, 1] - roll[:, 0]
         # (4)-(5) at every sample in one compiled call each (reaction() per sample)
         j2 = ipm_model.reaction_history(m, q, lam, 'J2', 'm_b1')[:, :2].reshape(n, 2)
         tilt_torque = (ipm_model.reaction_history(
             m, q, lam, m.joint_names[-1], m.body_names[m.tilt_bodies[0]])[:, 2]
                        if cfg.tilt != 'controller'
-                       else -np.array(o.torque[i0:]))
+                       else -o['torque'][i0:])
         extra = {'q': q, 'qd': qd, 'qdd': qdd, 'lam': lam,
                  'j2_reaction_on_m_b1': j2,              # paper frame [F_x, F_y], N
-                 'motor_torque': np.array(o.torque[i0:]), 'tilt_mode': cfg.tilt}
+                 'motor_torque': o['torque'][i0:].copy(), 'tilt_mode': cfg.tilt}
         wheelbase = float(m.data['layout']['wheelbase_m'])
         # front steering angle that tracks the path: kinematic delta = atan(L kappa)
         curvature = path.yaw_rate / np.maximum(path.speed, MIN_STEER_SPEED_MPS)
@@ -768,7 +795,7 @@ class IpmSimulator:
             position=d.xy[g], yaw=path.heading,
             body_names=('m_b1', 'm_b2'), body_roll=roll, body_roll_rate=roll_rate,
             tire_names=m.tire_names, tire_normal_force=fn,
-            tire_lateral_force=np.array(o.fl[i0:]), tilt_torque=tilt_torque,
+            tire_lateral_force=o['fl'][i0:].copy(), tilt_torque=tilt_torque,
             lateral_acceleration=self.tables.lateral[g] / m.total_mass,
             max_constraint_violation=float(self.max_violation), extra=extra,
             status=self.status)
@@ -871,9 +898,12 @@ def imu_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, q: Array, q
     ch, sh = np.cos(path.heading), np.sin(path.heading)
     acc = np.column_stack([ch * a_fwd - sh * lat, sh * a_fwd + ch * lat, up])
     omega = np.column_stack([ch * w, sh * w, r])
+    # the body's rotation times the mounting's, both as scipy's Rotation normalises them
+    # (its product written out: the same bits, 0.3 ms for 2001 samples instead of 1.1)
     body = Rotation.from_quat(quaternion_rpy(np.column_stack([psi + bank_rad, np.zeros(n),
-                                                              path.heading])))
-    rpy = (body * mount.rotation).as_euler(RPY)
+                                                              path.heading]))).as_quat()
+    rpy = Rotation.from_quat(compose_quaternions(body, mount.rotation.as_quat()[None])
+                             ).as_euler(RPY)
     rpy[:, 0] = _nearest_branch(rpy[:, 0], psi + bank_rad)
     rpy[:, 2] = _nearest_branch(rpy[:, 2], path.heading)
     return BodyMotion(mount.name, rpy, omega, acc)
