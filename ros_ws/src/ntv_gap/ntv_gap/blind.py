@@ -40,11 +40,12 @@ import sys
 import tempfile
 from typing import Any
 
+from numba import njit, types
 import numpy as np
 import yaml
 
 from ntv_sim import effects as fx
-from ntv_sim import fanout, sim_bag
+from ntv_sim import fanout, ipm_sim, sim_bag
 from ntv_sim.course import Slalom
 from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, RunResult, noise_covariance
@@ -168,44 +169,56 @@ def perturbed_model(rng: np.random.Generator, asym_tire: float = 0.0) -> ipm.Ipm
     return ipm.build(data)
 
 
-def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float):
+def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float) -> ipm_sim.CompiledPlugin:
     """Strut friction of Stribeck form as a force plugin (CONTRACT.md plugin API):
-    F(v) = (F_c + (F_s - F_c) exp(-(v / v_s)^2)) tanh(v / v_eps) along each strut."""
+    F(v) = (F_c + (F_s - F_c) exp(-(v / v_s)^2)) tanh(v / v_eps) along each strut.
+    Compiled (:func:`_stribeck_force`), so the simulator steps it in compiled code: as a
+    Python plugin stepped by a Python RK4 it took ~7 s of each 12 s truth run."""
     ratio, v_s, v_eps = STRIBECK
-    bi, bj = model.sp_b[:, 0].astype(int), model.sp_b[:, 1].astype(int)
-    si, sj = np.asarray(model.sp_si, float), np.asarray(model.sp_sj, float)
-    fs = ratio * coulomb_n
+    bodies = np.ascontiguousarray(model.sp_b, dtype=np.int64)
+    mounts = np.ascontiguousarray(np.column_stack([model.sp_si, model.sp_sj]), dtype=float)
+    return ipm_sim.CompiledPlugin(_stribeck_force, (bodies, mounts, float(coulomb_n),
+                                                    float(ratio * coulomb_n), float(v_s),
+                                                    float(v_eps)))
 
-    struts = [(int(i), int(j), float(a[0]), float(a[1]), float(c[0]), float(c[1]))
-              for i, j, a, c in zip(bi, bj, si, sj)]
 
-    def friction(t, q, qd):
-        # plain floats, strut by strut: the truth calls this four times per RK4 step
-        f = np.zeros(q.size)
-        ql, vl = q.tolist(), qd.tolist()
-        for i, j, sxi, syi, sxj, syj in struts:
-            ci, sni = math.cos(ql[3 * i + 2]), math.sin(ql[3 * i + 2])
-            cj, snj = math.cos(ql[3 * j + 2]), math.sin(ql[3 * j + 2])
-            rxi, ryi = ci * sxi - sni * syi, sni * sxi + ci * syi
-            rxj, ryj = cj * sxj - snj * syj, snj * sxj + cj * syj
-            dx = ql[3 * j] + rxj - ql[3 * i] - rxi
-            dy = ql[3 * j + 1] + ryj - ql[3 * i + 1] - ryi
-            norm = math.hypot(dx, dy)
-            ux, uy = dx / norm, dy / norm
-            wi, wj = vl[3 * i + 2], vl[3 * j + 2]
-            rate = (ux * (vl[3 * j] - wj * ryj - vl[3 * i] + wi * ryi)
-                    + uy * (vl[3 * j + 1] + wj * rxj - vl[3 * i + 1] - wi * rxi))
-            mag = ((coulomb_n + (fs - coulomb_n) * math.exp(-(rate / v_s) ** 2))
-                   * math.tanh(rate / v_eps))
-            fx, fy = -mag * ux, -mag * uy         # opposes the extension on j, reacts on i
-            f[3 * j] += fx
-            f[3 * j + 1] += fy
-            f[3 * j + 2] += rxj * fy - ryj * fx
-            f[3 * i] -= fx
-            f[3 * i + 1] -= fy
-            f[3 * i + 2] -= rxi * fy - ryi * fx
-        return f
-    return friction
+# bodies (ns, 2), mounts (ns, 4), F_c, F_s, v_s, v_eps (ipm_sim.CompiledPlugin's signature)
+_STRIBECK_SIGNATURE = types.float64[::1](
+    types.float64, types.float64[::1], types.float64[::1],
+    types.Tuple((types.int64[:, ::1], types.float64[:, ::1]) + (types.float64,) * 4))
+
+
+@njit(_STRIBECK_SIGNATURE, cache=True, error_model='numpy')
+def _stribeck_force(t, q, qd, params):
+    """The generalised forces of :func:`stribeck_plugin`: strut k joins bodies
+    ``bodies[k]`` at the body-frame points ``mounts[k, :2]`` (on i) and ``mounts[k, 2:]``
+    (on j); it opposes the strut's extension rate, on j, and reacts on i."""
+    bodies, mounts, coulomb_n, fs, v_s, v_eps = params
+    f = np.zeros(q.size)
+    for k in range(bodies.shape[0]):
+        i, j = bodies[k, 0], bodies[k, 1]
+        sxi, syi, sxj, syj = mounts[k, 0], mounts[k, 1], mounts[k, 2], mounts[k, 3]
+        ci, sni = math.cos(q[3 * i + 2]), math.sin(q[3 * i + 2])
+        cj, snj = math.cos(q[3 * j + 2]), math.sin(q[3 * j + 2])
+        rxi, ryi = ci * sxi - sni * syi, sni * sxi + ci * syi
+        rxj, ryj = cj * sxj - snj * syj, snj * sxj + cj * syj
+        dx = q[3 * j] + rxj - q[3 * i] - rxi
+        dy = q[3 * j + 1] + ryj - q[3 * i + 1] - ryi
+        norm = math.hypot(dx, dy)
+        ux, uy = dx / norm, dy / norm
+        wi, wj = qd[3 * i + 2], qd[3 * j + 2]
+        rate = (ux * (qd[3 * j] - wj * ryj - qd[3 * i] + wi * ryi)
+                + uy * (qd[3 * j + 1] + wj * rxj - qd[3 * i + 1] - wi * rxi))
+        mag = ((coulomb_n + (fs - coulomb_n) * math.exp(-(rate / v_s) ** 2))
+               * math.tanh(rate / v_eps))
+        fx, fy = -mag * ux, -mag * uy
+        f[3 * j] += fx
+        f[3 * j + 1] += fy
+        f[3 * j + 2] += rxj * fy - ryj * fx
+        f[3 * i] -= fx
+        f[3 * i + 1] -= fy
+        f[3 * i + 2] -= rxi * fy - ryi * fx
+    return f
 
 
 def two_track_road(gd_n0_m3: float, seed: int, wheel_gap_m: float, length_m: float = 200.0,

@@ -53,3 +53,42 @@ def test_compound_score_every_true_effect_named_and_extra_effects():
         'mass_error', 'joint_friction', 'driver_lean'))])['hit']
     # nothing named (none, unexplained): no hit, no extra effect
     assert _scored([]) == {'hit': False, 'wrong_effect': False, 'named_true': []}
+
+
+def test_truth_friction_is_its_stribeck_law():
+    # the compiled plugin against the law written plainly, strut by strut, at states
+    # around the rest state with strut rates through the Stribeck range (0-0.1 m/s)
+    import math
+
+    import numpy as np
+
+    from ntv_sim import vehicle
+    model = vehicle.load().model
+    f_c = 120.0
+    plug = blind.stribeck_plugin(model, f_c)
+    ratio, v_s, v_eps = blind.STRIBECK
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        q = model.q0 + rng.normal(0.0, 0.01, model.q0.size)
+        qd = rng.normal(0.0, 0.05, q.size)
+        want = np.zeros(q.size)
+        for (i, j), si, sj in zip(model.sp_b, model.sp_si, model.sp_sj):
+            ri = np.array([[math.cos(q[3 * i + 2]), -math.sin(q[3 * i + 2])],
+                           [math.sin(q[3 * i + 2]), math.cos(q[3 * i + 2])]]) @ si
+            rj = np.array([[math.cos(q[3 * j + 2]), -math.sin(q[3 * j + 2])],
+                           [math.sin(q[3 * j + 2]), math.cos(q[3 * j + 2])]]) @ sj
+            d = q[3 * j:3 * j + 2] + rj - q[3 * i:3 * i + 2] - ri
+            u = d / np.linalg.norm(d)
+            vi = qd[3 * i:3 * i + 2] + qd[3 * i + 2] * np.array([-ri[1], ri[0]])
+            vj = qd[3 * j:3 * j + 2] + qd[3 * j + 2] * np.array([-rj[1], rj[0]])
+            rate = float(u @ (vj - vi))
+            mag = (f_c + (ratio - 1.0) * f_c * math.exp(-(rate / v_s) ** 2)) * math.tanh(
+                rate / v_eps)
+            force = -mag * u                               # on j, against the extension
+            want[3 * j:3 * j + 2] += force
+            want[3 * j + 2] += rj[0] * force[1] - rj[1] * force[0]
+            want[3 * i:3 * i + 2] -= force
+            want[3 * i + 2] -= ri[0] * force[1] - ri[1] * force[0]
+        got = plug(0.0, q, qd)
+        assert np.abs(want).max() > 10.0
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)

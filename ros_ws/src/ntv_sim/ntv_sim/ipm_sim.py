@@ -45,6 +45,7 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Any, NamedTuple
 
+from numba import njit, typeof, types
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
@@ -453,6 +454,89 @@ def rk4_step(acc: AccelFn, q: Array, qd: Array, g: int, h: float) -> tuple[Array
             qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4))
 
 
+class CompiledPlugin(NamedTuple):
+    """A force plugin written as a numba function ``force(t, q, qd, params)`` -> the
+    generalised forces (3n,), compiled for one explicit signature (float64, two C arrays
+    of float64, the type of ``params``), with its parameters. Called from Python it is an
+    ordinary plugin (``plugin(t, q, qd)``); a simulator whose one plugin is compiled steps
+    it in compiled code (:func:`_plugin_integrate`, the same arithmetic as the Python RK4
+    it replaces: ~0.25 ms a step there, most of it the calls from Python)."""
+
+    force: Any
+    params: tuple[Any, ...]
+
+    def __call__(self, t: float, q: Array, qd: Array) -> Array:
+        return self.force(float(t), np.ascontiguousarray(q, float),
+                          np.ascontiguousarray(qd, float), self.params)
+
+    def integrator(self, *args: Any) -> Callable[..., mb.Trajectory]:
+        """:func:`_plugin_integrate` compiled for this force and these arguments (after
+        the force and its parameters). The force is typed by its signature (a first-class
+        function), not by its dispatcher: numba's cache holds the first across processes,
+        the second never hits (measured: 10 s of compiling in each process)."""
+        sig = ((types.FunctionType(self.force.nopython_signatures[0]), typeof(self.params))
+               + tuple(typeof(a) for a in args))
+        if sig not in _plugin_integrate.overloads:
+            _plugin_integrate.compile(sig)
+        compiled: Any = _plugin_integrate.overloads[sig]
+        return compiled.entry_point
+
+
+@njit(cache=True, error_model='numpy')
+def _plugin_acc(force, params, t, g, q, qd, tables, rows, elements, pattern):
+    """q'' (and the sample's lambda and tire forces) at grid row g, the plugin's forces
+    added as :meth:`IpmSimulator._inputs` adds them (to zeros)."""
+    extra = np.zeros(q.shape[0]) + force(t[g], q, qd, params)
+    return mb.accelerations(q, qd, tables.theta[g], rows, elements,
+                            mb.Inputs(tables.road_y[g], tables.road_yd[g], tables.lateral[g],
+                                      tables.torque[g], extra), pattern)
+
+
+@njit(cache=True, error_model='numpy')
+def _plugin_integrate(force, params, t, q, qd, h, n_steps, sample_every, tables, rows,
+                      elements, pattern):
+    """:meth:`IpmSimulator._advance_python` with one :class:`CompiledPlugin`, compiled:
+    :func:`rk4_step` of the same accelerations, :func:`~.model.multibody.project` (2
+    iterations) after each step, written as they are (the same operations in the same
+    order). ``t``: the times of the tables' rows. Returns a
+    :class:`~.model.multibody.Trajectory` as the kernel does."""
+    n3 = q.shape[0]
+    ns = n_steps // sample_every + 1
+    nt = tables.road_y.shape[1]
+    out_q = np.zeros((ns, n3))
+    out_qd = np.zeros((ns, n3))
+    out_qdd = np.zeros((ns, n3))
+    out_lam = np.zeros((ns, rows.kind.shape[0]))
+    out_fn = np.zeros((ns, nt))
+    out_fl = np.zeros((ns, nt))
+    worst = 0.0
+    for k in range(n_steps + 1):
+        g = 2 * k
+        a1, lam, fn, fl = _plugin_acc(force, params, t, g, q, qd, tables, rows, elements,
+                                      pattern)
+        if k % sample_every == 0:
+            s = k // sample_every
+            out_q[s] = q
+            out_qd[s] = qd
+            out_qdd[s] = a1
+            out_lam[s] = lam
+            out_fn[s] = fn
+            out_fl[s] = fl
+        if k == n_steps:
+            break
+        q2, v2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
+        a2 = _plugin_acc(force, params, t, g + 1, q2, v2, tables, rows, elements, pattern)[0]
+        q3, v3 = q + 0.5 * h * v2, qd + 0.5 * h * a2
+        a3 = _plugin_acc(force, params, t, g + 1, q3, v3, tables, rows, elements, pattern)[0]
+        q4, v4 = q + h * v3, qd + h * a3
+        a4 = _plugin_acc(force, params, t, g + 2, q4, v4, tables, rows, elements, pattern)[0]
+        q, qd, viol = mb.project(q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4),
+                                 qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4),
+                                 tables.theta[g + 2], rows, 2, pattern)
+        worst = max(worst, viol)
+    return mb.Trajectory(q, qd, out_q, out_qd, out_qdd, out_lam, out_fn, out_fl, worst)
+
+
 # ----------------------------------------------------------------------- the simulator
 
 class _Samples:
@@ -506,7 +590,8 @@ class IpmSimulator:
 
     Made by :func:`make_simulator`. ``run()`` integrates the whole run in compiled calls
     of ``CHUNK_SAMPLES`` each when nothing needs Python in the loop (tilt
-    ``none``/``driver`` without plugins); ``advance(torque_cmd)`` steps one sensor
+    ``none``/``driver`` without plugins, or with one :class:`CompiledPlugin`);
+    ``advance(torque_cmd)`` steps one sensor
     period, for the ROS node and the closed tilt loop. Either ends the run at the first
     sample the model cannot represent (:mod:`ntv_sim.validity`): :attr:`status` says
     what and when, and the motion stops there.
@@ -521,6 +606,9 @@ class IpmSimulator:
         self.model = model = setup.model
         self.config = config = setup.config
         self.plugins = setup.plugins
+        # one compiled plugin: stepped in compiled calls, chunk by chunk, as the kernel is
+        self._compiled = (setup.plugins[0] if len(setup.plugins) == 1
+                          and isinstance(setup.plugins[0], CompiledPlugin) else None)
         self.motor = motor or TiltMotor()
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)
         free = config.tilt == 'controller'
@@ -659,12 +747,10 @@ class IpmSimulator:
         if cfg.tilt == 'controller':
             self._set_motor(g0, 2 * n, torque_cmd)
         try:
-            if self.plugins:
+            if self.plugins and self._compiled is None:
                 q, qd, viol = self._advance_python(g0, n)
             else:
-                run = self._kernel.integrate(self.q, self.qd, cfg.dt_s, n, n,
-                                             self.tables.window(slice(g0, g0 + 2 * n + 1)),
-                                             self.q_extra, self.rows, self.forces)
+                run = self._integrate(g0, n)
                 q, qd, viol = run.q, run.qd, run.max_violation
             q_prev, qd_prev = self.q, self.qd
             self.q, self.qd = q, qd
@@ -681,6 +767,20 @@ class IpmSimulator:
         self.max_violation = max(self.max_violation, viol)
         self.k += 1
         self._check(self.k)
+
+    def _integrate(self, g0: int, steps: int) -> mb.Trajectory:
+        """``steps`` steps from grid row ``g0`` in one compiled call: the kernel, or with a
+        compiled plugin :func:`_plugin_integrate`."""
+        cfg = self.config
+        rows = slice(g0, g0 + 2 * steps + 1)
+        window = self.tables.window(rows)
+        if self._compiled is not None:
+            args = (self.setup.drive.t[rows], self.q, self.qd, cfg.dt_s, steps,
+                    cfg.steps_per_sample, window, self.rows, self.forces, self._pattern)
+            return self._compiled.integrator(*args)(self._compiled.force,
+                                                    self._compiled.params, *args)
+        return self._kernel.integrate(self.q, self.qd, cfg.dt_s, steps, cfg.steps_per_sample,
+                                      window, self.q_extra, self.rows, self.forces)
 
     def _advance_python(self, g0: int, n: int) -> tuple[Array, Array, float]:
         """RK4 + projection with Python force plugins evaluated at every stage."""
@@ -709,16 +809,13 @@ class IpmSimulator:
         while not self.done:
             if should_stop is not None and should_stop():
                 raise RunInterrupted(f'run stopped at sample {self.k}')
-            if self.plugins:
+            if self.plugins and self._compiled is None:
                 self.advance()
                 continue
             m = min(self.CHUNK_SAMPLES, cfg.n_samples - self.k)
             g0 = 2 * self.k * n
-            sl = slice(g0, g0 + 2 * m * n + 1)
             try:
-                run = self._kernel.integrate(self.q, self.qd, cfg.dt_s, m * n, n,
-                                             self.tables.window(sl), self.q_extra,
-                                             self.rows, self.forces)
+                run = self._integrate(g0, m * n)
             except ValueError:
                 # the rank was lost in this chunk: step it sample by sample to say where
                 for _ in range(m):

@@ -149,3 +149,30 @@ def test_batch_runs_each_variant_as_its_own_run(model):
             assert a.max_constraint_violation <= b.max_constraint_violation < 1e-12
     with pytest.raises(ValueError, match='unstarted runs'):
         ipm_sim.run_batch([sim(8.0), sim(8.0, 'controller')])
+
+
+def test_compiled_plugin_steps_as_the_python_rk4_to_the_bit(model):
+    # ipm_sim._plugin_integrate is the Python plugin path (rk4_step, project) compiled:
+    # the same force stepped by either gives the same numbers, sample for sample.
+    from numba import njit, types
+
+    @njit(types.float64[::1](types.float64, types.float64[::1], types.float64[::1],
+                             types.UniTuple(types.float64, 3)))
+    def tilt_damper(t, q, qd, params):
+        k, c, i = params       # a roll moment on m_b2 against its rate, one that varies in t
+        f = np.zeros(q.size)
+        f[int(i)] = -c * qd[int(i)] + k * np.sin(7.0 * t)
+        return f
+    plug = ipm_sim.CompiledPlugin(tilt_damper, (40.0, 30.0, 3.0 * model.body('m_b2') + 2))
+    cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=2.0, sample_rate_hz=200.0)
+    compiled = ipm_sim.make_simulator(model, cfg, plugins=[plug])
+    assert compiled._compiled is plug
+    a = compiled.run()
+    b = ipm_sim.make_simulator(model, cfg, plugins=[lambda t, q, qd: plug(t, q, qd)]).run()
+    assert a.status.ok and b.status.ok and a.t.size == b.t.size == 401
+    free = ipm_sim.make_simulator(model, cfg).run()
+    assert np.abs(a.extra['q'] - free.extra['q']).max() > 1e-4      # the plugin acts
+    for key in ('q', 'qd', 'qdd', 'lam'):
+        assert np.array_equal(a.extra[key], b.extra[key]), key
+    assert np.array_equal(a.tire_normal_force, b.tire_normal_force)
+    assert a.max_constraint_violation == b.max_constraint_violation
