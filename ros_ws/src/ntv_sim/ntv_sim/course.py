@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+import math
 
 import numpy as np
 import numpy.typing as npt
@@ -109,12 +110,17 @@ class Slalom:
             # sorted distances (every grid) "near" is looked for only in the span
             # searchsorted gives, twice the reach wide (the same points: 6 passes over
             # the 2e5 points took 5 ms of a 20 s run's 12 ms driver, measured)
+            # (the ramp too only between the first and last knot: 0 beyond, as interp
+            # gives it, the knots' end values)
             xs, ks = self._knots()
             slopes = np.concatenate([[0.0], np.diff(ks) / np.diff(xs), [0.0]])
-            k = np.interp(ss, xs, ks)
-            flat, kf = ss.reshape(-1), k.reshape(-1)
-            reach = SMOOTH_REACH_SD * sd
+            flat = ss.reshape(-1)
             ordered = bool(np.all(flat[1:] >= flat[:-1]))
+            k = np.zeros(ss.shape)
+            kf = k.reshape(-1)
+            lo, hi = np.searchsorted(flat, xs[[0, -1]]) if ordered else (0, flat.size)
+            kf[lo:hi] = np.interp(flat[lo:hi], xs, ks)
+            reach = SMOOTH_REACH_SD * sd
             for x, c in zip(xs, np.diff(slopes)):
                 lo, hi = (np.searchsorted(flat, [x - 2 * reach, x + 2 * reach]) if ordered
                           else (0, flat.size))
@@ -124,6 +130,16 @@ class Slalom:
                 span[near] += c * sd * (d * ndtr(d) + np.exp(-0.5 * d * d) / np.sqrt(2 * np.pi)
                                         - np.maximum(d, 0.0))
         return -k if self.mirror else k
+
+    def straight_beyond_m(self) -> tuple[float, float] | None:
+        """(s_lo, s_hi): the curvature is exactly 0 at s < s_lo and s > s_hi (the knots'
+        ramp and the smoothing's reach); None when it is nowhere exactly 0 (the smoothed
+        jumps of transition_m 0)."""
+        if self.transition_m == 0 and self.relaxation_m > 0:
+            return None
+        xs, _ = self._knots()
+        reach = SMOOTH_REACH_SD * self.relaxation_m
+        return float(xs[0] - reach), float(xs[-1] + reach)
 
     @cached_property
     def _track(self) -> tuple[Array, Array, Array, Array]:
@@ -179,6 +195,10 @@ class SteadyTurn:
     def curvature(self, s: Array) -> Array:
         k = np.where(np.asarray(s, float) >= self.lead_in_m, 1.0 / self.radius_m, 0.0)
         return -k if self.mirror else k
+
+    def straight_beyond_m(self) -> tuple[float, float] | None:
+        """(s_lo, s_hi): the curvature is exactly 0 at s < s_lo (and nowhere beyond)."""
+        return self.lead_in_m, math.inf
 
     def pose(self, s: Array) -> tuple[Array, Array, Array]:
         s = np.asarray(s, float)
