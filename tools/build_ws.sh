@@ -63,6 +63,7 @@ cd "$root"
     source "$ws/install/setup.bash"
     "$venv/bin/python" -m ntv_sim.warm
     "$venv/bin/python" -m ntv_estimation.online_kernel
+    "$venv/bin/python" -m ntv_gap.blind
 )
 
 echo "$want" > "$stamp"

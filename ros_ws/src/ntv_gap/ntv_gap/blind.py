@@ -577,3 +577,21 @@ def summary(res: dict) -> str:
     for t, row in res['confusion'].items():
         lines.append(f'    {t:26s} ' + ', '.join(f'{k}: {v}' for k, v in sorted(row.items())))
     return '\n'.join(lines)
+
+
+def warm() -> float:
+    """Compile the truth's friction path (:func:`stribeck_plugin` stepped by
+    ``ipm_sim._plugin_integrate``) into numba's cache, as ``tools/build_ws.sh`` does for
+    the simulator's kernels (otherwise the first friction case compiles for ~10 s)."""
+    import time
+    t0 = time.perf_counter()
+    model = load_vehicle().model
+    cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=0.01, dt_s=bt.TRUTH_DT_S,
+                            sample_rate_hz=bt.KINEMATICS_RATE_HZ)
+    ipm_sim.make_simulator(model, cfg, plugins=[stribeck_plugin(model, 60.0)]).run()
+    return time.perf_counter() - t0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    print(f'blind truth friction compiled and cached in {warm():.1f} s')
+

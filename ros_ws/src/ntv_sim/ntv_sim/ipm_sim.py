@@ -469,7 +469,8 @@ def rk4_step(acc: AccelFn, q: Array, qd: Array, g: int, h: float) -> tuple[Array
             qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4))
 
 
-class CompiledPlugin(NamedTuple):
+@dataclass(frozen=True)
+class CompiledPlugin:
     """A force plugin written as a numba function ``force(t, q, qd, params)`` -> the
     generalised forces (3n,), compiled for one explicit signature (float64, two C arrays
     of float64, the type of ``params``), with its parameters. Called from Python it is an
