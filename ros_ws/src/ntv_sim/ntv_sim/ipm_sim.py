@@ -252,24 +252,64 @@ def driver_tilt(model: ipm_model.IpmModel, lateral_mps2: Callable[[Array], Array
         return np.clip(-np.arctan(lateral_mps2(tt + preview) / model.gravity), -limit, limit)
     fine = np.arange(0.0, float(t[-1]) + 2 * DRIVER_GRID_S, DRIVER_GRID_S)
     if straight_beyond_s is None:
-        u = target(fine)
+        lo, u, straight = 0, target(fine), 0.0
     else:
         # on the straights the target is the one 1 s into the first (its sign of zero
         # too); the span widened by 10 grid points against the rounding of t + t_p
-        u = np.full(fine.size, target(np.array([straight_beyond_s[0] - preview - 1.0]))[0])
+        straight = float(target(np.array([straight_beyond_s[0] - preview - 1.0]))[0])
         lo, hi = np.searchsorted(fine, [straight_beyond_s[0] - preview - 10 * DRIVER_GRID_S,
                                         straight_beyond_s[1] - preview + 10 * DRIVER_GRID_S])
-        u[lo:hi] = target(fine[lo:hi])
+        u = target(fine[lo:hi])
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     b = np.array([[0.0], [w * w]])
     ad, bd = zoh(a, b, DRIVER_GRID_S)
-    # the recurrence of scipy.signal.dlsim (C = I, x0 = 0), compiled: dlsim loops in Python
-    x = mb.zoh_response(np.ascontiguousarray(ad), np.ascontiguousarray(bd).ravel(),
-                        np.ascontiguousarray(u, dtype=float))
-    th = np.interp(t, fine, x[:, 0])
-    thd = np.interp(t, fine, x[:, 1])
+    th, thd = _lag_at(np.ascontiguousarray(ad), np.ascontiguousarray(bd).ravel(),
+                      np.ascontiguousarray(u, dtype=float), int(lo), straight, fine,
+                      np.ascontiguousarray(t))
     acc = w * w * (target(t) - th) - 2 * z * w * thd
     return np.column_stack([th, thd, acc])
+
+
+@njit(cache=True, error_model='numpy')
+def _lag_step(ad, bd, x0, x1, uk):
+    """One step of x[k+1] = Ad x[k] + Bd u[k], summed as ``multibody.zoh_response`` sums."""
+    s0 = 0.0
+    s0 += ad[0, 0] * x0
+    s0 += ad[0, 1] * x1
+    s1 = 0.0
+    s1 += ad[1, 0] * x0
+    s1 += ad[1, 1] * x1
+    return s0 + bd[0] * uk, s1 + bd[1] * uk
+
+
+@njit(cache=True, error_model='numpy')
+def _lag_at(ad, bd, u, lo, straight, grid, t):
+    """The two states of x[k+1] = Ad x[k] + Bd u[k], x[0] = 0, on ``grid``, read off at
+    the sorted times ``t`` (grid[0] <= t < grid[-1]) by linear interpolation: what
+    ``multibody.zoh_response`` (the recurrence of scipy.signal.dlsim, C = I) and then
+    ``np.interp`` of each state give, in their order of operations (the same numbers),
+    without the state history (its 2e5 points and the two interpolations over them took
+    2.7 ms of a 20 s run, measured). u[k] is ``u[k - lo]`` where that is given, else
+    ``straight``."""
+    th = np.empty(t.shape[0])
+    thd = np.empty(t.shape[0])
+    x0, x1 = 0.0, 0.0                        # the state at grid[k]
+    k = 0
+    for i in range(t.shape[0]):
+        ti = t[i]
+        while grid[k + 1] <= ti:
+            x0, x1 = _lag_step(ad, bd, x0, x1,
+                               u[k - lo] if lo <= k < lo + u.shape[0] else straight)
+            k += 1
+        if ti == grid[k]:
+            th[i], thd[i] = x0, x1
+        else:
+            y0, y1 = _lag_step(ad, bd, x0, x1,
+                               u[k - lo] if lo <= k < lo + u.shape[0] else straight)
+            dx = grid[k + 1] - grid[k]
+            th[i] = (y0 - x0) / dx * (ti - grid[k]) + x0
+            thd[i] = (y1 - x1) / dx * (ti - grid[k]) + x1
+    return th, thd
 
 
 def sampled_tilt(t: Array, theta: Array, t_half: Array) -> Array:
@@ -649,6 +689,7 @@ class IpmSimulator:
         height = float(ipm_model.mass_centre(model, self.q)[1] - np.mean(d.road_y[0]))
         self.rollover_angle_rad = static_rollover_angle(
             0.5 * float(model.data['layout']['track_w_m']), height)
+        self._side_tires = tuple(model.side_tires)       # _check's, once (a property)
         # at most a run's samples in the first allocation (a long live run forgets them)
         nt = len(model.tire_names)
         self._out = _Samples({'q': (self.q.size,), 'qd': (self.q.size,),
@@ -736,7 +777,7 @@ class IpmSimulator:
         found = first_departure((start + np.arange(q.shape[0])) / self.config.sample_rate_hz,
                                 q[:, 3 * b1 + 2], o['fn'][start - self._base:],
                                 self.rollover_angle_rad, 'the chassis m_b1',
-                                tuple(self.model.side_tires), self.model.tire_names)
+                                self._side_tires, self.model.tire_names)
         if found is None:
             return
         i, self.status = found

@@ -176,3 +176,53 @@ def test_compiled_plugin_steps_as_the_python_rk4_to_the_bit(model):
         assert np.array_equal(a.extra[key], b.extra[key]), key
     assert np.array_equal(a.tire_normal_force, b.tire_normal_force)
     assert a.max_constraint_violation == b.max_constraint_violation
+
+
+def test_driver_is_its_plain_form_to_the_bit(model):
+    # driver_tilt evaluates the target only between the straights and reads the lag off
+    # without storing it (_lag_at); written plainly (target everywhere, the recurrence
+    # zoh_response, np.interp of each state) it gives the same numbers, mirrored too
+    for mirror in (False, True):
+        cfg = ipm_sim.RunConfig(6.0, 'driver', duration_s=8.0, mirror=mirror)
+        course = ipm_sim.slalom_course(model, mirror)
+        got = ipm_sim.scenario_drive(model, cfg, course, {}).theta
+        d = model.data['driver']
+        w, z = float(d['lag_natural_frequency_radps']), float(d['lag_damping_ratio'])
+        limit, t = float(model.data['tilt_limit_rad']), cfg.t_half
+
+        def target(tt, course=course, preview=float(d['preview_s']), limit=limit):
+            lateral = 36.0 * course.curvature(6.0 * (tt + preview))
+            return np.clip(-np.arctan(lateral / model.gravity), -limit, limit)
+        fine = np.arange(0.0, t[-1] + 2 * ipm_sim.DRIVER_GRID_S, ipm_sim.DRIVER_GRID_S)
+        ad, bd = ipm_sim.zoh(np.array([[0.0, 1.0], [-w * w, -2 * z * w]]),
+                             np.array([[0.0], [w * w]]), ipm_sim.DRIVER_GRID_S)
+        x = mb.zoh_response(ad, bd.ravel(), target(fine))
+        th, thd = np.interp(t, fine, x[:, 0]), np.interp(t, fine, x[:, 1])
+        want = np.column_stack([th, thd, w * w * (target(t) - th) - 2 * z * w * thd])
+        assert np.abs(want[:, 0]).max() > 0.1
+        assert np.array_equal(got, want)
+
+
+def test_course_curvature_on_any_order_of_distances(model):
+    # sorted distances take the searchsorted spans, others the whole array: the same
+    # numbers at the same points (every course: smoothed clothoids, sharp ones, jumps)
+    from ntv_sim.course import Slalom
+    rng = np.random.default_rng(2)
+    s = np.sort(rng.uniform(-5.0, 70.0, 4000))
+    order = rng.permutation(s.size)
+    for course in (ipm_sim.slalom_course(model), Slalom(relaxation_m=0.0),
+                   Slalom(transition_m=0.0, relaxation_m=0.3, mirror=True)):
+        k = course.curvature(s)
+        assert np.abs(k).max() > 0.01
+        assert np.array_equal(course.curvature(s[order]), k[order])
+
+
+def test_imu_frame_product_is_scipys_to_the_bit():
+    from scipy.spatial.transform import Rotation
+
+    from ntv_sim.sensors.models import compose_quaternions
+    rng = np.random.default_rng(3)
+    body = Rotation.from_quat(rng.normal(size=(500, 4)))
+    mount = Rotation.from_rotvec(rng.normal(0.0, 0.05, 3))
+    got = Rotation.from_quat(compose_quaternions(body.as_quat(), mount.as_quat()[None]))
+    assert np.array_equal(got.as_quat(), (body * mount).as_quat())
