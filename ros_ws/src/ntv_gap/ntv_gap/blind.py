@@ -269,19 +269,15 @@ def _plugins(case: dict, model: ipm.IpmModel, course: Slalom, rng: np.random.Gen
         # wheel-spin gyroscopic roll moment on the chassis: M = (I_spin / r_w) a_lat, the
         # run's own lateral acceleration
         def gyro(p: bt.Path):
-            def f_(t, q, qd, _k=2.5 * sign, _i=3 * b1 + 2):     # N m per m/s^2
-                f = np.zeros(q.size)
-                f[_i] = _k * float(np.interp(t, p.t, p.speed * p.yaw_rate))
-                return f
-            return [f_]
+            return [ipm_sim.CompiledPlugin(_moment_of_path, (
+                np.ascontiguousarray(p.t), np.ascontiguousarray(p.speed * p.yaw_rate),
+                2.5 * sign, 1.0, 3 * b1 + 2))]                  # N m per m/s^2
         return gyro
     if case['effect'] == 'aero_roll_moment':
         def aero(p: bt.Path):
-            def f_(t, q, qd, _k=0.6 * sign, _i=3 * b2 + 2):     # N m per (m/s)^2 on m_b2
-                f = np.zeros(q.size)
-                f[_i] = _k * float(np.interp(t, p.t, p.speed)) ** 2
-                return f
-            return [f_]
+            return [ipm_sim.CompiledPlugin(_moment_of_path, (
+                np.ascontiguousarray(p.t), np.ascontiguousarray(p.speed), 0.6 * sign, 2.0,
+                3 * b2 + 2))]                                   # N m per (m/s)^2 on m_b2
         return aero
     if case['effect'] == 'chassis_torsion_mode':
         amp, w, zeta = 60.0, 2 * np.pi * 4.0, 0.08
@@ -289,17 +285,50 @@ def _plugins(case: dict, model: ipm.IpmModel, course: Slalom, rng: np.random.Gen
         def torsion(p: bt.Path):
             # a transient at each arc switch, when the run passes it
             edges = np.interp(np.array(course.phase_edges_m), p.s, p.t)
-
-            def f_(t, q, qd, _e=edges, _i=3 * b1 + 2):
-                f = np.zeros(q.size)
-                for k, te in enumerate(_e):
-                    if t >= te:
-                        tau = t - te
-                        f[_i] += (-1) ** k * amp * np.exp(-zeta * w * tau) * np.sin(w * tau)
-                return f
-            return [f_]
+            return [ipm_sim.CompiledPlugin(_torsion_transients, (
+                np.ascontiguousarray(edges), amp, w, zeta, 3 * b1 + 2))]
         return torsion
     return lambda p: []
+
+
+# (times, signal, gain, power, coordinate): a moment gain * signal(t)^power on one angle
+_MOMENT_SIGNATURE = types.float64[::1](
+    types.float64, types.float64[::1], types.float64[::1],
+    types.Tuple((types.float64[::1], types.float64[::1], types.float64, types.float64,
+                 types.int64)))
+
+
+@njit(_MOMENT_SIGNATURE, cache=True, error_model='numpy')
+def _moment_of_path(t, q, qd, params):
+    """A roll moment from the run's path: ``gain * interp(t, times, signal) ** power`` on
+    coordinate ``i`` (power 1: the gyroscopic moment of the lateral acceleration, 2: the
+    aerodynamic moment of the speed)."""
+    times, signal, gain, power, i = params
+    f = np.zeros(q.size)
+    x = np.interp(t, times, signal)
+    f[i] = gain * (x if power == 1.0 else x ** 2)
+    return f
+
+
+# (edge times, amplitude, omega, zeta, coordinate)
+_TORSION_SIGNATURE = types.float64[::1](
+    types.float64, types.float64[::1], types.float64[::1],
+    types.Tuple((types.float64[::1], types.float64, types.float64, types.float64,
+                 types.int64)))
+
+
+@njit(_TORSION_SIGNATURE, cache=True, error_model='numpy')
+def _torsion_transients(t, q, qd, params):
+    """A damped 4 Hz moment on coordinate ``i`` from each arc switch on, alternating in
+    sign: (-1)^k amp exp(-zeta w tau) sin(w tau), tau the time since switch k."""
+    edges, amp, w, zeta, i = params
+    f = np.zeros(q.size)
+    for k in range(edges.shape[0]):
+        if t >= edges[k]:
+            tau = t - edges[k]
+            f[i] += (1.0 if k % 2 == 0 else -1.0) * amp * math.exp(-zeta * w * tau) \
+                * math.sin(w * tau)
+    return f
 
 
 @dataclass(frozen=True)
@@ -580,18 +609,23 @@ def summary(res: dict) -> str:
 
 
 def warm() -> float:
-    """Compile the truth's friction path (:func:`stribeck_plugin` stepped by
-    ``ipm_sim._plugin_integrate``) into numba's cache, as ``tools/build_ws.sh`` does for
-    the simulator's kernels (otherwise the first friction case compiles for ~10 s)."""
+    """Compile the truth's compiled plugins (friction, path moments, torsion; each
+    stepped by ``ipm_sim._plugin_integrate``) into numba's cache, as
+    ``tools/build_ws.sh`` does for the simulator's kernels (otherwise the first case of
+    each compiles for ~10 s)."""
     import time
     t0 = time.perf_counter()
     model = load_vehicle().model
     cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=0.01, dt_s=bt.TRUTH_DT_S,
                             sample_rate_hz=bt.KINEMATICS_RATE_HZ)
-    ipm_sim.make_simulator(model, cfg, plugins=[stribeck_plugin(model, 60.0)]).run()
+    times = np.linspace(0.0, 1.0, 11)
+    for plugin in (stribeck_plugin(model, 60.0),
+                   ipm_sim.CompiledPlugin(_moment_of_path, (times, times, 1.0, 1.0, 2)),
+                   ipm_sim.CompiledPlugin(_torsion_transients, (times, 1.0, 1.0, 0.1, 2))):
+        ipm_sim.make_simulator(model, cfg, plugins=[plugin]).run()
     return time.perf_counter() - t0
 
 
 if __name__ == '__main__':  # pragma: no cover
-    print(f'blind truth friction compiled and cached in {warm():.1f} s')
+    print(f'blind truth plugins compiled and cached in {warm():.1f} s')
 

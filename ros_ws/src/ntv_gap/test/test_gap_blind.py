@@ -92,3 +92,25 @@ def test_truth_friction_is_its_stribeck_law():
         got = plug(0.0, q, qd)
         assert np.abs(want).max() > 10.0
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-9)
+
+
+def test_truth_path_moments_are_their_laws():
+    # the compiled out-of-library plugins against their laws written plainly
+    import math
+
+    import numpy as np
+    times = np.linspace(0.0, 12.0, 1201)
+    signal = np.sin(times) + 2.0
+    f = blind._moment_of_path
+    for t in (0.0, 3.3333, 11.99):
+        x = float(np.interp(t, times, signal))
+        assert math.isclose(f(t, np.zeros(24), np.zeros(24), (times, signal, 2.5, 1.0, 2))[2],
+                            2.5 * x, rel_tol=1e-14)
+        assert math.isclose(f(t, np.zeros(24), np.zeros(24), (times, signal, 0.6, 2.0, 5))[5],
+                            0.6 * x * x, rel_tol=1e-14)
+    edges, amp, w, zeta = np.array([2.0, 3.5, 5.0]), 60.0, 2 * np.pi * 4.0, 0.08
+    for t in (1.0, 2.7, 4.1, 9.0):
+        want = sum((-1) ** k * amp * math.exp(-zeta * w * (t - e)) * math.sin(w * (t - e))
+                   for k, e in enumerate(edges) if t >= e)
+        got = blind._torsion_transients(t, np.zeros(24), np.zeros(24), (edges, amp, w, zeta, 2))
+        assert abs(got[2] - want) <= 1e-12 * amp and np.count_nonzero(got) == (t >= 2.0)
