@@ -226,3 +226,16 @@ def test_imu_frame_product_is_scipys_to_the_bit():
     mount = Rotation.from_rotvec(rng.normal(0.0, 0.05, 3))
     got = Rotation.from_quat(compose_quaternions(body.as_quat(), mount.as_quat()[None]))
     assert np.array_equal(got.as_quat(), (body * mount).as_quat())
+
+
+def test_path_rates_at_the_samples_are_numpys_gradient():
+    # ipm_sim.gradient_at: np.gradient of the whole grid read at some rows, the same
+    # numbers, on an evenly spaced grid (numpy's scalar branch) and the half-step grid
+    rng = np.random.default_rng(5)
+    for t in (np.arange(4001) * 0.5, ipm_sim.RunConfig(8.0, duration_s=5.0).t_half,
+              np.cumsum(rng.uniform(0.5, 1.5, 3001))):
+        f = np.sin(t / 7.0) + rng.normal(0.0, 1e-3, t.size)
+        rows = np.array([0, 1, 2, t.size // 3, t.size - 2, t.size - 1])
+        dx = ipm_sim.grid_spacing(t)
+        assert np.array_equal(ipm_sim.gradient_at(f, dx, rows), np.gradient(f, t)[rows])
+        assert np.array_equal(ipm_sim.gradient_at(f, dx, np.arange(t.size)), np.gradient(f, t))
