@@ -539,18 +539,18 @@ class CompiledPlugin:
 
 
 @njit(cache=True, error_model='numpy')
-def _plugin_acc(force, params, t, g, q, qd, tables, rows, elements, pattern):
+def _plugin_acc(force, params, t, g, q, qd, tables, q_extra, rows, elements, pattern):
     """q'' (and the sample's lambda and tire forces) at grid row g, the plugin's forces
-    added as :meth:`IpmSimulator._inputs` adds them (to zeros)."""
-    extra = np.zeros(q.shape[0]) + force(t[g], q, qd, params)
+    added as :meth:`IpmSimulator._inputs` adds them (to ``q_extra``)."""
+    extra = q_extra + force(t[g], q, qd, params)
     return mb.accelerations(q, qd, tables.theta[g], rows, elements,
                             mb.Inputs(tables.road_y[g], tables.road_yd[g], tables.lateral[g],
                                       tables.torque[g], extra), pattern)
 
 
 @njit(cache=True, error_model='numpy')
-def _plugin_integrate(force, params, t, q, qd, h, n_steps, sample_every, tables, rows,
-                      elements, pattern):
+def _plugin_integrate(force, params, t, q, qd, h, n_steps, sample_every, tables, q_extra,
+                      rows, elements, pattern):
     """:meth:`IpmSimulator._advance_python` with one :class:`CompiledPlugin`, compiled:
     :func:`rk4_step` of the same accelerations, :func:`~.model.multibody.project` (2
     iterations) after each step, written as they are (the same operations in the same
@@ -568,8 +568,8 @@ def _plugin_integrate(force, params, t, q, qd, h, n_steps, sample_every, tables,
     worst = 0.0
     for k in range(n_steps + 1):
         g = 2 * k
-        a1, lam, fn, fl = _plugin_acc(force, params, t, g, q, qd, tables, rows, elements,
-                                      pattern)
+        a1, lam, fn, fl = _plugin_acc(force, params, t, g, q, qd, tables, q_extra, rows,
+                                      elements, pattern)
         if k % sample_every == 0:
             s = k // sample_every
             out_q[s] = q
@@ -581,11 +581,14 @@ def _plugin_integrate(force, params, t, q, qd, h, n_steps, sample_every, tables,
         if k == n_steps:
             break
         q2, v2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
-        a2 = _plugin_acc(force, params, t, g + 1, q2, v2, tables, rows, elements, pattern)[0]
+        a2 = _plugin_acc(force, params, t, g + 1, q2, v2, tables, q_extra, rows, elements,
+                         pattern)[0]
         q3, v3 = q + 0.5 * h * v2, qd + 0.5 * h * a2
-        a3 = _plugin_acc(force, params, t, g + 1, q3, v3, tables, rows, elements, pattern)[0]
+        a3 = _plugin_acc(force, params, t, g + 1, q3, v3, tables, q_extra, rows, elements,
+                         pattern)[0]
         q4, v4 = q + h * v3, qd + h * a3
-        a4 = _plugin_acc(force, params, t, g + 2, q4, v4, tables, rows, elements, pattern)[0]
+        a4 = _plugin_acc(force, params, t, g + 2, q4, v4, tables, q_extra, rows, elements,
+                         pattern)[0]
         q, qd, viol = mb.project(q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4),
                                  qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4),
                                  tables.theta[g + 2], rows, 2, pattern)
@@ -730,7 +733,7 @@ class IpmSimulator:
         extra = self.q_extra
         if self.plugins:
             t = float(self.setup.drive.t[g])
-            extra = np.zeros_like(q)
+            extra = self.q_extra.copy()      # the bank's gravity, then each plugin's forces
             for fn in self.plugins:
                 f = np.asarray(fn(t, q, qd), float)
                 if f.shape != q.shape or not np.all(np.isfinite(f)):
@@ -833,7 +836,8 @@ class IpmSimulator:
         window = self.tables.window(rows)
         if self._compiled is not None:
             args = (self.setup.drive.t[rows], self.q, self.qd, cfg.dt_s, steps,
-                    cfg.steps_per_sample, window, self.rows, self.forces, self._pattern)
+                    cfg.steps_per_sample, window, self.q_extra, self.rows, self.forces,
+                    self._pattern)
             return self._compiled.integrator(*args)(self._compiled.force,
                                                     self._compiled.params, *args)
         return self._kernel.integrate(self.q, self.qd, cfg.dt_s, steps, cfg.steps_per_sample,

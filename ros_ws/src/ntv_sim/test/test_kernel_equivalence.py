@@ -239,3 +239,26 @@ def test_path_rates_at_the_samples_are_numpys_gradient():
         dx = ipm_sim.grid_spacing(t)
         assert np.array_equal(ipm_sim.gradient_at(f, dx, rows), np.gradient(f, t)[rows])
         assert np.array_equal(ipm_sim.gradient_at(f, dx, np.arange(t.size)), np.gradient(f, t))
+
+
+def test_plugin_runs_keep_the_banks_gravity(model):
+    # with force plugins the generalised forces start from the bank's gravity components
+    # (they started from zeros: a banked run with a plugin slid 2.2 m sideways in 3 s);
+    # a plugin of no force then gives the banked run without it, Python or compiled
+    from numba import njit, types
+
+    from ntv_sim import effects as fx
+
+    @njit(types.float64[::1](types.float64, types.float64[::1], types.float64[::1],
+                             types.UniTuple(types.float64, 3)))
+    def nothing(t, q, qd, params):
+        return np.zeros(q.size)
+    cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=3.0, dt_s=1e-3)
+    dyn = [(fx.LIBRARY['road_bank'], {'bank_rad': 0.05})]
+    alone = ipm_sim.make_simulator(model, cfg, dynamics=dyn).run().extra['q']
+    flat = ipm_sim.make_simulator(model, cfg).run().extra['q']
+    assert np.abs(alone - flat).max() > 1e-3                  # the bank matters
+    for plugin in (lambda t, q, qd: np.zeros_like(q),
+                   ipm_sim.CompiledPlugin(nothing, (0.0, 0.0, 0.0))):
+        got = ipm_sim.make_simulator(model, cfg, dynamics=dyn, plugins=[plugin]).run()
+        assert np.abs(got.extra['q'] - alone).max() < 1e-9
