@@ -45,6 +45,7 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Any, NamedTuple
 
+from numba import njit, typeof, types
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
@@ -55,7 +56,7 @@ from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
 from ntv_sim.model import schur_code
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
-from ntv_sim.sensors.models import RPY, quaternion_rpy
+from ntv_sim.sensors.models import RPY, compose_quaternions, quaternion_rpy
 from ntv_sim.validity import RunStatus, first_departure, static_rollover_angle
 
 Array = npt.NDArray[np.float64]
@@ -230,7 +231,7 @@ DRIVER_GRID_S = 1e-4          # the driver model is solved on its own fine grid
 
 
 def driver_tilt(model: ipm_model.IpmModel, lateral_mps2: Callable[[Array], Array],
-                t: Array) -> Array:
+                t: Array, straight_beyond_s: tuple[float, float] | None = None) -> Array:
     """theta_d, theta_d', theta_d'' of the assumed driver at the (uniform) times ``t``.
 
     theta* = -atan(a(t + t_p) / g), a the path's lateral acceleration (+ left) as a
@@ -238,6 +239,9 @@ def driver_tilt(model: ipm_model.IpmModel, lateral_mps2: Callable[[Array], Array
     second-order lag. The lag is solved on its own fixed 0.1 ms grid (exact ZOH
     discretisation) and read off at ``t``, so the driver is the same whatever the
     integration step; theta'' follows from the lag's equation at ``t``.
+    ``straight_beyond_s``: times before and after which ``lateral_mps2`` is exactly 0
+    (a course's straights); the target is evaluated only between them (the same
+    numbers: on the 2e5 points of a 20 s run it took 4 ms of the driver's 8, measured).
     """
     d = model.data['driver']
     limit = float(model.data['tilt_limit_rad'])
@@ -247,16 +251,65 @@ def driver_tilt(model: ipm_model.IpmModel, lateral_mps2: Callable[[Array], Array
     def target(tt: Array) -> Array:
         return np.clip(-np.arctan(lateral_mps2(tt + preview) / model.gravity), -limit, limit)
     fine = np.arange(0.0, float(t[-1]) + 2 * DRIVER_GRID_S, DRIVER_GRID_S)
+    if straight_beyond_s is None:
+        lo, u, straight = 0, target(fine), 0.0
+    else:
+        # on the straights the target is the one 1 s into the first (its sign of zero
+        # too); the span widened by 10 grid points against the rounding of t + t_p
+        straight = float(target(np.array([straight_beyond_s[0] - preview - 1.0]))[0])
+        lo, hi = np.searchsorted(fine, [straight_beyond_s[0] - preview - 10 * DRIVER_GRID_S,
+                                        straight_beyond_s[1] - preview + 10 * DRIVER_GRID_S])
+        u = target(fine[lo:hi])
     a = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     b = np.array([[0.0], [w * w]])
     ad, bd = zoh(a, b, DRIVER_GRID_S)
-    # the recurrence of scipy.signal.dlsim (C = I, x0 = 0), compiled: dlsim loops in Python
-    x = mb.zoh_response(np.ascontiguousarray(ad), np.ascontiguousarray(bd).ravel(),
-                        np.ascontiguousarray(target(fine), dtype=float))
-    th = np.interp(t, fine, x[:, 0])
-    thd = np.interp(t, fine, x[:, 1])
+    th, thd = _lag_at(np.ascontiguousarray(ad), np.ascontiguousarray(bd).ravel(),
+                      np.ascontiguousarray(u, dtype=float), int(lo), straight, fine,
+                      np.ascontiguousarray(t))
     acc = w * w * (target(t) - th) - 2 * z * w * thd
     return np.column_stack([th, thd, acc])
+
+
+@njit(cache=True, error_model='numpy')
+def _lag_step(ad, bd, x0, x1, uk):
+    """One step of x[k+1] = Ad x[k] + Bd u[k], summed as ``multibody.zoh_response`` sums."""
+    s0 = 0.0
+    s0 += ad[0, 0] * x0
+    s0 += ad[0, 1] * x1
+    s1 = 0.0
+    s1 += ad[1, 0] * x0
+    s1 += ad[1, 1] * x1
+    return s0 + bd[0] * uk, s1 + bd[1] * uk
+
+
+@njit(cache=True, error_model='numpy')
+def _lag_at(ad, bd, u, lo, straight, grid, t):
+    """The two states of x[k+1] = Ad x[k] + Bd u[k], x[0] = 0, on ``grid``, read off at
+    the sorted times ``t`` (grid[0] <= t < grid[-1]) by linear interpolation: what
+    ``multibody.zoh_response`` (the recurrence of scipy.signal.dlsim, C = I) and then
+    ``np.interp`` of each state give, in their order of operations (the same numbers),
+    without the state history (its 2e5 points and the two interpolations over them took
+    2.7 ms of a 20 s run, measured). u[k] is ``u[k - lo]`` where that is given, else
+    ``straight``."""
+    th = np.empty(t.shape[0])
+    thd = np.empty(t.shape[0])
+    x0, x1 = 0.0, 0.0                        # the state at grid[k]
+    k = 0
+    for i in range(t.shape[0]):
+        ti = t[i]
+        while grid[k + 1] <= ti:
+            x0, x1 = _lag_step(ad, bd, x0, x1,
+                               u[k - lo] if lo <= k < lo + u.shape[0] else straight)
+            k += 1
+        if ti == grid[k]:
+            th[i], thd[i] = x0, x1
+        else:
+            y0, y1 = _lag_step(ad, bd, x0, x1,
+                               u[k - lo] if lo <= k < lo + u.shape[0] else straight)
+            dx = grid[k + 1] - grid[k]
+            th[i] = (y0 - x0) / dx * (ti - grid[k]) + x0
+            thd[i] = (y1 - x1) / dx * (ti - grid[k]) + x1
+    return th, thd
 
 
 def sampled_tilt(t: Array, theta: Array, t_half: Array) -> Array:
@@ -350,6 +403,7 @@ def scenario_drive(model: ipm_model.IpmModel, config: RunConfig, course: Slalom 
 
         def lateral_mps2(tt: Array) -> Array:
             return np.interp(tt, t, speed * yaw_rate)
+        straight = None
     else:
         v = config.speed_mps
         speed = np.full(t.size, v)
@@ -361,9 +415,11 @@ def scenario_drive(model: ipm_model.IpmModel, config: RunConfig, course: Slalom 
         def lateral_mps2(tt: Array) -> Array:
             # exact at any time (the driver's own grid), not read off this run's grid
             return v * v * course.curvature(v * tt)
+        span = course.straight_beyond_m() if v > 0 else None
+        straight = None if span is None else (span[0] / v, span[1] / v)
     theta = given.get('theta')
     if theta is None:
-        theta = (driver_tilt(model, lateral_mps2, t) if config.tilt == 'driver'
+        theta = (driver_tilt(model, lateral_mps2, t, straight) if config.tilt == 'driver'
                  else np.zeros((t.size, 3)))
     lateral = given.get('lateral')
     if lateral is None:
@@ -453,17 +509,135 @@ def rk4_step(acc: AccelFn, q: Array, qd: Array, g: int, h: float) -> tuple[Array
             qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4))
 
 
+@dataclass(frozen=True)
+class CompiledPlugin:
+    """A force plugin written as a numba function ``force(t, q, qd, params)`` -> the
+    generalised forces (3n,), compiled for one explicit signature (float64, two C arrays
+    of float64, the type of ``params``), with its parameters. Called from Python it is an
+    ordinary plugin (``plugin(t, q, qd)``); a simulator whose one plugin is compiled steps
+    it in compiled code (:func:`_plugin_integrate`, the same arithmetic as the Python RK4
+    it replaces: ~0.25 ms a step there, most of it the calls from Python)."""
+
+    force: Any
+    params: tuple[Any, ...]
+
+    def __call__(self, t: float, q: Array, qd: Array) -> Array:
+        return self.force(float(t), np.ascontiguousarray(q, float),
+                          np.ascontiguousarray(qd, float), self.params)
+
+    def integrator(self, *args: Any) -> Callable[..., mb.Trajectory]:
+        """:func:`_plugin_integrate` compiled for this force and these arguments (after
+        the force and its parameters). The force is typed by its signature (a first-class
+        function), not by its dispatcher: numba's cache holds the first across processes,
+        the second never hits (measured: 10 s of compiling in each process)."""
+        sig = ((types.FunctionType(self.force.nopython_signatures[0]), typeof(self.params))
+               + tuple(typeof(a) for a in args))
+        if sig not in _plugin_integrate.overloads:
+            _plugin_integrate.compile(sig)
+        compiled: Any = _plugin_integrate.overloads[sig]
+        return compiled.entry_point
+
+
+@njit(cache=True, error_model='numpy')
+def _plugin_acc(force, params, t, g, q, qd, tables, q_extra, rows, elements, pattern):
+    """q'' (and the sample's lambda and tire forces) at grid row g, the plugin's forces
+    added as :meth:`IpmSimulator._inputs` adds them (to ``q_extra``)."""
+    extra = q_extra + force(t[g], q, qd, params)
+    return mb.accelerations(q, qd, tables.theta[g], rows, elements,
+                            mb.Inputs(tables.road_y[g], tables.road_yd[g], tables.lateral[g],
+                                      tables.torque[g], extra), pattern)
+
+
+@njit(cache=True, error_model='numpy')
+def _plugin_integrate(force, params, t, q, qd, h, n_steps, sample_every, tables, q_extra,
+                      rows, elements, pattern):
+    """:meth:`IpmSimulator._advance_python` with one :class:`CompiledPlugin`, compiled:
+    :func:`rk4_step` of the same accelerations, :func:`~.model.multibody.project` (2
+    iterations) after each step, written as they are (the same operations in the same
+    order). ``t``: the times of the tables' rows. Returns a
+    :class:`~.model.multibody.Trajectory` as the kernel does."""
+    n3 = q.shape[0]
+    ns = n_steps // sample_every + 1
+    nt = tables.road_y.shape[1]
+    out_q = np.zeros((ns, n3))
+    out_qd = np.zeros((ns, n3))
+    out_qdd = np.zeros((ns, n3))
+    out_lam = np.zeros((ns, rows.kind.shape[0]))
+    out_fn = np.zeros((ns, nt))
+    out_fl = np.zeros((ns, nt))
+    worst = 0.0
+    for k in range(n_steps + 1):
+        g = 2 * k
+        a1, lam, fn, fl = _plugin_acc(force, params, t, g, q, qd, tables, q_extra, rows,
+                                      elements, pattern)
+        if k % sample_every == 0:
+            s = k // sample_every
+            out_q[s] = q
+            out_qd[s] = qd
+            out_qdd[s] = a1
+            out_lam[s] = lam
+            out_fn[s] = fn
+            out_fl[s] = fl
+        if k == n_steps:
+            break
+        q2, v2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
+        a2 = _plugin_acc(force, params, t, g + 1, q2, v2, tables, q_extra, rows, elements,
+                         pattern)[0]
+        q3, v3 = q + 0.5 * h * v2, qd + 0.5 * h * a2
+        a3 = _plugin_acc(force, params, t, g + 1, q3, v3, tables, q_extra, rows, elements,
+                         pattern)[0]
+        q4, v4 = q + h * v3, qd + h * a3
+        a4 = _plugin_acc(force, params, t, g + 2, q4, v4, tables, q_extra, rows, elements,
+                         pattern)[0]
+        q, qd, viol = mb.project(q + h / 6 * (qd + 2 * v2 + 2 * v3 + v4),
+                                 qd + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4),
+                                 tables.theta[g + 2], rows, 2, pattern)
+        worst = max(worst, viol)
+    return mb.Trajectory(q, qd, out_q, out_qd, out_qdd, out_lam, out_fn, out_fl, worst)
+
+
 # ----------------------------------------------------------------------- the simulator
 
-@dataclass
-class _Outputs:
-    q: list[Array] = field(default_factory=list)
-    qd: list[Array] = field(default_factory=list)
-    qdd: list[Array] = field(default_factory=list)
-    lam: list[Array] = field(default_factory=list)
-    fn: list[Array] = field(default_factory=list)
-    fl: list[Array] = field(default_factory=list)
-    torque: list[float] = field(default_factory=list)
+class _Samples:
+    """The samples recorded so far: rows of preallocated arrays, one per output, grown by
+    doubling. A kernel call's block of samples is copied in once (as lists of per-sample
+    arrays, joined when read, they cost ~5 ms of a 20 s run's 30 ms outside the kernel,
+    measured); ``drop`` moves the rows kept to the front, so a live run that forgets
+    each sample stays within its first allocation."""
+
+    FIELDS = ('q', 'qd', 'qdd', 'lam', 'fn', 'fl', 'torque')
+
+    def __init__(self, shapes: Mapping[str, tuple[int, ...]], capacity: int) -> None:
+        self.n = 0
+        self._rows = {k: np.empty((capacity,) + shapes[k]) for k in self.FIELDS}
+
+    def append(self, rows: Mapping[str, Array]) -> None:
+        """Append the same number of rows to every output."""
+        end = self.n + len(rows['q'])
+        capacity = len(self._rows['q'])
+        if end > capacity:
+            for k, a in self._rows.items():
+                grown = np.empty((max(end, 2 * capacity),) + a.shape[1:])
+                grown[:self.n] = a[:self.n]
+                self._rows[k] = grown
+        for k in self.FIELDS:
+            self._rows[k][self.n:end] = rows[k]
+        self.n = end
+
+    def __getitem__(self, key: str) -> Array:
+        """The rows of output ``key`` recorded so far (a view: copy to keep)."""
+        return self._rows[key][:self.n]
+
+    def keep(self, n: int) -> None:
+        """Drop the rows from ``n`` on."""
+        self.n = min(self.n, n)
+
+    def drop(self, n: int) -> None:
+        """Drop the first ``n`` rows."""
+        n = min(n, self.n)
+        for a in self._rows.values():
+            a[:self.n - n] = a[n:self.n]
+        self.n -= n
 
 
 class RunInterrupted(Exception):
@@ -475,13 +649,15 @@ class IpmSimulator:
 
     Made by :func:`make_simulator`. ``run()`` integrates the whole run in compiled calls
     of ``CHUNK_SAMPLES`` each when nothing needs Python in the loop (tilt
-    ``none``/``driver`` without plugins); ``advance(torque_cmd)`` steps one sensor
+    ``none``/``driver`` without plugins, or with one :class:`CompiledPlugin`);
+    ``advance(torque_cmd)`` steps one sensor
     period, for the ROS node and the closed tilt loop. Either ends the run at the first
     sample the model cannot represent (:mod:`ntv_sim.validity`): :attr:`status` says
     what and when, and the motion stops there.
     """
 
     CHUNK_SAMPLES = 100          # 1 s at 100 Hz between checks of the model's validity
+    CAPACITY_SAMPLES = 4096      # the outputs' first allocation at most (_Samples)
 
     def __init__(self, setup: RunSetup, motor: TiltMotor | None = None,
                  state: tuple[Array, Array] | None = None) -> None:
@@ -489,6 +665,9 @@ class IpmSimulator:
         self.model = model = setup.model
         self.config = config = setup.config
         self.plugins = setup.plugins
+        # one compiled plugin: stepped in compiled calls, chunk by chunk, as the kernel is
+        self._compiled = (setup.plugins[0] if len(setup.plugins) == 1
+                          and isinstance(setup.plugins[0], CompiledPlugin) else None)
         self.motor = motor or TiltMotor()
         self._ad, self._bd = self.motor.discretise(config.dt_s / 2)
         free = config.tilt == 'controller'
@@ -513,8 +692,14 @@ class IpmSimulator:
         height = float(ipm_model.mass_centre(model, self.q)[1] - np.mean(d.road_y[0]))
         self.rollover_angle_rad = static_rollover_angle(
             0.5 * float(model.data['layout']['track_w_m']), height)
-        self._out = _Outputs()
-        self._rates: tuple[Array, Array] | None = None
+        self._side_tires = tuple(model.side_tires)       # _check's, once (a property)
+        # at most a run's samples in the first allocation (a long live run forgets them)
+        nt = len(model.tire_names)
+        self._out = _Samples({'q': (self.q.size,), 'qd': (self.q.size,),
+                              'qdd': (self.q.size,), 'lam': (self.rows.kind.shape[0],),
+                              'fn': (nt,), 'fl': (nt,), 'torque': ()},
+                             min(config.n_samples + 1, self.CAPACITY_SAMPLES))
+        self._spacing: Array | float | None = None        # of the grid (_path_rates)
         self._base = 0                 # the sample _out starts at (see forget)
         self._record(0)
         self._check(0)
@@ -548,7 +733,7 @@ class IpmSimulator:
         extra = self.q_extra
         if self.plugins:
             t = float(self.setup.drive.t[g])
-            extra = np.zeros_like(q)
+            extra = self.q_extra.copy()      # the bank's gravity, then each plugin's forces
             for fn in self.plugins:
                 f = np.asarray(fn(t, q, qd), float)
                 if f.shape != q.shape or not np.all(np.isfinite(f)):
@@ -563,14 +748,9 @@ class IpmSimulator:
         qdd, lam, fn, fl = mb.accelerations(self.q, self.qd, self.tables.theta[g], self.rows,
                                             self.forces, self._inputs(g, self.q, self.qd),
                                             self._pattern)
-        o = self._out
-        o.q.append(self.q.copy())
-        o.qd.append(self.qd.copy())
-        o.qdd.append(qdd)
-        o.lam.append(lam)
-        o.fn.append(fn)
-        o.fl.append(fl)
-        o.torque.append(float(self.tables.torque[g]))
+        self._out.append({'q': self.q[None], 'qd': self.qd[None], 'qdd': qdd[None],
+                          'lam': lam[None], 'fn': fn[None], 'fl': fl[None],
+                          'torque': self.tables.torque[g:g + 1]})
 
     def _set_motor(self, g0: int, n_half: int, torque_cmd: float) -> None:
         cmd = float(np.clip(torque_cmd, -self.motor.max_torque_nm, self.motor.max_torque_nm))
@@ -596,17 +776,16 @@ class IpmSimulator:
         """End the run at the first sample from ``start`` on that departs from the model."""
         o = self._out
         b1 = int(self.model.tilt_bodies[0])
-        q = np.array(o.q[start - self._base:])
+        q = o['q'][start - self._base:]
         found = first_departure((start + np.arange(q.shape[0])) / self.config.sample_rate_hz,
-                                q[:, 3 * b1 + 2], np.array(o.fn[start - self._base:]),
+                                q[:, 3 * b1 + 2], o['fn'][start - self._base:],
                                 self.rollover_angle_rad, 'the chassis m_b1',
-                                tuple(self.model.side_tires), self.model.tire_names)
+                                self._side_tires, self.model.tire_names)
         if found is None:
             return
         i, self.status = found
         keep = start + i + 1
-        for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
-            del arrs[keep - self._base:]
+        o.keep(keep - self._base)
         self.k = keep - 1
 
     def forget(self, before: int) -> None:
@@ -615,9 +794,7 @@ class IpmSimulator:
         ``before`` or later."""
         drop = before - self._base
         if drop > 0:
-            o = self._out
-            for arrs in (o.q, o.qd, o.qdd, o.lam, o.fn, o.fl, o.torque):
-                del arrs[:drop]
+            self._out.drop(drop)
             self._base = before
 
     def advance(self, torque_cmd: float = 0.0) -> None:
@@ -630,12 +807,10 @@ class IpmSimulator:
         if cfg.tilt == 'controller':
             self._set_motor(g0, 2 * n, torque_cmd)
         try:
-            if self.plugins:
+            if self.plugins and self._compiled is None:
                 q, qd, viol = self._advance_python(g0, n)
             else:
-                run = self._kernel.integrate(self.q, self.qd, cfg.dt_s, n, n,
-                                             self.tables.window(slice(g0, g0 + 2 * n + 1)),
-                                             self.q_extra, self.rows, self.forces)
+                run = self._integrate(g0, n)
                 q, qd, viol = run.q, run.qd, run.max_violation
             q_prev, qd_prev = self.q, self.qd
             self.q, self.qd = q, qd
@@ -652,6 +827,21 @@ class IpmSimulator:
         self.max_violation = max(self.max_violation, viol)
         self.k += 1
         self._check(self.k)
+
+    def _integrate(self, g0: int, steps: int) -> mb.Trajectory:
+        """``steps`` steps from grid row ``g0`` in one compiled call: the kernel, or with a
+        compiled plugin :func:`_plugin_integrate`."""
+        cfg = self.config
+        rows = slice(g0, g0 + 2 * steps + 1)
+        window = self.tables.window(rows)
+        if self._compiled is not None:
+            args = (self.setup.drive.t[rows], self.q, self.qd, cfg.dt_s, steps,
+                    cfg.steps_per_sample, window, self.q_extra, self.rows, self.forces,
+                    self._pattern)
+            return self._compiled.integrator(*args)(self._compiled.force,
+                                                    self._compiled.params, *args)
+        return self._kernel.integrate(self.q, self.qd, cfg.dt_s, steps, cfg.steps_per_sample,
+                                      window, self.q_extra, self.rows, self.forces)
 
     def _advance_python(self, g0: int, n: int) -> tuple[Array, Array, float]:
         """RK4 + projection with Python force plugins evaluated at every stage."""
@@ -680,16 +870,13 @@ class IpmSimulator:
         while not self.done:
             if should_stop is not None and should_stop():
                 raise RunInterrupted(f'run stopped at sample {self.k}')
-            if self.plugins:
+            if self.plugins and self._compiled is None:
                 self.advance()
                 continue
             m = min(self.CHUNK_SAMPLES, cfg.n_samples - self.k)
             g0 = 2 * self.k * n
-            sl = slice(g0, g0 + 2 * m * n + 1)
             try:
-                run = self._kernel.integrate(self.q, self.qd, cfg.dt_s, m * n, n,
-                                             self.tables.window(sl), self.q_extra,
-                                             self.rows, self.forces)
+                run = self._integrate(g0, m * n)
             except ValueError:
                 # the rank was lost in this chunk: step it sample by sample to say where
                 for _ in range(m):
@@ -703,28 +890,27 @@ class IpmSimulator:
     def _take(self, run: mb.Trajectory, g0: int, m: int) -> None:
         """Append the ``m`` samples a kernel call from grid row ``g0`` returned, then end
         the run where they depart from the model."""
-        o = self._out
         n = self.config.steps_per_sample
         self.q, self.qd = run.q, run.qd
         self.max_violation = max(self.max_violation, run.max_violation)
-        for arrs, new in ((o.q, run.sample_q), (o.qd, run.sample_qd),
-                          (o.qdd, run.sample_qdd), (o.lam, run.sample_lam),
-                          (o.fn, run.sample_fn), (o.fl, run.sample_fl)):
-            arrs.extend(new[1:])
-        o.torque.extend(self.tables.torque[g0 + 2 * n:g0 + 2 * m * n + 1:2 * n])
+        self._out.append({'q': run.sample_q[1:], 'qd': run.sample_qd[1:],
+                          'qdd': run.sample_qdd[1:], 'lam': run.sample_lam[1:],
+                          'fn': run.sample_fn[1:], 'fl': run.sample_fl[1:],
+                          'torque': self.tables.torque[g0 + 2 * n:g0 + 2 * m * n + 1:2 * n]})
         start = self.k + 1
         self.k += m
         self._check(start)
 
     # -- outputs --------------------------------------------------------------------------
-    def _path_rates(self) -> tuple[Array, Array]:
-        """The path's acceleration and yaw acceleration on the whole grid, computed once:
-        a live run asks for one sample at a time, and the grid of a 10-min run has 1.2e6
-        points (at every sample this took tens of ms, more than the sample's 10 ms)."""
-        if self._rates is None:
-            d = self.setup.drive
-            self._rates = (np.gradient(d.speed, d.t), np.gradient(d.yaw_rate, d.t))
-        return self._rates
+    def _path_rates(self, g: npt.NDArray[Any]) -> tuple[Array, Array]:
+        """The path's acceleration and yaw acceleration at grid rows ``g``
+        (:func:`gradient_at`; the grid's spacings once: a live run asks for one sample at a
+        time, and the grid of a 10-min run has 1.2e6 points)."""
+        if self._spacing is None:
+            self._spacing = grid_spacing(self.setup.drive.t)
+        d = self.setup.drive
+        return (gradient_at(d.speed, self._spacing, g),
+                gradient_at(d.yaw_rate, self._spacing, g))
 
     def motion(self, start: int = 0) -> VehicleMotion:
         """The motion sampled so far (from sample ``start``), as a :class:`VehicleMotion`."""
@@ -733,31 +919,31 @@ class IpmSimulator:
         if start < self._base:
             raise ValueError(f'samples before {self._base} were dropped (forget)')
         i0 = start - self._base
-        q, qd, qdd = np.array(o.q[i0:]), np.array(o.qd[i0:]), np.array(o.qdd[i0:])
-        lam = np.array(o.lam[i0:])
+        q, qd, qdd = o['q'][i0:].copy(), o['qd'][i0:].copy(), o['qdd'][i0:].copy()
+        lam = o['lam'][i0:].copy()
         n = q.shape[0]
         cfg = self.config
         index = start + np.arange(n)
         t = index / cfg.sample_rate_hz
         g = index * 2 * cfg.steps_per_sample
         d = self.setup.drive
-        accel, yaw_accel = self._path_rates()
-        path = PathSamples(d.speed[g], accel[g], d.yaw_rate[g], yaw_accel[g], d.heading[g])
+        accel, yaw_accel = self._path_rates(g)
+        path = PathSamples(d.speed[g], accel, d.yaw_rate[g], yaw_accel, d.heading[g])
         b1, b2 = m.tilt_bodies
         roll = q[:, [3 * b1 + 2, 3 * b2 + 2]]
         roll_rate = qd[:, [3 * b1 + 2, 3 * b2 + 2]]
         imus = tuple(imu_motion(m, mount, q, qd, qdd, path, d.bank_rad) for mount in m.imus)
-        fn = np.array(o.fn[i0:])
+        fn = o['fn'][i0:].copy()
         tilt = roll[:, 1] - roll[:, 0]
         # (4)-(5) at every sample in one compiled call each (reaction() per sample)
         j2 = ipm_model.reaction_history(m, q, lam, 'J2', 'm_b1')[:, :2].reshape(n, 2)
         tilt_torque = (ipm_model.reaction_history(
             m, q, lam, m.joint_names[-1], m.body_names[m.tilt_bodies[0]])[:, 2]
                        if cfg.tilt != 'controller'
-                       else -np.array(o.torque[i0:]))
+                       else -o['torque'][i0:])
         extra = {'q': q, 'qd': qd, 'qdd': qdd, 'lam': lam,
                  'j2_reaction_on_m_b1': j2,              # paper frame [F_x, F_y], N
-                 'motor_torque': np.array(o.torque[i0:]), 'tilt_mode': cfg.tilt}
+                 'motor_torque': o['torque'][i0:].copy(), 'tilt_mode': cfg.tilt}
         wheelbase = float(m.data['layout']['wheelbase_m'])
         # front steering angle that tracks the path: kinematic delta = atan(L kappa)
         curvature = path.yaw_rate / np.maximum(path.speed, MIN_STEER_SPEED_MPS)
@@ -768,7 +954,7 @@ class IpmSimulator:
             position=d.xy[g], yaw=path.heading,
             body_names=('m_b1', 'm_b2'), body_roll=roll, body_roll_rate=roll_rate,
             tire_names=m.tire_names, tire_normal_force=fn,
-            tire_lateral_force=np.array(o.fl[i0:]), tilt_torque=tilt_torque,
+            tire_lateral_force=o['fl'][i0:].copy(), tilt_torque=tilt_torque,
             lateral_acceleration=self.tables.lateral[g] / m.total_mass,
             max_constraint_violation=float(self.max_violation), extra=extra,
             status=self.status)
@@ -802,6 +988,36 @@ def run_batch(sims: Sequence[IpmSimulator], threads: int = 0) -> list[VehicleMot
         else:
             sim._take(run, 0, sim.config.n_samples)
     return [sim.motion() for sim in sims]
+
+
+def grid_spacing(t: Array) -> Array | float:
+    """The spacings of the points ``t``, one number when they are all equal: as
+    ``np.gradient`` takes its coordinates (numpy 2's ``gradient``)."""
+    dx = np.diff(t)
+    return float(dx[0]) if bool((dx == dx[0]).all()) else dx
+
+
+def gradient_at(f: Array, dx: Array | float, g: npt.NDArray[Any]) -> Array:
+    """``np.gradient(f, t)[g]`` (second order inside, first at the ends; ``dx``:
+    :func:`grid_spacing` of t) at the rows ``g`` only, in its order of operations (the
+    same numbers: the whole grid's two gradients took 0.7 ms of a 20 s run, measured)."""
+    g = np.asarray(g)
+    out = np.empty(g.shape)
+    inner = (g > 0) & (g < f.size - 1)
+    i = g[inner]
+    if np.ndim(dx) == 0:
+        out[inner] = (f[i + 1] - f[i - 1]) / (2. * dx)
+        first = last = dx
+    else:
+        dx1, dx2 = dx[i - 1], dx[i]           # type: ignore[index]
+        a = -(dx2) / (dx1 * (dx1 + dx2))
+        b = (dx2 - dx1) / (dx1 * dx2)
+        c = dx1 / (dx2 * (dx1 + dx2))
+        out[inner] = a * f[i - 1] + b * f[i] + c * f[i + 1]
+        first, last = dx[0], dx[-1]           # type: ignore[index]
+    out[g == 0] = (f[1] - f[0]) / first
+    out[g == f.size - 1] = (f[-1] - f[-2]) / last
+    return out
 
 
 MIN_STEER_SPEED_MPS = 0.1     # below it the kinematic steering angle is that of 0.1 m/s
@@ -871,9 +1087,12 @@ def imu_motion(model: ipm_model.IpmModel, mount: ipm_model.ImuMount, q: Array, q
     ch, sh = np.cos(path.heading), np.sin(path.heading)
     acc = np.column_stack([ch * a_fwd - sh * lat, sh * a_fwd + ch * lat, up])
     omega = np.column_stack([ch * w, sh * w, r])
+    # the body's rotation times the mounting's, both as scipy's Rotation normalises them
+    # (its product written out: the same bits, 0.3 ms for 2001 samples instead of 1.1)
     body = Rotation.from_quat(quaternion_rpy(np.column_stack([psi + bank_rad, np.zeros(n),
-                                                              path.heading])))
-    rpy = (body * mount.rotation).as_euler(RPY)
+                                                              path.heading]))).as_quat()
+    rpy = Rotation.from_quat(compose_quaternions(body, mount.rotation.as_quat()[None])
+                             ).as_euler(RPY)
     rpy[:, 0] = _nearest_branch(rpy[:, 0], psi + bank_rad)
     rpy[:, 2] = _nearest_branch(rpy[:, 2], path.heading)
     return BodyMotion(mount.name, rpy, omega, acc)
