@@ -138,10 +138,12 @@ def joint_start(v: Verdict, fits: Sequence[Fit]) -> Fit | None:
     misalignment had each remove 0.15-0.24 at z = 11-15 with its parameters right, and
     the verdict was ``unexplained``. Such a gap is named only if the effects together
     remove ``SHRINK_MIN`` (:func:`with_members`)."""
-    name = v.effect if v.effect not in ('none', 'unexplained') else v.partial
+    if v.effect == 'none':
+        return None
+    name = v.partial if v.effect == 'unexplained' else v.effect
     f = next((f for f in fits if f.effect == name), None)
     if f is None or v.effect != 'unexplained':
-        return f if v.effect != 'none' else None
+        return f
     short = (qualifies(f) and not f.stochastic and f.hold_chi2.shrink < SHRINK_MIN
              and not (f.homogeneity_p < HOMOGENEITY_P and f.heterogeneity > HETEROGENEITY))
     return f if short else None

@@ -108,10 +108,10 @@ class Slalom:
             # is below 1e-19 c sd beyond |d| = SMOOTH_REACH_SD, so it is evaluated only
             # near each corner (the driver's 0.1 ms grid is 2e5 points: 5x faster). On
             # sorted distances (every grid) "near" is looked for only in the span
-            # searchsorted gives, twice the reach wide (the same points: 6 passes over
-            # the 2e5 points took 5 ms of a 20 s run's 12 ms driver, measured)
-            # (the ramp too only between the first and last knot: 0 beyond, as interp
-            # gives it, the knots' end values)
+            # searchsorted gives, twice the reach wide, and the ramp interpolated only
+            # between the first and last knot (beyond them it is the knots' end value, 0,
+            # as np.interp gives it): the same points, where 6 passes over the 2e5 took
+            # 5 ms of a 20 s run's 12 ms driver, measured
             xs, ks = self._knots()
             slopes = np.concatenate([[0.0], np.diff(ks) / np.diff(xs), [0.0]])
             flat = ss.reshape(-1)
