@@ -55,11 +55,15 @@ def _diagnose(case_dir: Path, env: dict[str, str], name: str, vehicle: bool) -> 
 
 def rescore(case: dict, diagnosis: dict) -> dict:
     """The suite's result of ``case`` with the verdict of ``diagnosis`` instead."""
-    keep = ('id', 'seed', 'kind', 'effect', 'level', 'truth_params', 'truth_draw')
+    keep = ('id', 'seed', 'kind', 'effect', 'effects', 'levels', 'level', 'truth_params',
+            'truth_draw')
     r = {k: case[k] for k in keep if k in case}
     v = diagnosis.get('verdict') or {}
     r.update(verdict=v.get('effect', 'refused'), set=v.get('set', []),
-             confidence=v.get('confidence'))
+             confidence=v.get('confidence'), verdict_effects=v.get('effects', []))
+    if case['kind'] == 'compound':
+        r.update(truth=case['truth'],
+                 effect_scores=blind.named_effect_scores(case, r['verdict_effects']))
     fit = next((f for f in diagnosis.get('ranking', []) if f['effect'] == case['effect']),
                None)
     if case['kind'] == 'in' and fit is not None:

@@ -428,15 +428,19 @@ def score_case(case: dict[str, Any], case_dir: Path, paths: list[Path]) -> dict[
     if case['kind'] == 'in' and fit is not None:
         out.update(fit_scores(case, fit.params, fit.ci90), holdout_shrink=fit.hold_chi2.shrink)
     if case['kind'] == 'compound':
-        # each true effect named: its joint estimate against its truth
-        out['effect_scores'] = {
-            t['effect']: fit_scores({'effect': t['effect'], 'truth_params': t['params']},
-                                    e['params'], e['ci90'])
-            for t in case['truth'] for e in verdict.effects if e['effect'] == t['effect']}
+        out['effect_scores'] = named_effect_scores(case, verdict.effects)
     out['wall_s'] = d.timings.get('total_s')
     (case_dir / 'result.json').write_text(
         json.dumps(out, indent=1, default=float))
     return out
+
+
+def named_effect_scores(case: dict[str, Any], effects: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each true effect of a compound case that ``effects`` (``verdict.effects``) names:
+    its joint estimate against its truth (:func:`fit_scores`)."""
+    return {t['effect']: fit_scores({'effect': t['effect'], 'truth_params': t['params']},
+                                    e['params'], e['ci90'])
+            for t in case['truth'] for e in effects if e['effect'] == t['effect']}
 
 
 def fit_scores(case: dict[str, Any], params: dict[str, float],

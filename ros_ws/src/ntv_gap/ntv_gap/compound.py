@@ -13,12 +13,14 @@ friction's power had gone into the road's level.
 
 Rules, each with its reason:
 
-* A further effect is tried only while a gap is left: cells beyond the floor after the
-  named effects (a random one: beyond the floor plus a realisation of it), or mean
-  excess power >= ``GAP_EXCESS``. Without a gap there is nothing to add, and the search
-  would only meet the floor's own misfit.
-* One random effect at most: the library has one, the road. It joins only where the
-  gap is (:func:`where_it_is`), as the verdict names one first.
+* A further effect joins by the rules that name the first (:func:`may_join`), on what
+  the named effects leave: while a gap is left (cells beyond the floor after them, a
+  random one's beyond the floor plus a realisation of it, or mean excess power >=
+  ``GAP_EXCESS``), any candidate at z >= ``Z_EFFECT``; where none is left, a
+  deterministic one that removes ``SHRINK_MIN`` of the held-out residual beyond the
+  floor they leave.
+* One random effect at most: the library has one, the road. It joins only where a gap
+  is left and where the gap is (:func:`where_it_is`), as the verdict names one first.
 * A dissipative effect under a named road is fitted jointly with it through the road's
   response spectrum (:func:`under_road`): it has little waveform of its own.
 * An added effect that needs another parameter on every run and does not transfer to
@@ -38,6 +40,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -73,6 +76,23 @@ def gap_left(fit: cd.Fit, cells: dict[str, Any]) -> bool:
 def heterogeneous(f: cd.Fit) -> bool:
     return (f.homogeneity_p < vd.HOMOGENEITY_P and f.heterogeneity > vd.HETEROGENEITY
             and f.hold_chi2.shrink < vd.SHRINK_TRANSFER)
+
+
+def may_join(f: cd.Fit, gap: bool, where: Callable[[], bool]) -> bool:
+    """Whether ``f``, fitted on top of the named effects, may join them: the rules that
+    name the first effect (:func:`.verdict.decide`), applied to what they leave (``gap``:
+    :func:`gap_left`). It explains something (z >= ``Z_EFFECT``) with one parameter for
+    every run. A random one only where a gap is left and where it is (``where``:
+    :func:`where_it_is`). A deterministic one also where no gap is left, if it removes
+    ``SHRINK_MIN`` of the held-out residual beyond the floor that the named ones leave,
+    as the first is named without a gap: a low effect under a larger one leaves no cell
+    beyond the floor (blind seed 49: a mass error at 2x its threshold under a bank
+    removed 0.26 of what the bank left, at z = 6.9)."""
+    if not vd.qualifies(f) or heterogeneous(f):
+        return False
+    if f.stochastic:
+        return gap and where()
+    return gap or f.hold_chi2.shrink >= vd.SHRINK_MIN
 
 
 def joint_shrink(chi_hold0: float, f: cd.Fit) -> float:
@@ -306,16 +326,14 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
         joined = ' + '.join(m.fit.effect for m in members)
         last = members[-1]
         remaining = remaining_of(last.data, last.fit, last.state)
-        if not gap_left(last.fit, remaining):
-            notes.append(f'no gap beyond the floor is left after {joined}')
-            break
+        gap = gap_left(last.fit, remaining)
         have = {m.fit.effect for m in members}
         random_named = any(m.fit.stochastic for m in members)
         tried = []
         given, sims_given = base(data, members, pool, progress)
         sims += sims_given
         for effect in names:
-            if effect in have or (effect in cd.STOCHASTIC and random_named):
+            if effect in have or (effect in cd.STOCHASTIC and (random_named or not gap)):
                 continue
             # screened without a random candidate's profile intervals (the re-fit below
             # gives the named ones theirs)
@@ -323,9 +341,13 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
                                     cond=(given, 0), road_fits=road_fits)
             sims += n
             tried.append((f, st, cond))
-        ok = sorted((t for t in tried if vd.qualifies(t[0]) and not heterogeneous(t[0])
-                     and (not t[0].stochastic or where_it_is(t, remaining, cells_of))),
+        ok = sorted((t for t in tried
+                     if may_join(t[0], gap, partial(where_it_is, t, remaining, cells_of))),
                     key=lambda t: -t[0].delta_hold)
+        if not ok and not gap:
+            notes.append(f'no gap beyond the floor is left after {joined}, and no candidate '
+                         f'removes {vd.SHRINK_MIN} of what is left at z >= {vd.Z_EFFECT}')
+            break
         if not ok:
             best_z = max((t[0].z_hold for t in tried), default=0.0)
             notes.append(f'no further candidate reaches z = {vd.Z_EFFECT} on top of '
@@ -352,7 +374,9 @@ def select(data: cd.DataSet, first: Member, names: Sequence[str], cells_of: Cell
             members[i] = Member(fi, sti, condi, m.added_shrink, m.set)
         last = members[-1]
         cells.append(cells_of(last.data, last.fit, last.state))
-        notes.append(f'{f.effect} added on top of {joined}: z = {f.z_hold:.1f}, held-out '
-                     f'shrink +{last.added_shrink:.2f} (joint model '
+        where_txt = ('' if gap else f' where no gap beyond the floor was left (it removes '
+                     f'{f.hold_chi2.shrink:.2f} of what was)')
+        notes.append(f'{f.effect} added on top of {joined}{where_txt}: z = {f.z_hold:.1f}, '
+                     f'held-out shrink +{last.added_shrink:.2f} (joint model '
                      f'{joint_shrink(chi_hold0, last.fit):.2f})')
     return members, cells, notes, sims

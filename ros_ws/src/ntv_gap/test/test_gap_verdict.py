@@ -148,3 +148,25 @@ def test_a_run_that_cannot_identify_a_parameter_does_not_make_it_heterogeneous()
     jf, jh, ef, eh = _runs(rng, 1.0, 0.35)
     p, h, _ = Fitter._homogeneity(None, x, jf, jh, ef, eh, 1000.0)
     assert p < 1e-10 and h > vd.HETEROGENEITY
+
+
+def test_an_effect_joins_where_no_gap_is_left_only_as_the_first_is_named():
+    from ntv_gap import compound as cp
+    # shrink of what the named effects leave: 0.5 (shrink_after_frac 0.5) and 0.2
+    big = make_fit('mass_error', 500.0, 10.0, shrink_after_frac=0.5)
+    small = make_fit('mass_error', 500.0, 10.0, shrink_after_frac=0.8)
+    weak = make_fit('mass_error', 40.0, 10.0, shrink_after_frac=0.5)
+    het = make_fit('mass_error', 500.0, 10.0, shrink_after_frac=0.5, homo=1e-9)
+    road = replace(big, effect='road_roughness', stochastic=True)
+    assert big.hold_chi2.shrink >= vd.SHRINK_MIN > small.hold_chi2.shrink
+    assert het.hold_chi2.shrink < vd.SHRINK_TRANSFER
+    where, nowhere = (lambda: True), (lambda: False)
+    # a gap left: any candidate that explains something, a random one where the gap is
+    assert cp.may_join(small, True, nowhere) and cp.may_join(road, True, where)
+    assert not cp.may_join(road, True, nowhere)
+    # no gap left: a deterministic one that removes SHRINK_MIN of what is left
+    assert cp.may_join(big, False, where)
+    assert not cp.may_join(small, False, where) and not cp.may_join(road, False, where)
+    # never below z = Z_EFFECT, nor with a different parameter on every run
+    for gap in (True, False):
+        assert not cp.may_join(weak, gap, where) and not cp.may_join(het, gap, where)
