@@ -184,12 +184,69 @@ class _Work(NamedTuple):
     dinv: Array              # (nr,) 1 / L_kk
 
 
+# sin and cos as straight-line arithmetic (no call), so that the batched kernel
+# (:mod:`.batch`) vectorises across variants; numba has no vector sin/cos. Cody-Waite
+# reduction by pi/2 in three parts (musl's __rem_pio2 to 118 bits: the first two of 33
+# bits, so fn * part is exact for |fn| < 2^20) and the minimax kernels of fdlibm / musl
+# (__sin, __cos, < 1 ulp on [-pi/4, pi/4]); the quadrant by selects. Against glibc's sin
+# and cos: at most 1 ulp (test_sincos_within_an_ulp_of_libm), ~3 % of arguments differ.
+_S1 = -1.66666666666666324348e-01
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+_C1 = 4.16666666666666019037e-02
+_C2 = -1.38888888888741095749e-03
+_C3 = 2.48015872894767294178e-05
+_C4 = -2.75573143513906633035e-07
+_C5 = 2.08757232129817482790e-09
+_C6 = -1.13596475577881948265e-11
+_TOINT = 6755399441055744.0                # 1.5 / eps: x + it - it rounds x to an integer
+_INVPIO2 = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e+00       # the first 33 bits of pi/2
+_PIO2_2 = 6.07710050630396597660e-11       # the next 33
+_PIO2_2T = 2.02226624879595063154e-21      # pi/2 - _PIO2_1 - _PIO2_2
+TRIG_LIMIT_RAD = 2.0 ** 20                 # beyond it the reduction is no longer exact
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _sincos(x):
+    """sin(x), cos(x) for |x| <= TRIG_LIMIT_RAD (see the constants above)."""
+    fn = (x * _INVPIO2 + _TOINT) - _TOINT
+    t = x - fn * _PIO2_1
+    w = fn * _PIO2_2
+    r = t - w
+    w = fn * _PIO2_2T - ((t - r) - w)       # musl's second round, always (no branch)
+    y0 = r - w                              # x - fn pi/2 = y0 + y1, |y0| <= pi/4
+    y1 = (r - y0) - w
+    z = y0 * y0
+    zz = z * z
+    rs = _S2 + z * (_S3 + z * _S4) + z * zz * (_S5 + z * _S6)
+    v = z * y0
+    s = y0 - ((z * (0.5 * y1 - v * rs) - y1) - v * _S1)
+    rc = z * (_C1 + z * (_C2 + z * _C3)) + zz * zz * (_C4 + z * (_C5 + z * _C6))
+    hz = 0.5 * z
+    c1 = 1.0 - hz
+    c = c1 + (((1.0 - c1) - hz) + (z * rc - y0 * y1))
+    quadrant = fn - 4.0 * np.floor(fn * 0.25)          # fn mod 4, exactly
+    odd = quadrant == 1.0 or quadrant == 3.0
+    sn = c if odd else s
+    cs = -s if odd else c
+    if quadrant >= 2.0:
+        sn = -sn
+        cs = -cs
+    return sn, cs
+
+
 @njit(cache=True, error_model='numpy')
 def _trig(q, cs):
     """cos and sin of every body's angle, once per evaluation (cs is (n, 2))."""
     for b in range(cs.shape[0]):
-        cs[b, 0] = np.cos(q[3 * b + 2])
-        cs[b, 1] = np.sin(q[3 * b + 2])
+        x = q[3 * b + 2]
+        if abs(x) > TRIG_LIMIT_RAD:
+            raise ValueError('a body angle beyond 2^20 rad (outside _sincos)')
+        cs[b, 1], cs[b, 0] = _sincos(x)
 
 
 @njit(cache=True, error_model='numpy')
