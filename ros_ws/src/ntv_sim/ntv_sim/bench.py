@@ -26,12 +26,15 @@ Figures (keys carry their unit), all on the 20 s slalom at 8 m/s with the driver
   projection likewise dense (same model functions, called from Python), at the default
   step; ``speedup_vs_numpy`` against ``sim_step_us``.
 
-* ``batch_variants`` copies of that slalom in one call (``multibody.integrate_many``: the
-  kernel in threads, one per core of ``batch_cores``), each with its own masses and spring
-  and tire rates (+-20 %, one drive): ``batch_sim_s_per_wall_s_per_core`` simulated
-  seconds per wall second per core, ``batch_vs_mujoco_per_core`` that against
-  the single MuJoCo rollout at 1 ms, ``batch_vs_kernel_per_core`` against the single
-  run of the kernel.
+* ``batch_variants`` copies of that slalom in one call (``batch.integrate_many``: the
+  batched kernel, SIMD across blocks of variants, the blocks in threads, one per core of
+  ``batch_cores``), each with its own masses and spring and tire rates (+-20 %, one
+  drive): ``batch_sim_s_per_wall_s_per_core`` simulated seconds per wall second per core,
+  ``batch_vs_mujoco_per_core`` that against the single MuJoCo rollout at 1 ms,
+  ``batch_vs_kernel_per_core`` against the single run of the kernel;
+  ``batch_threads_sim_s_per_wall_s_per_core`` the same variants through the scalar
+  kernel, one per thread (``multibody.integrate_many``, the batch before the batched
+  kernel), and ``batch_vs_threads`` the ratio of the two.
 
 Every figure is the median of ``repeats`` runs; the ratios are medians of the ratios of
 runs taken back to back (interleaved), since these machines are noisy.
@@ -45,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from ntv_sim import fanout, ipm_sim, mujoco_ipm, vehicle
+from ntv_sim.model import batch as batched
 from ntv_sim.model import ipm, schur_code
 from ntv_sim.model import multibody as mb
 from ntv_sim.run import RunRequest, simulate_run
@@ -188,12 +192,15 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
         simulate_run(request)
     whole()
     batch = _batch_calls(args, BATCH_VARIANTS)
+    batched.integrate_many(batch[:2])                      # warm (and compile if cold)
     cores = fanout.default_workers()          # integrate_many's threads
     mj_run, mj_info = _mujoco_runner(model, sim, MUJOCO_DT_S)
     mj2_run, _ = _mujoco_runner(model, sim, MUJOCO_DEFAULT_DT_S)
     ours, gen, walls, base, mj, mj2, bat, fine = [], [], [], [], [], [], [], []
+    threads = []
     for _ in range(repeats):
-        bat.append(_times(lambda: mb.integrate_many(kernel.integrate, batch), 1)[0])
+        bat.append(_times(lambda: batched.integrate_many(batch), 1)[0])
+        threads.append(_times(lambda: mb.integrate_many(kernel.integrate, batch), 1)[0])
         fine.append(_times(lambda: kernel.integrate(*fine_args), 1)[0])
         ours.append(_times(lambda: kernel.integrate(*args), 1)[0])
         gen.append(_times(lambda: mb.integrate(*args), 1)[0])
@@ -225,7 +232,10 @@ def run_sim_bench(repeats: int = 5) -> dict[str, Any]:
                 'batch_wall_s': float(np.median(bat_a)),
                 'batch_sim_s_per_wall_s_per_core': float(np.median(per_core)),
                 'batch_vs_kernel_per_core': float(np.median(per_core * ours_a
-                                                            / SLALOM_DURATION_S))})
+                                                            / SLALOM_DURATION_S)),
+                'batch_threads_sim_s_per_wall_s_per_core': float(np.median(
+                    BATCH_VARIANTS * SLALOM_DURATION_S / np.array(threads) / cores)),
+                'batch_vs_threads': float(np.median(np.array(threads) / bat_a))})
     if mj:
         mj_a, mj2_a = np.array(mj), np.array(mj2)
         out['mujoco_real_time_factor'] = float(SLALOM_DURATION_S / np.median(mj_a))

@@ -51,9 +51,9 @@ from scipy.spatial.transform import Rotation
 
 from ntv_sim.course import Slalom, SteadyTurn
 from ntv_sim.effects_file import EffectsFileError
+from ntv_sim.model import batch, schur_code
 from ntv_sim.model import ipm as ipm_model
 from ntv_sim.model import multibody as mb
-from ntv_sim.model import schur_code
 from ntv_sim.model.motion import BodyMotion, VehicleMotion
 from ntv_sim.sensors.models import RPY, quaternion_rpy
 from ntv_sim.validity import RunStatus, first_departure, static_rollover_angle
@@ -776,9 +776,12 @@ class IpmSimulator:
 
 def run_batch(sims: Sequence[IpmSimulator], threads: int = 0) -> list[VehicleMotion]:
     """:meth:`IpmSimulator.run` of several unstarted simulators side by side, in parallel
-    over the cores (:func:`~ntv_sim.model.multibody.integrate_many`; ``threads`` 0: one per
-    core): variants with their own parameters, inputs and effects. Each motion is the one
-    its own ``run()`` gives (the same numbers), ended where the model stops holding (its
+    over the cores (``threads`` 0: one per core): variants with their own parameters,
+    inputs and effects. The variants of one step, length and constraint topology run
+    together in the batched kernel (:mod:`.model.batch`: SIMD across them, blocks of
+    them in threads), any other alone in a thread
+    (:func:`~ntv_sim.model.multibody.integrate_many`). Each motion is the one its own
+    ``run()`` gives (the same numbers), ended where the model stops holding (its
     ``max_constraint_violation`` then covers the steps integrated beyond, to the end). A
     variant whose whole-run call fails (its constraints lose rank) is run by its own
     ``run()``, chunk by chunk, which says where."""
@@ -787,15 +790,29 @@ def run_batch(sims: Sequence[IpmSimulator], threads: int = 0) -> list[VehicleMot
             raise ValueError('a batch holds unstarted runs with tilt none or driver, '
                              'without force plugins')
 
-    def whole(sim: IpmSimulator) -> mb.Trajectory | None:
+    def args(sim: IpmSimulator) -> tuple[Any, ...]:
         cfg = sim.config
         n = cfg.steps_per_sample
+        return (sim.q, sim.qd, cfg.dt_s, cfg.n_samples * n, n, sim.tables, sim.q_extra,
+                sim.rows, sim.forces)
+
+    def whole(sim: IpmSimulator) -> mb.Trajectory | None:
         try:
-            return sim._kernel.integrate(sim.q, sim.qd, cfg.dt_s, cfg.n_samples * n, n,
-                                         sim.tables, sim.q_extra, sim.rows, sim.forces)
+            return sim._kernel.integrate(*args(sim))
         except ValueError:
             return None
-    runs = mb.integrate_many(whole, [(sim,) for sim in sims], threads)
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, sim in enumerate(sims):
+        groups.setdefault(batch.batch_key(args(sim)), []).append(i)
+    runs: list[mb.Trajectory | None] = [None] * len(sims)
+    alone = [i for members in groups.values() if len(members) == 1 for i in members]
+    for i, run in zip(alone, mb.integrate_many(whole, [(sims[i],) for i in alone], threads)):
+        runs[i] = run
+    for members in groups.values():
+        if len(members) > 1:
+            together = batch.integrate_many([args(sims[i]) for i in members], threads)
+            for i, run in zip(members, together):
+                runs[i] = run
     for sim, run in zip(sims, runs):
         if run is None:
             sim.run()
