@@ -128,9 +128,8 @@ def _workspace(n3, nr, nt, nv):
 
 @njit(cache=True, error_model='numpy')
 def _trig(q, cs, bad, lo, hi):
-    nv = bad.shape[0]
     for b in range(cs.shape[0]):
-        for v in range(nv):
+        for v in range(cs.shape[-1]):
             if lo <= v < hi:
                 x = q[3 * b + 2, v]
                 bad[v] |= abs(x) > TRIG_LIMIT_RAD
@@ -174,7 +173,6 @@ def _row_out(con, k, v, phi, j00, j01, j02, j10, j11, j12, gam, phit):
 def _constraints(q, qd, cs, theta, gd, top, p, want_gamma, con, lo, hi):
     """:func:`.multibody._constraints_into` for the variants lo..hi-1 into ``con`` (the
     row type's branch outside the loop over variants)."""
-    nv = con.shape[2]
     row_type, row_bi, row_bj, row_driven = top.kind, top.body_i, top.body_j, top.driven
     rows = p.rows
     for k in range(row_type.shape[0]):
@@ -182,21 +180,21 @@ def _constraints(q, qd, cs, theta, gd, top, p, want_gamma, con, lo, hi):
         j = row_bj[k]
         t = row_type[k]
         if t == POINT_X:
-            for v in range(nv):
+            for v in range(con.shape[-1]):
                 if lo <= v < hi:
                     wi, wj, six, siy, sjx, sjy, dx, dy, ddx, ddy = _points(
                         q, qd, cs, i, j, rows, k, v)
                     g = wj * wj * sjx - wi * wi * six if want_gamma else 0.0
                     _row_out(con, k, v, dx, -1.0, 0.0, siy, 1.0, 0.0, -sjy, g, 0.0)
         elif t == POINT_Y:
-            for v in range(nv):
+            for v in range(con.shape[-1]):
                 if lo <= v < hi:
                     wi, wj, six, siy, sjx, sjy, dx, dy, ddx, ddy = _points(
                         q, qd, cs, i, j, rows, k, v)
                     g = wj * wj * sjy - wi * wi * siy if want_gamma else 0.0
                     _row_out(con, k, v, dy, 0.0, -1.0, -six, 0.0, 1.0, sjx, g, 0.0)
         elif t == LINE:
-            for v in range(nv):
+            for v in range(con.shape[-1]):
                 if lo <= v < hi:
                     wi, wj, six, siy, sjx, sjy, dx, dy, ddx, ddy = _points(
                         q, qd, cs, i, j, rows, k, v)
@@ -216,7 +214,7 @@ def _constraints(q, qd, cs, theta, gd, top, p, want_gamma, con, lo, hi):
                              nx * (-sjy) + ny * sjx, g, 0.0)
         elif t == ANGLE:
             if row_driven[k]:
-                for v in range(nv):
+                for v in range(con.shape[-1]):
                     if lo <= v < hi:
                         ph = q[3 * j + 2, v] - q[3 * i + 2, v] - rows[k, 4, v]
                         ph -= theta[gd, 0, v]
@@ -224,12 +222,12 @@ def _constraints(q, qd, cs, theta, gd, top, p, want_gamma, con, lo, hi):
                         _row_out(con, k, v, ph, 0.0, 0.0, -1.0, 0.0, 0.0, 1.0, g,
                                  -theta[gd, 1, v])
             else:
-                for v in range(nv):
+                for v in range(con.shape[-1]):
                     if lo <= v < hi:
                         ph = q[3 * j + 2, v] - q[3 * i + 2, v] - rows[k, 4, v]
                         _row_out(con, k, v, ph, 0.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, 0.0)
         else:  # DIST
-            for v in range(nv):
+            for v in range(con.shape[-1]):
                 if lo <= v < hi:
                     wi, wj, six, siy, sjx, sjy, dx, dy, ddx, ddy = _points(
                         q, qd, cs, i, j, rows, k, v)
@@ -277,14 +275,13 @@ def _spring(qf, q, qd, cs, i, j, p, e, v, friction):
 @njit(cache=True, error_model='numpy')
 def _forces(q, qd, cs, road_y, road_yd, lateral, torque, gr, top, p, ws, lo, hi):
     """:func:`.multibody._forces_into` for the variants lo..hi-1, in its order."""
-    nv = ws.bad.shape[0]
     qf, fn, fl, total = ws.qf, ws.fn, ws.fl, ws.total
     for c in range(qf.shape[0]):
-        for v in range(nv):
+        for v in range(qf.shape[-1]):
             if lo <= v < hi:
                 qf[c, v] = p.q_extra[c, v]
     for b in range(p.mass.shape[0]):
-        for v in range(nv):
+        for v in range(qf.shape[-1]):
             if lo <= v < hi:
                 qf[3 * b + 1, v] -= p.mass[b, v] * p.gravity[v]
     sp_b = top.spring_bodies
@@ -292,22 +289,22 @@ def _forces(q, qd, cs, road_y, road_yd, lateral, torque, gr, top, p, ws, lo, hi)
         i = sp_b[e, 0]
         j = sp_b[e, 1]
         friction = False
-        for v in range(nv):
+        for v in range(p.friction.shape[-1]):
             if lo <= v < hi:
                 friction |= p.friction[e, v] != 0.0
         if friction:
-            for v in range(nv):
+            for v in range(qf.shape[-1]):
                 if lo <= v < hi:
                     _spring(qf, q, qd, cs, i, j, p, e, v, True)
         else:
-            for v in range(nv):
+            for v in range(qf.shape[-1]):
                 if lo <= v < hi:
                     _spring(qf, q, qd, cs, i, j, p, e, v, False)
     tr_b, tr = top.tire_body, p.tires
     nt = tr_b.shape[0]
     for w in range(nt):
         b = tr_b[w]
-        for v in range(nv):
+        for v in range(fn.shape[-1]):
             if lo <= v < hi:
                 sx = cs[b, 0, v] * tr[w, 0, v] - cs[b, 1, v] * tr[w, 1, v]
                 sy = cs[b, 1, v] * tr[w, 0, v] + cs[b, 0, v] * tr[w, 1, v]
@@ -316,20 +313,20 @@ def _forces(q, qd, cs, road_y, road_yd, lateral, torque, gr, top, p, ws, lo, hi)
                 fs = -tr[w, 3, v] * (yp - road_y[gr, w, v] - tr[w, 2, v])        # (D1)
                 fd = -tr[w, 4, v] * (ypd - road_yd[gr, w, v])                    # (D2)
                 fn[w, v] = fs + (fd if fd > 0.0 else 0.0) if fs > 0.0 else 0.0   # (D3)
-    for v in range(nv):
+    for v in range(total.shape[-1]):
         if lo <= v < hi:
             total[v] = 0.0
     for w in range(nt):
-        for v in range(nv):
+        for v in range(total.shape[-1]):
             if lo <= v < hi:
                 total[v] += fn[w, v]
     for w in range(nt):
-        for v in range(nv):
+        for v in range(fl.shape[-1]):
             if lo <= v < hi:
                 fl[w, v] = lateral[gr, v] * fn[w, v] / total[v] if total[v] > 0.0 else 0.0
     for w in range(nt):
         b = tr_b[w]
-        for v in range(nv):
+        for v in range(qf.shape[-1]):
             if lo <= v < hi:
                 cx = cs[b, 0, v] * tr[w, 0, v] - cs[b, 1, v] * tr[w, 1, v]      # (D5)
                 cy = road_y[gr, w, v] - q[3 * b + 1, v]
@@ -339,7 +336,7 @@ def _forces(q, qd, cs, road_y, road_yd, lateral, torque, gr, top, p, ws, lo, hi)
     b0 = top.tilt_bodies[0]
     b1 = top.tilt_bodies[1]
     stop = p.stop
-    for v in range(nv):
+    for v in range(qf.shape[-1]):
         if lo <= v < hi:
             tau = torque[gr, v]
             rel = q[3 * b1 + 2, v] - q[3 * b0 + 2, v]
@@ -356,12 +353,11 @@ def _forces(q, qd, cs, road_y, road_yd, lateral, torque, gr, top, p, ws, lo, hi)
 @njit(cache=True, error_model='numpy')
 def _factor(con, minv, sym, a, dinv, bad, lo, hi):
     """:func:`.multibody._factor_into`; a variant whose pivot is not positive is flagged."""
-    nv = bad.shape[0]
     inv, pairs, lptr, lcol, uptr, urow, ucol, ustart = sym
     nr = a.shape[0]
     for k in range(nr):
         for m in range(k + 1):
-            for v in range(nv):
+            for v in range(a.shape[-1]):
                 if lo <= v < hi:
                     a[k, m, v] = 0.0
     for c in range(pairs.shape[0]):
@@ -372,7 +368,7 @@ def _factor(con, minv, sym, a, dinv, bad, lo, hi):
         b3 = 3 * pairs[c, 4]
         p1 = pairs[c, 5]
         p2 = pairs[c, 6]
-        for v in range(nv):
+        for v in range(a.shape[-1]):
             if lo <= v < hi:
                 a[p1, p2, v] += (con[r1, c1, v] * con[r2, c2, v] * minv[b3, v]
                                  + con[r1, c1 + 1, v] * con[r2, c2 + 1, v] * minv[b3 + 1, v]
@@ -380,10 +376,10 @@ def _factor(con, minv, sym, a, dinv, bad, lo, hi):
     for k in range(nr):
         for t in range(lptr[k], lptr[k + 1]):
             p = lcol[t]
-            for v in range(nv):
+            for v in range(a.shape[-1]):
                 if lo <= v < hi:
                     a[k, k, v] -= a[k, p, v] * a[k, p, v]
-        for v in range(nv):
+        for v in range(a.shape[-1]):
             if lo <= v < hi:
                 s = a[k, k, v]
                 bad[v] |= s <= 0.0
@@ -394,10 +390,10 @@ def _factor(con, minv, sym, a, dinv, bad, lo, hi):
             m = urow[e]
             for t in range(ustart[e], ustart[e + 1]):
                 p = ucol[t]
-                for v in range(nv):
+                for v in range(a.shape[-1]):
                     if lo <= v < hi:
                         a[m, k, v] -= a[m, p, v] * a[k, p, v]
-            for v in range(nv):
+            for v in range(a.shape[-1]):
                 if lo <= v < hi:
                     a[m, k, v] *= dinv[k, v]
 
@@ -405,49 +401,47 @@ def _factor(con, minv, sym, a, dinv, bad, lo, hi):
 @njit(cache=True, error_model='numpy')
 def _solve(a, dinv, sym, b, y, out, lo, hi):
     """:func:`.multibody._solve_factored` (out may be b)."""
-    nv = b.shape[1]
     inv, con, lptr, lcol, uptr, urow, ucol, ustart = sym
     nr = b.shape[0]
     for k in range(nr):
-        for v in range(nv):
+        for v in range(y.shape[-1]):
             if lo <= v < hi:
                 y[inv[k], v] = b[k, v]
     for k in range(nr):
         for t in range(lptr[k], lptr[k + 1]):
             p = lcol[t]
-            for v in range(nv):
+            for v in range(y.shape[-1]):
                 if lo <= v < hi:
                     y[k, v] -= a[k, p, v] * y[p, v]
-        for v in range(nv):
+        for v in range(y.shape[-1]):
             if lo <= v < hi:
                 y[k, v] *= dinv[k, v]
     for k in range(nr - 1, -1, -1):
         for e in range(uptr[k], uptr[k + 1]):
             m = urow[e]
-            for v in range(nv):
+            for v in range(y.shape[-1]):
                 if lo <= v < hi:
                     y[k, v] -= a[m, k, v] * y[m, v]
-        for v in range(nv):
+        for v in range(y.shape[-1]):
             if lo <= v < hi:
                 y[k, v] *= dinv[k, v]
     for k in range(nr):
-        for v in range(nv):
+        for v in range(out.shape[-1]):
             if lo <= v < hi:
                 out[k, v] = y[inv[k], v]
 
 
 @njit(cache=True, error_model='numpy')
 def _jt_times(con, row_bi, row_bj, lam, out, lo, hi):
-    nv = out.shape[1]
     for c in range(out.shape[0]):
-        for v in range(nv):
+        for v in range(out.shape[-1]):
             if lo <= v < hi:
                 out[c, v] = 0.0
     for k in range(con.shape[0]):
         i3 = 3 * row_bi[k]
         j3 = 3 * row_bj[k]
         for c in range(3):
-            for v in range(nv):
+            for v in range(out.shape[-1]):
                 if lo <= v < hi:
                     out[i3 + c, v] += con[k, JAC + c, v] * lam[k, v]
                     out[j3 + c, v] += con[k, JAC + 3 + c, v] * lam[k, v]
@@ -455,11 +449,10 @@ def _jt_times(con, row_bi, row_bj, lam, out, lo, hi):
 
 @njit(cache=True, error_model='numpy')
 def _j_times(con, row_bi, row_bj, x, out, lo, hi):
-    nv = out.shape[1]
     for k in range(con.shape[0]):
         i3 = 3 * row_bi[k]
         j3 = 3 * row_bj[k]
-        for v in range(nv):
+        for v in range(out.shape[-1]):
             if lo <= v < hi:
                 s = 0.0
                 for c in range(3):
@@ -481,16 +474,16 @@ def _accel(q, qd, g, tables, top, p, sym, ws, qdd, lam):
     _factor(ws.con, minv, sym, ws.a, ws.dinv, ws.bad, lo, hi)
     qf, vv, z = ws.qf, ws.v, ws.z
     for c in range(qf.shape[0]):
-        for v in range(nv):
+        for v in range(vv.shape[-1]):
             vv[c, v] = minv[c, v] * qf[c, v]
     _j_times(ws.con, top.body_i, top.body_j, vv, z, lo, hi)
     for k in range(z.shape[0]):
-        for v in range(nv):
+        for v in range(z.shape[-1]):
             z[k, v] -= ws.con[k, GAM, v]
     _solve(ws.a, ws.dinv, sym, z, ws.y, lam, lo, hi)
     _jt_times(ws.con, top.body_i, top.body_j, lam, vv, lo, hi)
     for c in range(qf.shape[0]):
-        for v in range(nv):
+        for v in range(qdd.shape[-1]):
             qdd[c, v] = minv[c, v] * (qf[c, v] - vv[c, v])
 
 
@@ -498,27 +491,26 @@ def _accel(q, qd, g, tables, top, p, sym, ws, qdd, lam):
 def _newton(q, qd, theta, gd, top, p, sym, ws, lo, hi):
     """One Newton iteration of :func:`.multibody._project_step` onto Phi = 0, then Phi
     and max|Phi| (ws.viol) at the new q."""
-    nv = q.shape[1]
     _factor(ws.con, p.minv, sym, ws.a, ws.dinv, ws.bad, lo, hi)
     z, con = ws.z, ws.con
     for k in range(z.shape[0]):
-        for v in range(nv):
+        for v in range(z.shape[-1]):
             if lo <= v < hi:
                 z[k, v] = con[k, PHI, v]
     _solve(ws.a, ws.dinv, sym, z, ws.y, z, lo, hi)
     _jt_times(ws.con, top.body_i, top.body_j, ws.z, ws.v, lo, hi)
     for c in range(q.shape[0]):
-        for v in range(nv):
+        for v in range(q.shape[-1]):
             if lo <= v < hi:
                 q[c, v] -= p.minv[c, v] * ws.v[c, v]
     _trig(q, ws.cs, ws.bad, lo, hi)
     _constraints(q, qd, ws.cs, theta, gd, top, p, False, ws.con, lo, hi)
     viol = ws.viol
-    for v in range(nv):
+    for v in range(viol.shape[-1]):
         if lo <= v < hi:
             viol[v] = 0.0
     for k in range(con.shape[0]):
-        for v in range(nv):
+        for v in range(viol.shape[-1]):
             if lo <= v < hi:
                 x = abs(con[k, PHI, v])
                 viol[v] = x if x > viol[v] else viol[v]
@@ -527,14 +519,13 @@ def _newton(q, qd, theta, gd, top, p, sym, ws, lo, hi):
 @njit(cache=True, error_model='numpy')
 def _velocity_residual(qd, top, ws, lo, hi):
     """z = Phi_q q' + Phi_t and its max|.| (ws.res)."""
-    nv = qd.shape[1]
     z, res = ws.z, ws.res
     _j_times(ws.con, top.body_i, top.body_j, qd, z, lo, hi)
-    for v in range(nv):
+    for v in range(res.shape[-1]):
         if lo <= v < hi:
             res[v] = 0.0
     for k in range(z.shape[0]):
-        for v in range(nv):
+        for v in range(z.shape[-1]):
             if lo <= v < hi:
                 z[k, v] += ws.con[k, PHIT, v]
                 x = abs(z[k, v])
@@ -544,11 +535,10 @@ def _velocity_residual(qd, top, ws, lo, hi):
 @njit(cache=True, error_model='numpy')
 def _velocity_correct(qd, top, p, sym, ws, lo, hi):
     """q' -= M^-1 Phi_q^T A^-1 z with the last factor."""
-    nv = qd.shape[1]
     _solve(ws.a, ws.dinv, sym, ws.z, ws.y, ws.z, lo, hi)
     _jt_times(ws.con, top.body_i, top.body_j, ws.z, ws.v, lo, hi)
     for c in range(qd.shape[0]):
-        for v in range(nv):
+        for v in range(qd.shape[-1]):
             if lo <= v < hi:
                 qd[c, v] -= p.minv[c, v] * ws.v[c, v]
 
@@ -646,7 +636,7 @@ def integrate(q, qd, h, n_steps, sample_every, tables, top, p, sym):
             fq[c] = fq[c] + h6 * (fqd[c] + 2.0 * fv2[c] + 2.0 * fv3[c] + fv4[c])
             fqd[c] = fqd[c] + h6 * (fa1[c] + 2.0 * fa2[c] + 2.0 * fa3[c] + fa4[c])
         _project(q, qd, tables.theta, g + 2, top, p, sym, ws)
-        for v in range(nv):
+        for v in range(worst.shape[-1]):
             worst[v] = ws.viol[v] if ws.viol[v] > worst[v] else worst[v]
     return q, qd, out_q, out_qd, out_qdd, out_lam, out_fn, out_fl, worst, ws.bad
 
