@@ -10,7 +10,11 @@ LLVM cannot turn into selects (sin and cos are :func:`.multibody._sincos`, the t
 contact and the limiters selects, friction's tanh a separate loop taken only where a
 friction is set), so it vectorises (AVX2 / AVX-512: 4 doubles a vector, LLVM's preferred
 width here); the loops over rows, bodies and the sparse pattern of the factor run once
-per evaluation for all N, not once per variant.
+per evaluation for all N, not once per variant. Each such loop writes one array (or
+rows of one), and runs to that array's inner size (``range(out.shape[-1])``, the range
+of variants it is asked for a condition inside): bounded by a number LLVM cannot relate
+to the rows it writes, the loop compiled to vector code that did not run (measured: sin
+and cos 15 ns a pair against 2.5, the whole step 1.7x slower).
 
 The arithmetic is the scalar kernel's, operation for operation and in its order (no
 fused multiply-adds: numba does not contract), so each variant's trajectory equals its
@@ -61,7 +65,7 @@ Array = mb.Array
 llvm.set_option('ntv_sim', '-vectorize-memory-check-threshold=100000')
 
 WINDOW_STEPS = 400            # steps per kernel call (the tables copied for each window)
-BLOCK_VARIANTS = 32           # variants per kernel call: measured fastest (notes/speed.md)
+BLOCK_VARIANTS = 64           # variants per kernel call: of 32-256, 64-128 fastest (notes)
 
 
 class Topology(NamedTuple):
@@ -620,20 +624,25 @@ def integrate(q, qd, h, n_steps, sample_every, tables, top, p, sym):
             out_fl[s] = ws.fl
         if k == n_steps:
             break
-        for c in range(fq.shape[0]):
+        # one array written per loop, bounded by its size (module docstring)
+        for c in range(f2.shape[0]):
             f2[c] = fq[c] + hh * fqd[c]
+        for c in range(fv2.shape[0]):
             fv2[c] = fqd[c] + hh * fa1[c]
         _accel(q2, v2, g + 1, tables, top, p, sym, ws, a2, lam)
-        for c in range(fq.shape[0]):
+        for c in range(f3.shape[0]):
             f3[c] = fq[c] + hh * fv2[c]
+        for c in range(fv3.shape[0]):
             fv3[c] = fqd[c] + hh * fa2[c]
         _accel(q3, v3, g + 1, tables, top, p, sym, ws, a3, lam)
-        for c in range(fq.shape[0]):
+        for c in range(f4.shape[0]):
             f4[c] = fq[c] + h * fv3[c]
+        for c in range(fv4.shape[0]):
             fv4[c] = fqd[c] + h * fa3[c]
         _accel(q4, v4, g + 2, tables, top, p, sym, ws, a4, lam)
         for c in range(fq.shape[0]):
             fq[c] = fq[c] + h6 * (fqd[c] + 2.0 * fv2[c] + 2.0 * fv3[c] + fv4[c])
+        for c in range(fqd.shape[0]):
             fqd[c] = fqd[c] + h6 * (fa1[c] + 2.0 * fa2[c] + 2.0 * fa3[c] + fa4[c])
         _project(q, qd, tables.theta, g + 2, top, p, sym, ws)
         for v in range(worst.shape[-1]):
