@@ -107,7 +107,10 @@ def source(rows: mb.ConstraintRows) -> str:
     nr = int(rows.kind.shape[0])
     parts = ['\n'.join(_factor_source(sym, nr)), '\n'.join(_solve_source(sym, nr))]
     parts += [inspect.getsource(fn).rstrip() for fn in _COPIED]
-    return _HEADER + '\n\n\n'.join(parts) + '\n'
+    # numba's cache of this file does not notice a change in the functions it imports
+    # (it compiled them in): the hash of their module's source names the file anew
+    stamp = hashlib.sha256(inspect.getsource(mb).encode()).hexdigest()[:16]
+    return _HEADER + f'# multibody {stamp}\n\n' + '\n\n\n'.join(parts) + '\n'
 
 
 def _directory() -> Path:
