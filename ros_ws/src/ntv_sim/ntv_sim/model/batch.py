@@ -3,8 +3,8 @@ r"""The kernel of :mod:`.multibody` for many variants of one model at once, SIMD
 A batch (the Monte Carlo floor, a sweep, ``ntv bench``'s 256 variants) runs N copies of
 one constraint topology at one step: the same rows between the same bodies, the same
 springs and tires on the same bodies, only the numbers differ. Here every quantity is an
-array with the variant index last (structure of arrays: q is (3n, N), the compact
-Jacobian (nr, 2, 3, N), the Schur factor (nr, nr, N)), and every loop of the scalar
+array with the variant index last (structure of arrays: q is (3n, N), each row's Phi,
+Jacobian, gamma and Phi_t (nr, 9, N), the Schur factor (nr, nr, N)), and every loop of the scalar
 kernel gets an innermost loop over the variants. That loop has no calls and no branches
 LLVM cannot turn into selects (sin and cos are :func:`.multibody._sincos`, the tire
 contact and the limiters selects, friction's tanh a separate loop taken only where a
