@@ -40,11 +40,12 @@ import sys
 import tempfile
 from typing import Any
 
+from numba import njit, types
 import numpy as np
 import yaml
 
 from ntv_sim import effects as fx
-from ntv_sim import fanout, sim_bag
+from ntv_sim import fanout, ipm_sim, sim_bag
 from ntv_sim.course import Slalom
 from ntv_sim.model import ipm
 from ntv_sim.run import RunRequest, RunResult, noise_covariance
@@ -168,44 +169,56 @@ def perturbed_model(rng: np.random.Generator, asym_tire: float = 0.0) -> ipm.Ipm
     return ipm.build(data)
 
 
-def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float):
+def stribeck_plugin(model: ipm.IpmModel, coulomb_n: float) -> ipm_sim.CompiledPlugin:
     """Strut friction of Stribeck form as a force plugin (CONTRACT.md plugin API):
-    F(v) = (F_c + (F_s - F_c) exp(-(v / v_s)^2)) tanh(v / v_eps) along each strut."""
+    F(v) = (F_c + (F_s - F_c) exp(-(v / v_s)^2)) tanh(v / v_eps) along each strut.
+    Compiled (:func:`_stribeck_force`), so the simulator steps it in compiled code: as a
+    Python plugin stepped by a Python RK4 it took ~7 s of each 12 s truth run."""
     ratio, v_s, v_eps = STRIBECK
-    bi, bj = model.sp_b[:, 0].astype(int), model.sp_b[:, 1].astype(int)
-    si, sj = np.asarray(model.sp_si, float), np.asarray(model.sp_sj, float)
-    fs = ratio * coulomb_n
+    bodies = np.ascontiguousarray(model.sp_b, dtype=np.int64)
+    mounts = np.ascontiguousarray(np.column_stack([model.sp_si, model.sp_sj]), dtype=float)
+    return ipm_sim.CompiledPlugin(_stribeck_force, (bodies, mounts, float(coulomb_n),
+                                                    float(ratio * coulomb_n), float(v_s),
+                                                    float(v_eps)))
 
-    struts = [(int(i), int(j), float(a[0]), float(a[1]), float(c[0]), float(c[1]))
-              for i, j, a, c in zip(bi, bj, si, sj)]
 
-    def friction(t, q, qd):
-        # plain floats, strut by strut: the truth calls this four times per RK4 step
-        f = np.zeros(q.size)
-        ql, vl = q.tolist(), qd.tolist()
-        for i, j, sxi, syi, sxj, syj in struts:
-            ci, sni = math.cos(ql[3 * i + 2]), math.sin(ql[3 * i + 2])
-            cj, snj = math.cos(ql[3 * j + 2]), math.sin(ql[3 * j + 2])
-            rxi, ryi = ci * sxi - sni * syi, sni * sxi + ci * syi
-            rxj, ryj = cj * sxj - snj * syj, snj * sxj + cj * syj
-            dx = ql[3 * j] + rxj - ql[3 * i] - rxi
-            dy = ql[3 * j + 1] + ryj - ql[3 * i + 1] - ryi
-            norm = math.hypot(dx, dy)
-            ux, uy = dx / norm, dy / norm
-            wi, wj = vl[3 * i + 2], vl[3 * j + 2]
-            rate = (ux * (vl[3 * j] - wj * ryj - vl[3 * i] + wi * ryi)
-                    + uy * (vl[3 * j + 1] + wj * rxj - vl[3 * i + 1] - wi * rxi))
-            mag = ((coulomb_n + (fs - coulomb_n) * math.exp(-(rate / v_s) ** 2))
-                   * math.tanh(rate / v_eps))
-            fx, fy = -mag * ux, -mag * uy         # opposes the extension on j, reacts on i
-            f[3 * j] += fx
-            f[3 * j + 1] += fy
-            f[3 * j + 2] += rxj * fy - ryj * fx
-            f[3 * i] -= fx
-            f[3 * i + 1] -= fy
-            f[3 * i + 2] -= rxi * fy - ryi * fx
-        return f
-    return friction
+# bodies (ns, 2), mounts (ns, 4), F_c, F_s, v_s, v_eps (ipm_sim.CompiledPlugin's signature)
+_STRIBECK_SIGNATURE = types.float64[::1](
+    types.float64, types.float64[::1], types.float64[::1],
+    types.Tuple((types.int64[:, ::1], types.float64[:, ::1]) + (types.float64,) * 4))
+
+
+@njit(_STRIBECK_SIGNATURE, cache=True, error_model='numpy')
+def _stribeck_force(t, q, qd, params):
+    """The generalised forces of :func:`stribeck_plugin`: strut k joins bodies
+    ``bodies[k]`` at the body-frame points ``mounts[k, :2]`` (on i) and ``mounts[k, 2:]``
+    (on j); it opposes the strut's extension rate, on j, and reacts on i."""
+    bodies, mounts, coulomb_n, fs, v_s, v_eps = params
+    f = np.zeros(q.size)
+    for k in range(bodies.shape[0]):
+        i, j = bodies[k, 0], bodies[k, 1]
+        sxi, syi, sxj, syj = mounts[k, 0], mounts[k, 1], mounts[k, 2], mounts[k, 3]
+        ci, sni = math.cos(q[3 * i + 2]), math.sin(q[3 * i + 2])
+        cj, snj = math.cos(q[3 * j + 2]), math.sin(q[3 * j + 2])
+        rxi, ryi = ci * sxi - sni * syi, sni * sxi + ci * syi
+        rxj, ryj = cj * sxj - snj * syj, snj * sxj + cj * syj
+        dx = q[3 * j] + rxj - q[3 * i] - rxi
+        dy = q[3 * j + 1] + ryj - q[3 * i + 1] - ryi
+        norm = math.hypot(dx, dy)
+        ux, uy = dx / norm, dy / norm
+        wi, wj = qd[3 * i + 2], qd[3 * j + 2]
+        rate = (ux * (qd[3 * j] - wj * ryj - qd[3 * i] + wi * ryi)
+                + uy * (qd[3 * j + 1] + wj * rxj - qd[3 * i + 1] - wi * rxi))
+        mag = ((coulomb_n + (fs - coulomb_n) * math.exp(-(rate / v_s) ** 2))
+               * math.tanh(rate / v_eps))
+        fx, fy = -mag * ux, -mag * uy
+        f[3 * j] += fx
+        f[3 * j + 1] += fy
+        f[3 * j + 2] += rxj * fy - ryj * fx
+        f[3 * i] -= fx
+        f[3 * i + 1] -= fy
+        f[3 * i + 2] -= rxi * fy - ryi * fx
+    return f
 
 
 def two_track_road(gd_n0_m3: float, seed: int, wheel_gap_m: float, length_m: float = 200.0,
@@ -256,19 +269,15 @@ def _plugins(case: dict, model: ipm.IpmModel, course: Slalom, rng: np.random.Gen
         # wheel-spin gyroscopic roll moment on the chassis: M = (I_spin / r_w) a_lat, the
         # run's own lateral acceleration
         def gyro(p: bt.Path):
-            def f_(t, q, qd, _k=2.5 * sign, _i=3 * b1 + 2):     # N m per m/s^2
-                f = np.zeros(q.size)
-                f[_i] = _k * float(np.interp(t, p.t, p.speed * p.yaw_rate))
-                return f
-            return [f_]
+            return [ipm_sim.CompiledPlugin(_moment_of_path, (
+                np.ascontiguousarray(p.t), np.ascontiguousarray(p.speed * p.yaw_rate),
+                2.5 * sign, 1.0, 3 * b1 + 2))]                  # N m per m/s^2
         return gyro
     if case['effect'] == 'aero_roll_moment':
         def aero(p: bt.Path):
-            def f_(t, q, qd, _k=0.6 * sign, _i=3 * b2 + 2):     # N m per (m/s)^2 on m_b2
-                f = np.zeros(q.size)
-                f[_i] = _k * float(np.interp(t, p.t, p.speed)) ** 2
-                return f
-            return [f_]
+            return [ipm_sim.CompiledPlugin(_moment_of_path, (
+                np.ascontiguousarray(p.t), np.ascontiguousarray(p.speed), 0.6 * sign, 2.0,
+                3 * b2 + 2))]                                   # N m per (m/s)^2 on m_b2
         return aero
     if case['effect'] == 'chassis_torsion_mode':
         amp, w, zeta = 60.0, 2 * np.pi * 4.0, 0.08
@@ -276,17 +285,50 @@ def _plugins(case: dict, model: ipm.IpmModel, course: Slalom, rng: np.random.Gen
         def torsion(p: bt.Path):
             # a transient at each arc switch, when the run passes it
             edges = np.interp(np.array(course.phase_edges_m), p.s, p.t)
-
-            def f_(t, q, qd, _e=edges, _i=3 * b1 + 2):
-                f = np.zeros(q.size)
-                for k, te in enumerate(_e):
-                    if t >= te:
-                        tau = t - te
-                        f[_i] += (-1) ** k * amp * np.exp(-zeta * w * tau) * np.sin(w * tau)
-                return f
-            return [f_]
+            return [ipm_sim.CompiledPlugin(_torsion_transients, (
+                np.ascontiguousarray(edges), amp, w, zeta, 3 * b1 + 2))]
         return torsion
     return lambda p: []
+
+
+# (times, signal, gain, power, coordinate): a moment gain * signal(t)^power on one angle
+_MOMENT_SIGNATURE = types.float64[::1](
+    types.float64, types.float64[::1], types.float64[::1],
+    types.Tuple((types.float64[::1], types.float64[::1], types.float64, types.float64,
+                 types.int64)))
+
+
+@njit(_MOMENT_SIGNATURE, cache=True, error_model='numpy')
+def _moment_of_path(t, q, qd, params):
+    """A roll moment from the run's path: ``gain * interp(t, times, signal) ** power`` on
+    coordinate ``i`` (power 1: the gyroscopic moment of the lateral acceleration, 2: the
+    aerodynamic moment of the speed)."""
+    times, signal, gain, power, i = params
+    f = np.zeros(q.size)
+    x = np.interp(t, times, signal)
+    f[i] = gain * (x if power == 1.0 else x ** 2)
+    return f
+
+
+# (edge times, amplitude, omega, zeta, coordinate)
+_TORSION_SIGNATURE = types.float64[::1](
+    types.float64, types.float64[::1], types.float64[::1],
+    types.Tuple((types.float64[::1], types.float64, types.float64, types.float64,
+                 types.int64)))
+
+
+@njit(_TORSION_SIGNATURE, cache=True, error_model='numpy')
+def _torsion_transients(t, q, qd, params):
+    """A damped 4 Hz moment on coordinate ``i`` from each arc switch on, alternating in
+    sign: (-1)^k amp exp(-zeta w tau) sin(w tau), tau the time since switch k."""
+    edges, amp, w, zeta, i = params
+    f = np.zeros(q.size)
+    for k in range(edges.shape[0]):
+        if t >= edges[k]:
+            tau = t - edges[k]
+            f[i] += (1.0 if k % 2 == 0 else -1.0) * amp * math.exp(-zeta * w * tau) \
+                * math.sin(w * tau)
+    return f
 
 
 @dataclass(frozen=True)
@@ -564,3 +606,26 @@ def summary(res: dict) -> str:
     for t, row in res['confusion'].items():
         lines.append(f'    {t:26s} ' + ', '.join(f'{k}: {v}' for k, v in sorted(row.items())))
     return '\n'.join(lines)
+
+
+def warm() -> float:
+    """Compile the truth's compiled plugins (friction, path moments, torsion; each
+    stepped by ``ipm_sim._plugin_integrate``) into numba's cache, as
+    ``tools/build_ws.sh`` does for the simulator's kernels (otherwise the first case of
+    each compiles for ~10 s)."""
+    import time
+    t0 = time.perf_counter()
+    model = load_vehicle().model
+    cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=0.01, dt_s=bt.TRUTH_DT_S,
+                            sample_rate_hz=bt.KINEMATICS_RATE_HZ)
+    times = np.linspace(0.0, 1.0, 11)
+    for plugin in (stribeck_plugin(model, 60.0),
+                   ipm_sim.CompiledPlugin(_moment_of_path, (times, times, 1.0, 1.0, 2)),
+                   ipm_sim.CompiledPlugin(_torsion_transients, (times, 1.0, 1.0, 0.1, 2))):
+        ipm_sim.make_simulator(model, cfg, plugins=[plugin]).run()
+    return time.perf_counter() - t0
+
+
+if __name__ == '__main__':  # pragma: no cover
+    print(f'blind truth plugins compiled and cached in {warm():.1f} s')
+

@@ -149,3 +149,116 @@ def test_batch_runs_each_variant_as_its_own_run(model):
             assert a.max_constraint_violation <= b.max_constraint_violation < 1e-12
     with pytest.raises(ValueError, match='unstarted runs'):
         ipm_sim.run_batch([sim(8.0), sim(8.0, 'controller')])
+
+
+def test_compiled_plugin_steps_as_the_python_rk4_to_the_bit(model):
+    # ipm_sim._plugin_integrate is the Python plugin path (rk4_step, project) compiled:
+    # the same force stepped by either gives the same numbers, sample for sample.
+    from numba import njit, types
+
+    @njit(types.float64[::1](types.float64, types.float64[::1], types.float64[::1],
+                             types.UniTuple(types.float64, 3)))
+    def tilt_damper(t, q, qd, params):
+        k, c, i = params       # a roll moment on m_b2 against its rate, one that varies in t
+        f = np.zeros(q.size)
+        f[int(i)] = -c * qd[int(i)] + k * np.sin(7.0 * t)
+        return f
+    plug = ipm_sim.CompiledPlugin(tilt_damper, (40.0, 30.0, 3.0 * model.body('m_b2') + 2))
+    cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=2.0, sample_rate_hz=200.0)
+    compiled = ipm_sim.make_simulator(model, cfg, plugins=[plug])
+    assert compiled._compiled is plug
+    a = compiled.run()
+    b = ipm_sim.make_simulator(model, cfg, plugins=[lambda t, q, qd: plug(t, q, qd)]).run()
+    assert a.status.ok and b.status.ok and a.t.size == b.t.size == 401
+    free = ipm_sim.make_simulator(model, cfg).run()
+    assert np.abs(a.extra['q'] - free.extra['q']).max() > 1e-4      # the plugin acts
+    for key in ('q', 'qd', 'qdd', 'lam'):
+        assert np.array_equal(a.extra[key], b.extra[key]), key
+    assert np.array_equal(a.tire_normal_force, b.tire_normal_force)
+    assert a.max_constraint_violation == b.max_constraint_violation
+
+
+def test_driver_is_its_plain_form_to_the_bit(model):
+    # driver_tilt evaluates the target only between the straights and reads the lag off
+    # without storing it (_lag_at); written plainly (target everywhere, the recurrence
+    # zoh_response, np.interp of each state) it gives the same numbers, mirrored too
+    for mirror in (False, True):
+        cfg = ipm_sim.RunConfig(6.0, 'driver', duration_s=8.0, mirror=mirror)
+        course = ipm_sim.slalom_course(model, mirror)
+        got = ipm_sim.scenario_drive(model, cfg, course, {}).theta
+        d = model.data['driver']
+        w, z = float(d['lag_natural_frequency_radps']), float(d['lag_damping_ratio'])
+        limit, t = float(model.data['tilt_limit_rad']), cfg.t_half
+
+        def target(tt, course=course, preview=float(d['preview_s']), limit=limit):
+            lateral = 36.0 * course.curvature(6.0 * (tt + preview))
+            return np.clip(-np.arctan(lateral / model.gravity), -limit, limit)
+        fine = np.arange(0.0, t[-1] + 2 * ipm_sim.DRIVER_GRID_S, ipm_sim.DRIVER_GRID_S)
+        ad, bd = ipm_sim.zoh(np.array([[0.0, 1.0], [-w * w, -2 * z * w]]),
+                             np.array([[0.0], [w * w]]), ipm_sim.DRIVER_GRID_S)
+        x = mb.zoh_response(ad, bd.ravel(), target(fine))
+        th, thd = np.interp(t, fine, x[:, 0]), np.interp(t, fine, x[:, 1])
+        want = np.column_stack([th, thd, w * w * (target(t) - th) - 2 * z * w * thd])
+        assert np.abs(want[:, 0]).max() > 0.1
+        assert np.array_equal(got, want)
+
+
+def test_course_curvature_on_any_order_of_distances(model):
+    # sorted distances take the searchsorted spans, others the whole array: the same
+    # numbers at the same points (every course: smoothed clothoids, sharp ones, jumps)
+    from ntv_sim.course import Slalom
+    rng = np.random.default_rng(2)
+    s = np.sort(rng.uniform(-5.0, 70.0, 4000))
+    order = rng.permutation(s.size)
+    for course in (ipm_sim.slalom_course(model), Slalom(relaxation_m=0.0),
+                   Slalom(transition_m=0.0, relaxation_m=0.3, mirror=True)):
+        k = course.curvature(s)
+        assert np.abs(k).max() > 0.01
+        assert np.array_equal(course.curvature(s[order]), k[order])
+
+
+def test_imu_frame_product_is_scipys_to_the_bit():
+    from scipy.spatial.transform import Rotation
+
+    from ntv_sim.sensors.models import compose_quaternions
+    rng = np.random.default_rng(3)
+    body = Rotation.from_quat(rng.normal(size=(500, 4)))
+    mount = Rotation.from_rotvec(rng.normal(0.0, 0.05, 3))
+    got = Rotation.from_quat(compose_quaternions(body.as_quat(), mount.as_quat()[None]))
+    assert np.array_equal(got.as_quat(), (body * mount).as_quat())
+
+
+def test_path_rates_at_the_samples_are_numpys_gradient():
+    # ipm_sim.gradient_at: np.gradient of the whole grid read at some rows, the same
+    # numbers, on an evenly spaced grid (numpy's scalar branch) and the half-step grid
+    rng = np.random.default_rng(5)
+    for t in (np.arange(4001) * 0.5, ipm_sim.RunConfig(8.0, duration_s=5.0).t_half,
+              np.cumsum(rng.uniform(0.5, 1.5, 3001))):
+        f = np.sin(t / 7.0) + rng.normal(0.0, 1e-3, t.size)
+        rows = np.array([0, 1, 2, t.size // 3, t.size - 2, t.size - 1])
+        dx = ipm_sim.grid_spacing(t)
+        assert np.array_equal(ipm_sim.gradient_at(f, dx, rows), np.gradient(f, t)[rows])
+        assert np.array_equal(ipm_sim.gradient_at(f, dx, np.arange(t.size)), np.gradient(f, t))
+
+
+def test_plugin_runs_keep_the_banks_gravity(model):
+    # with force plugins the generalised forces start from the bank's gravity components
+    # (they started from zeros: a banked run with a plugin slid 2.2 m sideways in 3 s);
+    # a plugin of no force then gives the banked run without it, Python or compiled
+    from numba import njit, types
+
+    from ntv_sim import effects as fx
+
+    @njit(types.float64[::1](types.float64, types.float64[::1], types.float64[::1],
+                             types.UniTuple(types.float64, 3)))
+    def nothing(t, q, qd, params):
+        return np.zeros(q.size)
+    cfg = ipm_sim.RunConfig(8.0, 'driver', duration_s=3.0, dt_s=1e-3)
+    dyn = [(fx.LIBRARY['road_bank'], {'bank_rad': 0.05})]
+    alone = ipm_sim.make_simulator(model, cfg, dynamics=dyn).run().extra['q']
+    flat = ipm_sim.make_simulator(model, cfg).run().extra['q']
+    assert np.abs(alone - flat).max() > 1e-3                  # the bank matters
+    for plugin in (lambda t, q, qd: np.zeros_like(q),
+                   ipm_sim.CompiledPlugin(nothing, (0.0, 0.0, 0.0))):
+        got = ipm_sim.make_simulator(model, cfg, dynamics=dyn, plugins=[plugin]).run()
+        assert np.abs(got.extra['q'] - alone).max() < 1e-9
