@@ -1,0 +1,759 @@
+r"""The batched kernel of :mod:`.batch` generated per topology: each stage straight-line code.
+
+:mod:`.batch` runs the scalar kernel's loops with an innermost loop over the variants: a
+loop per row, per body, per update of the sparse factor (~350 loops an evaluation), each
+reading and writing arrays in memory. Here, for one topology (which rows join which
+bodies, which springs and tires sit where: :class:`.batch.Topology`) and one block width
+B, a module is written whose functions are each one loop over the B variants with the
+whole of a stage inside it as straight-line code:
+
+* ``_accel``: (3) at one state (:func:`.multibody._accel_into`): sin and cos, the forces,
+  the rows' Phi, Jacobian and gamma, the Schur complement and its factor
+  (:mod:`.schur_code`'s unrolled pattern), the solve for lambda, q'';
+* ``_project``: the first Newton iteration and the first velocity correction of
+  :func:`.multibody._project_step`, and the test whether that variant needs more: a variant
+  that does (rare: where an input jumps inside the step) is put back to its state before
+  the projection and projected by :func:`.multibody._project_step` itself (``_project_one``).
+
+Every intermediate is a local (in registers or on the stack), every array access is
+``base + constant + v`` (flat arrays of B-wide rows, the offsets literals): LLVM then
+needs no run-time overlap check between the rows and vectorises the loop across variants.
+The Jacobian's constant entries (0, +-1 of the point and angle rows) are folded where the
+text is written, so the Schur complement, J x and J^T lambda hold only the products that
+are not trivially zero.
+
+Each operation that is left is the scalar kernel's, in its order, so each variant's
+trajectory equals its own scalar kernel call (``schur_code``, ``multibody.integrate``):
+dropping a product with a constant zero from a sum changes nothing but, where the whole
+sum is zero, the sign of that zero (which no later operation turns into a different
+number: there is no division by such an entry). ``test_batch_kernel_equals_scalar_kernel``
+compares every field with ``array_equal``.
+
+The module is named by the hash of its text (which holds the hash of this file and of
+:mod:`.multibody`, whose inlined functions numba's cache of it does not watch), in
+``__pycache__/ntv_kernels`` beside :mod:`.schur_code`'s.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+import hashlib
+import importlib.util
+import inspect
+import os
+import sys
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from ntv_sim.model import multibody as mb
+from ntv_sim.model import schur_code
+from ntv_sim.model.multibody import ANGLE, DIST, LINE, POINT_X, POINT_Y
+
+Array = mb.Array
+_LOADED: dict[tuple[bytes, int, tuple[bool, ...]], ModuleType] = {}
+
+
+class Layout:
+    """The slots of the packed arrays: the parameters P (slot, variant) and the input table
+    rows T (grid row, slot, variant), both flat with the variant index last."""
+
+    def __init__(self, nr: int, n: int, ns: int, nt: int):
+        self.nr, self.n, self.ns, self.nt = nr, n, ns, nt
+        self.n3 = 3 * n
+        off = 0
+        self.rows = off
+        off += 6 * nr          # point_i x, y, point_j x, y, value 0, 1
+        self.minv = off
+        off += 3 * n
+        self.mass = off
+        off += n
+        self.gravity = off
+        off += 1
+        self.springs = off
+        off += 7 * ns          # point_i x, y, point_j x, y, length, stiffness, damping
+        self.friction = off
+        off += ns
+        self.tires = off
+        off += 5 * nt          # point x, y, section height, stiffness, damping
+        self.stop = off
+        off += 3
+        self.q_extra = off
+        off += 3 * n
+        self.p_slots = off
+        # the input tables' row: theta_d, its rate and acceleration, road y and y' per tire,
+        # the lateral force, the tilt torque
+        self.theta, self.road_y, self.road_yd = 0, 3, 3 + nt
+        self.lateral, self.torque = 3 + 2 * nt, 4 + 2 * nt
+        self.t_slots = 5 + 2 * nt
+
+
+class _Text:
+    """Straight-line code for one variant ``v`` (a loop body), values in fresh locals."""
+
+    def __init__(self, width: int, indent: str):
+        self.width = width
+        self.indent = indent
+        self.lines: list[str] = []
+        self.count = 0
+        self.loaded: dict[tuple[str, str], str] = {}
+
+    def fresh(self, hint: str = 't') -> str:
+        name = f'{hint}_{self.count}'
+        self.count += 1
+        return name
+
+    def let(self, expr: str, hint: str = 't') -> str:
+        name = self.fresh(hint)
+        self.lines.append(f'{self.indent}{name} = {expr}')
+        return name
+
+    def raw(self, line: str) -> None:
+        self.lines.append(self.indent + line)
+
+    def load(self, array: str, slot: int | str) -> str:
+        """array[slot * width + v] once per body of text (``slot`` may name a row offset)."""
+        key = (array, str(slot))
+        if key not in self.loaded:
+            index = (f'{slot * self.width} + v' if isinstance(slot, int)
+                     else f'{slot} + v')
+            self.loaded[key] = self.let(f'{array}[{index}]', array.lower())
+        return self.loaded[key]
+
+    def store(self, array: str, slot: int, value: str) -> None:
+        self.raw(f'{array}[{slot * self.width} + v] = {value}')
+
+
+# A Jacobian entry as the text knows it: (coefficient, name) with the coefficient 0, 1 or
+# -1 and name None for a constant (the value is coefficient * name).
+Entry = tuple[int, str | None]
+ZERO: Entry = (0, None)
+ONE: Entry = (1, None)
+MINUS: Entry = (-1, None)
+
+
+def _product(factors: list[Entry]) -> Entry | None:
+    """The product of Jacobian entries and named values, left to right as the scalar kernel
+    multiplies them; None where a factor is a constant zero."""
+    sign = 1
+    names: list[str] = []
+    for c, name in factors:
+        if c == 0:
+            return None
+        sign *= c
+        if name is not None:
+            names.append(name)
+    if not names:
+        return (sign, None)
+    return (sign, ' * '.join(names))
+
+
+def _signed(term: Entry) -> str:
+    """The text of a product: (-a) * b * c is -(a * b * c) to the bit (negation is exact and
+    rounding symmetric)."""
+    c, body = term
+    text = body if body is not None else '1.0'
+    return f'-({text})' if c < 0 else f'({text})'
+
+
+def _sum(terms: list[str | None]) -> str | None:
+    """a + b + ... left to right, constant zeros dropped (module docstring)."""
+    kept = [t for t in terms if t is not None]
+    if not kept:
+        return None
+    return ' + '.join(kept) if len(kept) == 1 else '(' + ' + '.join(kept) + ')'
+
+
+class _Stage:
+    """The pieces of the scalar kernel as text for one variant (each the function of
+    :mod:`.multibody` it names, operation for operation)."""
+
+    def __init__(self, text: _Text, lay: Layout, top: tuple[np.ndarray, ...],
+                 sym: mb._Pattern, friction: tuple[bool, ...]):
+        self.t = text
+        self.lay = lay
+        (self.kind, self.bi, self.bj, self.driven, self.sp_b, self.tr_b,
+         self.tilt_b) = top
+        self.sym = sym
+        self.friction = friction
+
+    def p(self, slot: int) -> str:
+        return self.t.load('P', slot)
+
+    def table(self, slot: int) -> str:
+        return self.t.load('T', f'gt + {slot * self.t.width}')
+
+    def trig(self, q: list[str], bad: str) -> tuple[list[str], list[str]]:
+        """:func:`.multibody._trig` (a body angle out of range flags the variant)."""
+        t = self.t
+        cos, sin = [], []
+        for b in range(self.lay.n):
+            x = q[3 * b + 2]
+            t.raw(f'{bad} = {bad} | (abs({x}) > TRIG_LIMIT_RAD)')
+            s, c = t.fresh('s'), t.fresh('c')
+            t.raw(f'{s}, {c} = _sincos({x})')
+            cos.append(c)
+            sin.append(s)
+        return cos, sin
+
+    def forces(self, q: list[str], qd: list[str], cs: tuple[list[str], list[str]]
+               ) -> tuple[list[str], list[str], list[str]]:
+        """:func:`.multibody._forces_into` at the table row ``gt``: Q, fn, fl."""
+        t, lay = self.t, self.lay
+        cos, sin = cs
+        qf = [self.p(lay.q_extra + c) for c in range(lay.n3)]
+        grav = self.p(lay.gravity)
+        for b in range(lay.n):
+            qf[3 * b + 1] = t.let(f'{qf[3 * b + 1]} - {self.p(lay.mass + b)} * {grav}', 'qf')
+        for e in range(self.sp_b.shape[0]):
+            i, j = int(self.sp_b[e, 0]), int(self.sp_b[e, 1])
+            sp = [self.p(lay.springs + 7 * e + s) for s in range(7)]
+            six = t.let(f'{cos[i]} * {sp[0]} - {sin[i]} * {sp[1]}')
+            siy = t.let(f'{sin[i]} * {sp[0]} + {cos[i]} * {sp[1]}')
+            sjx = t.let(f'{cos[j]} * {sp[2]} - {sin[j]} * {sp[3]}')
+            sjy = t.let(f'{sin[j]} * {sp[2]} + {cos[j]} * {sp[3]}')
+            dx = t.let(f'{q[3 * j]} + {sjx} - {q[3 * i]} - {six}')
+            dy = t.let(f'{q[3 * j + 1]} + {sjy} - {q[3 * i + 1]} - {siy}')
+            ddx = t.let(f'{qd[3 * j]} - {qd[3 * j + 2]} * {sjy} - {qd[3 * i]} '
+                        f'+ {qd[3 * i + 2]} * {siy}')
+            ddy = t.let(f'{qd[3 * j + 1]} + {qd[3 * j + 2]} * {sjx} - {qd[3 * i + 1]} '
+                        f'- {qd[3 * i + 2]} * {six}')
+            length = t.let(f'np.sqrt({dx} * {dx} + {dy} * {dy})')
+            ux = t.let(f'{dx} / {length}')
+            uy = t.let(f'{dy} / {length}')
+            rate = t.let(f'{ux} * {ddx} + {uy} * {ddy}')
+            f = t.let(f'{sp[5]} * ({length} - {sp[4]}) + {sp[6]} * {rate}')
+            if self.friction[e]:
+                fr = self.p(lay.friction + e)
+                f = t.let(f'{f} + {fr} * np.tanh({rate} / FRICTION_V_EPS) if {fr} != 0.0 '
+                          f'else {f}')
+            fx = t.let(f'{f} * {ux}')
+            fy = t.let(f'{f} * {uy}')
+            qf[3 * i] = t.let(f'{qf[3 * i]} + {fx}', 'qf')
+            qf[3 * i + 1] = t.let(f'{qf[3 * i + 1]} + {fy}', 'qf')
+            qf[3 * i + 2] = t.let(f'{qf[3 * i + 2]} + ({six} * {fy} - {siy} * {fx})', 'qf')
+            qf[3 * j] = t.let(f'{qf[3 * j]} - {fx}', 'qf')
+            qf[3 * j + 1] = t.let(f'{qf[3 * j + 1]} - {fy}', 'qf')
+            qf[3 * j + 2] = t.let(f'{qf[3 * j + 2]} - ({sjx} * {fy} - {sjy} * {fx})', 'qf')
+        nt = self.tr_b.shape[0]
+        fn, total = [], '0.0'
+        for w in range(nt):
+            b = int(self.tr_b[w])
+            tr = [self.p(lay.tires + 5 * w + s) for s in range(5)]
+            sx = t.let(f'{cos[b]} * {tr[0]} - {sin[b]} * {tr[1]}')
+            sy = t.let(f'{sin[b]} * {tr[0]} + {cos[b]} * {tr[1]}')
+            yp = t.let(f'{q[3 * b + 1]} + {sy}')
+            ypd = t.let(f'{qd[3 * b + 1]} + {qd[3 * b + 2]} * {sx}')
+            fs = t.let(f'-{tr[3]} * ({yp} - {self.table(lay.road_y + w)} - {tr[2]})')    # (D1)
+            fd = t.let(f'-{tr[4]} * ({ypd} - {self.table(lay.road_yd + w)})')          # (D2)
+            fdp = t.let(f'{fd} if {fd} > 0.0 else 0.0')        # (D3): the damper never pulls
+            fn.append(t.let(f'{fs} + {fdp} if {fs} > 0.0 else 0.0', 'fn'))
+            total = t.let(f'{total} + {fn[w]}', 'tot')
+        lateral = self.table(lay.lateral)
+        fl = [t.let(f'{lateral} * {fn[w]} / {total} if {total} > 0.0 else 0.0', 'fl')
+              for w in range(nt)]
+        for w in range(nt):
+            b = int(self.tr_b[w])
+            tr0, tr1 = self.p(lay.tires + 5 * w), self.p(lay.tires + 5 * w + 1)
+            cx = t.let(f'{cos[b]} * {tr0} - {sin[b]} * {tr1}')                          # (D5)
+            cy = t.let(f'{self.table(lay.road_y + w)} - {q[3 * b + 1]}')
+            qf[3 * b] = t.let(f'{qf[3 * b]} + {fl[w]}', 'qf')
+            qf[3 * b + 1] = t.let(f'{qf[3 * b + 1]} + {fn[w]}', 'qf')
+            qf[3 * b + 2] = t.let(f'{qf[3 * b + 2]} + ({cx} * {fn[w]} - {cy} * {fl[w]})',
+                                  'qf')                                                # (D6)-(D7)
+        b0, b1 = int(self.tilt_b[0]), int(self.tilt_b[1])
+        st = [self.p(lay.stop + s) for s in range(3)]
+        tau = self.table(lay.torque)
+        rel = t.let(f'{q[3 * b1 + 2]} - {q[3 * b0 + 2]}')
+        rel_d = t.let(f'{qd[3 * b1 + 2]} - {qd[3 * b0 + 2]}')
+        above = t.let(f'{tau} - ({st[1]} * ({rel} - {st[0]}) + {st[2]} * {rel_d})')
+        below = t.let(f'{tau} - ({st[1]} * ({rel} + {st[0]}) + {st[2]} * {rel_d})')
+        on = t.let(f'{st[1]} > 0.0', 'on')
+        low = t.let(f'{below} if {on} & ({rel} < -{st[0]}) else {tau}', 'tau')
+        tau = t.let(f'{above} if {on} & ({rel} > {st[0]}) else {low}', 'tau')
+        qf[3 * b1 + 2] = t.let(f'{qf[3 * b1 + 2]} + {tau}', 'qf')
+        qf[3 * b0 + 2] = t.let(f'{qf[3 * b0 + 2]} - {tau}', 'qf')
+        return qf, fn, fl
+
+    def constraints(self, q: list[str], qd: list[str], cs: tuple[list[str], list[str]],
+                    want_gamma: bool
+                    ) -> tuple[list[str], list[list[Entry]], list[str | None], list[str | None]]:
+        """:func:`.multibody._constraints_into` at the table row ``gt``: Phi, the compact
+        Jacobian (entries, constants folded), gamma and Phi_t (None: the constant 0)."""
+        t, lay = self.t, self.lay
+        cos, sin = cs
+        phi: list[str] = []
+        jac: list[list[Entry]] = []
+        gam: list[str | None] = []
+        phit: list[str | None] = []
+        for k in range(lay.nr):
+            i, j, kind = int(self.bi[k]), int(self.bj[k]), int(self.kind[k])
+            rv = [self.p(lay.rows + 6 * k + s) for s in range(6)]
+            g: str | None = None
+            pt: str | None = None
+            if kind == ANGLE:
+                ph = t.let(f'{q[3 * j + 2]} - {q[3 * i + 2]} - {rv[4]}')
+                if self.driven[k]:
+                    ph = t.let(f'{ph} - {self.table(lay.theta)}')
+                    pt = t.let(f'-{self.table(lay.theta + 1)}')
+                    if want_gamma:
+                        g = self.table(lay.theta + 2)
+                phi.append(ph)
+                jac.append([ZERO, ZERO, MINUS, ZERO, ZERO, ONE])
+                gam.append(g)
+                phit.append(pt)
+                continue
+            ci, si, cj, sj = cos[i], sin[i], cos[j], sin[j]
+            wi, wj = qd[3 * i + 2], qd[3 * j + 2]
+            six = t.let(f'{ci} * {rv[0]} - {si} * {rv[1]}')
+            siy = t.let(f'{si} * {rv[0]} + {ci} * {rv[1]}')
+            sjx = t.let(f'{cj} * {rv[2]} - {sj} * {rv[3]}')
+            sjy = t.let(f'{sj} * {rv[2]} + {cj} * {rv[3]}')
+            dx = t.let(f'{q[3 * j]} + {sjx} - {q[3 * i]} - {six}')
+            dy = t.let(f'{q[3 * j + 1]} + {sjy} - {q[3 * i + 1]} - {siy}')
+            if want_gamma and kind in (LINE, DIST):
+                ddx = t.let(f'{qd[3 * j]} - {wj} * {sjy} - {qd[3 * i]} + {wi} * {siy}')
+                ddy = t.let(f'{qd[3 * j + 1]} + {wj} * {sjx} - {qd[3 * i + 1]} - {wi} * {six}')
+            if kind == POINT_X:
+                phi.append(dx)
+                jac.append([MINUS, ZERO, (1, siy), ONE, ZERO, (-1, sjy)])
+                if want_gamma:
+                    g = t.let(f'{wj} * {wj} * {sjx} - {wi} * {wi} * {six}')
+            elif kind == POINT_Y:
+                phi.append(dy)
+                jac.append([ZERO, MINUS, (-1, six), ZERO, ONE, (1, sjx)])
+                if want_gamma:
+                    g = t.let(f'{wj} * {wj} * {sjy} - {wi} * {wi} * {siy}')
+            elif kind == LINE:
+                nx = t.let(f'{ci} * {rv[4]} - {si} * {rv[5]}')
+                ny = t.let(f'{si} * {rv[4]} + {ci} * {rv[5]}')
+                phi.append(t.let(f'{nx} * {dx} + {ny} * {dy}', 'phi'))
+                j02 = t.let(f'(-{ny} * {dx} + {nx} * {dy}) - ({nx} * (-{siy}) + {ny} * {six})')
+                j12 = t.let(f'{nx} * (-{sjy}) + {ny} * {sjx}')
+                jac.append([(-1, nx), (-1, ny), (1, j02), (1, nx), (1, ny), (1, j12)])
+                if want_gamma:
+                    rest = t.let(f'(-{wi} * {wi} * ({nx} * {dx} + {ny} * {dy})'
+                                 f' + 2.0 * {wi} * (-{ny} * {ddx} + {nx} * {ddy})'
+                                 f' + {nx} * (-{wj} * {wj} * {sjx} + {wi} * {wi} * {six})'
+                                 f' + {ny} * (-{wj} * {wj} * {sjy} + {wi} * {wi} * {siy}))')
+                    g = t.let(f'-{rest}')
+            elif kind == DIST:
+                phi.append(t.let(f'0.5 * ({dx} * {dx} + {dy} * {dy} - {rv[4]} * {rv[4]})',
+                                 'phi'))
+                j02 = t.let(f'-({dx} * (-{siy}) + {dy} * {six})')
+                j12 = t.let(f'{dx} * (-{sjy}) + {dy} * {sjx}')
+                jac.append([(-1, dx), (-1, dy), (1, j02), (1, dx), (1, dy), (1, j12)])
+                if want_gamma:
+                    rest = t.let(f'({ddx} * {ddx} + {ddy} * {ddy}'
+                                 f' + {dx} * (-{wj} * {wj} * {sjx} + {wi} * {wi} * {six})'
+                                 f' + {dy} * (-{wj} * {wj} * {sjy} + {wi} * {wi} * {siy}))')
+                    g = t.let(f'-{rest}')
+            else:
+                raise ValueError(f'row {k}: unknown row type {kind}')
+            gam.append(g)
+            phit.append(pt)
+        return phi, jac, gam, phit
+
+    def factor(self, jac: list[list[Entry]], minv: list[str], bad: str
+               ) -> tuple[dict[tuple[int, int], str], list[str]]:
+        """:mod:`.schur_code`'s ``_factor_into``: the factor's entries and 1 / L_kk."""
+        t = self.t
+        inv, con, lptr, lcol, uptr, urow, ucol, ustart = self.sym
+        nr = self.lay.nr
+        terms: dict[tuple[int, int], list[str | None]] = {}
+        for r1, s1, r2, s2, b, p1, p2 in con:
+            parts = []
+            for d in range(3):
+                pr = _product([jac[r1][3 * s1 + d], jac[r2][3 * s2 + d],
+                               (1, minv[3 * b + d])])
+                parts.append(None if pr is None else _signed(pr))
+            terms.setdefault((int(p1), int(p2)), []).append(_sum(parts))
+        a: dict[tuple[int, int], str] = {}
+        for key, ts in sorted(terms.items()):
+            s = _sum(ts)
+            a[key] = t.let(s if s is not None else '0.0', 'a')
+        dinv = []
+        for k in range(nr):
+            s = a[(k, k)] + ''.join(f' - {a[(k, int(p))]} * {a[(k, int(p))]}'
+                                    for p in lcol[lptr[k]:lptr[k + 1]])
+            s = t.let(s, 's')
+            t.raw(f'{bad} = {bad} | ({s} <= 0.0)')
+            d = t.let(f'np.sqrt({s})', 'd')
+            dinv.append(t.let(f'1.0 / {d}', 'di'))
+            a[(k, k)] = d
+            for e in range(uptr[k], uptr[k + 1]):
+                m = int(urow[e])
+                s = a[(m, k)] if (m, k) in terms else '0.0'
+                s += ''.join(f' - {a[(m, int(p))]} * {a[(k, int(p))]}'
+                             for p in ucol[ustart[e]:ustart[e + 1]])
+                a[(m, k)] = t.let(f'({s}) * {dinv[k]}', 'l')
+        return a, dinv
+
+    def solve(self, a: dict[tuple[int, int], str], dinv: list[str], b: list[str]
+              ) -> list[str]:
+        """:mod:`.schur_code`'s ``_solve_factored``: A^-1 b."""
+        t = self.t
+        inv, con, lptr, lcol, uptr, urow, ucol, ustart = self.sym
+        nr = self.lay.nr
+        y = [''] * nr
+        for k in range(nr):
+            y[int(inv[k])] = b[k]
+        for k in range(nr):
+            s = y[k] + ''.join(f' - {a[(k, int(p))]} * {y[int(p)]}'
+                               for p in lcol[lptr[k]:lptr[k + 1]])
+            y[k] = t.let(f'({s}) * {dinv[k]}', 'y')
+        for k in range(nr - 1, -1, -1):
+            s = y[k] + ''.join(f' - {a[(int(urow[e]), k)]} * {y[int(urow[e])]}'
+                               for e in range(uptr[k], uptr[k + 1]))
+            y[k] = t.let(f'({s}) * {dinv[k]}', 'y')
+        return [y[int(inv[k])] for k in range(nr)]
+
+    def j_times(self, jac: list[list[Entry]], x: list[str]) -> list[str]:
+        """:func:`.multibody._j_times_into`: Phi_q x."""
+        out = []
+        for k in range(self.lay.nr):
+            i3, j3 = 3 * int(self.bi[k]), 3 * int(self.bj[k])
+            pairs = []
+            for c in range(3):
+                a = _product([jac[k][c], (1, x[i3 + c])])
+                b = _product([jac[k][3 + c], (1, x[j3 + c])])
+                pairs.append(_sum([None if a is None else _signed(a),
+                                   None if b is None else _signed(b)]))
+            s = _sum(pairs)
+            out.append(self.t.let(s if s is not None else '0.0', 'z'))
+        return out
+
+    def jt_times(self, jac: list[list[Entry]], lam: list[str]) -> list[str]:
+        """:func:`.multibody._jt_times_into`: Phi_q^T lambda, in its order of sums."""
+        acc: list[list[str | None]] = [[] for _ in range(self.lay.n3)]
+        for k in range(self.lay.nr):
+            i3, j3 = 3 * int(self.bi[k]), 3 * int(self.bj[k])
+            for c in range(3):
+                for side, base in ((0, i3), (1, j3)):
+                    pr = _product([jac[k][3 * side + c], (1, lam[k])])
+                    acc[base + c].append(None if pr is None else _signed(pr))
+        out = []
+        for c in range(self.lay.n3):
+            s = _sum(acc[c])
+            out.append(self.t.let(s if s is not None else '0.0', 'jt'))
+        return out
+
+
+def _accel_source(lay: Layout, st_args: tuple[object, ...], width: int) -> str:
+    """``_accel(q, qd, T, g, P, qdd, out, bad)``: :func:`.multibody._accel_into` for every
+    variant; ``out`` receives lambda, fn and fl (slots 0, nr, nr + nt)."""
+    t = _Text(width, ' ' * 8)
+    st = _Stage(t, lay, *st_args)  # type: ignore[arg-type]
+    q = [t.load('q', c) for c in range(lay.n3)]
+    qd = [t.load('qd', c) for c in range(lay.n3)]
+    t.raw('b = False')
+    cs = st.trig(q, 'b')
+    qf, fn, fl = st.forces(q, qd, cs)
+    phi, jac, gam, phit = st.constraints(q, qd, cs, True)
+    minv = [st.p(lay.minv + c) for c in range(lay.n3)]
+    a, dinv = st.factor(jac, minv, 'b')
+    vv = [t.let(f'{minv[c]} * {qf[c]}', 'mq') for c in range(lay.n3)]
+    z = st.j_times(jac, vv)
+    z = [z[k] if gam[k] is None else t.let(f'{z[k]} - {gam[k]}', 'z') for k in range(lay.nr)]
+    lam = st.solve(a, dinv, z)
+    jt = st.jt_times(jac, lam)
+    for c in range(lay.n3):
+        t.store('qdd', c, f'{minv[c]} * ({qf[c]} - {jt[c]})')
+    for k in range(lay.nr):
+        t.store('out', k, lam[k])
+    for w in range(lay.nt):
+        t.store('out', lay.nr + w, fn[w])
+        t.store('out', lay.nr + lay.nt + w, fl[w])
+    t.raw('bad[v] = bad[v] + (1.0 if b else 0.0)')
+    head = ["@njit(cache=True, error_model='numpy', nogil=True)",
+            'def _accel(q, qd, T, g, P, qdd, out, bad):',
+            f'    gt = g * {lay.t_slots * width}',
+            f'    for v in range({width}):']
+    return '\n'.join(head + t.lines)
+
+
+def _project_source(lay: Layout, st_args: tuple[object, ...], width: int) -> str:
+    """``_project(q, qd, T, g, P, save, viol, more, bad)``: the first Newton iteration and
+    velocity correction of :func:`.multibody._project_step` in place, the state before them
+    in ``save``, max|Phi| after in ``viol``, ``more`` 1 where the scalar kernel iterates on."""
+    t = _Text(width, ' ' * 8)
+    st = _Stage(t, lay, *st_args)  # type: ignore[arg-type]
+    q = [t.load('q', c) for c in range(lay.n3)]
+    qd = [t.load('qd', c) for c in range(lay.n3)]
+    for c in range(lay.n3):
+        t.store('save', c, q[c])
+        t.store('save', lay.n3 + c, qd[c])
+    t.raw('b = False')
+    minv = [st.p(lay.minv + c) for c in range(lay.n3)]
+    cs = st.trig(q, 'b')
+    phi, jac, _, _ = st.constraints(q, qd, cs, False)
+    a, dinv = st.factor(jac, minv, 'b')
+    z = st.solve(a, dinv, phi)
+    jt = st.jt_times(jac, z)
+    q1 = [t.let(f'{q[c]} - {minv[c]} * {jt[c]}', 'q') for c in range(lay.n3)]
+    cs = st.trig(q1, 'b')
+    phi, jac, _, phit = st.constraints(q1, qd, cs, False)
+    viol = '0.0'
+    for k in range(lay.nr):
+        x = t.let(f'abs({phi[k]})', 'x')
+        viol = t.let(f'{x} if {x} > {viol} else {viol}', 'viol')
+    # the velocity: z = Phi_q q' + Phi_t, corrected once with the last factor, then the
+    # residual that decides whether the scalar kernel corrects again
+    z = st.j_times(jac, qd)
+    z = [z[k] if phit[k] is None else t.let(f'{z[k]} + {phit[k]}', 'z') for k in range(lay.nr)]
+    z = st.solve(a, dinv, z)
+    jt = st.jt_times(jac, z)
+    qd1 = [t.let(f'{qd[c]} - {minv[c]} * {jt[c]}', 'qd') for c in range(lay.n3)]
+    z = st.j_times(jac, qd1)
+    res = '0.0'
+    for k in range(lay.nr):
+        zk = z[k] if phit[k] is None else t.let(f'{z[k]} + {phit[k]}', 'z')
+        x = t.let(f'abs({zk})', 'x')
+        res = t.let(f'{x} if {x} > {res} else {res}', 'res')
+    for c in range(lay.n3):
+        t.store('q', c, q1[c])
+        t.store('qd', c, qd1[c])
+    t.raw(f'viol[v] = {viol}')
+    t.raw(f'more[v] = 0.0 if ({viol} <= PROJECTION_TOL_M) & ({res} <= PROJECTION_TOL_M) '
+          f'else 1.0')
+    t.raw('bad[v] = bad[v] + (1.0 if b else 0.0)')
+    head = ["@njit(cache=True, error_model='numpy', nogil=True)",
+            'def _project(q, qd, T, g, P, save, viol, more, bad):',
+            f'    gt = g * {lay.t_slots * width}',
+            f'    for v in range({width}):']
+    return '\n'.join(head + t.lines)
+
+
+_REST = '''
+
+@njit(cache=True, error_model='numpy', nogil=True)
+def _project_one(q, qd, T, g, P, save, v, top, sym):
+    """:func:`.multibody._project_step` for variant v, from its state in ``save``."""
+    rows = ConstraintRows(top[0], top[1], top[2], np.empty((NR, 2)), np.empty((NR, 2)),
+                          np.empty((NR, 2)), top[3], np.empty(N3))
+    for k in range(NR):
+        for s in range(2):
+            rows.point_i[k, s] = P[(ROWS + 6 * k + s) * B + v]
+            rows.point_j[k, s] = P[(ROWS + 6 * k + 2 + s) * B + v]
+            rows.value[k, s] = P[(ROWS + 6 * k + 4 + s) * B + v]
+    for c in range(N3):
+        rows.minv[c] = P[(MINV + c) * B + v]
+    qv = np.empty(N3)
+    qdv = np.empty(N3)
+    for c in range(N3):
+        qv[c] = save[c * B + v]
+        qdv[c] = save[(N3 + c) * B + v]
+    drive = np.empty((1, 3))
+    for s in range(3):
+        drive[0, s] = T[g * TS * B + s * B + v]
+    ws = _workspace(N3, NR, 0)
+    viol = _project_step(qv, qdv, drive, 0, rows, sym, ws)
+    for c in range(N3):
+        q[c * B + v] = qv[c]
+        qd[c * B + v] = qdv[c]
+    return viol
+
+
+@njit(cache=True, error_model='numpy', nogil=True)
+def integrate(q, qd, h, n_steps, sample_every, T, P, top, sym):
+    """:func:`.multibody.integrate` for the B variants of the flat state q, qd (3n B,) and
+    tables T (2 n_steps + 1, TS B): the final q, qd, the samples (ns, slots B) of q, qd,
+    q'', lambda, fn, fl, the largest residual (B,) and the failed variants' flags (B,)."""
+    ns = n_steps // sample_every + 1
+    q = q.copy()
+    qd = qd.copy()
+    out_q = np.zeros((ns, N3 * B))
+    out_qd = np.zeros((ns, N3 * B))
+    out_qdd = np.zeros((ns, N3 * B))
+    out_rest = np.zeros((ns, (NR + 2 * NT) * B))
+    rest = np.zeros((NR + 2 * NT) * B)
+    bad = np.zeros(B)
+    viol = np.zeros(B)
+    more = np.zeros(B)
+    worst = np.zeros(B)
+    save = np.empty(2 * N3 * B)
+    q2 = np.empty(N3 * B)
+    v2 = np.empty(N3 * B)
+    q3 = np.empty(N3 * B)
+    v3 = np.empty(N3 * B)
+    q4 = np.empty(N3 * B)
+    v4 = np.empty(N3 * B)
+    a1 = np.empty(N3 * B)
+    a2 = np.empty(N3 * B)
+    a3 = np.empty(N3 * B)
+    a4 = np.empty(N3 * B)
+    hh = 0.5 * h
+    h6 = h / 6.0
+    for k in range(n_steps + 1):
+        g = 2 * k
+        _accel(q, qd, T, g, P, a1, rest, bad)
+        if k % sample_every == 0:
+            s = k // sample_every
+            out_q[s] = q
+            out_qd[s] = qd
+            out_qdd[s] = a1
+            out_rest[s] = rest
+        if k == n_steps:
+            break
+        for c in range(q2.shape[0]):
+            q2[c] = q[c] + hh * qd[c]
+        for c in range(v2.shape[0]):
+            v2[c] = qd[c] + hh * a1[c]
+        _accel(q2, v2, T, g + 1, P, a2, rest, bad)
+        for c in range(q3.shape[0]):
+            q3[c] = q[c] + hh * v2[c]
+        for c in range(v3.shape[0]):
+            v3[c] = qd[c] + hh * a2[c]
+        _accel(q3, v3, T, g + 1, P, a3, rest, bad)
+        for c in range(q4.shape[0]):
+            q4[c] = q[c] + h * v3[c]
+        for c in range(v4.shape[0]):
+            v4[c] = qd[c] + h * a3[c]
+        _accel(q4, v4, T, g + 2, P, a4, rest, bad)
+        for c in range(q.shape[0]):
+            q[c] = q[c] + h6 * (qd[c] + 2.0 * v2[c] + 2.0 * v3[c] + v4[c])
+        for c in range(qd.shape[0]):
+            qd[c] = qd[c] + h6 * (a1[c] + 2.0 * a2[c] + 2.0 * a3[c] + a4[c])
+        _project(q, qd, T, g + 2, P, save, viol, more, bad)
+        for v in range(B):
+            if more[v] != 0.0 and bad[v] == 0.0:
+                viol[v] = _project_one(q, qd, T, g + 2, P, save, v, top, sym)
+        for v in range(B):
+            worst[v] = viol[v] if viol[v] > worst[v] else worst[v]
+    return q, qd, out_q, out_qd, out_qdd, out_rest, worst, bad
+'''
+
+
+def source(top: tuple[np.ndarray, ...], sym: mb._Pattern, friction: tuple[bool, ...],
+           width: int) -> str:
+    """The text of the batched kernel module for one topology (``top``: the arrays of a
+    :class:`.batch.Topology`), the springs with friction and the block width."""
+    kind, bi, bj, driven, sp_b, tr_b, tilt_b = top
+    n = int(max(bi.max(), bj.max(), sp_b.max(), tr_b.max(), tilt_b.max())) + 1
+    lay = Layout(int(kind.shape[0]), n, int(sp_b.shape[0]), int(tr_b.shape[0]))
+    st_args = (top, sym, friction)
+    stamp = hashlib.sha256((inspect.getsource(mb) + inspect.getsource(sys.modules[__name__]))
+                           .encode()).hexdigest()[:16]
+    head = f'''"""Generated by ntv_sim.model.batch_code for one topology; do not edit."""
+import numpy as np
+from numba import njit
+
+from ntv_sim.model.multibody import (FRICTION_V_EPS, PROJECTION_TOL_M, TRIG_LIMIT_RAD,
+                                     ConstraintRows, _project_step, _sincos, _workspace)
+
+# multibody and batch_code {stamp}
+B = {width}
+N3 = {lay.n3}
+NR = {lay.nr}
+NT = {lay.nt}
+TS = {lay.t_slots}
+ROWS = {lay.rows}
+MINV = {lay.minv}
+'''
+    return '\n\n'.join([head, _accel_source(lay, st_args, width),
+                        _project_source(lay, st_args, width)]) + _REST
+
+
+def layout(top: tuple[np.ndarray, ...]) -> Layout:
+    kind, bi, bj, driven, sp_b, tr_b, tilt_b = top
+    n = int(max(bi.max(), bj.max(), sp_b.max(), tr_b.max(), tilt_b.max())) + 1
+    return Layout(int(kind.shape[0]), n, int(sp_b.shape[0]), int(tr_b.shape[0]))
+
+
+def kernel(top: tuple[np.ndarray, ...], sym: mb._Pattern, friction: tuple[bool, ...],
+           width: int) -> ModuleType:
+    """The generated module (written and imported once per process, compiled once per
+    machine) for the topology ``top``, the springs with friction and the block width."""
+    key = (b''.join(np.ascontiguousarray(a, np.int64).tobytes() + bytes(str(a.shape), 'ascii')
+                    for a in top), width, friction)
+    if key in _LOADED:
+        return _LOADED[key]
+    text = source(top, sym, friction, width)
+    digest = hashlib.sha256(text.encode()).hexdigest()[:20]
+    name = f'ntv_batch_{digest}'
+    path = schur_code._directory() / f'{name}.py'
+    if not path.exists() or path.read_text() != text:
+        tmp = path.with_suffix(f'.{os.getpid()}.tmp')
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    _LOADED[key] = module
+    return module
+
+
+def _param_column(call: Sequence[Any]) -> Array:
+    """One variant's numbers in the order of :class:`Layout`'s P slots."""
+    rows, forces, q_extra = call[7], call[8], call[6]
+    sp, tr = forces.springs, forces.tires
+    return np.concatenate([
+        np.column_stack([rows.point_i, rows.point_j, rows.value]).ravel(), rows.minv,
+        forces.mass, [forces.gravity],
+        np.column_stack([sp.point_i, sp.point_j, sp.length, sp.stiffness, sp.damping]).ravel(),
+        sp.friction,
+        np.column_stack([tr.point, tr.section_height, tr.stiffness, tr.damping]).ravel(),
+        forces.tilt_stop, q_extra]).astype(np.float64)
+
+
+def _table_block(tables: mb.InputTables, rows: slice) -> Array:
+    """One variant's input tables over ``rows`` of the grid, (rows, TS) (Layout's T slots)."""
+    return np.column_stack([tables.theta[rows], tables.road_y[rows], tables.road_yd[rows],
+                            tables.lateral[rows], tables.torque[rows]])
+
+
+def integrate_block(calls: Sequence[Sequence[Any]], width: int,
+                    window_steps: int) -> list[mb.Trajectory | None]:
+    """:func:`.multibody.integrate` of the calls (at most ``width``, of one
+    :func:`.batch.batch_key`) through the generated kernel, window by window as
+    :func:`.batch._integrate_block`; the block is filled up with copies of its last call."""
+    from ntv_sim.model import batch
+    n_real = len(calls)
+    calls = list(calls) + [calls[-1]] * (width - n_real)
+    _, _, h, n_steps, every, _, _, rows, forces = calls[0]
+    top = batch.topology(rows, forces)
+    sym = mb._symbolic(rows)
+    friction = tuple(bool(any(c[8].springs.friction[e] != 0.0 for c in calls))
+                     for e in range(forces.springs.bodies.shape[0]))
+    mod = kernel(tuple(top), sym, friction, width)
+    lay = layout(tuple(top))
+    p = np.ascontiguousarray(np.stack([_param_column(c) for c in calls], -1)).ravel()
+    q = np.ascontiguousarray(np.stack([c[0] for c in calls], -1), np.float64).ravel()
+    qd = np.ascontiguousarray(np.stack([c[1] for c in calls], -1), np.float64).ravel()
+    top4 = (top.kind, top.body_i, top.body_j, top.driven)
+    window = max(1, window_steps // every) * every
+    pieces: list[tuple[Array, ...]] = []
+    worst = np.zeros(width)
+    bad = np.zeros(width, bool)
+    k = 0
+    while True:
+        m = min(window, n_steps - k)
+        rows_k = slice(2 * k, 2 * (k + m) + 1)
+        t = np.ascontiguousarray(np.stack([_table_block(c[5], rows_k) for c in calls], -1))
+        q, qd, *samples, viol, failed = mod.integrate(q, qd, h, m, every, t.ravel(), p,
+                                                      top4, sym)
+        pieces.append(tuple(s if k == 0 else s[1:] for s in samples))
+        np.maximum(worst, viol, out=worst)
+        bad |= failed != 0.0
+        k += m
+        if k >= n_steps:
+            break
+    s_q, s_qd, s_qdd, s_rest = (np.concatenate(s) for s in zip(*pieces))
+    n3, nr, nt = lay.n3, lay.nr, lay.nt
+    s_q, s_qd, s_qdd = (a.reshape(a.shape[0], n3, width) for a in (s_q, s_qd, s_qdd))
+    s_rest = s_rest.reshape(s_rest.shape[0], nr + 2 * nt, width)
+    fq, fqd = q.reshape(n3, width), qd.reshape(n3, width)
+    out: list[mb.Trajectory | None] = []
+    for v in range(n_real):
+        if bad[v]:
+            out.append(None)
+            continue
+        out.append(mb.Trajectory(
+            fq[:, v].copy(), fqd[:, v].copy(), np.ascontiguousarray(s_q[..., v]),
+            np.ascontiguousarray(s_qd[..., v]), np.ascontiguousarray(s_qdd[..., v]),
+            np.ascontiguousarray(s_rest[:, :nr, v]),
+            np.ascontiguousarray(s_rest[:, nr:nr + nt, v]),
+            np.ascontiguousarray(s_rest[:, nr + nt:, v]), float(worst[v])))
+    return out
