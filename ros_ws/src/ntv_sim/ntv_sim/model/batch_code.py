@@ -44,6 +44,7 @@ import sys
 from types import ModuleType
 from typing import Any
 
+import llvmlite.binding as llvm
 import numpy as np
 
 from ntv_sim.model import multibody as mb
@@ -51,6 +52,14 @@ from ntv_sim.model import schur_code
 from ntv_sim.model.multibody import ANGLE, DIST, LINE, POINT_X, POINT_Y
 
 Array = mb.Array
+
+# Each generated loop reads ~200 rows of P and writes ~50 of its output; LLVM checks at run
+# time that the written rows do not overlap the read ones, and merges the checks of the
+# rows of one array into one only up to 100 pointers (beyond: "too many memory checks
+# needed", the loop not vectorised). With the limit raised, a loop checks each pair of
+# arrays once. Process-wide; it changes which loops vectorise, not what they compute.
+llvm.set_option('ntv_sim', '-memory-check-merge-threshold=100000')
+
 _LOADED: dict[tuple[bytes, int, tuple[bool, ...]], ModuleType] = {}
 
 
@@ -378,9 +387,9 @@ class _Stage:
                                     for p in lcol[lptr[k]:lptr[k + 1]])
             s = t.let(s, 's')
             t.raw(f'{bad} = {bad} | ({s} <= 0.0)')
-            d = t.let(f'np.sqrt({s})', 'd')
-            dinv.append(t.let(f'1.0 / {d}', 'di'))
-            a[(k, k)] = d
+            diag = t.let(f'np.sqrt({s})', 'd')
+            dinv.append(t.let(f'1.0 / {diag}', 'di'))
+            a[(k, k)] = diag
             for e in range(uptr[k], uptr[k + 1]):
                 m = int(urow[e])
                 s = a[(m, k)] if (m, k) in terms else '0.0'
@@ -440,12 +449,14 @@ class _Stage:
 
 
 def _accel_source(lay: Layout, st_args: tuple[object, ...], width: int) -> str:
-    """``_accel(q, qd, T, g, P, qdd, out, bad)``: :func:`.multibody._accel_into` for every
-    variant; ``out`` receives lambda, fn and fl (slots 0, nr, nr + nt)."""
+    """``_accel(x, T, g, P, out)``: :func:`.multibody._accel_into` for every variant at the
+    state x (q, q'); ``out`` receives q'', lambda, fn, fl and the failure flag (Layout's O
+    slots). One array read for the state and one written: LLVM checks each pair of arrays
+    a loop writes and reads for overlap at run time and gives up vectorising beyond 8."""
     t = _Text(width, ' ' * 8)
     st = _Stage(t, lay, *st_args)  # type: ignore[arg-type]
-    q = [t.load('q', c) for c in range(lay.n3)]
-    qd = [t.load('qd', c) for c in range(lay.n3)]
+    q = [t.load('x', c) for c in range(lay.n3)]
+    qd = [t.load('x', lay.n3 + c) for c in range(lay.n3)]
     t.raw('b = False')
     cs = st.trig(q, 'b')
     qf, fn, fl = st.forces(q, qd, cs)
@@ -458,31 +469,30 @@ def _accel_source(lay: Layout, st_args: tuple[object, ...], width: int) -> str:
     lam = st.solve(a, dinv, z)
     jt = st.jt_times(jac, lam)
     for c in range(lay.n3):
-        t.store('qdd', c, f'{minv[c]} * ({qf[c]} - {jt[c]})')
+        t.store('out', c, f'{minv[c]} * ({qf[c]} - {jt[c]})')
     for k in range(lay.nr):
-        t.store('out', k, lam[k])
+        t.store('out', lay.n3 + k, lam[k])
     for w in range(lay.nt):
-        t.store('out', lay.nr + w, fn[w])
-        t.store('out', lay.nr + lay.nt + w, fl[w])
-    t.raw('bad[v] = bad[v] + (1.0 if b else 0.0)')
+        t.store('out', lay.n3 + lay.nr + w, fn[w])
+        t.store('out', lay.n3 + lay.nr + lay.nt + w, fl[w])
+    t.store('out', lay.n3 + lay.nr + 2 * lay.nt, '1.0 if b else 0.0')
     head = ["@njit(cache=True, error_model='numpy', nogil=True)",
-            'def _accel(q, qd, T, g, P, qdd, out, bad):',
+            'def _accel(x, T, g, P, out):',
             f'    gt = g * {lay.t_slots * width}',
             f'    for v in range({width}):']
     return '\n'.join(head + t.lines)
 
 
 def _project_source(lay: Layout, st_args: tuple[object, ...], width: int) -> str:
-    """``_project(q, qd, T, g, P, save, viol, more, bad)``: the first Newton iteration and
-    velocity correction of :func:`.multibody._project_step` in place, the state before them
-    in ``save``, max|Phi| after in ``viol``, ``more`` 1 where the scalar kernel iterates on."""
+    """``_project(x, T, g, P, xn)``: the first Newton iteration and velocity correction of
+    :func:`.multibody._project_step` from the state x into xn, then in xn max|Phi| after
+    them, 1 where the scalar kernel iterates on, and the failure flag (Layout's X slots).
+    (Written in place, the loop did not vectorise: LLVM gave up on the dependences between
+    the rows read and written in one array.)"""
     t = _Text(width, ' ' * 8)
     st = _Stage(t, lay, *st_args)  # type: ignore[arg-type]
-    q = [t.load('q', c) for c in range(lay.n3)]
-    qd = [t.load('qd', c) for c in range(lay.n3)]
-    for c in range(lay.n3):
-        t.store('save', c, q[c])
-        t.store('save', lay.n3 + c, qd[c])
+    q = [t.load('x', c) for c in range(lay.n3)]
+    qd = [t.load('x', lay.n3 + c) for c in range(lay.n3)]
     t.raw('b = False')
     minv = [st.p(lay.minv + c) for c in range(lay.n3)]
     cs = st.trig(q, 'b')
@@ -511,14 +521,14 @@ def _project_source(lay: Layout, st_args: tuple[object, ...], width: int) -> str
         x = t.let(f'abs({zk})', 'x')
         res = t.let(f'{x} if {x} > {res} else {res}', 'res')
     for c in range(lay.n3):
-        t.store('q', c, q1[c])
-        t.store('qd', c, qd1[c])
-    t.raw(f'viol[v] = {viol}')
-    t.raw(f'more[v] = 0.0 if ({viol} <= PROJECTION_TOL_M) & ({res} <= PROJECTION_TOL_M) '
-          f'else 1.0')
-    t.raw('bad[v] = bad[v] + (1.0 if b else 0.0)')
+        t.store('xn', c, q1[c])
+        t.store('xn', lay.n3 + c, qd1[c])
+    t.store('xn', 2 * lay.n3, viol)
+    t.store('xn', 2 * lay.n3 + 1, f'0.0 if ({viol} <= PROJECTION_TOL_M) & ({res} <= '
+            f'PROJECTION_TOL_M) else 1.0')
+    t.store('xn', 2 * lay.n3 + 2, '1.0 if b else 0.0')
     head = ["@njit(cache=True, error_model='numpy', nogil=True)",
-            'def _project(q, qd, T, g, P, save, viol, more, bad):',
+            'def _project(x, T, g, P, xn):',
             f'    gt = g * {lay.t_slots * width}',
             f'    for v in range({width}):']
     return '\n'.join(head + t.lines)
@@ -527,8 +537,8 @@ def _project_source(lay: Layout, st_args: tuple[object, ...], width: int) -> str
 _REST = '''
 
 @njit(cache=True, error_model='numpy', nogil=True)
-def _project_one(q, qd, T, g, P, save, v, top, sym):
-    """:func:`.multibody._project_step` for variant v, from its state in ``save``."""
+def _project_one(x, T, g, P, xn, v, top, sym):
+    """:func:`.multibody._project_step` for variant v, from x into xn."""
     rows = ConstraintRows(top[0], top[1], top[2], np.empty((NR, 2)), np.empty((NR, 2)),
                           np.empty((NR, 2)), top[3], np.empty(N3))
     for k in range(NR):
@@ -541,86 +551,87 @@ def _project_one(q, qd, T, g, P, save, v, top, sym):
     qv = np.empty(N3)
     qdv = np.empty(N3)
     for c in range(N3):
-        qv[c] = save[c * B + v]
-        qdv[c] = save[(N3 + c) * B + v]
+        qv[c] = x[c * B + v]
+        qdv[c] = x[(N3 + c) * B + v]
     drive = np.empty((1, 3))
     for s in range(3):
         drive[0, s] = T[g * TS * B + s * B + v]
     ws = _workspace(N3, NR, 0)
     viol = _project_step(qv, qdv, drive, 0, rows, sym, ws)
     for c in range(N3):
-        q[c * B + v] = qv[c]
-        qd[c * B + v] = qdv[c]
-    return viol
+        xn[c * B + v] = qv[c]
+        xn[(N3 + c) * B + v] = qdv[c]
+    xn[2 * N3 * B + v] = viol
 
 
 @njit(cache=True, error_model='numpy', nogil=True)
-def integrate(q, qd, h, n_steps, sample_every, T, P, top, sym):
-    """:func:`.multibody.integrate` for the B variants of the flat state q, qd (3n B,) and
-    tables T (2 n_steps + 1, TS B): the final q, qd, the samples (ns, slots B) of q, qd,
-    q'', lambda, fn, fl, the largest residual (B,) and the failed variants' flags (B,)."""
+def integrate(x, h, n_steps, sample_every, T, P, top, sym):
+    """:func:`.multibody.integrate` for the B variants of the flat state x (q then q', 2 3n B)
+    and tables T (2 n_steps + 1, TS B): the final state, the samples (ns, slots B) of q,
+    q', and of the stage's outputs (q'', lambda, fn, fl), the largest residual (B,) and the
+    failed variants' flags (B,)."""
     ns = n_steps // sample_every + 1
-    q = q.copy()
-    qd = qd.copy()
-    out_q = np.zeros((ns, N3 * B))
-    out_qd = np.zeros((ns, N3 * B))
-    out_qdd = np.zeros((ns, N3 * B))
-    out_rest = np.zeros((ns, (NR + 2 * NT) * B))
-    rest = np.zeros((NR + 2 * NT) * B)
+    nx = N3 * B
+    x1 = np.zeros(NX * B)
+    x1[:2 * nx] = x
+    xn = np.zeros(NX * B)
+    x2 = np.zeros(2 * nx)
+    x3 = np.zeros(2 * nx)
+    x4 = np.zeros(2 * nx)
+    o1 = np.zeros(NO * B)
+    o2 = np.zeros(NO * B)
+    o3 = np.zeros(NO * B)
+    o4 = np.zeros(NO * B)
+    out_x = np.zeros((ns, 2 * nx))
+    out_o = np.zeros((ns, (NO - 1) * B))
     bad = np.zeros(B)
-    viol = np.zeros(B)
-    more = np.zeros(B)
     worst = np.zeros(B)
-    save = np.empty(2 * N3 * B)
-    q2 = np.empty(N3 * B)
-    v2 = np.empty(N3 * B)
-    q3 = np.empty(N3 * B)
-    v3 = np.empty(N3 * B)
-    q4 = np.empty(N3 * B)
-    v4 = np.empty(N3 * B)
-    a1 = np.empty(N3 * B)
-    a2 = np.empty(N3 * B)
-    a3 = np.empty(N3 * B)
-    a4 = np.empty(N3 * B)
+    fb = (NO - 1) * B          # the failure flags in o
     hh = 0.5 * h
     h6 = h / 6.0
     for k in range(n_steps + 1):
         g = 2 * k
-        _accel(q, qd, T, g, P, a1, rest, bad)
+        _accel(x1, T, g, P, o1)
+        for v in range(bad.shape[0]):
+            bad[v] += o1[fb + v]
         if k % sample_every == 0:
             s = k // sample_every
-            out_q[s] = q
-            out_qd[s] = qd
-            out_qdd[s] = a1
-            out_rest[s] = rest
+            out_x[s] = x1[:2 * nx]
+            out_o[s] = o1[:fb]
         if k == n_steps:
             break
-        for c in range(q2.shape[0]):
-            q2[c] = q[c] + hh * qd[c]
-        for c in range(v2.shape[0]):
-            v2[c] = qd[c] + hh * a1[c]
-        _accel(q2, v2, T, g + 1, P, a2, rest, bad)
-        for c in range(q3.shape[0]):
-            q3[c] = q[c] + hh * v2[c]
-        for c in range(v3.shape[0]):
-            v3[c] = qd[c] + hh * a2[c]
-        _accel(q3, v3, T, g + 1, P, a3, rest, bad)
-        for c in range(q4.shape[0]):
-            q4[c] = q[c] + h * v3[c]
-        for c in range(v4.shape[0]):
-            v4[c] = qd[c] + h * a3[c]
-        _accel(q4, v4, T, g + 2, P, a4, rest, bad)
-        for c in range(q.shape[0]):
-            q[c] = q[c] + h6 * (qd[c] + 2.0 * v2[c] + 2.0 * v3[c] + v4[c])
-        for c in range(qd.shape[0]):
-            qd[c] = qd[c] + h6 * (a1[c] + 2.0 * a2[c] + 2.0 * a3[c] + a4[c])
-        _project(q, qd, T, g + 2, P, save, viol, more, bad)
+        # q2 = q + h/2 q', q2' = q' + h/2 q'' (the scalar kernel's stage sums)
+        for c in range(nx):
+            x2[c] = x1[c] + hh * x1[nx + c]
+        for c in range(nx):
+            x2[nx + c] = x1[nx + c] + hh * o1[c]
+        _accel(x2, T, g + 1, P, o2)
+        for c in range(nx):
+            x3[c] = x1[c] + hh * x2[nx + c]
+        for c in range(nx):
+            x3[nx + c] = x1[nx + c] + hh * o2[c]
+        _accel(x3, T, g + 1, P, o3)
+        for c in range(nx):
+            x4[c] = x1[c] + h * x3[nx + c]
+        for c in range(nx):
+            x4[nx + c] = x1[nx + c] + h * o3[c]
+        _accel(x4, T, g + 2, P, o4)
+        for c in range(nx):
+            x1[c] = x1[c] + h6 * (x1[nx + c] + 2.0 * x2[nx + c] + 2.0 * x3[nx + c]
+                                  + x4[nx + c])
+        for c in range(nx):
+            x1[nx + c] = x1[nx + c] + h6 * (o1[c] + 2.0 * o2[c] + 2.0 * o3[c] + o4[c])
+        for v in range(bad.shape[0]):
+            bad[v] += o2[fb + v] + o3[fb + v] + o4[fb + v]
+        _project(x1, T, g + 2, P, xn)
         for v in range(B):
-            if more[v] != 0.0 and bad[v] == 0.0:
-                viol[v] = _project_one(q, qd, T, g + 2, P, save, v, top, sym)
-        for v in range(B):
-            worst[v] = viol[v] if viol[v] > worst[v] else worst[v]
-    return q, qd, out_q, out_qd, out_qdd, out_rest, worst, bad
+            bad[v] += xn[(NX - 1) * B + v]
+            if xn[(NX - 2) * B + v] != 0.0 and bad[v] == 0.0:
+                _project_one(x1, T, g + 2, P, xn, v, top, sym)
+            viol = xn[(NX - 3) * B + v]
+            worst[v] = viol if viol > worst[v] else worst[v]
+        x1, xn = xn, x1
+    return x1[:2 * nx].copy(), out_x, out_o, worst, bad
 '''
 
 
@@ -649,6 +660,8 @@ NT = {lay.nt}
 TS = {lay.t_slots}
 ROWS = {lay.rows}
 MINV = {lay.minv}
+NO = {lay.n3 + lay.nr + 2 * lay.nt + 1}          # q'', lambda, fn, fl, failed
+NX = {2 * lay.n3 + 3}          # q, q', max|Phi|, more iterations, failed
 '''
     return '\n\n'.join([head, _accel_source(lay, st_args, width),
                         _project_source(lay, st_args, width)]) + _REST
@@ -685,6 +698,22 @@ def kernel(top: tuple[np.ndarray, ...], sym: mb._Pattern, friction: tuple[bool, 
     return module
 
 
+def _topology(call: Sequence[Any]) -> tuple[np.ndarray, ...]:
+    """The arrays of :class:`.batch.Topology` of one :func:`.multibody.integrate` call."""
+    rows, forces = call[7], call[8]
+    return (rows.kind, rows.body_i, rows.body_j, rows.driven, forces.springs.bodies,
+            forces.tires.body, forces.tilt_bodies)
+
+
+def block_kernel(calls: Sequence[Sequence[Any]], width: int) -> ModuleType:
+    """The generated module for the calls of one block (their topology, the springs with
+    friction in any of them) at block width ``width``."""
+    forces = calls[0][8]
+    friction = tuple(bool(any(c[8].springs.friction[e] != 0.0 for c in calls))
+                     for e in range(forces.springs.bodies.shape[0]))
+    return kernel(_topology(calls[0]), mb._symbolic(calls[0][7]), friction, width)
+
+
 def _param_column(call: Sequence[Any]) -> Array:
     """One variant's numbers in the order of :class:`Layout`'s P slots."""
     rows, forces, q_extra = call[7], call[8], call[6]
@@ -709,20 +738,17 @@ def integrate_block(calls: Sequence[Sequence[Any]], width: int,
     """:func:`.multibody.integrate` of the calls (at most ``width``, of one
     :func:`.batch.batch_key`) through the generated kernel, window by window as
     :func:`.batch._integrate_block`; the block is filled up with copies of its last call."""
-    from ntv_sim.model import batch
     n_real = len(calls)
     calls = list(calls) + [calls[-1]] * (width - n_real)
     _, _, h, n_steps, every, _, _, rows, forces = calls[0]
-    top = batch.topology(rows, forces)
+    top = _topology(calls[0])
     sym = mb._symbolic(rows)
-    friction = tuple(bool(any(c[8].springs.friction[e] != 0.0 for c in calls))
-                     for e in range(forces.springs.bodies.shape[0]))
-    mod = kernel(tuple(top), sym, friction, width)
-    lay = layout(tuple(top))
+    mod = block_kernel(calls, width)
+    lay = layout(top)
     p = np.ascontiguousarray(np.stack([_param_column(c) for c in calls], -1)).ravel()
-    q = np.ascontiguousarray(np.stack([c[0] for c in calls], -1), np.float64).ravel()
-    qd = np.ascontiguousarray(np.stack([c[1] for c in calls], -1), np.float64).ravel()
-    top4 = (top.kind, top.body_i, top.body_j, top.driven)
+    x = np.ascontiguousarray(np.stack([np.concatenate([c[0], c[1]]) for c in calls], -1),
+                             np.float64).ravel()
+    top4 = top[:4]
     window = max(1, window_steps // every) * every
     pieces: list[tuple[Array, ...]] = []
     worst = np.zeros(width)
@@ -732,28 +758,29 @@ def integrate_block(calls: Sequence[Sequence[Any]], width: int,
         m = min(window, n_steps - k)
         rows_k = slice(2 * k, 2 * (k + m) + 1)
         t = np.ascontiguousarray(np.stack([_table_block(c[5], rows_k) for c in calls], -1))
-        q, qd, *samples, viol, failed = mod.integrate(q, qd, h, m, every, t.ravel(), p,
-                                                      top4, sym)
+        x, *samples, viol, failed = mod.integrate(x, h, m, every, t.ravel(), p, top4, sym)
         pieces.append(tuple(s if k == 0 else s[1:] for s in samples))
         np.maximum(worst, viol, out=worst)
         bad |= failed != 0.0
         k += m
         if k >= n_steps:
             break
-    s_q, s_qd, s_qdd, s_rest = (np.concatenate(s) for s in zip(*pieces))
+    s_x, s_o = (np.concatenate(s) for s in zip(*pieces))
     n3, nr, nt = lay.n3, lay.nr, lay.nt
-    s_q, s_qd, s_qdd = (a.reshape(a.shape[0], n3, width) for a in (s_q, s_qd, s_qdd))
-    s_rest = s_rest.reshape(s_rest.shape[0], nr + 2 * nt, width)
-    fq, fqd = q.reshape(n3, width), qd.reshape(n3, width)
+    s_x = s_x.reshape(s_x.shape[0], 2 * n3, width)
+    s_o = s_o.reshape(s_o.shape[0], n3 + nr + 2 * nt, width)
+    fx = x.reshape(2 * n3, width)
+
+    def part(a: Array, lo: int, hi: int, v: int) -> Array:
+        return np.ascontiguousarray(a[:, lo:hi, v])
     out: list[mb.Trajectory | None] = []
     for v in range(n_real):
         if bad[v]:
             out.append(None)
             continue
         out.append(mb.Trajectory(
-            fq[:, v].copy(), fqd[:, v].copy(), np.ascontiguousarray(s_q[..., v]),
-            np.ascontiguousarray(s_qd[..., v]), np.ascontiguousarray(s_qdd[..., v]),
-            np.ascontiguousarray(s_rest[:, :nr, v]),
-            np.ascontiguousarray(s_rest[:, nr:nr + nt, v]),
-            np.ascontiguousarray(s_rest[:, nr + nt:, v]), float(worst[v])))
+            fx[:n3, v].copy(), fx[n3:, v].copy(), part(s_x, 0, n3, v),
+            part(s_x, n3, 2 * n3, v), part(s_o, 0, n3, v), part(s_o, n3, n3 + nr, v),
+            part(s_o, n3 + nr, n3 + nr + nt, v), part(s_o, n3 + nr + nt, n3 + nr + 2 * nt, v),
+            float(worst[v])))
     return out
