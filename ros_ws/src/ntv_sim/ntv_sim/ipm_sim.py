@@ -965,9 +965,9 @@ def run_batch(sims: Sequence[IpmSimulator], threads: int = 0) -> list[VehicleMot
     over the cores (``threads`` 0: one per core): variants with their own parameters,
     inputs and effects. The variants of one step, length and constraint topology run
     together in the batched kernel (:mod:`.model.batch`: SIMD across them, blocks of
-    them in threads), any other alone in a thread
-    (:func:`~ntv_sim.model.multibody.integrate_many`). Each motion is the one its own
-    ``run()`` gives (the same numbers), ended where the model stops holding (its
+    them in threads) when there are at least ``batch.MIN_VARIANTS`` of them, any other
+    alone in a thread (:func:`~ntv_sim.model.multibody.integrate_many`). Each motion is the
+    one its own ``run()`` gives (the same numbers), ended where the model stops holding (its
     ``max_constraint_violation`` then covers the steps integrated beyond, to the end). A
     variant whose whole-run call fails (its constraints lose rank) is run by its own
     ``run()``, chunk by chunk, which says where."""
@@ -991,11 +991,12 @@ def run_batch(sims: Sequence[IpmSimulator], threads: int = 0) -> list[VehicleMot
     for i, sim in enumerate(sims):
         groups.setdefault(batch.batch_key(args(sim)), []).append(i)
     runs: list[mb.Trajectory | None] = [None] * len(sims)
-    alone = [i for members in groups.values() if len(members) == 1 for i in members]
+    alone = [i for members in groups.values() if len(members) < batch.MIN_VARIANTS
+             for i in members]
     for i, run in zip(alone, mb.integrate_many(whole, [(sims[i],) for i in alone], threads)):
         runs[i] = run
     for members in groups.values():
-        if len(members) > 1:
+        if len(members) >= batch.MIN_VARIANTS:
             together = batch.integrate_many([args(sims[i]) for i in members], threads)
             for i, run in zip(members, together):
                 runs[i] = run

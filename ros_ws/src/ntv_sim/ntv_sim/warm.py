@@ -5,9 +5,9 @@ copy of the sources, which numba's cache does not recognise, so without this the
 ``ntv sim`` after ``make setup`` compiles for about a minute (81 s measured on a loaded
 machine, against 8.6 s once cached; notes/speed.md), and the generated kernels of
 :mod:`ntv_sim.model.schur_code` (the IPM's driven and free-tilt topologies) take about
-30 s each more, the batched kernel (:mod:`ntv_sim.model.batch`, what ``run_batch`` uses)
-30-50 s. Each call below is the shortest run that reaches a kernel with the
-argument types the verbs give it.
+30 s each more, the batched kernel (:mod:`ntv_sim.model.batch_code`, what ``run_batch``
+uses for the driven one: tilt none and driver) ~25 s. Each call below is the shortest
+run that reaches a kernel with the argument types the verbs give it.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from ntv_sim import effects, ipm_sim, vehicle
-from ntv_sim.model import flue, trike
+from ntv_sim.model import batch, flue, trike
 from ntv_sim.run import RunRequest, simulate_run
 
 
@@ -32,7 +32,7 @@ def warm() -> float:
     plugin.advance()                                                  # accelerations
     ipm_sim.run_batch([ipm_sim.make_simulator(model, ipm_sim.RunConfig(8.0, 'driver',
                                                                        duration_s=0.05))
-                       for _ in range(2)])                           # the batched kernel
+                       for _ in range(batch.MIN_VARIANTS)])         # the batched kernel
     effects.iso8608_profile(64e-6, 0, 1.5)(np.linspace(0.0, 1.0, 8), 'W2')
     ipm_sim.simulate(model, ipm_sim.RunConfig(8.0, 'driver', duration_s=0.05), dynamics=[
         (effects.LIBRARY['tire_lateral_compliance'], {'relaxation_length_m': 0.4})])
