@@ -179,27 +179,56 @@ def _effects_doc(params: Mapping[str, Any]) -> dict[str, Any] | None:
     return {'effects': [{'name': e, 'params': p} for e, p in effects.items()]}
 
 
+def _request(model: str, scenario: str, params: Mapping[str, Any], tmp: Path) -> Any:
+    """The run request of a point; its vehicle and effects files written in ``tmp``."""
+    from ntv_sim.run import DEFAULT_SPEED, RunRequest
+    paths: dict[str, str | None] = {'vehicle_path': None, 'effects_path': None}
+    for key, doc in (('vehicle_path', _vehicle_doc(params)),
+                     ('effects_path', _effects_doc(params))):
+        if doc is not None:
+            tmp.mkdir(parents=True, exist_ok=True)
+            file = tmp / f'{key}.yaml'
+            file.write_text(yaml.safe_dump(doc))
+            paths[key] = str(file)
+    return RunRequest(model=model, scenario=scenario,
+                      speed_mps=float(params.get('speed_mps', DEFAULT_SPEED[model])),
+                      tilt=str(params.get('tilt', 'driver')),
+                      duration_s=(float(params['duration_s']) if 'duration_s' in params
+                                  else None),
+                      seed=int(params.get('seed', 0)), noise=True,
+                      vehicle_path=paths['vehicle_path'], effects_path=paths['effects_path'])
+
+
 def run_point(task: tuple[str, str, str, dict[str, Any]]) -> Any:
     """(model, scenario, metric, params) -> the metric of that simulation."""
-    from ntv_sim.run import DEFAULT_SPEED, RunRequest
     model, scenario, metric, params = task
     with tempfile.TemporaryDirectory(prefix='ntv_sweep_') as tmp:
-        paths: dict[str, str | None] = {'vehicle_path': None, 'effects_path': None}
-        for key, doc in (('vehicle_path', _vehicle_doc(params)),
-                         ('effects_path', _effects_doc(params))):
-            if doc is not None:
-                file = Path(tmp) / f'{key}.yaml'
-                file.write_text(yaml.safe_dump(doc))
-                paths[key] = str(file)
-        req = RunRequest(model=model, scenario=scenario,
-                         speed_mps=float(params.get('speed_mps', DEFAULT_SPEED[model])),
-                         tilt=str(params.get('tilt', 'driver')),
-                         duration_s=(float(params['duration_s']) if 'duration_s' in params
-                                     else None),
-                         seed=int(params.get('seed', 0)), noise=True,
-                         vehicle_path=paths['vehicle_path'], effects_path=paths['effects_path'])
+        req = _request(model, scenario, params, Path(tmp))
         motion, imus, tilt, target = _simulate(req)
         return measure(metric, req, motion, imus, tilt, target)
+
+
+def run_points(tasks: list[tuple[str, str, str, dict[str, Any]]], threads: int = 0
+               ) -> list[Any]:
+    """:func:`run_point` of each task, the same values: the simulations that can run
+    together (:func:`ntv_sim.run.batchable`) go through :func:`ntv_sim.run.simulate_runs`,
+    whose batched kernel steps the points of one topology side by side (``threads``: its
+    threads, 0 one per core)."""
+    from ntv_sim.run import batchable, simulate_runs
+    with tempfile.TemporaryDirectory(prefix='ntv_sweep_') as tmp:
+        reqs = [_request(m, s, p, Path(tmp) / str(k)) for k, (m, s, _, p) in enumerate(tasks)]
+        together = [k for k, r in enumerate(reqs) if batchable(r)]
+        done = dict(zip(together, simulate_runs([reqs[k] for k in together], threads)))
+        out = []
+        for k, (task, req) in enumerate(zip(tasks, reqs)):
+            if k in done:
+                res = done[k]
+                out.append(measure(task[2], req, res.motion, res.streams.imus,
+                                   res.streams.tilt, None))
+            else:
+                motion, imus, tilt, target = _simulate(req)
+                out.append(measure(task[2], req, motion, imus, tilt, target))
+        return out
 
 
 def _simulate(req: Any) -> tuple[Any, Any, Any, Any]:
@@ -329,16 +358,38 @@ def run_sweep(model: str, scenario: str, metric: str, points: list[dict[str, Any
     return [{'params': points[k], 'metric': done[k]} for k in range(len(points))]
 
 
+CHUNK_POINTS = 64            # points per task at most (4 blocks of the batched kernel)
+
+
+def _chunks(index: list[int], tasks: list[Any], workers: int
+            ) -> list[tuple[list[int], list[Any]]]:
+    """The points in tasks: those that can run together (an IPM run whose tilt is not the
+    closed loop) in chunks of at most CHUNK_POINTS, as many as the workers at least (when
+    there are enough), in plan order; every other point a task by itself."""
+    batch = [k for k, t in enumerate(tasks) if t[0] == 'ipm' and
+             str(t[3].get('tilt', 'driver')) != 'controller']
+    size = max(1, min(CHUNK_POINTS, -(-len(batch) // max(1, workers))))
+    out = [([index[k] for k in batch[i:i + size]], [tasks[k] for k in batch[i:i + size]])
+           for i in range(0, len(batch), size)]
+    rest = sorted(set(range(len(tasks))) - set(batch))
+    return out + [([index[k]], [tasks[k]]) for k in rest]
+
+
 def _results(index: list[int], tasks: list[Any], pool: Executor | None
              ) -> Iterator[tuple[int, Any]]:
-    """(index, metric) as the tasks finish."""
+    """(index, metric) as the tasks finish (a chunk's points together, :func:`_chunks`)."""
+    from ntv_sim import fanout
     if pool is None:
-        for k, t in zip(index, tasks):
-            yield k, run_point(t)
+        for ks, ts in _chunks(index, tasks, 1):
+            yield from zip(ks, run_points(ts) if len(ts) > 1 else [run_point(ts[0])])
         return
-    futures = {pool.submit(run_point, t): k for k, t in zip(index, tasks)}
+    # a worker process per core: the batched kernel in one thread in each
+    futures = {pool.submit(run_points, ts, 1) if len(ts) > 1 else pool.submit(run_point, ts[0]):
+               ks for ks, ts in _chunks(index, tasks, fanout.workers_of(pool))}
     for fut in as_completed(futures):
-        yield futures[fut], fut.result()
+        ks = futures[fut]
+        values = fut.result()
+        yield from zip(ks, values if len(ks) > 1 else [values])
 
 
 # ---------------------------------------------------------------------------- outputs

@@ -73,3 +73,36 @@ def test_an_interrupted_sweep_resumes_without_redoing_points(tmp_path):
     with pytest.raises(sweep.SweepError, match='holds another sweep'):
         sweep.run_sweep('ipm', 'slalom', 'max_roll_rad', other, tmp_path / 'a', None)
     assert json.loads(stream.read_text().splitlines()[0])['points'] == 3
+
+
+def test_points_that_run_together_give_each_points_own_result(monkeypatch):
+    # run_points steps the points of one topology side by side in the batched kernel
+    # (through ntv_sim.run.simulate_runs and ipm_sim.run_batch): each value equals the
+    # point's own run_point, noise, seeds, an effect and a vehicle value included
+    from ntv_sim.model import batch
+    calls = []
+    many = batch.integrate_many
+    monkeypatch.setattr(batch, 'integrate_many', lambda c, *a, **k: calls.append(len(c))
+                        or many(c, *a, **k))
+    base = {'duration_s': 1.0, 'tilt': 'driver'}
+    params = [dict(base, speed_mps=v, seed=s) for v, s in ((8.0, 0), (6.0, 1), (7.0, 2))]
+    params += [dict(base, speed_mps=8.0, **{'effect.driver_lean.offset_m': 0.04}),
+               dict(base, speed_mps=8.0, **{'vehicle.bodies.m_b2.mass_kg': 150.0}),
+               dict(base, speed_mps=5.0, tilt='none'),
+               dict(base, speed_mps=5.0, duration_s=0.5)]
+    for metric in ('force_rms_error_n', 'max_roll_rad'):
+        tasks = [('ipm', 'slalom', metric, p) for p in params]
+        together = sweep.run_points(tasks, threads=1)
+        alone = [sweep.run_point(t) for t in tasks]
+        assert json.dumps(together) == json.dumps(alone), metric       # NaN included
+    # tilt none holds the tilt at zero by the driven row: one topology with the driver's;
+    # the shorter run is alone (another length)
+    assert calls == [6, 6]
+
+
+def test_sweep_chunks_keep_the_closed_loop_and_other_models_alone():
+    tasks = [('ipm', 'slalom', 'max_roll_rad', {'speed_mps': float(v)}) for v in range(7)]
+    tasks += [('ipm', 'slalom', 'max_roll_rad', {'tilt': 'controller'}),
+              ('trike', 'elk', 'max_roll_rad', {})]
+    chunks = sweep._chunks(list(range(10, 19)), tasks, 2)
+    assert [ks for ks, _ in chunks] == [[10, 11, 12, 13], [14, 15, 16], [17], [18]]

@@ -7,7 +7,7 @@ diagnosis all get their runs through :func:`simulate_run`; a run stepped sample 
 """
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import time
 
@@ -165,12 +165,51 @@ def simulate_run(req: RunRequest, should_stop: Callable[[], bool] | None = None
         motion = flue.simulate(flue.load_params(), req.scenario, req.speed_mps,
                                duration_s=req.duration_s, sample_rate_hz=rate,
                                mirror=req.mirror)
-    motion = _ended(motion)
+    return _measured(req, fx, v, _ended(motion), t0)
+
+
+def _measured(req: RunRequest, fx: RequestEffects, v: vehicle.Vehicle, motion: VehicleMotion,
+              t0: float) -> RunResult:
+    """A run's result from its motion: the sensor models (seeded by ``req.seed``)."""
+    rate = req.rate_hz(v)
     streams = sensors.measure(motion, v.sensors, rng=np.random.default_rng(req.seed),
                               noise=req.noise)
     streams = apply_sensor_effects(streams, fx.sensor)
     return RunResult(req, motion, streams, time.perf_counter() - t0,
                      noise_covariance(rate, req.noise, v.sensors))
+
+
+def batchable(req: RunRequest) -> bool:
+    """Whether :func:`simulate_runs` may run the request with others (an IPM run whose tilt
+    is not the closed loop); force plugins are found when its simulator is made."""
+    return req.model == 'ipm' and req.tilt != 'controller'
+
+
+def simulate_runs(reqs: Sequence[RunRequest], threads: int = 0) -> list[RunResult]:
+    """:func:`simulate_run` of each request, the same results: the IPM runs without force
+    plugins through :func:`ntv_sim.ipm_sim.run_batch` (the variants of one topology in the
+    batched kernel; ``threads`` as there), any other by itself. ``wall_s`` of a batched run
+    is the batch's wall time (set-up and kernel) shared equally, plus its own measuring."""
+    t0 = time.perf_counter()
+    out: list[RunResult | None] = [None] * len(reqs)
+    together: list[tuple[int, RequestEffects, vehicle.Vehicle, ipm_sim.IpmSimulator]] = []
+    alone = []
+    for i, req in enumerate(reqs):
+        if batchable(req):
+            fx = load_effects(req)
+            sim = ipm_simulator(req, fx)
+            if not sim.plugins:
+                together.append((i, fx, req.load_vehicle(), sim))
+                continue
+        alone.append(i)
+    if together:
+        motions = ipm_sim.run_batch([sim for _, _, _, sim in together], threads)
+        share = (time.perf_counter() - t0) / len(together)
+        for (i, fx, v, _), motion in zip(together, motions):
+            out[i] = _measured(reqs[i], fx, v, motion, time.perf_counter() - share)
+    for i in alone:
+        out[i] = simulate_run(reqs[i])
+    return [r for r in out if r is not None]
 
 
 def _ended(motion: VehicleMotion) -> VehicleMotion:
