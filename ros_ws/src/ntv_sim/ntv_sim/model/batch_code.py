@@ -45,6 +45,7 @@ from types import ModuleType
 from typing import Any
 
 import llvmlite.binding as llvm
+from numba import njit
 import numpy as np
 
 from ntv_sim.model import multibody as mb
@@ -565,12 +566,12 @@ def _project_one(x, T, g, P, xn, v, top, sym):
 
 
 @njit(cache=True, error_model='numpy', nogil=True)
-def integrate(x, h, n_steps, sample_every, T, P, top, sym):
+def integrate(x, h, n_steps, sample_every, T, P, top, sym, s0, oq, oqd, oqdd, olam, ofn, ofl):
     """:func:`.multibody.integrate` for the B variants of the flat state x (q then q', 2 3n B)
-    and tables T (2 n_steps + 1, TS B): the final state, the samples (ns, slots B) of q,
-    q', and of the stage's outputs (q'', lambda, fn, fl), the largest residual (B,) and the
-    failed variants' flags (B,)."""
-    ns = n_steps // sample_every + 1
+    and tables T (2 n_steps + 1, TS B): returns the final state, the largest residual (B,)
+    and the failed variants' flags (B,); the samples go to rows s0.. of oq, oqd, oqdd
+    (B, ns, 3n), olam (B, ns, nr), ofn, ofl (B, ns, nt), each variant's as the scalar
+    kernel's."""
     nx = N3 * B
     x1 = np.zeros(NX * B)
     x1[:2 * nx] = x
@@ -582,8 +583,6 @@ def integrate(x, h, n_steps, sample_every, T, P, top, sym):
     o2 = np.zeros(NO * B)
     o3 = np.zeros(NO * B)
     o4 = np.zeros(NO * B)
-    out_x = np.zeros((ns, 2 * nx))
-    out_o = np.zeros((ns, (NO - 1) * B))
     bad = np.zeros(B)
     worst = np.zeros(B)
     fb = (NO - 1) * B          # the failure flags in o
@@ -595,9 +594,17 @@ def integrate(x, h, n_steps, sample_every, T, P, top, sym):
         for v in range(bad.shape[0]):
             bad[v] += o1[fb + v]
         if k % sample_every == 0:
-            s = k // sample_every
-            out_x[s] = x1[:2 * nx]
-            out_o[s] = o1[:fb]
+            s = s0 + k // sample_every
+            for v in range(B):
+                for c in range(N3):
+                    oq[v, s, c] = x1[c * B + v]
+                    oqd[v, s, c] = x1[nx + c * B + v]
+                    oqdd[v, s, c] = o1[c * B + v]
+                for r in range(NR):
+                    olam[v, s, r] = o1[nx + r * B + v]
+                for w in range(NT):
+                    ofn[v, s, w] = o1[nx + (NR + w) * B + v]
+                    ofl[v, s, w] = o1[nx + (NR + NT + w) * B + v]
         if k == n_steps:
             break
         # q2 = q + h/2 q', q2' = q' + h/2 q'' (the scalar kernel's stage sums)
@@ -631,7 +638,7 @@ def integrate(x, h, n_steps, sample_every, T, P, top, sym):
             viol = xn[(NX - 3) * B + v]
             worst[v] = viol if viol > worst[v] else worst[v]
         x1, xn = xn, x1
-    return x1[:2 * nx].copy(), out_x, out_o, worst, bad
+    return x1[:2 * nx].copy(), worst, bad
 '''
 
 
@@ -727,17 +734,30 @@ def _param_column(call: Sequence[Any]) -> Array:
         forces.tilt_stop, q_extra]).astype(np.float64)
 
 
-def _table_block(tables: mb.InputTables, rows: slice) -> Array:
-    """One variant's input tables over ``rows`` of the grid, (rows, TS) (Layout's T slots)."""
-    return np.column_stack([tables.theta[rows], tables.road_y[rows], tables.road_yd[rows],
-                            tables.lateral[rows], tables.torque[rows]])
+@njit(cache=True, error_model='numpy', nogil=True)
+def _fill_tables(tables, lo, v, width, out):
+    """Variant v's input tables from grid row ``lo`` into out (rows, TS, width) (Layout's T
+    slots: theta_d and its two rates, road y and y' per tire, lateral force, torque)."""
+    theta, road_y, road_yd, lateral, torque = tables
+    nt = road_y.shape[1]
+    for r in range(out.shape[0]):
+        for c in range(3):
+            out[r, c, v] = theta[lo + r, c]
+        for w in range(nt):
+            out[r, 3 + w, v] = road_y[lo + r, w]
+            out[r, 3 + nt + w, v] = road_yd[lo + r, w]
+        out[r, 3 + 2 * nt, v] = lateral[lo + r]
+        out[r, 4 + 2 * nt, v] = torque[lo + r]
 
 
 def integrate_block(calls: Sequence[Sequence[Any]], width: int,
                     window_steps: int) -> list[mb.Trajectory | None]:
     """:func:`.multibody.integrate` of the calls (at most ``width``, of one
-    :func:`.batch.batch_key`) through the generated kernel, window by window as
-    :func:`.batch._integrate_block`; the block is filled up with copies of its last call."""
+    :func:`.batch.batch_key`) through the generated kernel, the block filled up with copies
+    of its last call. The inputs go in windows of about ``window_steps`` (a multiple of the
+    sampling, so the samples fall where the scalar kernel's do; a window's first sample is
+    the previous window's last, written again with the same numbers). Each trajectory's
+    samples are views of the block's arrays (variant first)."""
     n_real = len(calls)
     calls = list(calls) + [calls[-1]] * (width - n_real)
     _, _, h, n_steps, every, _, _, rows, forces = calls[0]
@@ -750,37 +770,33 @@ def integrate_block(calls: Sequence[Sequence[Any]], width: int,
                              np.float64).ravel()
     top4 = top[:4]
     window = max(1, window_steps // every) * every
-    pieces: list[tuple[Array, ...]] = []
+    ns = n_steps // every + 1
+    n3, nr, nt = lay.n3, lay.nr, lay.nt
+    oq, oqd, oqdd = (np.empty((width, ns, n3)) for _ in range(3))
+    olam = np.empty((width, ns, nr))
+    ofn, ofl = np.empty((width, ns, nt)), np.empty((width, ns, nt))
     worst = np.zeros(width)
     bad = np.zeros(width, bool)
+    tab = np.empty((2 * window + 1, lay.t_slots, width))
     k = 0
     while True:
         m = min(window, n_steps - k)
-        rows_k = slice(2 * k, 2 * (k + m) + 1)
-        t = np.ascontiguousarray(np.stack([_table_block(c[5], rows_k) for c in calls], -1))
-        x, *samples, viol, failed = mod.integrate(x, h, m, every, t.ravel(), p, top4, sym)
-        pieces.append(tuple(s if k == 0 else s[1:] for s in samples))
+        t = tab[:2 * m + 1]
+        for v, c in enumerate(calls):
+            _fill_tables(c[5], 2 * k, v, width, t)
+        x, viol, failed = mod.integrate(x, h, m, every, t.ravel(), p, top4, sym, k // every,
+                                        oq, oqd, oqdd, olam, ofn, ofl)
         np.maximum(worst, viol, out=worst)
         bad |= failed != 0.0
         k += m
         if k >= n_steps:
             break
-    s_x, s_o = (np.concatenate(s) for s in zip(*pieces))
-    n3, nr, nt = lay.n3, lay.nr, lay.nt
-    s_x = s_x.reshape(s_x.shape[0], 2 * n3, width)
-    s_o = s_o.reshape(s_o.shape[0], n3 + nr + 2 * nt, width)
     fx = x.reshape(2 * n3, width)
-
-    def part(a: Array, lo: int, hi: int, v: int) -> Array:
-        return np.ascontiguousarray(a[:, lo:hi, v])
     out: list[mb.Trajectory | None] = []
     for v in range(n_real):
         if bad[v]:
             out.append(None)
             continue
-        out.append(mb.Trajectory(
-            fx[:n3, v].copy(), fx[n3:, v].copy(), part(s_x, 0, n3, v),
-            part(s_x, n3, 2 * n3, v), part(s_o, 0, n3, v), part(s_o, n3, n3 + nr, v),
-            part(s_o, n3 + nr, n3 + nr + nt, v), part(s_o, n3 + nr + nt, n3 + nr + 2 * nt, v),
-            float(worst[v])))
+        out.append(mb.Trajectory(fx[:n3, v].copy(), fx[n3:, v].copy(), oq[v], oqd[v], oqdd[v],
+                                 olam[v], ofn[v], ofl[v], float(worst[v])))
     return out
