@@ -1,11 +1,12 @@
-r"""The batched kernel of :mod:`.batch` generated per topology: each stage straight-line code.
+r"""The batched kernel of :mod:`.batch`, generated per topology: each stage straight-line code.
 
-:mod:`.batch` runs the scalar kernel's loops with an innermost loop over the variants: a
-loop per row, per body, per update of the sparse factor (~350 loops an evaluation), each
-reading and writing arrays in memory. Here, for one topology (which rows join which
-bodies, which springs and tires sit where: :class:`.batch.Topology`) and one block width
-B, a module is written whose functions are each one loop over the B variants with the
-whole of a stage inside it as straight-line code:
+The first batched kernel (notes/speed.md, session 14) ran the scalar kernel's loops with
+an innermost loop over the variants: a loop per row, per body, per update of the sparse
+factor (~350 loops an evaluation), each reading and writing arrays in memory. Here, for
+one topology (which rows join which bodies, which springs and tires sit where:
+:class:`.batch.Topology`) and one block width B, a module is written whose functions are
+each one loop over the B variants with the whole of a stage inside it as straight-line
+code:
 
 * ``_accel``: (3) at one state (:func:`.multibody._accel_into`): sin and cos, the forces,
   the rows' Phi, Jacobian and gamma, the Schur complement and its factor
@@ -16,8 +17,9 @@ whole of a stage inside it as straight-line code:
   the projection and projected by :func:`.multibody._project_step` itself (``_project_one``).
 
 Every intermediate is a local (in registers or on the stack), every array access is
-``base + constant + v`` (flat arrays of B-wide rows, the offsets literals): LLVM then
-needs no run-time overlap check between the rows and vectorises the loop across variants.
+``base + constant + v`` (flat arrays of B-wide rows, the offsets literals), and each loop
+reads one state array, the tables and the parameters and writes one array: LLVM then
+checks each pair of arrays once for overlap and vectorises the loop across variants.
 The Jacobian's constant entries (0, +-1 of the point and angle rows) are folded where the
 text is written, so the Schur complement, J x and J^T lambda hold only the products that
 are not trivially zero.
