@@ -19,7 +19,7 @@ RUN apt-get update \
  && rm -rf /var/lib/apt/lists/*
 
 # pip-only dependencies (no rosdep keys): rosbags, mcap, mcap-ros2-support (bag I/O,
-# ntv_tools), filterpy (ntv_estimation "kalman"), numba (ntv_sim), control
+# ntv_tools), filterpy (ntv_estimation "kalman"), numba and llvmlite (ntv_sim), control
 # (python-control, ntv_control), dask and distributed (the fan-out engine, ntv_sim.fanout).
 # Same versions as requirements/constraints.txt. numpy and
 # scipy stay Ubuntu's (held as constraints): the ROS message modules are compiled
@@ -28,7 +28,7 @@ RUN apt-get update \
 COPY requirements/constraints.txt /tmp/constraints.txt
 RUN python3 -c 'import numpy, scipy; print(f"numpy=={numpy.__version__}"); print(f"scipy=={scipy.__version__}")' \
         > /tmp/system-pins.txt \
- && grep -E '^(rosbags|mcap|mcap-ros2-support|filterpy|numba|control|dask|distributed)==' \
+ && grep -E '^(rosbags|mcap|mcap-ros2-support|filterpy|numba|llvmlite|control|dask|distributed)==' \
         /tmp/constraints.txt \
         > /tmp/pip-only.txt \
  && pip3 install --break-system-packages --no-cache-dir \

@@ -20,7 +20,7 @@ PACKAGES = sorted(p.name for p in SRC.iterdir() if (p / 'setup.py').is_file())
 ROSDEP = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
           'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm'}
 # Modules installed by pip only (no rosdep key): package.xml names them in a comment.
-PIP_ONLY = {'numba', 'rosbags', 'mcap', 'mcap_ros2', 'filterpy', 'control', 'ruamel',
+PIP_ONLY = {'numba', 'llvmlite', 'rosbags', 'mcap', 'mcap_ros2', 'filterpy', 'control', 'ruamel',
             'mujoco', 'distributed'}
 ROS = {'rclpy', 'rcl_interfaces', 'sensor_msgs', 'nav_msgs', 'diagnostic_msgs',
        'rosgraph_msgs', 'geometry_msgs', 'std_msgs', 'builtin_interfaces', 'tf2_msgs',

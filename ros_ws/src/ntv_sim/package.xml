@@ -22,6 +22,7 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <!-- pip only, no rosdep key: mujoco (optional: the bench baseline), numba (numerics of the multibody model),
+       llvmlite (numba's LLVM binding: one option of the batched kernel's loops),
        distributed (Dask distributed, the fan-out engine of ntv_sim.fanout);
        installed by requirements/venv.txt here and by the pip step of docker/Dockerfile. -->
 
