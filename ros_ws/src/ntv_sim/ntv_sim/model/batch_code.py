@@ -39,9 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 import hashlib
-import importlib.util
 import inspect
-import os
 import sys
 from types import ModuleType
 from typing import Any
@@ -690,21 +688,8 @@ def kernel(top: tuple[np.ndarray, ...], sym: mb._Pattern, friction: tuple[bool, 
                     for a in top), width, friction)
     if key in _LOADED:
         return _LOADED[key]
-    text = source(top, sym, friction, width)
-    digest = hashlib.sha256(text.encode()).hexdigest()[:20]
-    name = f'ntv_batch_{digest}'
-    path = schur_code._directory() / f'{name}.py'
-    if not path.exists() or path.read_text() != text:
-        tmp = path.with_suffix(f'.{os.getpid()}.tmp')
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    spec = importlib.util.spec_from_file_location(name, path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    _LOADED[key] = module
-    return module
+    _LOADED[key] = schur_code.load_generated('ntv_batch', source(top, sym, friction, width))
+    return _LOADED[key]
 
 
 def _topology(call: Sequence[Any]) -> tuple[np.ndarray, ...]:

@@ -134,9 +134,14 @@ def kernel(rows: mb.ConstraintRows) -> ModuleType:
                         for a in (rows.kind.shape, rows.kind, rows.body_i, rows.body_j))
     if topology in _LOADED:
         return _LOADED[topology]
-    text = source(rows)
-    digest = hashlib.sha256(text.encode()).hexdigest()[:20]
-    name = f'ntv_kernel_{digest}'
+    _LOADED[topology] = load_generated('ntv_kernel', source(rows))
+    return _LOADED[topology]
+
+
+def load_generated(prefix: str, text: str) -> ModuleType:
+    """The module of generated source ``text``, written to the kernel directory under a
+    name from its hash (so numba's cache of it is found again) and imported."""
+    name = f'{prefix}_{hashlib.sha256(text.encode()).hexdigest()[:20]}'
     path = _directory() / f'{name}.py'
     if not path.exists() or path.read_text() != text:
         tmp = path.with_suffix(f'.{os.getpid()}.tmp')
@@ -147,5 +152,4 @@ def kernel(rows: mb.ConstraintRows) -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
-    _LOADED[topology] = module
     return module
