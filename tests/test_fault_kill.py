@@ -35,6 +35,10 @@ _RNG = random.Random(17)
 KILL_AT = {victim: _RNG.uniform(0.5, 3.0) for victim in READS_FROM}
 
 
+# a wall-clock bound (each survivor reports at least 3 times in AFTER_S): beside the
+# other worker of a fresh clone's parallel pass a survivor once reported once in 4.5 s
+# (alone: passed 6 of 6)
+@pytest.mark.timing
 @pytest.mark.timeout(240)
 @pytest.mark.parametrize('victim', list(READS_FROM))
 def test_kill_9_of_one_node_leaves_the_others_up_and_reporting(ros_graph, victim):
