@@ -206,6 +206,26 @@ class _Stage:
             sin.append(s)
         return cos, sin
 
+    def between(self, q: list[str], qd: list[str], cs: tuple[list[str], list[str]], i: int,
+                j: int, r: list[str], rate: bool) -> tuple[str, ...]:
+        """The body-fixed points r = (x_i, y_i, x_j, y_j) of bodies i and j, as a spring and
+        a constraint row of :mod:`.multibody` both use them: their arms s_i, s_j in the
+        world (x, y each), d from point i to point j and (``rate``; else '') d'."""
+        t = self.t
+        cos, sin = cs
+        six = t.let(f'{cos[i]} * {r[0]} - {sin[i]} * {r[1]}')
+        siy = t.let(f'{sin[i]} * {r[0]} + {cos[i]} * {r[1]}')
+        sjx = t.let(f'{cos[j]} * {r[2]} - {sin[j]} * {r[3]}')
+        sjy = t.let(f'{sin[j]} * {r[2]} + {cos[j]} * {r[3]}')
+        dx = t.let(f'{q[3 * j]} + {sjx} - {q[3 * i]} - {six}')
+        dy = t.let(f'{q[3 * j + 1]} + {sjy} - {q[3 * i + 1]} - {siy}')
+        ddx = ddy = ''
+        if rate:
+            wi, wj = qd[3 * i + 2], qd[3 * j + 2]
+            ddx = t.let(f'{qd[3 * j]} - {wj} * {sjy} - {qd[3 * i]} + {wi} * {siy}')
+            ddy = t.let(f'{qd[3 * j + 1]} + {wj} * {sjx} - {qd[3 * i + 1]} - {wi} * {six}')
+        return six, siy, sjx, sjy, dx, dy, ddx, ddy
+
     def forces(self, q: list[str], qd: list[str], cs: tuple[list[str], list[str]]
                ) -> tuple[list[str], list[str], list[str]]:
         """:func:`.multibody._forces_into` at the table row ``gt``: Q, fn, fl."""
@@ -218,16 +238,7 @@ class _Stage:
         for e in range(self.sp_b.shape[0]):
             i, j = int(self.sp_b[e, 0]), int(self.sp_b[e, 1])
             sp = [self.p(lay.springs + 7 * e + s) for s in range(7)]
-            six = t.let(f'{cos[i]} * {sp[0]} - {sin[i]} * {sp[1]}')
-            siy = t.let(f'{sin[i]} * {sp[0]} + {cos[i]} * {sp[1]}')
-            sjx = t.let(f'{cos[j]} * {sp[2]} - {sin[j]} * {sp[3]}')
-            sjy = t.let(f'{sin[j]} * {sp[2]} + {cos[j]} * {sp[3]}')
-            dx = t.let(f'{q[3 * j]} + {sjx} - {q[3 * i]} - {six}')
-            dy = t.let(f'{q[3 * j + 1]} + {sjy} - {q[3 * i + 1]} - {siy}')
-            ddx = t.let(f'{qd[3 * j]} - {qd[3 * j + 2]} * {sjy} - {qd[3 * i]} '
-                        f'+ {qd[3 * i + 2]} * {siy}')
-            ddy = t.let(f'{qd[3 * j + 1]} + {qd[3 * j + 2]} * {sjx} - {qd[3 * i + 1]} '
-                        f'- {qd[3 * i + 2]} * {six}')
+            six, siy, sjx, sjy, dx, dy, ddx, ddy = self.between(q, qd, cs, i, j, sp[:4], True)
             length = t.let(f'np.sqrt({dx} * {dx} + {dy} * {dy})')
             ux = t.let(f'{dx} / {length}')
             uy = t.let(f'{dy} / {length}')
@@ -313,17 +324,10 @@ class _Stage:
                 gam.append(g)
                 phit.append(pt)
                 continue
-            ci, si, cj, sj = cos[i], sin[i], cos[j], sin[j]
+            ci, si = cos[i], sin[i]
             wi, wj = qd[3 * i + 2], qd[3 * j + 2]
-            six = t.let(f'{ci} * {rv[0]} - {si} * {rv[1]}')
-            siy = t.let(f'{si} * {rv[0]} + {ci} * {rv[1]}')
-            sjx = t.let(f'{cj} * {rv[2]} - {sj} * {rv[3]}')
-            sjy = t.let(f'{sj} * {rv[2]} + {cj} * {rv[3]}')
-            dx = t.let(f'{q[3 * j]} + {sjx} - {q[3 * i]} - {six}')
-            dy = t.let(f'{q[3 * j + 1]} + {sjy} - {q[3 * i + 1]} - {siy}')
-            if want_gamma and kind in (LINE, DIST):
-                ddx = t.let(f'{qd[3 * j]} - {wj} * {sjy} - {qd[3 * i]} + {wi} * {siy}')
-                ddy = t.let(f'{qd[3 * j + 1]} + {wj} * {sjx} - {qd[3 * i + 1]} - {wi} * {six}')
+            six, siy, sjx, sjy, dx, dy, ddx, ddy = self.between(
+                q, qd, cs, i, j, rv[:4], want_gamma and kind in (LINE, DIST))
             if kind == POINT_X:
                 phi.append(dx)
                 jac.append([MINUS, ZERO, (1, siy), ONE, ZERO, (-1, sjy)])
