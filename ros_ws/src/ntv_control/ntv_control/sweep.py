@@ -179,6 +179,10 @@ def _effects_doc(params: Mapping[str, Any]) -> dict[str, Any] | None:
     return {'effects': [{'name': e, 'params': p} for e, p in effects.items()]}
 
 
+def _tilt(params: Mapping[str, Any]) -> str:
+    return str(params.get('tilt', 'driver'))
+
+
 def _request(model: str, scenario: str, params: Mapping[str, Any], tmp: Path) -> Any:
     """The run request of a point; its vehicle and effects files written in ``tmp``."""
     from ntv_sim.run import DEFAULT_SPEED, RunRequest
@@ -192,7 +196,7 @@ def _request(model: str, scenario: str, params: Mapping[str, Any], tmp: Path) ->
             paths[key] = str(file)
     return RunRequest(model=model, scenario=scenario,
                       speed_mps=float(params.get('speed_mps', DEFAULT_SPEED[model])),
-                      tilt=str(params.get('tilt', 'driver')),
+                      tilt=_tilt(params),
                       duration_s=(float(params['duration_s']) if 'duration_s' in params
                                   else None),
                       seed=int(params.get('seed', 0)), noise=True,
@@ -217,7 +221,7 @@ def run_points(tasks: list[tuple[str, str, str, dict[str, Any]]], threads: int =
     from ntv_sim.run import batchable, simulate_runs
     with tempfile.TemporaryDirectory(prefix='ntv_sweep_') as tmp:
         reqs = [_request(m, s, p, Path(tmp) / str(k)) for k, (m, s, _, p) in enumerate(tasks)]
-        together = [k for k, r in enumerate(reqs) if batchable(r)]
+        together = [k for k, r in enumerate(reqs) if batchable(r.model, r.tilt)]
         done = dict(zip(together, simulate_runs([reqs[k] for k in together], threads)))
         out = []
         for k, (task, req) in enumerate(zip(tasks, reqs)):
@@ -363,11 +367,11 @@ CHUNK_POINTS = 64            # points per task at most (4 blocks of the batched 
 
 def _chunks(index: list[int], tasks: list[Any], workers: int
             ) -> list[tuple[list[int], list[Any]]]:
-    """The points in tasks: those that can run together (an IPM run whose tilt is not the
-    closed loop) in chunks of at most CHUNK_POINTS, as many as the workers at least (when
+    """The points in tasks: those that can run together (:func:`ntv_sim.run.batchable`)
+    in chunks of at most CHUNK_POINTS, as many as the workers at least (when
     there are enough), in plan order; every other point a task by itself."""
-    batch = [k for k, t in enumerate(tasks) if t[0] == 'ipm' and
-             str(t[3].get('tilt', 'driver')) != 'controller']
+    from ntv_sim.run import batchable
+    batch = [k for k, t in enumerate(tasks) if batchable(t[0], _tilt(t[3]))]
     size = max(1, min(CHUNK_POINTS, -(-len(batch) // max(1, workers))))
     out = [([index[k] for k in batch[i:i + size]], [tasks[k] for k in batch[i:i + size]])
            for i in range(0, len(batch), size)]

@@ -179,10 +179,11 @@ def _measured(req: RunRequest, fx: RequestEffects, v: vehicle.Vehicle, motion: V
                      noise_covariance(rate, req.noise, v.sensors))
 
 
-def batchable(req: RunRequest) -> bool:
-    """Whether :func:`simulate_runs` may run the request with others (an IPM run whose tilt
-    is not the closed loop); force plugins are found when its simulator is made."""
-    return req.model == 'ipm' and req.tilt != 'controller'
+def batchable(model: str, tilt: str) -> bool:
+    """Whether :func:`simulate_runs` may run a request of this model and tilt with others
+    (an IPM run whose tilt is not the closed loop); force plugins are found when its
+    simulator is made."""
+    return model == 'ipm' and tilt != 'controller'
 
 
 def simulate_runs(reqs: Sequence[RunRequest], threads: int = 0) -> list[RunResult]:
@@ -195,7 +196,7 @@ def simulate_runs(reqs: Sequence[RunRequest], threads: int = 0) -> list[RunResul
     together: list[tuple[int, RequestEffects, vehicle.Vehicle, ipm_sim.IpmSimulator]] = []
     alone = []
     for i, req in enumerate(reqs):
-        if batchable(req):
+        if batchable(req.model, req.tilt):
             fx = load_effects(req)
             sim = ipm_simulator(req, fx)
             if not sim.plugins:
