@@ -130,6 +130,7 @@ def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path, na
     heard the last 0.5 s of 2 s). The test's own probe must have found the estimator's
     publisher before the replay starts: under a loaded suite it found it 1.4 s into the
     2 s bag (41 estimates heard) and once not at all (make test, fresh clones)."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from ntv_bringup import plans
 
     from ntv_msgs.msg import GroundForces
@@ -139,6 +140,7 @@ def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path, na
     g = ros_graph
     prefix = f'/{namespace}' if namespace else ''
     forces = g.collect(GroundForces, f'{prefix}/ntv/ground_forces')
+    diags = g.collect(DiagnosticArray, '/diagnostics')
     plan = plans.replay_estimation(str(bag), namespace)
     est = _start(plans.command(plan, plan.processes[1], SHARE / 'config', INSTALL), ws_env)
     try:
@@ -147,7 +149,7 @@ def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path, na
         play = _start(plans.command(plan, plan.processes[0], SHARE / 'config', INSTALL),
                       ws_env)
         play_out = play.communicate(timeout=90)[0]
-        g.spin(1.0)
+        g.spin(1.5)              # the estimator's next 1 Hz report counts the whole bag
     finally:
         outs = _stop_all([est])
     # the estimator on the bag's time (use_sim_time from the /** file) from the bag's first
@@ -156,5 +158,9 @@ def test_replay_estimation_plan_runs_as_launched(ros_graph, ws_env, tmp_path, na
     assert heard, 'the probe never found the publisher of the estimates'
     assert play.returncode == 0 and 'warning' not in play_out, play_out[-1500:]
     t = [m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in forces]
-    assert len(t) > 150 and t[0] <= 0.1 and t[-1] >= 1.9, (len(t), t[:1], outs[0][-1500:])
+    # on failure, where the samples went: the estimator's own counts (received, rejected
+    # by reason, published) against what the probe heard
+    counts = (g.diag(diags, 'ground force estimator') or [(0, '', {})])[-1][2]
+    assert len(t) > 150 and t[0] <= 0.1 and t[-1] >= 1.9, (len(t), t[:3], counts,
+                                                           outs[0][-1500:])
     assert est.returncode == 0, outs[0][-2000:]

@@ -137,6 +137,31 @@ def test_one_groundforces_per_imu_sample(ws_env, venv_python):
         h.close()
 
 
+@pytest.mark.timeout(240)
+def test_a_burst_of_half_a_second_loses_no_sample(ws_env, venv_python):
+    """What a node that was not scheduled for 0.5 s finds on its return: 50 samples of each
+    stream at once (a loaded onboard computer, a replay behind a busy process). Each is
+    estimated: the inputs' queues hold a second at 100 Hz, where the sensor-data
+    profile's 5 lost 0.45 s of them (once in CI: 60 of 201 estimates of a replay)."""
+    s = _sim_samples(100)
+    ch, bd = _rows(s)
+    h = _Harness(ws_env, venv_python)
+    try:
+        h.wait_ready()
+        base = 3_000_000_000_000
+        sent = [base + k * 10_000_000 for k in range(50)]
+        for k, stamp in enumerate(sent):          # no spin between: one burst
+            h.tilt.publish(_tilt_msg(stamp, s.tilt[k]))
+            h.pub['chassis'].publish(_imu_msg(stamp, ch[k]))
+            h.pub['body'].publish(_imu_msg(stamp, bd[k]))
+        end = time.monotonic() + 10
+        while len(h.forces) < len(sent) and time.monotonic() < end:
+            h.spin(0.1)
+        assert [header_ns(m) for m in h.forces] == sent
+    finally:
+        h.close()
+
+
 @pytest.mark.timeout(300)
 def test_fuzz_10000_messages(ws_env, venv_python):
     rng = np.random.default_rng(11)
@@ -194,7 +219,7 @@ def test_fuzz_10000_messages(ws_env, venv_python):
                 total += 1
             sent_kinds.add(kind)
             # ~1000 messages/s: above the sensors' 300/s, below what a Python node can
-            # take without its best-effort queues (depth 5) overflowing on 2 cores
+            # take without its best-effort queues overflowing on 2 cores
             if total % 5 == 0:
                 h.spin(0.004)
         h.spin(3.0)

@@ -16,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
 from ntv_bag.input_guard import WARN, InputHealth, InputParams
@@ -32,6 +32,13 @@ from ntv_estimation import ground_forces as gf
 from ntv_estimation.estimator_core import STREAMS, EstimatorCore, NodeParams, Ready
 from ntv_estimation.pipeline import OnlineSample
 from ntv_msgs.msg import GroundForces
+
+# The inputs best effort and volatile, as the sensors offer them (CONTRACT.md), with a
+# second of samples at 100 Hz (0.3 s at the 3DM-GX1's 350 Hz): with the sensor-data
+# profile's 5, every sample a loaded node took 50 ms late was lost, and each loss is a
+# gap in the filters' record. The estimator takes a sample in ~10 us: it catches up.
+INPUT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
 
 STATUS_NAMES = {gf.STATUS_OK: 'ok', gf.STATUS_TIRE_LIFTED: 'tire_lifted',
                 gf.STATUS_NO_LOAD: 'no_load', gf.STATUS_SINGULAR: 'singular'}
@@ -79,10 +86,9 @@ class EstimatorNode(Node):
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         for stream in ('chassis', 'body'):
             self.create_subscription(Imu, relative(STREAMS[stream]),
-                                     lambda m, s=stream: self._imu(s, m),
-                                     qos_profile_sensor_data)
+                                     lambda m, s=stream: self._imu(s, m), INPUT_QOS)
         self.create_subscription(JointState, relative('/ntv/tilt/potentiometer'), self._tilt,
-                                 qos_profile_sensor_data)
+                                 INPUT_QOS)
         self.create_timer(1.0, self._diagnostics, clock=self.steady)
         self.get_logger().info(f'estimator ready: method {self.params.method}, '
                                f'geometry {self.params.geometry}')
