@@ -40,7 +40,7 @@ from scipy import optimize, stats
 
 from ntv_ingest import noise
 from ntv_sim import effects as fx
-from ntv_sim import replay
+from ntv_sim import fanout, replay
 from ntv_sim.model import ipm
 from ntv_sim.sensors import models as sensors
 from ntv_sim.vehicle import Vehicle
@@ -96,13 +96,31 @@ def calibrated_model(cal: Mapping[str, float] | None, v: Vehicle) -> ipm.IpmMode
     return ipm.build(data)
 
 
-def simulate_signals(task: SimTask) -> Array:
-    """(run, candidate list, calibration) -> signals of the denoised replay (full length,
-    picklable)."""
-    run, candidate, cal = task
-    pred, _ = replay.predict(run, candidate, model=calibrated_model(cal, run.vehicle),
-                             input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
-    return rs.signals(pred)
+def simulate_signals(tasks: Sequence[SimTask]) -> list[Array]:
+    """Each (run, candidate list, calibration) -> signals of its denoised replay (full
+    length); the replays side by side (:func:`ntv_sim.replay.predict_many`: the same
+    numbers as one by one, the variants of a run in the batched kernel). Picklable."""
+    reqs = [replay.Request(run, candidate, calibrated_model(cal, run.vehicle),
+                           input_cutoff_hz=SENSITIVITY_CUTOFF_HZ)
+            for run, candidate, cal in tasks]
+    return [rs.signals(pred) for pred, _ in replay.predict_many(reqs)]
+
+
+def simulate_all(tasks: Sequence[SimTask], pool: Executor | None,
+                 progress: Progress | None = None) -> list[Array]:
+    """:func:`simulate_signals` of ``tasks`` in order, as one chunk per worker of ``pool``
+    (in process: one chunk). The tasks are sorted by their run's length before they are
+    cut: a batch holds replays of one length (and step and topology)."""
+    order = sorted(range(len(tasks)), key=lambda i: tasks[i][0].streams.t.size)
+    n = max(1, min(fanout.workers_of(pool), len(tasks)))
+    cuts = np.linspace(0, len(tasks), n + 1).round().astype(int)
+    chunks = [[tasks[i] for i in order[a:b]] for a, b in zip(cuts, cuts[1:])]
+    flat = [s for part in run_tasks(simulate_signals, chunks, pool, progress, len)
+            for s in part]
+    out: list[Array] = [np.empty(0)] * len(tasks)
+    for i, s in zip(order, flat):
+        out[i] = s
+    return out
 
 
 T = TypeVar('T')
@@ -110,15 +128,16 @@ R = TypeVar('R')
 
 
 def run_tasks(fn: Callable[[T], R], tasks: Sequence[T], pool: Executor | None,
-              progress: Progress | None = None, sims_each: int = 1) -> list[R]:
+              progress: Progress | None = None,
+              sims_each: int | Callable[[T], int] = 1) -> list[R]:
     """``fn`` over ``tasks`` in order, in ``pool`` (None: in process), advancing
-    ``progress`` by ``sims_each`` per task as each one returns."""
+    ``progress`` by ``sims_each`` per task (or ``sims_each(task)``) as each one returns."""
     results = map(fn, tasks) if pool is None else pool.map(fn, tasks)
     out = []
-    for r in results:
+    for task, r in zip(tasks, results):
         out.append(r)
         if progress:
-            progress(sims_each)
+            progress(sims_each(task) if callable(sims_each) else sims_each)
     return out
 
 
@@ -414,7 +433,7 @@ class Fitter:
                  cal: dict[str, float] | None = None) -> list[Array]:
         tasks: list[SimTask] = [(r, self.base + list(candidate), cal) for r in runs]
         self.sims += len(tasks)
-        out = run_tasks(simulate_signals, tasks, self.pool, self.progress)
+        out = simulate_all(tasks, self.pool, self.progress)
         return [self._with_change(r, s) for r, s in zip(runs, out)]
 
     def _sim_many(self, jobs: Sequence[SimJob]) -> list[list[Array]]:
@@ -424,7 +443,7 @@ class Fitter:
             tasks += [(r, self.base + list(cand), cal) for r in runs]
             sizes.append(len(runs))
         self.sims += len(tasks)
-        flat = run_tasks(simulate_signals, tasks, self.pool, self.progress)
+        flat = simulate_all(tasks, self.pool, self.progress)
         out, i = [], 0
         for (runs, _, _), n in zip(jobs, sizes):
             out.append([self._with_change(r, s) for r, s in zip(runs, flat[i:i + n])])

@@ -89,8 +89,43 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
     """The model's noise-free readings for ``run`` with the candidate effects added
     (``model``: default the run's vehicle's; ``input_cutoff_hz``: of the zero-phase
     low-pass on every input: the potentiometer, the speed and the yaw rate)."""
-    model = model or run.vehicle.model
-    dyn, sen = fx.split(list(candidate))
+    return predict_many([Request(run, candidate, model, dt_s, input_cutoff_hz)])[0]
+
+
+@dataclass(frozen=True)
+class Request:
+    """The arguments of one :func:`predict`."""
+
+    run: MeasuredRun
+    candidate: Sequence[tuple[str, Mapping[str, Any]]] = ()
+    model: ipm.IpmModel | None = None
+    dt_s: float = 0.0
+    input_cutoff_hz: float = INPUT_CUTOFF_HZ
+
+
+def predict_many(requests: Sequence[Request]) -> list[tuple[sensors.SensorStreams,
+                                                             VehicleMotion]]:
+    """:func:`predict` of each request, the same numbers: the replays without force
+    plugins advance side by side (:func:`ntv_sim.ipm_sim.run_batch`, in this thread: the
+    variants of one step, length and topology in the batched kernel, SIMD across them),
+    any other by itself."""
+    made = [_simulator(r) for r in requests]
+    together = [i for i, (sim, _) in enumerate(made) if not sim.plugins]
+    motions: dict[int, VehicleMotion] = dict(zip(together, ipm_sim.run_batch(
+        [made[i][0] for i in together], threads=1)))
+    out = []
+    for i, (r, (sim, sen)) in enumerate(zip(requests, made)):
+        motion = motions[i] if i in motions else sim.run()
+        pred = sensors.measure(motion, r.run.vehicle.sensors, noise=False)
+        out.append((fx.apply_sensor_effects(pred, sen), motion))
+    return out
+
+
+def _simulator(r: Request) -> tuple[ipm_sim.IpmSimulator, list]:
+    """The unstarted replay of ``r`` and its sensor effects (applied to its readings)."""
+    run = r.run
+    model = r.model or run.vehicle.model
+    dyn, sen = fx.split(list(r.candidate))
     s = run.streams
     rate = 1.0 / float(s.t[1] - s.t[0])
     tilt = s.tilt
@@ -98,15 +133,12 @@ def predict(run: MeasuredRun, candidate: Sequence[tuple[str, Mapping[str, Any]]]
         if e.name == 'pot_offset':      # the model is driven by the theta_d the reading implies
             tilt = (tilt - p['offset_rad']) / (1.0 + p['gain_error'])
     tilt = run.vehicle.potentiometer.theta_d(tilt)     # the effect acts on the reading
-    theta = zero_phase_lowpass(tilt, rate, input_cutoff_hz)
-    cfg = ipm_sim.RunConfig.for_record(s.t, run.speed_mps, dt_s).for_effects(dyn)
+    theta = zero_phase_lowpass(tilt, rate, r.input_cutoff_hz)
+    cfg = ipm_sim.RunConfig.for_record(s.t, run.speed_mps, r.dt_s).for_effects(dyn)
     t_half = cfg.t_half
     path = zero_phase_lowpass(np.column_stack([run.speed, run.yaw_rate]), rate,
-                              input_cutoff_hz)
+                              r.input_cutoff_hz)
     inputs = {'theta': ipm_sim.sampled_tilt(s.t, theta, t_half),
               'speed': np.interp(t_half, s.t, path[:, 0]),
               'yaw_rate': np.interp(t_half, s.t, path[:, 1])}
-    motion = ipm_sim.make_simulator(model, cfg, inputs=inputs, dynamics=dyn).run()
-    pred = sensors.measure(motion, run.vehicle.sensors, noise=False)
-    pred = fx.apply_sensor_effects(pred, sen)
-    return pred, motion
+    return ipm_sim.make_simulator(model, cfg, inputs=inputs, dynamics=dyn), sen
