@@ -474,6 +474,16 @@ def make_simulator(model: ipm_model.IpmModel, config: RunConfig, *,
     then each dynamics effect (Effect, params) of :mod:`ntv_sim.effects` transforms the
     setup in turn; the simulator is made from the result. ``state``: (q, q') at t = 0
     instead of the static equilibrium at rest."""
+    return IpmSimulator(make_setup(model, config, course=course, inputs=inputs, road=road,
+                                   plugins=plugins, dynamics=dynamics), motor, state)
+
+
+def make_setup(model: ipm_model.IpmModel, config: RunConfig, *,
+               course: Slalom | SteadyTurn | None = None,
+               inputs: Mapping[str, Array] | None = None, road: RoadFn | None = None,
+               plugins: Sequence[PluginFn] = (),
+               dynamics: Sequence[tuple[Any, Mapping[str, Any]]] = ()) -> RunSetup:
+    """The setup :func:`make_simulator` makes its simulator of (the same arguments)."""
     fine = config.for_effects(dynamics, road, plugins)
     if fine is not config and inputs:
         raise ValueError(f'the inputs are sampled for a {config.dt_s * 1e3:.4g} ms step; '
@@ -487,7 +497,33 @@ def make_simulator(model: ipm_model.IpmModel, config: RunConfig, *,
         setup = with_road(setup, road)
     for effect, params in dynamics:
         setup = effect.apply(setup, params)
-    return IpmSimulator(setup, motor, state)
+    return setup
+
+
+def rest_equilibria(setups: Sequence[RunSetup]) -> None:
+    """The static equilibria the simulators of ``setups`` start from, found side by side:
+    the dynamic relaxations of those of one topology in the batched kernel (the same
+    numbers as one by one; :func:`ntv_sim.model.ipm.equilibria`)."""
+    def side_by_side(calls: list[tuple[Any, ...]]) -> list[mb.Trajectory | None]:
+        groups: dict[tuple[Any, ...], list[int]] = {}
+        for i, call in enumerate(calls):
+            groups.setdefault(batch.batch_key(call), []).append(i)
+        out: list[mb.Trajectory | None] = [None] * len(calls)
+        for members in groups.values():
+            if len(members) >= batch.MIN_VARIANTS:
+                runs = batch.integrate_many([calls[i] for i in members], threads=1)
+                for i, run in zip(members, runs):
+                    out[i] = run
+        return out
+    ipm_model.equilibria([rest_call(s) for s in setups], side_by_side)
+
+
+def rest_call(setup: RunSetup) -> tuple[ipm_model.IpmModel, float, float, Array, float]:
+    """The arguments of :func:`ntv_sim.model.ipm.equilibrium` of a run's rest state: the
+    inputs at t = 0 on a road at 0 (the simulator lifts it onto the road)."""
+    d = setup.drive
+    return (setup.model, float(d.theta[0, 0]), 0.0, bank_forces(setup.model, d.bank_rad),
+            float(d.lateral[0]))
 
 
 def simulate(model: ipm_model.IpmModel, config: RunConfig, **kwargs: Any) -> VehicleMotion:
@@ -715,8 +751,7 @@ class IpmSimulator:
         d = self.setup.drive
         n3 = self.model.q0.size
         try:
-            eq = ipm_model.equilibrium(self.model, float(d.theta[0, 0]), 0.0, self.q_extra,
-                                       float(d.lateral[0]))
+            eq = ipm_model.equilibrium(*rest_call(self.setup))
             lift = np.zeros(n3)
             lift[1::3] = float(np.mean(d.road_y[0]))
             q, _, _ = mb.project(eq.q + lift, np.zeros(n3), d.theta[0], self.rows, 3)

@@ -105,11 +105,14 @@ class Request:
 
 def predict_many(requests: Sequence[Request]) -> list[tuple[sensors.SensorStreams,
                                                              VehicleMotion]]:
-    """:func:`predict` of each request, the same numbers: the replays without force
+    """:func:`predict` of each request, the same numbers: their rest states are found side
+    by side (:func:`ntv_sim.ipm_sim.rest_equilibria`), and the replays without force
     plugins advance side by side (:func:`ntv_sim.ipm_sim.run_batch`, in this thread: the
     variants of one step, length and topology in the batched kernel, SIMD across them),
     any other by itself."""
-    made = [_simulator(r) for r in requests]
+    setups = [_setup(r) for r in requests]
+    ipm_sim.rest_equilibria([setup for setup, _ in setups])
+    made = [(ipm_sim.IpmSimulator(setup), sen) for setup, sen in setups]
     together = [i for i, (sim, _) in enumerate(made) if not sim.plugins]
     motions: dict[int, VehicleMotion] = dict(zip(together, ipm_sim.run_batch(
         [made[i][0] for i in together], threads=1)))
@@ -121,8 +124,8 @@ def predict_many(requests: Sequence[Request]) -> list[tuple[sensors.SensorStream
     return out
 
 
-def _simulator(r: Request) -> tuple[ipm_sim.IpmSimulator, list]:
-    """The unstarted replay of ``r`` and its sensor effects (applied to its readings)."""
+def _setup(r: Request) -> tuple[ipm_sim.RunSetup, list]:
+    """The setup of the replay of ``r`` and its sensor effects (applied to its readings)."""
     run = r.run
     model = r.model or run.vehicle.model
     dyn, sen = fx.split(list(r.candidate))
@@ -141,4 +144,4 @@ def _simulator(r: Request) -> tuple[ipm_sim.IpmSimulator, list]:
     inputs = {'theta': ipm_sim.sampled_tilt(s.t, theta, t_half),
               'speed': np.interp(t_half, s.t, path[:, 0]),
               'yaw_rate': np.interp(t_half, s.t, path[:, 1])}
-    return ipm_sim.make_simulator(model, cfg, inputs=inputs, dynamics=dyn), sen
+    return ipm_sim.make_setup(model, cfg, inputs=inputs, dynamics=dyn), sen

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ntv_sim import bench, effects, ipm_sim, vehicle
-from ntv_sim.model import batch, schur_code
+from ntv_sim.model import batch, ipm, schur_code
 from ntv_sim.model import multibody as mb
 
 
@@ -79,7 +79,8 @@ def test_replays_side_by_side_equal_each_replayed_alone(model, monkeypatch):
     # replay.predict_many (the gap diagnosis's candidates and sensitivity columns): runs
     # of two lengths, the variants of each with dynamics and sensor effects, a pot offset
     # (it changes the drive) and a road (its own step); each equals the replay's own
-    # run() (the chunked path of one simulator) to the bit, readings and motion.
+    # run() (the chunked path of one simulator, its rest state relaxed alone) to the
+    # bit, readings and motion.
     from ntv_sim import replay
     from ntv_sim.sensors import models as sensors
 
@@ -102,11 +103,16 @@ def test_replays_side_by_side_equal_each_replayed_alone(model, monkeypatch):
     monkeypatch.setattr(batch, 'integrate_many',
                         lambda calls, *a, **k: batched.append(len(calls))
                         or integrate_many(calls, *a, **k))
+    ipm._EQUILIBRIUM_CACHE.clear()
     got = replay.predict_many(reqs)
-    assert sorted(batched) == [4, 4]        # per run: the variants at the replay's step
+    # first the 8 rest states to relax (per run: nominal, lean, mass error, pot offset; the
+    # road and the friction rest as the nominal does), then per run the 4 variants at the
+    # replay's step
+    assert batched == [8, 4, 4]
     for r, (pred, motion) in zip(reqs, got):
-        sim, sen = replay._simulator(r)
-        alone = sim.run()
+        setup, sen = replay._setup(r)
+        ipm._EQUILIBRIUM_CACHE.clear()      # its rest state relaxed alone, too
+        alone = ipm_sim.IpmSimulator(setup).run()
         want = effects.apply_sensor_effects(
             sensors.measure(alone, r.run.vehicle.sensors, noise=False), sen)
         assert _same(motion, alone) and _same(pred, want)

@@ -22,6 +22,7 @@ shares with the simulator (one source of geometry).
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 import copy
 from dataclasses import dataclass, replace
 import hashlib
@@ -500,22 +501,63 @@ def equilibrium(model: IpmModel, theta_d: float = 0.0, road_height_m: float = 0.
     Results are cached per (model arrays, inputs): the simulator and the gap diagnosis
     ask for the same equilibrium hundreds of times. Each call returns its own copies.
     """
-    extra = np.zeros(model.q0.size) if q_extra is None else np.asarray(q_extra, float)
-    key = (model_key(model), float(theta_d), float(road_height_m), extra.tobytes(),
-           float(lateral_n))
+    key, args = _equilibrium_key(model, theta_d, road_height_m, q_extra, lateral_n)
     hit = _EQUILIBRIUM_CACHE.get(key)
     if hit is None:
-        hit = _solve_equilibrium(model, float(theta_d), float(road_height_m), extra,
-                                 float(lateral_n))
-        if len(_EQUILIBRIUM_CACHE) >= _EQUILIBRIUM_CACHE_SIZE:
-            _EQUILIBRIUM_CACHE.pop(next(iter(_EQUILIBRIUM_CACHE)))
-        _EQUILIBRIUM_CACHE[key] = hit
+        hit = _store(key, _solve_equilibrium(*args))
     return _copy_equilibrium(hit)
 
 
-def _relax(model: IpmModel, theta_d: float, road_height_m: float, q_extra: Array,
-           lateral_n: float) -> Array:
-    """Dynamic relaxation to the neighbourhood of a loaded equilibrium.
+EquilibriumArgs = tuple[IpmModel, float, float, Array, float]
+
+
+def equilibria(calls: Sequence[tuple[IpmModel, float, float, Array | None, float]],
+               integrate_many: Callable[[list[tuple[Any, ...]]], list[Any]]) -> None:
+    """Put the equilibria of ``calls`` (the arguments of :func:`equilibrium` each) into its
+    cache, the dynamic relaxations of those not there through ``integrate_many``
+    (:func:`.multibody.integrate` of each call of a list, side by side, the same numbers;
+    None where it did not integrate one). One not found here is left to
+    :func:`equilibrium`, which finds it alone or says why not, where it is asked for."""
+    todo: dict[tuple[Any, ...], EquilibriumArgs] = {}
+    for call in calls:
+        key, args = _equilibrium_key(*call)
+        _, theta_d, _, extra, lateral_n = args
+        if key not in _EQUILIBRIUM_CACHE and _relaxes(theta_d, extra, lateral_n):
+            todo[key] = args
+    runs = integrate_many([_relaxation(*args) for args in todo.values()]) if todo else []
+    for (key, args), run in zip(todo.items(), runs):
+        if run is not None:
+            try:
+                _store(key, _solve_equilibrium(*args, relaxed=run.q))
+            except ValueError:
+                pass
+
+
+def _equilibrium_key(model: IpmModel, theta_d: float, road_height_m: float,
+                     q_extra: Array | None, lateral_n: float
+                     ) -> tuple[tuple[Any, ...], EquilibriumArgs]:
+    extra = np.zeros(model.q0.size) if q_extra is None else np.asarray(q_extra, float)
+    key = (model_key(model), float(theta_d), float(road_height_m), extra.tobytes(),
+           float(lateral_n))
+    return key, (model, float(theta_d), float(road_height_m), extra, float(lateral_n))
+
+
+def _store(key: tuple[Any, ...], e: Equilibrium) -> Equilibrium:
+    if len(_EQUILIBRIUM_CACHE) >= _EQUILIBRIUM_CACHE_SIZE:
+        _EQUILIBRIUM_CACHE.pop(next(iter(_EQUILIBRIUM_CACHE)))
+    _EQUILIBRIUM_CACHE[key] = e
+    return e
+
+
+def _relaxes(theta_d: float, q_extra: Array, lateral_n: float) -> bool:
+    """Whether the equilibrium starts from a dynamic relaxation (a load or a tilt)."""
+    return not (theta_d == 0.0 and lateral_n == 0.0 and not np.any(q_extra))
+
+
+def _relaxation(model: IpmModel, theta_d: float, road_height_m: float, q_extra: Array,
+                lateral_n: float) -> tuple[Any, ...]:
+    """The :func:`.multibody.integrate` call of a dynamic relaxation to the neighbourhood
+    of a loaded equilibrium.
 
     From the untilted, unloaded equilibrium, theta_d and the loads are ramped in over
     1 s (smoothstep) and the damped model is integrated for 4 s more. Following the
@@ -536,12 +578,13 @@ def _relax(model: IpmModel, theta_d: float, road_height_m: float, q_extra: Array
     road = np.full((t.size, nt), float(road_height_m))
     tables = mb.InputTables(theta, road, np.zeros((t.size, nt)), lateral_n * w,
                             np.zeros(t.size))
-    return mb.integrate(base.q, np.zeros(model.q0.size), h, n, n, tables,
-                        np.ascontiguousarray(q_extra), model.rows(), model.force_elements()).q
+    return (base.q, np.zeros(model.q0.size), h, n, n, tables, np.ascontiguousarray(q_extra),
+            model.rows(), model.force_elements())
 
 
 def _solve_equilibrium(model: IpmModel, theta_d: float, road_height_m: float,
-                       q_extra: Array, lateral_n: float) -> Equilibrium:
+                       q_extra: Array, lateral_n: float, relaxed: Array | None = None
+                       ) -> Equilibrium:
     """Solve Q(q) - Phi_q^T lam = 0, Phi(q) = 0 with the chassis x pinned at 0.
 
     ``road_height_m`` is the level of a flat road in the paper frame (the tables do not
@@ -557,11 +600,13 @@ def _solve_equilibrium(model: IpmModel, theta_d: float, road_height_m: float,
     nt = len(model.tr_b)
     drive = np.array([theta_d, 0.0, 0.0])
     inputs = mb.Inputs(np.full(nt, float(road_height_m)), np.zeros(nt), lateral_n, 0.0, q_extra)
-    if theta_d == 0.0 and lateral_n == 0.0 and not np.any(q_extra):
+    if not _relaxes(theta_d, q_extra, lateral_n):
         x0 = model.q0.copy()
         x0[1::3] += road_height_m
+    elif relaxed is not None:      # the relaxation's end state, integrated elsewhere
+        x0 = relaxed
     else:
-        x0 = _relax(model, theta_d, road_height_m, q_extra, lateral_n)
+        x0 = mb.integrate(*_relaxation(model, theta_d, road_height_m, q_extra, lateral_n)).q
     zero_v = np.zeros(n3)
 
     def residual(z: Array) -> Array:
