@@ -504,18 +504,8 @@ def rest_equilibria(setups: Sequence[RunSetup]) -> None:
     """The static equilibria the simulators of ``setups`` start from, found side by side:
     the dynamic relaxations of those of one topology in the batched kernel (the same
     numbers as one by one; :func:`ntv_sim.model.ipm.equilibria`)."""
-    def side_by_side(calls: list[tuple[Any, ...]]) -> list[mb.Trajectory | None]:
-        groups: dict[tuple[Any, ...], list[int]] = {}
-        for i, call in enumerate(calls):
-            groups.setdefault(batch.batch_key(call), []).append(i)
-        out: list[mb.Trajectory | None] = [None] * len(calls)
-        for members in groups.values():
-            if len(members) >= batch.MIN_VARIANTS:
-                runs = batch.integrate_many([calls[i] for i in members], threads=1)
-                for i, run in zip(members, runs):
-                    out[i] = run
-        return out
-    ipm_model.equilibria([rest_call(s) for s in setups], side_by_side)
+    ipm_model.equilibria([rest_call(s) for s in setups],
+                         lambda calls: batch.side_by_side(calls, threads=1))
 
 
 def rest_call(setup: RunSetup) -> tuple[ipm_model.IpmModel, float, float, Array, float]:
@@ -1022,19 +1012,10 @@ def run_batch(sims: Sequence[IpmSimulator], threads: int = 0) -> list[VehicleMot
             return sim._kernel.integrate(*args(sim))
         except ValueError:
             return None
-    groups: dict[tuple[Any, ...], list[int]] = {}
-    for i, sim in enumerate(sims):
-        groups.setdefault(batch.batch_key(args(sim)), []).append(i)
-    runs: list[mb.Trajectory | None] = [None] * len(sims)
-    alone = [i for members in groups.values() if len(members) < batch.MIN_VARIANTS
-             for i in members]
+    runs = batch.side_by_side([args(sim) for sim in sims], threads)
+    alone = [i for i, run in enumerate(runs) if run is None]
     for i, run in zip(alone, mb.integrate_many(whole, [(sims[i],) for i in alone], threads)):
         runs[i] = run
-    for members in groups.values():
-        if len(members) >= batch.MIN_VARIANTS:
-            together = batch.integrate_many([args(sims[i]) for i in members], threads)
-            for i, run in zip(members, together):
-                runs[i] = run
     for sim, run in zip(sims, runs):
         if run is None:
             sim.run()

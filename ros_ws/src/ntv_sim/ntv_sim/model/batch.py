@@ -65,6 +65,22 @@ def batch_key(args: Sequence[Any]) -> tuple[Any, ...]:
                                  for a in top))
 
 
+def side_by_side(calls: Sequence[Sequence[Any]], threads: int = 0
+                 ) -> list[mb.Trajectory | None]:
+    """:func:`integrate_many` of the calls of each :func:`batch_key` that has at least
+    ``MIN_VARIANTS`` of them; None for the others (too few to gain: the caller runs them
+    alone) and for a variant that failed."""
+    groups: dict[tuple[Any, ...], list[int]] = {}
+    for i, call in enumerate(calls):
+        groups.setdefault(batch_key(call), []).append(i)
+    out: list[mb.Trajectory | None] = [None] * len(calls)
+    for members in groups.values():
+        if len(members) >= MIN_VARIANTS:
+            for i, run in zip(members, integrate_many([calls[i] for i in members], threads)):
+                out[i] = run
+    return out
+
+
 def integrate_many(calls: Sequence[Sequence[Any]], threads: int = 0,
                    block: int = BLOCK_VARIANTS) -> list[mb.Trajectory | None]:
     """:func:`.multibody.integrate` of every call (all of one :func:`batch_key`), ``block``
