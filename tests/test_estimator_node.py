@@ -62,6 +62,17 @@ class _Harness:
             self.spin(0.1)
         pytest.fail('estimator_node did not come up')
 
+    def send(self, stamp, tilt, chassis_row, body_row):
+        """One sample of each stream at ``stamp``: the potentiometer, then both IMUs."""
+        self.tilt.publish(_tilt_msg(stamp, tilt))
+        self.pub['chassis'].publish(_imu_msg(stamp, chassis_row))
+        self.pub['body'].publish(_imu_msg(stamp, body_row))
+
+    def wait_estimates(self, n, timeout=10.0):
+        end = time.monotonic() + timeout
+        while len(self.forces) < n and time.monotonic() < end:
+            self.spin(0.1)
+
     def close(self):
         self.proc.terminate()
         try:
@@ -119,14 +130,10 @@ def test_one_groundforces_per_imu_sample(ws_env, venv_python):
         sent = []
         for k in range(len(s.t)):
             stamp = base + k * 10_000_000
-            h.tilt.publish(_tilt_msg(stamp, s.tilt[k]))
-            h.pub['chassis'].publish(_imu_msg(stamp, ch[k]))
-            h.pub['body'].publish(_imu_msg(stamp, bd[k]))
+            h.send(stamp, s.tilt[k], ch[k], bd[k])
             sent.append(stamp)
             h.spin(0.008)
-        end = time.monotonic() + 10
-        while len(h.forces) < len(sent) and time.monotonic() < end:
-            h.spin(0.1)
+        h.wait_estimates(len(sent))
         got = [header_ns(m) for m in h.forces]
         assert got == sent
         assert all(_finite(m) for m in h.forces)
@@ -151,12 +158,8 @@ def test_a_burst_of_half_a_second_loses_no_sample(ws_env, venv_python):
         base = 3_000_000_000_000
         sent = [base + k * 10_000_000 for k in range(50)]
         for k, stamp in enumerate(sent):          # no spin between: one burst
-            h.tilt.publish(_tilt_msg(stamp, s.tilt[k]))
-            h.pub['chassis'].publish(_imu_msg(stamp, ch[k]))
-            h.pub['body'].publish(_imu_msg(stamp, bd[k]))
-        end = time.monotonic() + 10
-        while len(h.forces) < len(sent) and time.monotonic() < end:
-            h.spin(0.1)
+            h.send(stamp, s.tilt[k], ch[k], bd[k])
+        h.wait_estimates(len(sent))
         assert [header_ns(m) for m in h.forces] == sent
     finally:
         h.close()
